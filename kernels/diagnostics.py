@@ -1,0 +1,26 @@
+"""Cheap whole-state checks, run once per frame: is anything non-finite or running away?"""
+
+import warp as wp
+
+# Stand-in magnitude for a non-finite value, so that atomic_max sees it.
+NON_FINITE = 1.0e30
+
+
+@wp.kernel
+def measure_state_extremes(
+    # State in
+    x: wp.array(dtype=wp.vec3),
+    v: wp.array(dtype=wp.vec3),
+    # Out: [max |x| m, max |v| m/s], reset to 0 by the caller
+    extremes: wp.array(dtype=float),
+):
+    i = wp.tid()
+    position = wp.length(x[i])
+    speed = wp.length(v[i])
+    # NaN fails every comparison, so "not <=" catches it.
+    if not (position <= NON_FINITE):
+        position = NON_FINITE
+    if not (speed <= NON_FINITE):
+        speed = NON_FINITE
+    wp.atomic_max(extremes, 0, position)
+    wp.atomic_max(extremes, 1, speed)

@@ -1,0 +1,167 @@
+"""Time integration of the particle lattice: forces, Euler update and ground contact fused per particle.
+
+Each kernel gathers the spring forces acting on one particle (no atomics, so the result does not
+depend on thread order), adds gravity, air damping and wind, integrates one step and resolves
+ground contact. ``use_old_velocity`` selects the scheme:
+
+- 0, symplectic Euler (the seed paper's equation 3): ``v1 = v0 + a dt``, ``x1 = x0 + v1 dt``;
+- 1, forward (explicit) Euler: ``v1 = v0 + a dt``, ``x1 = x0 + v0 dt``.
+
+Particles with inverse mass 0 are pinned: their position and velocity are copied unchanged.
+"""
+
+import warp as wp
+
+from .contact import resolve_ground_contact
+from .springs import lattice_spring_force, spring_force
+
+
+@wp.func
+def advance_particle(
+    x0: wp.vec3,
+    v0: wp.vec3,
+    spring_total: wp.vec3,
+    inv_mass: float,
+    drag: float,
+    gravity: wp.vec3,
+    wind: wp.vec3,
+    dt: float,
+    use_old_velocity: int,
+    ground_enabled: int,
+    ground_height: float,
+    contact_radius: float,
+    ground_friction: float,
+):
+    """One Euler step for a free particle; returns the new position [m] and velocity [m/s]."""
+    force = spring_total + drag * (wind - v0)
+    v1 = v0 + (force * inv_mass + gravity) * dt
+    x1 = x0 + v1 * dt
+    if use_old_velocity != 0:
+        x1 = x0 + v0 * dt
+    if ground_enabled != 0:
+        x1, v1 = resolve_ground_contact(x1, v1, ground_height, contact_radius, ground_friction)
+    return x1, v1
+
+
+@wp.kernel
+def integrate_springs_csr(
+    # Model
+    adjacency_offsets: wp.array(dtype=int),
+    adjacency_neighbor: wp.array(dtype=int),
+    adjacency_rest_length: wp.array(dtype=float),
+    adjacency_stiffness: wp.array(dtype=float),
+    adjacency_damping: wp.array(dtype=float),
+    inv_mass: wp.array(dtype=float),
+    drag: wp.array(dtype=float),
+    gravity: wp.vec3,
+    ground_enabled: int,
+    ground_height: float,
+    contact_radius: float,
+    ground_friction: float,
+    # Control
+    wind: wp.array(dtype=wp.vec3),
+    # State in
+    x_in: wp.array(dtype=wp.vec3),
+    v_in: wp.array(dtype=wp.vec3),
+    dt: float,
+    use_old_velocity: int,
+    # State out
+    x_out: wp.array(dtype=wp.vec3),
+    v_out: wp.array(dtype=wp.vec3),
+):
+    """Any spring topology: particle i's springs are rows ``adjacency_offsets[i]:[i+1]`` (CSR)."""
+    i = wp.tid()
+    x0 = x_in[i]
+    v0 = v_in[i]
+    w = inv_mass[i]
+    if w == 0.0:
+        x_out[i] = x0
+        v_out[i] = v0
+        return
+    total = wp.vec3(0.0)
+    for e in range(adjacency_offsets[i], adjacency_offsets[i + 1]):
+        j = adjacency_neighbor[e]
+        total += spring_force(
+            x0, x_in[j], v0, v_in[j], adjacency_rest_length[e], adjacency_stiffness[e], adjacency_damping[e]
+        )
+    x1, v1 = advance_particle(
+        x0, v0, total, w, drag[i], gravity, wind[0], dt, use_old_velocity,
+        ground_enabled, ground_height, contact_radius, ground_friction,
+    )
+    x_out[i] = x1
+    v_out[i] = v1
+
+
+@wp.kernel
+def integrate_springs_lattice(
+    # Model
+    nx: int,
+    ny: int,
+    spacing_i: float,
+    spacing_j: float,
+    stiffness: wp.vec3,
+    damping: wp.vec3,
+    inv_mass: wp.array(dtype=float),
+    drag: wp.array(dtype=float),
+    gravity: wp.vec3,
+    ground_enabled: int,
+    ground_height: float,
+    contact_radius: float,
+    ground_friction: float,
+    # Control
+    wind: wp.array(dtype=wp.vec3),
+    # State in
+    x_in: wp.array(dtype=wp.vec3),
+    v_in: wp.array(dtype=wp.vec3),
+    dt: float,
+    use_old_velocity: int,
+    # State out
+    x_out: wp.array(dtype=wp.vec3),
+    v_out: wp.array(dtype=wp.vec3),
+):
+    """A regular nx x ny lattice, neighbours found by index arithmetic (no topology read from memory).
+
+    Same physics as ``integrate_springs_csr`` for a cloth whose rest shape is the regular grid;
+    ``stiffness`` and ``damping`` hold (structural, shear, bending) coefficients.
+    """
+    p = wp.tid()
+    x0 = x_in[p]
+    v0 = v_in[p]
+    w = inv_mass[p]
+    if w == 0.0:
+        x_out[p] = x0
+        v_out[p] = v0
+        return
+    i = p % nx
+    j = p / nx
+    hi = spacing_i
+    hj = spacing_j
+    hd = wp.sqrt(hi * hi + hj * hj)
+    ks = stiffness[0]
+    kh = stiffness[1]
+    kb = stiffness[2]
+    ds = damping[0]
+    dh = damping[1]
+    db = damping[2]
+    f = wp.vec3(0.0)
+    # structural
+    f += lattice_spring_force(x_in, v_in, x0, v0, i, j, 1, 0, nx, ny, hi, ks, ds)
+    f += lattice_spring_force(x_in, v_in, x0, v0, i, j, -1, 0, nx, ny, hi, ks, ds)
+    f += lattice_spring_force(x_in, v_in, x0, v0, i, j, 0, 1, nx, ny, hj, ks, ds)
+    f += lattice_spring_force(x_in, v_in, x0, v0, i, j, 0, -1, nx, ny, hj, ks, ds)
+    # shear
+    f += lattice_spring_force(x_in, v_in, x0, v0, i, j, 1, 1, nx, ny, hd, kh, dh)
+    f += lattice_spring_force(x_in, v_in, x0, v0, i, j, -1, -1, nx, ny, hd, kh, dh)
+    f += lattice_spring_force(x_in, v_in, x0, v0, i, j, 1, -1, nx, ny, hd, kh, dh)
+    f += lattice_spring_force(x_in, v_in, x0, v0, i, j, -1, 1, nx, ny, hd, kh, dh)
+    # bending
+    f += lattice_spring_force(x_in, v_in, x0, v0, i, j, 2, 0, nx, ny, 2.0 * hi, kb, db)
+    f += lattice_spring_force(x_in, v_in, x0, v0, i, j, -2, 0, nx, ny, 2.0 * hi, kb, db)
+    f += lattice_spring_force(x_in, v_in, x0, v0, i, j, 0, 2, nx, ny, 2.0 * hj, kb, db)
+    f += lattice_spring_force(x_in, v_in, x0, v0, i, j, 0, -2, nx, ny, 2.0 * hj, kb, db)
+    x1, v1 = advance_particle(
+        x0, v0, f, w, drag[p], gravity, wind[0], dt, use_old_velocity,
+        ground_enabled, ground_height, contact_radius, ground_friction,
+    )
+    x_out[p] = x1
+    v_out[p] = v1

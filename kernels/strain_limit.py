@@ -1,0 +1,102 @@
+"""Provot (1995) strain limiting: shorten over-stretched springs, then fix velocities.
+
+Springs are processed colour by colour (no two springs of one colour share a particle), so each
+launch updates positions without races and the result is a true Gauss-Seidel sweep, identical on
+CPU and GPU.
+"""
+
+import warp as wp
+
+from .contact import resolve_ground_contact
+
+
+@wp.func
+def shorten_spring(
+    spring_indices: wp.array(dtype=wp.vec2i),
+    spring_rest_length: wp.array(dtype=float),
+    inv_mass: wp.array(dtype=float),
+    max_stretch: float,
+    s: int,
+    x: wp.array(dtype=wp.vec3),
+):
+    """Shorten spring s to at most ``max_stretch * rest_length``, the move shared by inverse mass."""
+    ij = spring_indices[s]
+    i = ij[0]
+    j = ij[1]
+    wi = inv_mass[i]
+    wj = inv_mass[j]
+    w_sum = wi + wj
+    if w_sum == 0.0:
+        return
+    d = x[j] - x[i]
+    length = wp.length(d)
+    limit = max_stretch * spring_rest_length[s]
+    if length <= limit:
+        return
+    correction = d * ((length - limit) / (length * w_sum))
+    x[i] = x[i] + correction * wi
+    x[j] = x[j] - correction * wj
+
+
+@wp.kernel
+def limit_strain(
+    # Model
+    spring_indices: wp.array(dtype=wp.vec2i),
+    spring_rest_length: wp.array(dtype=float),
+    inv_mass: wp.array(dtype=float),
+    max_stretch: float,
+    color_start: int,
+    # State in/out
+    x: wp.array(dtype=wp.vec3),
+):
+    """One colour of springs in parallel (launch with the colour's spring count)."""
+    shorten_spring(spring_indices, spring_rest_length, inv_mass, max_stretch, color_start + wp.tid(), x)
+
+
+@wp.kernel
+def limit_strain_sequential(
+    # Model
+    spring_indices: wp.array(dtype=wp.vec2i),
+    spring_rest_length: wp.array(dtype=float),
+    inv_mass: wp.array(dtype=float),
+    max_stretch: float,
+    spring_count: int,
+    iterations: int,
+    # State in/out
+    x: wp.array(dtype=wp.vec3),
+):
+    """All iterations over all springs in colour order, in one thread (launch dim 1).
+
+    For the CPU: one launch instead of one per colour and iteration, and the same arithmetic in
+    the same order as the coloured launches, so CPU and GPU agree.
+    """
+    for _iteration in range(iterations):
+        for s in range(spring_count):
+            shorten_spring(spring_indices, spring_rest_length, inv_mass, max_stretch, s, x)
+
+
+@wp.kernel
+def apply_position_correction(
+    # Model
+    inv_mass: wp.array(dtype=float),
+    ground_enabled: int,
+    ground_height: float,
+    contact_radius: float,
+    ground_friction: float,
+    # State in
+    x_predicted: wp.array(dtype=wp.vec3),
+    inv_dt: float,
+    # State in/out
+    x: wp.array(dtype=wp.vec3),
+    v: wp.array(dtype=wp.vec3),
+):
+    """Velocities follow the strain-limit correction: ``v += (x - x_predicted) / dt``; contact again."""
+    i = wp.tid()
+    if inv_mass[i] == 0.0:
+        return
+    x1 = x[i]
+    v1 = v[i] + (x1 - x_predicted[i]) * inv_dt
+    if ground_enabled != 0:
+        x1, v1 = resolve_ground_contact(x1, v1, ground_height, contact_radius, ground_friction)
+    x[i] = x1
+    v[i] = v1

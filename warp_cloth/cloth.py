@@ -1,0 +1,254 @@
+"""The cloth: particles, springs by type, faces and material, built on the host with numpy."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from ._validate import finite_points, finite_vector, positive_float
+from .errors import ConfigurationError
+from .materials import SEED_TABLE_I, SPRING_TYPES, Material
+
+# In-plane axes (i direction, j direction) for each lattice plane. For "xz" rows go down (-z) from
+# the origin, so the lattice hangs from its first row like a curtain from a rod.
+_PLANE_AXES = {
+    "xy": ((1.0, 0.0, 0.0), (0.0, 1.0, 0.0)),
+    "xz": ((1.0, 0.0, 0.0), (0.0, 0.0, -1.0)),
+    "yz": ((0.0, 1.0, 0.0), (0.0, 0.0, -1.0)),
+}
+
+
+@dataclass(frozen=True)
+class Lattice:
+    """A regular lattice description, kept so solvers can find neighbours by index arithmetic."""
+
+    nx: int
+    ny: int
+    spacing_i: float
+    spacing_j: float
+
+
+class Cloth:
+    """Particles joined by structural, shear and bending springs.
+
+    Args:
+        positions: rest (and initial) particle positions [m], shape (n, 3).
+        springs: spring type ("structural", "shear", "bending") -> (m, 2) particle indices.
+        material: the Material giving density and per-type spring coefficients.
+        masses: particle masses [kg], shape (n,); default: ``material.density * areas``.
+        areas: area each particle stands for [m^2], shape (n,) (air drag, mass); default:
+            ``masses / material.density`` or, with neither given, the total face area spread
+            over face corners.
+        faces: quads (f, 4) or triangles (f, 3) of particle indices, for export.
+        name: used for the USD prim.
+    """
+
+    def __init__(
+        self,
+        positions,
+        *,
+        springs: dict,
+        material: Material = SEED_TABLE_I,
+        masses=None,
+        areas=None,
+        faces=None,
+        name: str = "cloth",
+        lattice: Lattice | None = None,
+    ):
+        if not isinstance(material, Material):
+            raise ConfigurationError(f"material must be a warp_cloth.Material, got {type(material).__name__}")
+        self.material = material
+        self.positions = finite_points("positions", positions)
+        n = self.positions.shape[0]
+        if n < 2:
+            raise ConfigurationError(f"positions must hold at least 2 particles, got {n}")
+        self.faces = self._check_faces(faces, n)
+        self.springs = self._check_springs(springs, n)
+        self.areas, self.masses = self._particle_areas_and_masses(areas, masses, n)
+        if not name.isidentifier():
+            raise ConfigurationError(f"name must be a plain identifier (letters, digits, _), got {name!r}")
+        self.name = name
+        self.lattice = lattice
+
+    # --- construction -------------------------------------------------------------------------
+    @classmethod
+    def grid(
+        cls,
+        nx: int,
+        ny: int,
+        spacing,
+        *,
+        material: Material = SEED_TABLE_I,
+        origin=(0.0, 0.0, 0.0),
+        plane: str = "xy",
+        particle_mass: float | None = None,
+        name: str = "cloth",
+    ) -> Cloth:
+        """A quadrangular lattice of nx x ny particles; particle (i, j) has index ``j * nx + i``.
+
+        ``spacing`` [m] is one number or (along i, along j). ``plane`` is "xy" (lying flat, i along
+        +x, j along +y), "xz" (hanging: i along +x, j along -z) or "yz". Masses come from
+        ``material.density`` times each particle's lattice area (a corner gets a quarter cell, an
+        edge half, an inner particle one), unless ``particle_mass`` [kg] gives every particle the
+        same mass.
+        """
+        for label, count in (("nx", nx), ("ny", ny)):
+            if isinstance(count, bool) or not isinstance(count, (int, np.integer)):
+                raise ConfigurationError(f"{label} must be an integer, got {count!r}")
+            if count < 2:
+                raise ConfigurationError(f"{label} must be >= 2 (a lattice needs two rows), got {count}")
+        nx, ny = int(nx), int(ny)
+        if np.ndim(spacing) == 0:
+            spacing_i = spacing_j = positive_float("spacing", spacing)
+        else:
+            pair = np.asarray(spacing).reshape(-1)
+            if pair.size != 2:
+                raise ConfigurationError(f"spacing must be one number or two, got {spacing!r}")
+            spacing_i = positive_float("spacing[0]", pair[0])
+            spacing_j = positive_float("spacing[1]", pair[1])
+        if plane not in _PLANE_AXES:
+            raise ConfigurationError(f"plane must be one of {sorted(_PLANE_AXES)}, got {plane!r}")
+        origin = np.asarray(finite_vector("origin", origin))
+        axis_i, axis_j = (np.asarray(a) for a in _PLANE_AXES[plane])
+
+        jj, ii = np.mgrid[0:ny, 0:nx]
+        positions = (
+            origin[None, :]
+            + (ii.reshape(-1, 1) * spacing_i) * axis_i[None, :]
+            + (jj.reshape(-1, 1) * spacing_j) * axis_j[None, :]
+        )
+        index = np.arange(nx * ny).reshape(ny, nx)
+
+        def pairs(a, b):
+            return np.stack([a.reshape(-1), b.reshape(-1)], axis=1)
+
+        springs = {
+            "structural": np.concatenate([pairs(index[:, :-1], index[:, 1:]), pairs(index[:-1, :], index[1:, :])]),
+            "shear": np.concatenate([pairs(index[:-1, :-1], index[1:, 1:]), pairs(index[:-1, 1:], index[1:, :-1])]),
+            "bending": np.concatenate([pairs(index[:, :-2], index[:, 2:]), pairs(index[:-2, :], index[2:, :])]),
+        }
+        faces = np.stack(
+            [index[:-1, :-1].reshape(-1), index[:-1, 1:].reshape(-1), index[1:, 1:].reshape(-1),
+             index[1:, :-1].reshape(-1)], axis=1,
+        )
+        weight_i = np.where((ii == 0) | (ii == nx - 1), 0.5, 1.0)
+        weight_j = np.where((jj == 0) | (jj == ny - 1), 0.5, 1.0)
+        areas = (weight_i * weight_j).reshape(-1) * spacing_i * spacing_j
+        masses = None
+        if particle_mass is not None:
+            masses = np.full(nx * ny, positive_float("particle_mass", particle_mass))
+        return cls(
+            positions, springs=springs, material=material, masses=masses, areas=areas, faces=faces,
+            name=name, lattice=Lattice(nx, ny, spacing_i, spacing_j),
+        )
+
+    # --- derived quantities -------------------------------------------------------------------
+    @property
+    def particle_count(self) -> int:
+        return int(self.positions.shape[0])
+
+    @property
+    def spring_count(self) -> int:
+        return int(sum(len(s) for s in self.springs.values()))
+
+    @property
+    def total_mass(self) -> float:
+        """Cloth mass [kg]."""
+        return float(self.masses.sum())
+
+    def rest_lengths(self, spring_type: str) -> np.ndarray:
+        """Rest lengths [m] of one spring type, from the rest positions, shape (m,)."""
+        pairs = self.springs[spring_type]
+        return np.linalg.norm(
+            self.positions[pairs[:, 1]].astype(np.float64) - self.positions[pairs[:, 0]], axis=1
+        ).astype(np.float32)
+
+    def strain(self, positions, spring_types=("structural", "shear")) -> np.ndarray:
+        """Strain ``|l| / l0 - 1`` of every spring of the given types at ``positions`` (n, 3)."""
+        x = np.asarray(positions, dtype=np.float64)
+        out = []
+        for spring_type in spring_types:
+            pairs = self.springs[spring_type]
+            if len(pairs):
+                length = np.linalg.norm(x[pairs[:, 1]] - x[pairs[:, 0]], axis=1)
+                out.append(length / self.rest_lengths(spring_type) - 1.0)
+        return np.concatenate(out) if out else np.zeros(0)
+
+    # --- checks -------------------------------------------------------------------------------
+    @staticmethod
+    def _check_springs(springs, n: int) -> dict:
+        if not isinstance(springs, dict):
+            raise ConfigurationError("springs must be a dict: spring type -> (m, 2) particle indices")
+        unknown = set(springs) - set(SPRING_TYPES)
+        if unknown:
+            raise ConfigurationError(
+                f"springs has unknown spring type(s) {sorted(unknown)}; use {list(SPRING_TYPES)}"
+            )
+        checked = {}
+        for spring_type in SPRING_TYPES:
+            pairs = np.asarray(springs.get(spring_type, np.zeros((0, 2))))
+            pairs = pairs.reshape(-1, 2) if pairs.size else np.zeros((0, 2), dtype=np.int32)
+            if pairs.size and not np.issubdtype(pairs.dtype, np.integer):
+                raise ConfigurationError(f"springs[{spring_type!r}] must hold integer particle indices")
+            pairs = pairs.astype(np.int32)
+            if pairs.size and (pairs.min() < 0 or pairs.max() >= n):
+                raise ConfigurationError(
+                    f"springs[{spring_type!r}] has a particle index out of range 0..{n - 1}"
+                )
+            if np.any(pairs[:, 0] == pairs[:, 1]):
+                raise ConfigurationError(f"springs[{spring_type!r}] joins a particle to itself")
+            checked[spring_type] = pairs
+        return checked
+
+    @staticmethod
+    def _check_faces(faces, n: int):
+        if faces is None:
+            return None
+        array = np.asarray(faces)
+        if array.ndim != 2 or array.shape[1] not in (3, 4) or not np.issubdtype(array.dtype, np.integer):
+            raise ConfigurationError(f"faces must be an integer (f, 3) or (f, 4) array, got shape {array.shape}")
+        if array.size and (array.min() < 0 or array.max() >= n):
+            raise ConfigurationError(f"faces has a particle index out of range 0..{n - 1}")
+        return array.astype(np.int32)
+
+    def _particle_areas_and_masses(self, areas, masses, n: int):
+        density = self.material.density
+        if masses is not None:
+            masses = np.asarray(masses, dtype=np.float64).reshape(-1)
+            if masses.shape != (n,):
+                raise ConfigurationError(f"masses must have one value per particle ({n}), got {masses.shape}")
+            if not np.all(np.isfinite(masses)) or np.any(masses <= 0.0):
+                bad = int(np.argmax(~np.isfinite(masses) | (masses <= 0.0)))
+                raise ConfigurationError(
+                    f"masses must be finite and > 0 (pin a particle with Scene.pin instead); "
+                    f"particle {bad} has {masses[bad]}"
+                )
+        if areas is not None:
+            areas = np.asarray(areas, dtype=np.float64).reshape(-1)
+            if areas.shape != (n,) or not np.all(np.isfinite(areas)) or np.any(areas < 0.0):
+                raise ConfigurationError(f"areas must be {n} finite values >= 0")
+        elif masses is not None:
+            areas = masses / density
+        else:
+            areas = self._face_areas(n)
+        if masses is None:
+            masses = density * areas
+            if np.any(masses <= 0.0):
+                raise ConfigurationError(
+                    "some particles get no mass (they belong to no face); pass masses= explicitly"
+                )
+        return areas.astype(np.float32), masses.astype(np.float32)
+
+    def _face_areas(self, n: int) -> np.ndarray:
+        areas = np.zeros(n)
+        if self.faces is None:
+            return areas
+        x = self.positions.astype(np.float64)
+        corners = self.faces.shape[1]
+        for k in range(1, corners - 1):  # fan triangulation
+            a, b, c = self.faces[:, 0], self.faces[:, k], self.faces[:, k + 1]
+            tri = 0.5 * np.linalg.norm(np.cross(x[b] - x[a], x[c] - x[a]), axis=1)
+            for idx in (a, b, c):
+                np.add.at(areas, idx, tri / 3.0)
+        return areas

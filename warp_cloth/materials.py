@@ -1,0 +1,86 @@
+"""Cloth materials: areal density, spring coefficients per spring type, air damping, thickness."""
+
+from dataclasses import dataclass, fields
+
+from ._validate import positive_float
+
+
+@dataclass(frozen=True)
+class Material:
+    """A cloth material for the mass-spring lattice.
+
+    Spring coefficients are per spring, as the seed paper states them (a mass-spring model has no
+    unique map from continuum moduli; see the presets for how each was chosen).
+
+    Attributes:
+        density: areal density [kg m^-2]; particle masses follow from it by lattice area.
+        k_structural, k_shear, k_bending: spring stiffness [kg s^-2 = N m^-1].
+        d_structural, d_shear, d_bending: spring damping [kg s^-1 = N s m^-1].
+        air_damping: drag per unit area [kg m^-2 s^-1]; force = air_damping * area * (wind - v).
+        thickness: cloth thickness [m]; particles rest thickness/2 above a table.
+    """
+
+    density: float
+    k_structural: float
+    k_shear: float
+    k_bending: float
+    d_structural: float
+    d_shear: float
+    d_bending: float
+    air_damping: float = 0.0
+    thickness: float = 0.002
+
+    def __post_init__(self):
+        for field in fields(self):
+            allow_zero = field.name not in ("density", "thickness")
+            object.__setattr__(
+                self, field.name, positive_float(f"Material.{field.name}", getattr(self, field.name),
+                                                 allow_zero=allow_zero)
+            )
+
+    def stiffness(self, spring_type: str) -> float:
+        return getattr(self, f"k_{spring_type}")
+
+    def damping(self, spring_type: str) -> float:
+        return getattr(self, f"d_{spring_type}")
+
+
+SPRING_TYPES = ("structural", "shear", "bending")
+
+# The seed paper's Table I. Its springs are per spring, independent of spacing. The paper gives no
+# mass; we choose 0.2 kg m^-2 (a light cotton cloth, 200 g m^-2), so its 10 x 5 cloth at 80 mm
+# (0.72 m x 0.32 m) weighs 46 g. Air damping and thickness are ours too (the paper gives none).
+SEED_TABLE_I = Material(
+    density=0.2,
+    k_structural=0.3,
+    k_shear=0.03,
+    k_bending=0.003,
+    d_structural=0.01,
+    d_shear=0.001,
+    d_bending=0.0001,
+    air_damping=0.0,
+    thickness=0.002,
+)
+
+# Woven cotton (plain weave, about 150 g m^-2, 0.3 mm thick). For a square lattice of structural
+# springs, a spring's stiffness equals the sheet's 2D tensile stiffness [N/m] whatever the spacing.
+# Kawabata KES-F tensile tests of cotton shirting give roughly 1 % strain at 10 N per metre of
+# width in the low-load region (Kawabata and Niwa 1989, "Fabric performance in clothing and clothing
+# manufacture", J. Textile Institute 80(1)); that is ~1e3 N/m. Shear rigidity is far lower
+# (KES G of ~1 gf/cm/deg, i.e. ~60 N/m per radian), and bending is weak (B ~ 0.01 gf cm^2/cm);
+# the shear and bending springs below are scaled to those ratios. Damping gives each spring a
+# damping ratio near 0.05 at 1 cm spacing. These are order-of-magnitude values: fit them to your
+# own cloth (the vision issue adds material fitting).
+COTTON = Material(
+    density=0.15,
+    k_structural=1000.0,
+    k_shear=60.0,
+    k_bending=1.0,
+    d_structural=0.02,
+    d_shear=0.002,
+    d_bending=0.0002,
+    air_damping=0.05,
+    thickness=0.0003,
+)
+
+PRESETS = {"seed_table_i": SEED_TABLE_I, "cotton": COTTON}

@@ -1,0 +1,162 @@
+"""Model (what does not change in a run), State (what does) and Control (what the world imposes).
+
+The split follows Newton and MuJoCo Warp: a Model is finalized once onto a device; two States are
+swapped each step; a Control carries per-step inputs such as wind.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import warp as wp
+
+from ._coloring import color_springs
+from .materials import SPRING_TYPES
+from .scene import Scene
+
+# Springs that strain limiting keeps from over-stretching (bending springs bend, so they stay free).
+LIMITED_SPRING_TYPES = ("structural", "shear")
+
+
+class Model:
+    """Static arrays of one scene on one device. Build with ``Model.from_scene``.
+
+    Array fields (all Warp arrays on ``device``):
+        inv_mass: inverse particle masses [kg^-1], shape [particle_count], float; 0 = pinned.
+        drag: air drag coefficient per particle [kg s^-1], shape [particle_count], float.
+        spring_indices: particle pairs of every spring, shape [spring_count], vec2i.
+        spring_rest_length: [m], shape [spring_count], float.
+        spring_stiffness: [N m^-1], shape [spring_count], float.
+        spring_damping: [N s m^-1], shape [spring_count], float.
+        adjacency_offsets: CSR row starts per particle, shape [particle_count + 1], int.
+        adjacency_neighbor / _rest_length / _stiffness / _damping: one row per spring end,
+            shape [2 * spring_count].
+        limit_indices / limit_rest_length: structural and shear springs sorted by colour, shape
+            [limit_count]; ``limit_color_starts`` (host list) holds each colour's first row and
+            the end.
+    """
+
+    def __init__(self):
+        raise TypeError("build a Model with Model.from_scene(scene, device)")
+
+    @classmethod
+    def from_scene(cls, scene: Scene, device) -> Model:
+        self = object.__new__(cls)
+        cloth = scene.cloth
+        device = wp.get_device(device)
+        self.device = device
+        self.particle_count = cloth.particle_count
+        self.gravity = wp.vec3(*scene.gravity)
+        self.ground_enabled = int(scene.ground)
+        self.ground_height = scene.ground_height
+        self.ground_friction = scene.ground_friction
+        self.contact_radius = 0.5 * cloth.material.thickness
+
+        inv_mass = (1.0 / cloth.masses.astype(np.float64)).astype(np.float32)
+        inv_mass[scene.pinned] = 0.0
+        self.inv_mass_host = inv_mass
+        self.pinned = scene.pinned.copy()
+        self.inv_mass = wp.array(inv_mass, dtype=float, device=device)
+        self.drag = wp.array(cloth.material.air_damping * cloth.areas, dtype=float, device=device)
+
+        material = cloth.material
+        pairs, rest, stiffness, damping, kinds = [], [], [], [], []
+        for type_index, spring_type in enumerate(SPRING_TYPES):
+            p = cloth.springs[spring_type]
+            pairs.append(p)
+            rest.append(cloth.rest_lengths(spring_type))
+            stiffness.append(np.full(len(p), material.stiffness(spring_type), dtype=np.float32))
+            damping.append(np.full(len(p), material.damping(spring_type), dtype=np.float32))
+            kinds.append(np.full(len(p), type_index, dtype=np.int32))
+        pairs = np.concatenate(pairs).astype(np.int32)
+        rest = np.concatenate(rest)
+        stiffness = np.concatenate(stiffness)
+        damping = np.concatenate(damping)
+        kinds = np.concatenate(kinds)
+        self.spring_count = len(pairs)
+        self.spring_pairs_host = pairs
+        self.spring_stiffness_host = stiffness
+        self.spring_damping_host = damping
+        self.spring_indices = wp.array(pairs, dtype=wp.vec2i, device=device)
+        self.spring_rest_length = wp.array(rest, dtype=float, device=device)
+        self.spring_stiffness = wp.array(stiffness, dtype=float, device=device)
+        self.spring_damping = wp.array(damping, dtype=float, device=device)
+
+        self._build_adjacency(pairs, rest, stiffness, damping)
+        self._build_strain_limit_sets(pairs, rest, kinds)
+        self.lattice = cloth.lattice
+        self.lattice_stiffness = wp.vec3(*(material.stiffness(t) for t in SPRING_TYPES))
+        self.lattice_damping = wp.vec3(*(material.damping(t) for t in SPRING_TYPES))
+        return self
+
+    def _build_adjacency(self, pairs, rest, stiffness, damping):
+        n = self.particle_count
+        owner = np.concatenate([pairs[:, 0], pairs[:, 1]])
+        neighbor = np.concatenate([pairs[:, 1], pairs[:, 0]])
+        order = np.argsort(owner, kind="stable")
+        offsets = np.zeros(n + 1, dtype=np.int32)
+        np.cumsum(np.bincount(owner, minlength=n), out=offsets[1:])
+        device = self.device
+        self.adjacency_offsets = wp.array(offsets, dtype=int, device=device)
+        self.adjacency_neighbor = wp.array(neighbor[order].astype(np.int32), dtype=int, device=device)
+        self.adjacency_rest_length = wp.array(np.tile(rest, 2)[order], dtype=float, device=device)
+        self.adjacency_stiffness = wp.array(np.tile(stiffness, 2)[order], dtype=float, device=device)
+        self.adjacency_damping = wp.array(np.tile(damping, 2)[order], dtype=float, device=device)
+
+    def _build_strain_limit_sets(self, pairs, rest, kinds):
+        limited_types = [SPRING_TYPES.index(t) for t in LIMITED_SPRING_TYPES]
+        selected = np.flatnonzero(np.isin(kinds, limited_types))
+        # Springs with both ends pinned can never move: leave them out.
+        free_end = (self.inv_mass_host[pairs[selected, 0]] > 0) | (self.inv_mass_host[pairs[selected, 1]] > 0)
+        selected = selected[free_end]
+        colors = color_springs(pairs[selected], self.particle_count)
+        order = np.argsort(colors, kind="stable")
+        selected = selected[order]
+        counts = np.bincount(colors, minlength=int(colors.max()) + 1 if colors.size else 0)
+        self.limit_color_starts = [0, *np.cumsum(counts).tolist()]
+        self.limit_count = len(selected)
+        self.limit_pairs_host = pairs[selected]
+        self.limit_indices = wp.array(pairs[selected], dtype=wp.vec2i, device=self.device)
+        self.limit_rest_length = wp.array(rest[selected], dtype=float, device=self.device)
+
+    def stable_dt(self) -> tuple[float, int]:
+        """Largest stable symplectic-Euler step [s] by Gershgorin's bound, and the particle that sets it.
+
+        The stiffest mode obeys omega^2 <= max_i 2 sum_k(i) / m_i; damping needs
+        dt <= m_i / sum_d(i) (plus air drag). Pinned particles are ignored.
+        """
+        n = self.particle_count
+        pairs = self.spring_pairs_host
+        k_sum = np.zeros(n)
+        d_sum = np.zeros(n)
+        for end in (0, 1):
+            np.add.at(k_sum, pairs[:, end], self.spring_stiffness_host)
+            np.add.at(d_sum, pairs[:, end], self.spring_damping_host)
+        d_sum += self.drag.numpy()
+        inv_mass = self.inv_mass_host.astype(np.float64)
+        with np.errstate(divide="ignore"):
+            limit_spring = np.where(k_sum * inv_mass > 0, 2.0 / np.sqrt(2.0 * k_sum * inv_mass), np.inf)
+            limit_damping = np.where(d_sum * inv_mass > 0, 1.0 / (d_sum * inv_mass), np.inf)
+        limit = np.minimum(limit_spring, limit_damping)
+        worst = int(np.argmin(limit))
+        return float(limit[worst]), worst
+
+
+class State:
+    """Particle positions [m] and velocities [m s^-1], each shape [particle_count], vec3."""
+
+    def __init__(self, positions: np.ndarray, device):
+        self.x = wp.array(positions, dtype=wp.vec3, device=device)
+        """Particle positions [m], shape [particle_count], vec3."""
+        self.v = wp.zeros(len(positions), dtype=wp.vec3, device=device)
+        """Particle velocities [m s^-1], shape [particle_count], vec3."""
+
+
+class Control:
+    """Per-step inputs from the world, kept in device arrays so a captured graph sees updates."""
+
+    def __init__(self, wind, device):
+        self.wind = wp.array([wind], dtype=wp.vec3, device=device)
+        """Air velocity [m s^-1], shape [1], vec3."""
+
+    def set_wind(self, wind) -> None:
+        self.wind.assign(np.asarray([wind], dtype=np.float32))

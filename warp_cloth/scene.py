@@ -1,0 +1,56 @@
+"""A scene: one cloth, the world around it (gravity, ground/table plane, wind) and its pins."""
+
+from __future__ import annotations
+
+import numpy as np
+
+from ._validate import finite_vector, particle_indices, positive_float
+from .cloth import Cloth
+from .errors import ConfigurationError
+
+
+class Scene:
+    """What is simulated: a cloth, gravity [m s^-2], an optional ground plane, wind, pinned particles.
+
+    Args:
+        cloth: the Cloth.
+        gravity: acceleration [m s^-2], 3 numbers.
+        ground: add the plane ``z = ground_height`` (a floor or a table top) with Coulomb friction.
+        ground_height: height of that plane [m].
+        ground_friction: Coulomb friction coefficient (dimensionless, >= 0).
+        wind: air velocity [m s^-1]; it pulls the cloth through ``Material.air_damping``.
+    """
+
+    def __init__(
+        self,
+        cloth: Cloth,
+        *,
+        gravity=(0.0, 0.0, -9.81),
+        ground: bool = False,
+        ground_height: float = 0.0,
+        ground_friction: float = 0.5,
+        wind=(0.0, 0.0, 0.0),
+    ):
+        if not isinstance(cloth, Cloth):
+            raise ConfigurationError(f"cloth must be a warp_cloth.Cloth, got {type(cloth).__name__}")
+        self.cloth = cloth
+        self.gravity = finite_vector("gravity", gravity)
+        self.ground = bool(ground)
+        self.ground_height = float(finite_vector("ground_height", [ground_height], 1)[0])
+        self.ground_friction = positive_float("ground_friction", ground_friction, allow_zero=True)
+        self.wind = finite_vector("wind", wind)
+        self._pinned = np.zeros(cloth.particle_count, dtype=bool)
+
+    def pin(self, indices) -> Scene:
+        """Hold these particles fixed where they are (inverse mass 0). Returns the scene."""
+        self._pinned[particle_indices("pin indices", indices, self.cloth.particle_count)] = True
+        return self
+
+    def unpin(self, indices) -> Scene:
+        self._pinned[particle_indices("unpin indices", indices, self.cloth.particle_count)] = False
+        return self
+
+    @property
+    def pinned(self) -> np.ndarray:
+        """Indices of pinned particles, shape (p,)."""
+        return np.flatnonzero(self._pinned)

@@ -1,0 +1,252 @@
+"""The Simulator: a scene on a device, stepped in substeps and run in frames."""
+
+from __future__ import annotations
+
+import math
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+import warp as wp
+
+from ._validate import finite_points, positive_float
+from .errors import ConfigurationError, SimulationDiverged
+from .kernels import diagnostics
+from .model import Control, Model, State
+from .scene import Scene
+from .solver import EulerSolver
+
+
+@dataclass
+class RunResult:
+    """What ``Simulator.run`` returns: ``metrics`` (a dict of floats/ints), frame count, USD path."""
+
+    metrics: dict
+    frames: int
+    usd: str | None = None
+    frame_times: list = field(default_factory=list)
+
+
+class Simulator:
+    """Simulate a Scene with an Euler-family integrator and Provot strain limiting.
+
+    Args:
+        scene: the Scene.
+        integrator: "symplectic_euler" (the seed paper's equation 3) or "explicit_euler".
+        dt: substep [s].
+        strain_limit: Provot's tau (0.1 in his paper); None turns it off.
+        strain_limit_iterations: Gauss-Seidel sweeps per substep.
+        device: Warp device ("cpu", "cuda", "cuda:0"); default: Warp's default device.
+        spring_kernel: "auto", "lattice" or "csr" (see EulerSolver).
+        cuda_graph: on CUDA, capture each frame's substeps as a graph and replay it.
+        max_speed: a particle faster than this [m/s] counts as a runaway state.
+        max_distance: a particle farther than this from the origin [m] counts as runaway.
+    """
+
+    def __init__(
+        self,
+        scene: Scene,
+        *,
+        integrator: str = "symplectic_euler",
+        dt: float = 1.0e-3,
+        strain_limit: float | None = 0.1,
+        strain_limit_iterations: int = 8,
+        device=None,
+        spring_kernel: str = "auto",
+        cuda_graph: bool = True,
+        max_speed: float = 500.0,
+        max_distance: float = 1.0e4,
+    ):
+        if not isinstance(scene, Scene):
+            raise ConfigurationError(f"scene must be a warp_cloth.Scene, got {type(scene).__name__}")
+        self.dt = positive_float("dt", dt)
+        self.max_speed = positive_float("max_speed", max_speed)
+        self.max_distance = positive_float("max_distance", max_distance)
+        try:
+            self.device = wp.get_device(device)
+        except Exception as error:  # Warp raises plain RuntimeError/ValueError for unknown devices
+            raise ConfigurationError(f"device {device!r} is not available: {error}") from None
+        self.scene = scene
+        self.model = Model.from_scene(scene, self.device)
+        self.solver = EulerSolver(
+            self.model, integrator=integrator, strain_limit=strain_limit,
+            strain_limit_iterations=strain_limit_iterations, spring_kernel=spring_kernel,
+        )
+        positions = scene.cloth.positions
+        self._states = [State(positions, self.device), State(positions, self.device)]
+        self.control = Control(scene.wind, self.device)
+        self._extremes = wp.zeros(2, dtype=float, device=self.device)
+        self._use_graph = bool(cuda_graph) and self.device.is_cuda
+        self._graphs: dict = {}
+        self.steps = 0
+        self.time = 0.0
+        self._load_kernels()
+
+    # --- state access -------------------------------------------------------------------------
+    @property
+    def state(self) -> State:
+        """The current State (its arrays live on the device)."""
+        return self._states[0]
+
+    def positions(self) -> np.ndarray:
+        """Current particle positions [m], numpy (n, 3)."""
+        return self._states[0].x.numpy()
+
+    def velocities(self) -> np.ndarray:
+        """Current particle velocities [m/s], numpy (n, 3)."""
+        return self._states[0].v.numpy()
+
+    def set_positions(self, positions) -> None:
+        """Set positions [m] (n, 3); pinned particles are then held at their new place."""
+        x = finite_points("positions", positions, self.model.particle_count)
+        self._states[0].x.assign(x)
+
+    def set_velocities(self, velocities) -> None:
+        """Set velocities [m/s] (n, 3); pinned particles keep theirs at zero."""
+        v = finite_points("velocities", velocities, self.model.particle_count)
+        v[self.model.pinned] = 0.0
+        self._states[0].v.assign(v)
+
+    def stable_dt(self) -> float:
+        """Estimated largest stable substep [s] for symplectic Euler on this model."""
+        return self.model.stable_dt()[0]
+
+    # --- stepping -----------------------------------------------------------------------------
+    def step(self, substeps: int = 1) -> None:
+        """Advance ``substeps`` substeps of ``dt``. Asynchronous on CUDA; allocates nothing once warm."""
+        if isinstance(substeps, bool) or not isinstance(substeps, (int, np.integer)) or substeps < 0:
+            raise ConfigurationError(f"substeps must be an integer >= 0, got {substeps!r}")
+        substeps = int(substeps)
+        if substeps == 0:
+            return
+        if self._use_graph:
+            graph = self._graphs.get(substeps)
+            if graph is None:
+                with wp.ScopedCapture(device=self.device) as capture:
+                    self._launch_substeps(substeps)
+                # An odd count leaves the result in the other buffer: the graph swaps nothing, so
+                # it is captured with the buffers' roles fixed and we swap afterwards.
+                graph = self._graphs[substeps] = capture.graph
+                self._undo_swaps(substeps)
+            wp.capture_launch(graph)
+            if substeps % 2:
+                self._states.reverse()
+        else:
+            self._launch_substeps(substeps)
+        self.steps += substeps
+        self.time += substeps * self.dt
+
+    def _undo_swaps(self, substeps: int) -> None:
+        # Capturing ran _launch_substeps, which swapped the buffers as if it had run.
+        if substeps % 2:
+            self._states.reverse()
+
+    def _launch_substeps(self, substeps: int) -> None:
+        for _ in range(substeps):
+            self.solver.step(self._states[0], self._states[1], self.control, self.dt)
+            self._states.reverse()
+
+    def check(self) -> None:
+        """Raise SimulationDiverged if any particle is non-finite or running away (one readback)."""
+        self._extremes.zero_()
+        state = self._states[0]
+        wp.launch(diagnostics.measure_state_extremes, dim=self.model.particle_count,
+                  inputs=[state.x, state.v], outputs=[self._extremes], device=self.device)
+        distance, speed = self._extremes.numpy()
+        if distance <= self.max_distance and speed <= self.max_speed:
+            return
+        x, v = self.positions(), self.velocities()
+        with np.errstate(invalid="ignore", over="ignore"):
+            badness = np.linalg.norm(v, axis=1) / self.max_speed + np.linalg.norm(x, axis=1) / self.max_distance
+        badness = np.where(np.isfinite(badness), badness, np.inf)
+        worst = int(np.argmax(badness))
+        estimate, _ = self.model.stable_dt()
+        suggested = min(0.5 * self.dt, 0.5 * estimate)
+        what = "non-finite" if not np.all(np.isfinite(x[worst])) or not np.all(np.isfinite(v[worst])) \
+            else f"running away (|v| = {np.linalg.norm(v[worst]):.3g} m/s, |x| = {np.linalg.norm(x[worst]):.3g} m)"
+        raise SimulationDiverged(
+            f"simulation diverged at step {self.steps} (t = {self.time:.6g} s): particle {worst} is {what}. "
+            f"The step dt = {self.dt:g} s is too large or the scene is unstable; the stability estimate for "
+            f"this model is {estimate:.3g} s; try dt = {suggested:.3g} s "
+            f"({self.solver.integrator}; forward Euler needs damping to be stable at any step).",
+            step=self.steps, time=self.time, particle=worst, suggested_dt=suggested,
+        )
+
+    def run(self, duration: float, fps: float = 30.0, *, usd=None, progress: bool = False) -> RunResult:
+        """Simulate ``duration`` seconds, checking the state once per frame.
+
+        Frame 0 is the state at the start; frame k is the state at the substep nearest k / fps
+        (dt need not divide the frame time). With ``usd`` a file is written holding frames
+        0..round(duration * fps). Returns a RunResult whose metrics hold ``max_strain``,
+        ``lowest_z``, ``steps``, ``wall_time_s``, ``time_per_step_s`` and more.
+        """
+        duration = positive_float("duration", duration)
+        fps = positive_float("fps", fps)
+        frame_count = round(duration * fps)
+        if frame_count < 1:
+            raise ConfigurationError(
+                f"duration * fps must give at least one frame, got {duration} s at {fps} fps"
+            )
+        if usd is not None and not Path(usd).parent.is_dir():
+            raise ConfigurationError(f"usd: directory {Path(usd).parent} does not exist")
+        record = usd is not None
+        frames = [self.positions()] if record else []
+        start_step = self.steps
+        frames_iter = range(1, frame_count + 1)
+        bar = None
+        if progress:
+            from tqdm import tqdm  # noqa: PLC0415
+
+            bar = tqdm(total=frame_count, unit="frame", desc="simulating")
+        wall_start = time.perf_counter()
+        for frame in frames_iter:
+            target = start_step + round(frame / (fps * self.dt))
+            self.step(target - self.steps)
+            self.check()
+            if record:
+                frames.append(self.positions())
+            if bar is not None:
+                bar.update(1)
+        wp.synchronize_device(self.device)
+        wall = time.perf_counter() - wall_start
+        if bar is not None:
+            bar.close()
+        steps = self.steps - start_step
+        metrics = self.metrics()
+        metrics.update(
+            steps=steps, frames=frame_count, wall_time_s=wall, time_per_step_s=wall / max(steps, 1),
+            sim_time_s=steps * self.dt, dt=self.dt, integrator=self.solver.integrator,
+            strain_limit=self.solver.strain_limit, device=str(self.device),
+        )
+        if record:
+            cloth = self.scene.cloth
+            from .usd import write_cloth_usd  # noqa: PLC0415
+
+            write_cloth_usd(usd, name=cloth.name, faces=cloth.faces, frames=frames, fps=fps,
+                            thickness=cloth.material.thickness)
+        return RunResult(metrics=metrics, frames=frame_count, usd=None if usd is None else str(usd))
+
+    def metrics(self) -> dict:
+        """Measures of the current state: max strain (structural and shear), lowest z [m], speeds."""
+        x = self.positions().astype(np.float64)
+        v = self.velocities()
+        strain = self.scene.cloth.strain(x)
+        return {
+            "max_strain": float(strain.max()) if strain.size else 0.0,
+            "mean_strain": float(strain.mean()) if strain.size else 0.0,
+            "lowest_z": float(x[:, 2].min()),
+            "highest_z": float(x[:, 2].max()),
+            "max_speed": float(np.linalg.norm(v, axis=1).max()),
+            "particles": self.model.particle_count,
+            "springs": self.model.spring_count,
+        }
+
+    def _load_kernels(self) -> None:
+        # Compile/load once here so the first step's timing does not include it.
+        from .kernels import integrate, strain_limit  # noqa: PLC0415
+
+        for module in (integrate, strain_limit, diagnostics):
+            wp.load_module(module, device=self.device)
+        if not math.isfinite(self.dt):
+            raise ConfigurationError("dt must be finite")

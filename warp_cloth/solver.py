@@ -1,0 +1,119 @@
+"""The Euler-family solver: ``step(state_in, state_out, control, dt)`` schedules the kernels.
+
+``step`` allocates nothing and never synchronises, so a frame of substeps can be captured as a
+CUDA graph. Scratch memory is allocated once, at construction, and only for passes that are on.
+"""
+
+from __future__ import annotations
+
+import warp as wp
+
+from .errors import ConfigurationError
+from .kernels import integrate, strain_limit
+from .model import Control, Model, State
+
+# Name -> use_old_velocity flag of the integrate kernels.
+INTEGRATORS = {"symplectic_euler": 0, "explicit_euler": 1}
+SPRING_KERNELS = ("auto", "lattice", "csr")
+
+
+class EulerSolver:
+    """Symplectic (the seed paper's equation 3) or forward Euler with Provot strain limiting.
+
+    Args:
+        model: the finalized Model.
+        integrator: "symplectic_euler" or "explicit_euler".
+        strain_limit: Provot's tau: springs longer than (1 + tau) rest length are shortened after
+            each position update; None turns strain limiting off.
+        strain_limit_iterations: Gauss-Seidel sweeps over the coloured springs per step.
+        spring_kernel: "lattice" (regular grids: neighbours by index arithmetic), "csr" (any
+            topology) or "auto" (lattice when the cloth came from ``Cloth.grid``).
+    """
+
+    def __init__(
+        self,
+        model: Model,
+        *,
+        integrator: str = "symplectic_euler",
+        strain_limit: float | None = 0.1,
+        strain_limit_iterations: int = 8,
+        spring_kernel: str = "auto",
+    ):
+        if integrator not in INTEGRATORS:
+            raise ConfigurationError(f"integrator must be one of {sorted(INTEGRATORS)}, got {integrator!r}")
+        if strain_limit is not None:
+            if isinstance(strain_limit, bool) or not isinstance(strain_limit, (int, float)):
+                raise ConfigurationError(f"strain_limit must be a number > 0 or None, got {strain_limit!r}")
+            if not (strain_limit > 0.0 and strain_limit < float("inf")):
+                raise ConfigurationError(f"strain_limit must be > 0 (or None to turn it off), got {strain_limit}")
+        if isinstance(strain_limit_iterations, bool) or not isinstance(strain_limit_iterations, int) \
+                or strain_limit_iterations < 1:
+            raise ConfigurationError(
+                f"strain_limit_iterations must be an integer >= 1, got {strain_limit_iterations!r}"
+            )
+        if spring_kernel not in SPRING_KERNELS:
+            raise ConfigurationError(f"spring_kernel must be one of {SPRING_KERNELS}, got {spring_kernel!r}")
+        if spring_kernel == "lattice" and model.lattice is None:
+            raise ConfigurationError("spring_kernel='lattice' needs a cloth built by Cloth.grid")
+        self.model = model
+        self.integrator = integrator
+        self.strain_limit = None if strain_limit is None else float(strain_limit)
+        self.strain_limit_iterations = strain_limit_iterations
+        self.use_lattice = model.lattice is not None and spring_kernel != "csr"
+        self._use_old_velocity = INTEGRATORS[integrator]
+        self._limiting = self.strain_limit is not None and model.limit_count > 0
+        self._x_predicted = (
+            wp.empty(model.particle_count, dtype=wp.vec3, device=model.device) if self._limiting else None
+        )
+
+    def step(self, state_in: State, state_out: State, control: Control, dt: float) -> None:
+        """Advance one step of ``dt`` seconds from ``state_in`` into ``state_out``."""
+        model = self.model
+        device = model.device
+        common_tail = [
+            model.inv_mass, model.drag, model.gravity, model.ground_enabled, model.ground_height,
+            model.contact_radius, model.ground_friction, control.wind, state_in.x, state_in.v, dt,
+            self._use_old_velocity,
+        ]
+        if self.use_lattice:
+            lattice = model.lattice
+            head = [lattice.nx, lattice.ny, lattice.spacing_i, lattice.spacing_j,
+                    model.lattice_stiffness, model.lattice_damping]
+            kernel = integrate.integrate_springs_lattice
+        else:
+            head = [model.adjacency_offsets, model.adjacency_neighbor, model.adjacency_rest_length,
+                    model.adjacency_stiffness, model.adjacency_damping]
+            kernel = integrate.integrate_springs_csr
+        wp.launch(kernel, dim=model.particle_count, inputs=head + common_tail,
+                  outputs=[state_out.x, state_out.v], device=device)
+        if self._limiting:
+            self._limit_strain(state_out, dt)
+
+    def _limit_strain(self, state: State, dt: float) -> None:
+        model = self.model
+        device = model.device
+        wp.copy(self._x_predicted, state.x)
+        max_stretch = 1.0 + self.strain_limit
+        if device.is_cpu:
+            wp.launch(
+                strain_limit.limit_strain_sequential, dim=1,
+                inputs=[model.limit_indices, model.limit_rest_length, model.inv_mass, max_stretch,
+                        model.limit_count, self.strain_limit_iterations],
+                outputs=[state.x], device=device,
+            )
+        else:
+            starts = model.limit_color_starts
+            for _iteration in range(self.strain_limit_iterations):
+                for begin, end in zip(starts[:-1], starts[1:]):
+                    wp.launch(
+                        strain_limit.limit_strain, dim=end - begin,
+                        inputs=[model.limit_indices, model.limit_rest_length, model.inv_mass, max_stretch,
+                                begin],
+                        outputs=[state.x], device=device,
+                    )
+        wp.launch(
+            strain_limit.apply_position_correction, dim=model.particle_count,
+            inputs=[model.inv_mass, model.ground_enabled, model.ground_height, model.contact_radius,
+                    model.ground_friction, self._x_predicted, 1.0 / dt],
+            outputs=[state.x, state.v], device=device,
+        )
