@@ -60,6 +60,8 @@ class Cloth:
             raise ConfigurationError(f"material must be a warp_cloth.Material, got {type(material).__name__}")
         self.material = material
         self.positions = finite_points("positions", positions)
+        # Rest lengths come from the float64 input, so a lattice far from the origin keeps exact spacing.
+        self._rest_positions = np.asarray(positions, dtype=np.float64)
         n = self.positions.shape[0]
         if n < 2:
             raise ConfigurationError(f"positions must hold at least 2 particles, got {n}")
@@ -160,9 +162,8 @@ class Cloth:
     def rest_lengths(self, spring_type: str) -> np.ndarray:
         """Rest lengths [m] of one spring type, from the rest positions, shape (m,)."""
         pairs = self.springs[spring_type]
-        return np.linalg.norm(
-            self.positions[pairs[:, 1]].astype(np.float64) - self.positions[pairs[:, 0]], axis=1
-        ).astype(np.float32)
+        x = self._rest_positions
+        return np.linalg.norm(x[pairs[:, 1]] - x[pairs[:, 0]], axis=1).astype(np.float32)
 
     def strain(self, positions, spring_types=("structural", "shear")) -> np.ndarray:
         """Strain ``|l| / l0 - 1`` of every spring of the given types at ``positions`` (n, 3)."""

@@ -196,7 +196,7 @@ class Simulator:
         frames_iter = range(1, frame_count + 1)
         bar = None
         if progress:
-            from tqdm import tqdm  # noqa: PLC0415
+            from tqdm import tqdm
 
             bar = tqdm(total=frame_count, unit="frame", desc="simulating")
         wall_start = time.perf_counter()
@@ -221,7 +221,7 @@ class Simulator:
         )
         if record:
             cloth = self.scene.cloth
-            from .usd import write_cloth_usd  # noqa: PLC0415
+            from .usd import write_cloth_usd
 
             write_cloth_usd(usd, name=cloth.name, faces=cloth.faces, frames=frames, fps=fps,
                             thickness=cloth.material.thickness)
@@ -244,7 +244,7 @@ class Simulator:
 
     def _load_kernels(self) -> None:
         # Compile/load once here so the first step's timing does not include it.
-        from .kernels import integrate, strain_limit  # noqa: PLC0415
+        from .kernels import integrate, strain_limit
 
         for module in (integrate, strain_limit, diagnostics):
             wp.load_module(module, device=self.device)

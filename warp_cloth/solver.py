@@ -6,6 +6,8 @@ CUDA graph. Scratch memory is allocated once, at construction, and only for pass
 
 from __future__ import annotations
 
+import itertools
+
 import warp as wp
 
 from .errors import ConfigurationError
@@ -104,7 +106,7 @@ class EulerSolver:
         else:
             starts = model.limit_color_starts
             for _iteration in range(self.strain_limit_iterations):
-                for begin, end in zip(starts[:-1], starts[1:]):
+                for begin, end in itertools.pairwise(starts):
                     wp.launch(
                         strain_limit.limit_strain, dim=end - begin,
                         inputs=[model.limit_indices, model.limit_rest_length, model.inv_mass, max_stretch,

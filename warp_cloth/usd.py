@@ -20,7 +20,7 @@ def write_cloth_usd(path, *, name: str, faces, frames: list, fps: float, thickne
         fps: frames per second; sets ``timeCodesPerSecond`` and ``framesPerSecond``.
         thickness: cloth thickness [m], used as point width when there are no faces.
     """
-    from pxr import Gf, Sdf, Usd, UsdGeom, Vt  # noqa: PLC0415 - lazy: pxr is heavy
+    from pxr import Gf, Sdf, Usd, UsdGeom, Vt  # lazy: pxr is heavy
 
     stage = Usd.Stage.CreateInMemory()
     UsdGeom.SetStageUpAxis(stage, UsdGeom.Tokens.z)

@@ -1,0 +1,40 @@
+import numpy as np
+import pytest
+import warp as wp
+
+import warp_cloth as wc
+
+wp.config.quiet = True
+wp.init()
+
+
+def pytest_configure(config):
+    config.addinivalue_line("markers", "cuda: needs a CUDA device (run with `pytest -m cuda` on a GPU machine)")
+
+
+def spring_material(k=10.0, d=0.0, density=1.0, air_damping=0.0):
+    """A material whose every spring type has stiffness k [N/m] and damping d [N s/m]."""
+    return wc.Material(density=density, k_structural=k, k_shear=k, k_bending=k, d_structural=d,
+                       d_shear=d, d_bending=d, air_damping=air_damping, thickness=0.002)
+
+
+def single_spring_scene(*, mass=0.1, k=10.0, rest=0.5, stretch=0.05, damping=0.0):
+    """Particle 0 pinned at the origin, particle 1 free at rest + stretch along x; no gravity."""
+    cloth = wc.Cloth(
+        [[0.0, 0.0, 0.0], [rest, 0.0, 0.0]],
+        springs={"structural": [[0, 1]]},
+        masses=[mass, mass],
+        material=spring_material(k=k, d=damping),
+    )
+    scene = wc.Scene(cloth, gravity=(0.0, 0.0, 0.0))
+    scene.pin([0])
+    return scene, np.array([[0.0, 0.0, 0.0], [rest + stretch, 0.0, 0.0]], dtype=np.float32)
+
+
+@pytest.fixture
+def seed_hanging_scene():
+    cloth = wc.Cloth.grid(nx=10, ny=5, spacing=0.08, material=wc.materials.SEED_TABLE_I,
+                          origin=(0, 0, 1.0), plane="xz")
+    scene = wc.Scene(cloth, gravity=(0, 0, -9.81), ground=True)
+    scene.pin([0])
+    return scene

@@ -1,0 +1,117 @@
+"""Physics against known answers: spring period, free fall, pins, energy, drag, friction."""
+
+import math
+
+import numpy as np
+import pytest
+from conftest import single_spring_scene, spring_material
+
+import warp_cloth as wc
+
+
+def _displacement_history(sim, steps, every):
+    values = []
+    for _ in range(steps // every):
+        sim.step(every)
+        values.append(sim.positions()[1, 0])
+    return np.array(values)
+
+
+@pytest.mark.parametrize("integrator", ["symplectic_euler", "explicit_euler"])
+def test_single_spring_period(integrator):
+    mass, k, rest, dt = 0.1, 10.0, 0.5, 1.0e-4
+    scene, x0 = single_spring_scene(mass=mass, k=k, rest=rest)
+    sim = wc.Simulator(scene, integrator=integrator, dt=dt, strain_limit=None, device="cpu")
+    sim.set_positions(x0)
+    expected = 2.0 * math.pi * math.sqrt(mass / k)
+    every = 5
+    history = _displacement_history(sim, int(3.2 * expected / dt), every) - rest
+    times = (np.arange(len(history)) + 1) * every * dt
+    rising = np.flatnonzero((history[:-1] < 0.0) & (history[1:] >= 0.0))
+    crossings = times[rising] - history[rising] * (times[rising + 1] - times[rising]) / (
+        history[rising + 1] - history[rising])
+    assert len(crossings) >= 2
+    period = np.diff(crossings).mean()
+    assert period == pytest.approx(expected, rel=0.01)
+
+
+@pytest.mark.parametrize("integrator", ["symplectic_euler", "explicit_euler"])
+def test_free_fall(integrator):
+    g, dt, steps = 9.81, 1.0e-3, 500
+    cloth = wc.Cloth([[0.0, 0.0, 10.0], [1.0, 0.0, 10.0]], springs={}, masses=[1.0, 1.0])
+    sim = wc.Simulator(wc.Scene(cloth, gravity=(0.0, 0.0, -g)), integrator=integrator, dt=dt,
+                       strain_limit=None, device="cpu")
+    sim.step(steps)
+    t = steps * dt
+    drop = 10.0 - sim.positions()[:, 2]
+    # Euler's known bias is g dt t / 2 (ahead for symplectic, behind for forward Euler).
+    np.testing.assert_allclose(drop, 0.5 * g * t * t, atol=0.5 * g * dt * t + 1e-5)
+    np.testing.assert_allclose(sim.velocities()[:, 2], -g * t, rtol=1e-4)
+
+
+def test_pinned_particles_are_bit_identical_after_1000_steps(seed_hanging_scene):
+    scene = seed_hanging_scene
+    scene.pin([9])
+    before = scene.cloth.positions[scene.pinned].copy()
+    sim = wc.Simulator(scene, dt=1.0e-3, strain_limit=0.1, device="cpu")
+    sim.step(1000)
+    after = sim.positions()[scene.pinned]
+    assert np.array_equal(before, after)
+    assert np.all(sim.velocities()[scene.pinned] == 0.0)
+    assert not np.allclose(sim.positions(), scene.cloth.positions)  # the rest did move
+
+
+def _spring_energy(sim, mass, k, rest):
+    x, v = sim.positions().astype(np.float64), sim.velocities().astype(np.float64)
+    stretch = np.linalg.norm(x[1] - x[0]) - rest
+    return 0.5 * mass * np.dot(v[1], v[1]) + 0.5 * k * stretch * stretch
+
+
+@pytest.mark.parametrize(("integrator", "bounded"), [("symplectic_euler", True), ("explicit_euler", False)])
+def test_energy_of_undamped_spring(integrator, bounded):
+    mass, k, rest = 0.1, 10.0, 0.5
+    omega = math.sqrt(k / mass)
+    dt = 0.01 / omega  # omega dt = 0.01
+    scene, x0 = single_spring_scene(mass=mass, k=k, rest=rest)
+    sim = wc.Simulator(scene, integrator=integrator, dt=dt, strain_limit=None, device="cpu")
+    sim.set_positions(x0)
+    e0 = _spring_energy(sim, mass, k, rest)
+    ratios = []
+    for _ in range(100):
+        sim.step(100)
+        ratios.append(_spring_energy(sim, mass, k, rest) / e0)
+    ratios = np.array(ratios)
+    if bounded:
+        assert np.abs(ratios - 1.0).max() < 0.02
+    else:
+        # forward Euler multiplies the energy by (1 + (omega dt)^2) each step: e^1 over 10^4 steps
+        assert ratios[-1] == pytest.approx((1.0 + 1e-4) ** 10_000, rel=0.05)
+        assert np.all(np.diff(ratios) > 0.0)
+
+
+def test_air_drag_relaxes_to_wind_speed():
+    mass, drag_per_area, area = 0.01, 0.5, 0.02
+    wind = np.array([2.0, 0.0, 0.0])
+    cloth = wc.Cloth(np.zeros((2, 3)) + [[0, 0, 0], [1, 0, 0]], springs={}, masses=[mass, mass],
+                     areas=[area, area], material=spring_material(air_damping=drag_per_area))
+    sim = wc.Simulator(wc.Scene(cloth, gravity=(0, 0, 0), wind=wind), dt=1.0e-4, strain_limit=None,
+                       device="cpu")
+    t = 0.5
+    sim.step(round(t / 1.0e-4))
+    rate = drag_per_area * area / mass
+    expected = wind[0] * (1.0 - math.exp(-rate * t))
+    np.testing.assert_allclose(sim.velocities()[:, 0], expected, rtol=2e-3)
+
+
+def test_ground_friction_stops_a_sliding_particle_at_the_coulomb_distance():
+    mu, g, v0, dt = 0.4, 9.81, 1.0, 1.0e-4
+    material = spring_material()
+    cloth = wc.Cloth([[0, 0, 0.001], [0, 1, 0.001]], springs={}, masses=[1.0, 1.0], material=material)
+    sim = wc.Simulator(wc.Scene(cloth, ground=True, ground_friction=mu), dt=dt, strain_limit=None,
+                       device="cpu")
+    sim.set_velocities([[v0, 0, 0], [v0, 0, 0]])
+    sim.step(round(0.5 / dt))
+    distance = sim.positions()[:, 0]
+    np.testing.assert_allclose(distance, v0 * v0 / (2 * mu * g), rtol=0.01)
+    np.testing.assert_allclose(sim.velocities(), 0.0, atol=1e-6)
+    np.testing.assert_allclose(sim.positions()[:, 2], 0.5 * material.thickness, atol=1e-7)

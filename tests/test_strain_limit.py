@@ -1,0 +1,50 @@
+import numpy as np
+import pytest
+from conftest import single_spring_scene, spring_material
+
+import warp_cloth as wc
+
+
+def test_table_i_cloth_hung_by_a_corner_respects_the_strain_bound(seed_hanging_scene):
+    sim = wc.Simulator(seed_hanging_scene, dt=1.0e-3, strain_limit=0.1, device="cpu")
+    result = sim.run(duration=2.0, fps=30)
+    assert result.metrics["max_strain"] <= 0.1 + 1.0e-3
+    assert result.metrics["steps"] == 2000
+
+
+def test_table_i_cloth_without_strain_limiting_stretches_far_more(seed_hanging_scene):
+    sim = wc.Simulator(seed_hanging_scene, dt=1.0e-3, strain_limit=None, device="cpu")
+    result = sim.run(duration=2.0, fps=30)
+    # the paper's reason for the correction: the soft Table I springs stretch many times over
+    assert result.metrics["max_strain"] > 1.0
+    assert result.metrics["lowest_z"] < 0.3
+
+
+def test_one_pinned_end_does_not_move_and_the_free_end_stops_at_the_limit():
+    scene, x0 = single_spring_scene(rest=0.5, stretch=0.5, k=0.0)
+    sim = wc.Simulator(scene, dt=1.0e-3, strain_limit=0.1, device="cpu")
+    sim.set_positions(x0)
+    sim.step(1)
+    x = sim.positions()
+    assert np.array_equal(x[0], x0[0])
+    assert x[1, 0] == pytest.approx(0.55, rel=1e-6)
+    # velocity follows the correction: (0.55 - 1.0) / dt
+    assert sim.velocities()[1, 0] == pytest.approx(-0.45 / 1.0e-3, rel=1e-4)
+
+
+def test_two_pinned_ends_nothing_moves():
+    scene, x0 = single_spring_scene(rest=0.5, stretch=0.5)
+    scene.pin([1])
+    sim = wc.Simulator(scene, dt=1.0e-3, strain_limit=0.1, device="cpu")
+    sim.set_positions(x0)
+    sim.step(10)
+    assert np.array_equal(sim.positions(), x0)
+
+
+def test_equal_masses_share_the_correction():
+    cloth = wc.Cloth([[0, 0, 0], [1.0, 0, 0]], springs={"structural": [[0, 1]]}, masses=[1.0, 1.0],
+                     material=spring_material(k=0.0))
+    sim = wc.Simulator(wc.Scene(cloth, gravity=(0, 0, 0)), dt=1.0e-3, strain_limit=0.1, device="cpu")
+    sim.set_positions([[0, 0, 0], [2.0, 0, 0]])
+    sim.step(1)
+    np.testing.assert_allclose(sim.positions()[:, 0], [0.45, 1.55], rtol=1e-6)

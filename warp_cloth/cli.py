@@ -1,0 +1,95 @@
+"""The ``warp-cloth`` command line."""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+
+from .errors import WarpClothError
+
+BUILTIN_SCENES = ("hang",)
+
+
+def _parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(
+        prog="warp-cloth",
+        description="Simulate cloth handled by robot arms (mass-spring model on NVIDIA Warp). "
+                    "With no command, runs the seed paper's hanging experiment and writes hang.usd.",
+    )
+    commands = parser.add_subparsers(dest="command")
+    run = commands.add_parser(
+        "run", help="run a built-in scene and write USD",
+        description="Run a built-in scene, show a progress bar, print a summary and write a USD file.",
+        formatter_class=argparse.ArgumentDefaultsHelpFormatter,
+    )
+    run.add_argument("scene", nargs="?", default="hang", choices=BUILTIN_SCENES,
+                     help="built-in scene: 'hang' is the paper's Table I 10x5 cloth hung by one corner")
+    run.add_argument("--out", default="hang.usd", help="USD file to write (.usd, .usda or .usdc)")
+    run.add_argument("--duration", type=float, default=4.0, help="simulated time [s]")
+    run.add_argument("--fps", type=float, default=30.0, help="frames per second written to USD")
+    run.add_argument("--dt", type=float, default=1.0e-3, help="substep [s]")
+    run.add_argument("--integrator", default="symplectic_euler", choices=("symplectic_euler", "explicit_euler"),
+                     help="time integration scheme")
+    run.add_argument("--strain-limit", default="0.1",
+                     help="Provot's tau: max spring stretch above rest length (0.1 = 10%%); 'none' turns it off")
+    run.add_argument("--strain-limit-iterations", type=int, default=8, help="Gauss-Seidel sweeps per substep")
+    run.add_argument("--device", default=None, help="Warp device: cpu, cuda, cuda:0 (default: Warp's default)")
+    run.add_argument("--json", dest="json_path", default=None, metavar="PATH", help="also write the metrics as JSON")
+    run.add_argument("--no-progress", action="store_true", help="hide the progress bar")
+    return parser
+
+
+def _strain_limit(text: str):
+    if text.lower() in ("none", "off"):
+        return None
+    try:
+        return float(text)
+    except ValueError:
+        raise WarpClothError(f"--strain-limit must be a number or 'none', got {text!r}") from None
+
+
+def run_command(args) -> dict:
+    import warp as wp  # noqa: PLC0415 - keep `--help` fast
+
+    from ._atomic import write_text  # noqa: PLC0415
+    from .experiments import seed_hanging_scene  # noqa: PLC0415
+    from .simulator import Simulator  # noqa: PLC0415
+
+    wp.config.quiet = True
+    scene = seed_hanging_scene()
+    sim = Simulator(scene, integrator=args.integrator, dt=args.dt, strain_limit=_strain_limit(args.strain_limit),
+                    strain_limit_iterations=args.strain_limit_iterations, device=args.device)
+    result = sim.run(duration=args.duration, fps=args.fps, usd=args.out, progress=not args.no_progress)
+    m = result.metrics
+    print(f"scene {args.scene}: {m['particles']} particles, {m['springs']} springs on {m['device']}")
+    print(f"simulated {m['sim_time_s']:.3f} s in {m['steps']} steps of {m['dt']:g} s ({m['integrator']}), "
+          f"wall {m['wall_time_s']:.2f} s ({m['time_per_step_s'] * 1e6:.1f} us/step)")
+    print(f"max strain {m['max_strain']:.4f}, lowest point z = {m['lowest_z']:.3f} m, "
+          f"max speed {m['max_speed']:.3f} m/s")
+    print(f"wrote {result.frames + 1} frames to {args.out}")
+    if args.json_path:
+        write_text(args.json_path, json.dumps(m, indent=2, sort_keys=True) + "\n")
+        print(f"wrote metrics to {args.json_path}")
+    return m
+
+
+def main(argv=None) -> int:
+    parser = _parser()
+    argv = list(sys.argv[1:] if argv is None else argv)
+    if not argv:
+        argv = ["run"]
+    args = parser.parse_args(argv)
+    if args.command is None:
+        parser.print_help()
+        return 2
+    try:
+        run_command(args)
+    except (WarpClothError, OSError) as error:
+        print(f"warp-cloth: error: {error}", file=sys.stderr)
+        return 1
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

@@ -1,0 +1,22 @@
+"""Built-in scenes: the seed paper's hanging experiment."""
+
+from .cloth import Cloth
+from .materials import SEED_TABLE_I
+from .scene import Scene
+
+SEED_NX, SEED_NY, SEED_SPACING = 10, 5, 0.08  # the paper's 10 x 5 cloth, points 80 mm apart
+SEED_HANG_HEIGHT = 1.0  # [m] the held corner's height above the table
+
+
+def seed_hanging_scene() -> Scene:
+    """The Table I cloth held by one corner 1 m above the table, hanging in the xz plane.
+
+    It starts as a flat vertical sheet from its top row; held only by corner 0, it swings into the
+    corner-hung shape the paper compares with the camera image. (Lifting it from the table with a
+    robot arm replaces the fixed pin once the robot layer lands.)
+    """
+    cloth = Cloth.grid(nx=SEED_NX, ny=SEED_NY, spacing=SEED_SPACING, material=SEED_TABLE_I,
+                       origin=(0.0, 0.0, SEED_HANG_HEIGHT), plane="xz", name="towel")
+    scene = Scene(cloth, gravity=(0.0, 0.0, -9.81), ground=True, ground_height=0.0)
+    scene.pin([0])
+    return scene
