@@ -2,6 +2,9 @@
 
 import warp as wp
 
+# Forward simulation only: no adjoint code, which halves compile time.
+wp.set_module_options({"enable_backward": False})
+
 # Stand-in magnitude for a non-finite value, so that atomic_max sees it.
 NON_FINITE = 1.0e30
 

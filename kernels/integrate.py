@@ -12,8 +12,11 @@ Particles with inverse mass 0 are pinned: their position and velocity are copied
 
 import warp as wp
 
+# Forward simulation only: no adjoint code, which halves compile time.
+wp.set_module_options({"enable_backward": False})
+
 from .contact import resolve_ground_contact
-from .springs import lattice_spring_force, spring_force
+from .springs import add_forward_lattice_springs, lattice_spring_force, spring_force
 
 
 @wp.func
@@ -165,3 +168,178 @@ def integrate_springs_lattice(
     )
     x_out[p] = x1
     v_out[p] = v1
+
+
+@wp.func
+def add_forward_spring(
+    x_in: wp.array(dtype=wp.vec3),
+    v_in: wp.array(dtype=wp.vec3),
+    xp: wp.vec3,
+    vp: wp.vec3,
+    q: int,
+    rest_length: float,
+    stiffness: float,
+    damping: float,
+    force_accumulator: wp.array(dtype=wp.vec3),
+):
+    """Force on p of spring p-q (q > p); the reaction is stored for q, which is visited later."""
+    f = spring_force(xp, x_in[q], vp, v_in[q], rest_length, stiffness, damping)
+    force_accumulator[q] = force_accumulator[q] - f
+    return f
+
+
+@wp.func
+def add_forward_lattice_springs_at_edge(
+    x_in: wp.array(dtype=wp.vec3),
+    v_in: wp.array(dtype=wp.vec3),
+    x0: wp.vec3,
+    v0: wp.vec3,
+    p: int,
+    i: int,
+    j: int,
+    nx: int,
+    ny: int,
+    rest: wp.vec3,
+    stiffness: wp.vec3,
+    damping: wp.vec3,
+    force_accumulator: wp.array(dtype=wp.vec3),
+):
+    """Forward springs of a lattice particle near the edge, where some neighbours are missing."""
+    hi = rest[0]
+    hj = rest[1]
+    hd = rest[2]
+    ks = stiffness[0]
+    kh = stiffness[1]
+    kb = stiffness[2]
+    ds = damping[0]
+    dh = damping[1]
+    db = damping[2]
+    f = wp.vec3(0.0)
+    if i + 1 < nx:
+        f += add_forward_spring(x_in, v_in, x0, v0, p + 1, hi, ks, ds, force_accumulator)
+    if i + 2 < nx:
+        f += add_forward_spring(x_in, v_in, x0, v0, p + 2, 2.0 * hi, kb, db, force_accumulator)
+    if j + 1 < ny:
+        f += add_forward_spring(x_in, v_in, x0, v0, p + nx, hj, ks, ds, force_accumulator)
+        if i + 1 < nx:
+            f += add_forward_spring(x_in, v_in, x0, v0, p + nx + 1, hd, kh, dh, force_accumulator)
+        if i > 0:
+            f += add_forward_spring(x_in, v_in, x0, v0, p + nx - 1, hd, kh, dh, force_accumulator)
+    if j + 2 < ny:
+        f += add_forward_spring(x_in, v_in, x0, v0, p + 2 * nx, 2.0 * hj, kb, db, force_accumulator)
+    return f
+
+
+@wp.kernel
+def integrate_springs_lattice_serial(
+    # Model
+    nx: int,
+    ny: int,
+    spacing_i: float,
+    spacing_j: float,
+    stiffness: wp.vec3,
+    damping: wp.vec3,
+    inv_mass: wp.array(dtype=float),
+    drag: wp.array(dtype=float),
+    gravity: wp.vec3,
+    ground_enabled: int,
+    ground_height: float,
+    contact_radius: float,
+    ground_friction: float,
+    # Control
+    wind: wp.array(dtype=wp.vec3),
+    # State in
+    x_in: wp.array(dtype=wp.vec3),
+    v_in: wp.array(dtype=wp.vec3),
+    dt: float,
+    use_old_velocity: int,
+    # Scratch: all zero on entry and on exit
+    force_accumulator: wp.array(dtype=wp.vec3),
+    # State out
+    x_out: wp.array(dtype=wp.vec3),
+    v_out: wp.array(dtype=wp.vec3),
+):
+    """The lattice step in one thread (launch dim 1): the CPU path.
+
+    Particles are visited in index order; each spring is evaluated once, at its lower-index end,
+    and its reaction is stored for the higher end. When particle p is visited every spring to a
+    lower index has already been added, so p is integrated at once: one pass, no atomics.
+    """
+    rest = wp.vec3(spacing_i, spacing_j, wp.sqrt(spacing_i * spacing_i + spacing_j * spacing_j))
+    w0 = wind[0]
+    for j in range(ny):
+        for i in range(nx):
+            p = j * nx + i
+            x0 = x_in[p]
+            v0 = v_in[p]
+            f = force_accumulator[p]
+            force_accumulator[p] = wp.vec3(0.0)
+            if i > 0 and i + 2 < nx and j + 2 < ny:
+                f += add_forward_lattice_springs(x_in, v_in, x0, v0, p, nx, rest, stiffness, damping,
+                                                 force_accumulator)
+            else:
+                f += add_forward_lattice_springs_at_edge(x_in, v_in, x0, v0, p, i, j, nx, ny, rest, stiffness,
+                                                         damping, force_accumulator)
+            w = inv_mass[p]
+            if w == 0.0:
+                x_out[p] = x0
+                v_out[p] = v0
+            else:
+                x1, v1 = advance_particle(
+                    x0, v0, f, w, drag[p], gravity, w0, dt, use_old_velocity,
+                    ground_enabled, ground_height, contact_radius, ground_friction,
+                )
+                x_out[p] = x1
+                v_out[p] = v1
+
+
+@wp.kernel
+def integrate_springs_csr_serial(
+    # Model: springs stored once, at their lower-index end, rows forward_offsets[p]:[p+1]
+    forward_offsets: wp.array(dtype=int),
+    forward_neighbor: wp.array(dtype=int),
+    forward_rest_length: wp.array(dtype=float),
+    forward_stiffness: wp.array(dtype=float),
+    forward_damping: wp.array(dtype=float),
+    inv_mass: wp.array(dtype=float),
+    drag: wp.array(dtype=float),
+    gravity: wp.vec3,
+    ground_enabled: int,
+    ground_height: float,
+    contact_radius: float,
+    ground_friction: float,
+    # Control
+    wind: wp.array(dtype=wp.vec3),
+    # State in
+    x_in: wp.array(dtype=wp.vec3),
+    v_in: wp.array(dtype=wp.vec3),
+    dt: float,
+    use_old_velocity: int,
+    particle_count: int,
+    # Scratch: all zero on entry and on exit
+    force_accumulator: wp.array(dtype=wp.vec3),
+    # State out
+    x_out: wp.array(dtype=wp.vec3),
+    v_out: wp.array(dtype=wp.vec3),
+):
+    """Any topology in one thread (launch dim 1): the CPU path, as the lattice one above."""
+    w0 = wind[0]
+    for p in range(particle_count):
+        x0 = x_in[p]
+        v0 = v_in[p]
+        f = force_accumulator[p]
+        force_accumulator[p] = wp.vec3(0.0)
+        for e in range(forward_offsets[p], forward_offsets[p + 1]):
+            f += add_forward_spring(x_in, v_in, x0, v0, forward_neighbor[e], forward_rest_length[e],
+                                    forward_stiffness[e], forward_damping[e], force_accumulator)
+        w = inv_mass[p]
+        if w == 0.0:
+            x_out[p] = x0
+            v_out[p] = v0
+        else:
+            x1, v1 = advance_particle(
+                x0, v0, f, w, drag[p], gravity, w0, dt, use_old_velocity,
+                ground_enabled, ground_height, contact_radius, ground_friction,
+            )
+            x_out[p] = x1
+            v_out[p] = v1

@@ -2,6 +2,9 @@
 
 import warp as wp
 
+# Forward simulation only: no adjoint code, which halves compile time.
+wp.set_module_options({"enable_backward": False})
+
 # Below this length [m] a spring has no usable direction; it then exerts no force.
 SPRING_MIN_LENGTH = 1.0e-9
 
@@ -24,7 +27,7 @@ def spring_force(
     length = wp.length(l)
     if length < SPRING_MIN_LENGTH:
         return wp.vec3(0.0)
-    direction = l / length
+    direction = l * (1.0 / length)  # one division, not three
     magnitude = stiffness * (length - rest_length) + damping * wp.dot(vj - vi, direction)
     return direction * magnitude
 
@@ -75,3 +78,80 @@ def eval_spring_forces(
     )
     wp.atomic_add(forces, ij[0], f)
     wp.atomic_sub(forces, ij[1], f)
+
+
+@wp.func
+def spring_force_from_offset(
+    l: wp.vec3,
+    dv: wp.vec3,
+    length: float,
+    inv_length: float,
+    rest_length: float,
+    stiffness: float,
+    damping: float,
+):
+    """``spring_force`` given ``l = xj - xi``, ``dv = vj - vi``, |l| and 1/|l| already computed."""
+    return l * ((stiffness * (length - rest_length) + damping * wp.dot(dv, l) * inv_length) * inv_length)
+
+
+@wp.func
+def guarded_length(l: wp.vec3):
+    """|l| [m], at least SPRING_MIN_LENGTH so that its inverse stays finite."""
+    return wp.max(wp.length(l), SPRING_MIN_LENGTH)
+
+
+@wp.func
+def add_forward_lattice_springs(
+    x_in: wp.array(dtype=wp.vec3),
+    v_in: wp.array(dtype=wp.vec3),
+    x0: wp.vec3,
+    v0: wp.vec3,
+    p: int,
+    nx: int,
+    rest: wp.vec3,
+    stiffness: wp.vec3,
+    damping: wp.vec3,
+    force_accumulator: wp.array(dtype=wp.vec3),
+):
+    """The six forward springs of an interior lattice particle p; returns their force on p.
+
+    Neighbours p+1 (structural), p+2 (bending), p+nx (structural), p+nx+1 and p+nx-1 (shear),
+    p+2nx (bending); each reaction is stored for the neighbour. ``rest`` holds the (along i,
+    along j, diagonal) spacings. Lengths are inverted in threes (one division for three
+    springs): division is the single biggest cost of a spring on a CPU. At |l| below SPRING_MIN_LENGTH the length is
+    clamped, so the force stays finite (its direction is then arbitrary).
+    """
+    la = x_in[p + 1] - x0
+    lb = x_in[p + 2] - x0
+    lc = x_in[p + nx] - x0
+    ld = x_in[p + nx + 1] - x0
+    le = x_in[p + nx - 1] - x0
+    lg = x_in[p + 2 * nx] - x0
+    La = guarded_length(la)
+    Lb = guarded_length(lb)
+    Lc = guarded_length(lc)
+    Ld = guarded_length(ld)
+    Le = guarded_length(le)
+    Lg = guarded_length(lg)
+    # Lengths are >= 1e-9 m, so a product of three stays above float32's smallest normal.
+    ab = La * Lb
+    de = Ld * Le
+    inv_abc = 1.0 / (ab * Lc)
+    inv_deg = 1.0 / (de * Lg)
+    fa = spring_force_from_offset(la, v_in[p + 1] - v0, La, inv_abc * Lb * Lc, rest[0], stiffness[0], damping[0])
+    fb = spring_force_from_offset(lb, v_in[p + 2] - v0, Lb, inv_abc * La * Lc, 2.0 * rest[0], stiffness[2],
+                                  damping[2])
+    fc = spring_force_from_offset(lc, v_in[p + nx] - v0, Lc, inv_abc * ab, rest[1], stiffness[0], damping[0])
+    fd = spring_force_from_offset(ld, v_in[p + nx + 1] - v0, Ld, inv_deg * Le * Lg, rest[2], stiffness[1],
+                                  damping[1])
+    fe = spring_force_from_offset(le, v_in[p + nx - 1] - v0, Le, inv_deg * Ld * Lg, rest[2], stiffness[1],
+                                  damping[1])
+    fg = spring_force_from_offset(lg, v_in[p + 2 * nx] - v0, Lg, inv_deg * de, 2.0 * rest[1], stiffness[2],
+                                  damping[2])
+    force_accumulator[p + 1] = force_accumulator[p + 1] - fa
+    force_accumulator[p + 2] = force_accumulator[p + 2] - fb
+    force_accumulator[p + nx] = force_accumulator[p + nx] - fc
+    force_accumulator[p + nx + 1] = force_accumulator[p + nx + 1] - fd
+    force_accumulator[p + nx - 1] = force_accumulator[p + nx - 1] - fe
+    force_accumulator[p + 2 * nx] = force_accumulator[p + 2 * nx] - fg
+    return fa + fb + fc + fd + fe + fg

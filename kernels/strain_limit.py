@@ -7,6 +7,9 @@ CPU and GPU.
 
 import warp as wp
 
+# Forward simulation only: no adjoint code, which halves compile time.
+wp.set_module_options({"enable_backward": False})
+
 from .contact import resolve_ground_contact
 
 
@@ -38,6 +41,30 @@ def shorten_spring(
     x[j] = x[j] - correction * wj
 
 
+@wp.func
+def correct_velocity(
+    inv_mass: wp.array(dtype=float),
+    ground_enabled: int,
+    ground_height: float,
+    contact_radius: float,
+    ground_friction: float,
+    x_predicted: wp.array(dtype=wp.vec3),
+    inv_dt: float,
+    i: int,
+    x: wp.array(dtype=wp.vec3),
+    v: wp.array(dtype=wp.vec3),
+):
+    """``v += (x - x_predicted) / dt`` for a free particle, then ground contact again."""
+    if inv_mass[i] == 0.0:
+        return
+    x1 = x[i]
+    v1 = v[i] + (x1 - x_predicted[i]) * inv_dt
+    if ground_enabled != 0:
+        x1, v1 = resolve_ground_contact(x1, v1, ground_height, contact_radius, ground_friction)
+    x[i] = x1
+    v[i] = v1
+
+
 @wp.kernel
 def limit_strain(
     # Model
@@ -54,7 +81,7 @@ def limit_strain(
 
 
 @wp.kernel
-def limit_strain_sequential(
+def limit_strain_serial(
     # Model
     spring_indices: wp.array(dtype=wp.vec2i),
     spring_rest_length: wp.array(dtype=float),
@@ -62,17 +89,31 @@ def limit_strain_sequential(
     max_stretch: float,
     spring_count: int,
     iterations: int,
+    ground_enabled: int,
+    ground_height: float,
+    contact_radius: float,
+    ground_friction: float,
+    inv_dt: float,
+    # Scratch
+    x_predicted: wp.array(dtype=wp.vec3),
     # State in/out
     x: wp.array(dtype=wp.vec3),
+    v: wp.array(dtype=wp.vec3),
 ):
-    """All iterations over all springs in colour order, in one thread (launch dim 1).
+    """The whole strain-limit pass in one thread (launch dim 1): the CPU path.
 
-    For the CPU: one launch instead of one per colour and iteration, and the same arithmetic in
-    the same order as the coloured launches, so CPU and GPU agree.
+    The same arithmetic in the same order as the coloured launches plus
+    ``apply_position_correction``, in one launch instead of one per colour and sweep.
     """
+    particle_count = x.shape[0]
+    for i in range(particle_count):
+        x_predicted[i] = x[i]
     for _iteration in range(iterations):
         for s in range(spring_count):
             shorten_spring(spring_indices, spring_rest_length, inv_mass, max_stretch, s, x)
+    for i in range(particle_count):
+        correct_velocity(inv_mass, ground_enabled, ground_height, contact_radius, ground_friction,
+                         x_predicted, inv_dt, i, x, v)
 
 
 @wp.kernel
@@ -91,12 +132,16 @@ def apply_position_correction(
     v: wp.array(dtype=wp.vec3),
 ):
     """Velocities follow the strain-limit correction: ``v += (x - x_predicted) / dt``; contact again."""
+    correct_velocity(inv_mass, ground_enabled, ground_height, contact_radius, ground_friction,
+                     x_predicted, inv_dt, wp.tid(), x, v)
+
+
+@wp.kernel
+def copy_positions(
+    # State in
+    source: wp.array(dtype=wp.vec3),
+    # Out
+    target: wp.array(dtype=wp.vec3),
+):
     i = wp.tid()
-    if inv_mass[i] == 0.0:
-        return
-    x1 = x[i]
-    v1 = v[i] + (x1 - x_predicted[i]) * inv_dt
-    if ground_enabled != 0:
-        x1, v1 = resolve_ground_contact(x1, v1, ground_height, contact_radius, ground_friction)
-    x[i] = x1
-    v[i] = v1
+    target[i] = source[i]

@@ -1,4 +1,3 @@
-import numpy as np
 
 import warp_cloth as wc
 

@@ -50,11 +50,11 @@ def _strain_limit(text: str):
 
 
 def run_command(args) -> dict:
-    import warp as wp  # noqa: PLC0415 - keep `--help` fast
+    import warp as wp  # keep `--help` fast
 
-    from ._atomic import write_text  # noqa: PLC0415
-    from .experiments import seed_hanging_scene  # noqa: PLC0415
-    from .simulator import Simulator  # noqa: PLC0415
+    from ._atomic import write_text
+    from .experiments import seed_hanging_scene
+    from .simulator import Simulator
 
     wp.config.quiet = True
     scene = seed_hanging_scene()

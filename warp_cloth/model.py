@@ -30,6 +30,8 @@ class Model:
         adjacency_offsets: CSR row starts per particle, shape [particle_count + 1], int.
         adjacency_neighbor / _rest_length / _stiffness / _damping: one row per spring end,
             shape [2 * spring_count].
+        forward_offsets / forward_neighbor / ...: each spring once, at its lower-index end, shape
+            [particle_count + 1] and [spring_count].
         limit_indices / limit_rest_length: structural and shear springs sorted by colour, shape
             [limit_count]; ``limit_color_starts`` (host list) holds each colour's first row and
             the end.
@@ -101,6 +103,16 @@ class Model:
         self.adjacency_rest_length = wp.array(np.tile(rest, 2)[order], dtype=float, device=device)
         self.adjacency_stiffness = wp.array(np.tile(stiffness, 2)[order], dtype=float, device=device)
         self.adjacency_damping = wp.array(np.tile(damping, 2)[order], dtype=float, device=device)
+        # Each spring once, at its lower-index end (the CPU's one-pass scatter).
+        low, high = pairs.min(axis=1), pairs.max(axis=1)
+        order = np.argsort(low, kind="stable")
+        offsets = np.zeros(n + 1, dtype=np.int32)
+        np.cumsum(np.bincount(low, minlength=n), out=offsets[1:])
+        self.forward_offsets = wp.array(offsets, dtype=int, device=device)
+        self.forward_neighbor = wp.array(high[order].astype(np.int32), dtype=int, device=device)
+        self.forward_rest_length = wp.array(rest[order], dtype=float, device=device)
+        self.forward_stiffness = wp.array(stiffness[order], dtype=float, device=device)
+        self.forward_damping = wp.array(damping[order], dtype=float, device=device)
 
     def _build_strain_limit_sets(self, pairs, rest, kinds):
         limited_types = [SPRING_TYPES.index(t) for t in LIMITED_SPRING_TYPES]

@@ -39,6 +39,7 @@ class Simulator:
         strain_limit_iterations: Gauss-Seidel sweeps per substep.
         device: Warp device ("cpu", "cuda", "cuda:0"); default: Warp's default device.
         spring_kernel: "auto", "lattice" or "csr" (see EulerSolver).
+        serial: one-thread in-order spring pass (None: on the CPU) or one thread per particle.
         cuda_graph: on CUDA, capture each frame's substeps as a graph and replay it.
         max_speed: a particle faster than this [m/s] counts as a runaway state.
         max_distance: a particle farther than this from the origin [m] counts as runaway.
@@ -54,6 +55,7 @@ class Simulator:
         strain_limit_iterations: int = 8,
         device=None,
         spring_kernel: str = "auto",
+        serial: bool | None = None,
         cuda_graph: bool = True,
         max_speed: float = 500.0,
         max_distance: float = 1.0e4,
@@ -72,6 +74,7 @@ class Simulator:
         self.solver = EulerSolver(
             self.model, integrator=integrator, strain_limit=strain_limit,
             strain_limit_iterations=strain_limit_iterations, spring_kernel=spring_kernel,
+            serial=serial,
         )
         positions = scene.cloth.positions
         self._states = [State(positions, self.device), State(positions, self.device)]

@@ -30,6 +30,10 @@ class EulerSolver:
         strain_limit_iterations: Gauss-Seidel sweeps over the coloured springs per step.
         spring_kernel: "lattice" (regular grids: neighbours by index arithmetic), "csr" (any
             topology) or "auto" (lattice when the cloth came from ``Cloth.grid``).
+        serial: run the spring pass as one thread visiting particles in order, each spring
+            evaluated once (fastest on a CPU), or one thread per particle gathering its springs
+            (the GPU's way). None picks serial on the CPU and parallel on CUDA. Both give the
+            same physics; the sum order differs, so results agree to float rounding.
     """
 
     def __init__(
@@ -40,6 +44,7 @@ class EulerSolver:
         strain_limit: float | None = 0.1,
         strain_limit_iterations: int = 8,
         spring_kernel: str = "auto",
+        serial: bool | None = None,
     ):
         if integrator not in INTEGRATORS:
             raise ConfigurationError(f"integrator must be one of {sorted(INTEGRATORS)}, got {integrator!r}")
@@ -62,17 +67,37 @@ class EulerSolver:
         self.strain_limit = None if strain_limit is None else float(strain_limit)
         self.strain_limit_iterations = strain_limit_iterations
         self.use_lattice = model.lattice is not None and spring_kernel != "csr"
+        self.serial = model.device.is_cpu if serial is None else bool(serial)
+        self._force_accumulator = (
+            wp.zeros(model.particle_count, dtype=wp.vec3, device=model.device) if self.serial else None
+        )
         self._use_old_velocity = INTEGRATORS[integrator]
+        self._plans: dict = {}
         self._limiting = self.strain_limit is not None and model.limit_count > 0
         self._x_predicted = (
             wp.empty(model.particle_count, dtype=wp.vec3, device=model.device) if self._limiting else None
         )
 
     def step(self, state_in: State, state_out: State, control: Control, dt: float) -> None:
-        """Advance one step of ``dt`` seconds from ``state_in`` into ``state_out``."""
+        """Advance one step of ``dt`` seconds from ``state_in`` into ``state_out``.
+
+        The launches for a given (states, control, dt) are recorded the first time and replayed
+        after, which keeps Python's per-launch cost out of small scenes.
+        """
+        key = (id(state_in), id(state_out), id(control), float(dt))
+        plan = self._plans.get(key)
+        if plan is None:
+            if len(self._plans) >= 8:
+                self._plans.clear()
+            plan = self._plans[key] = self._record(state_in, state_out, control, float(dt))
+        for launch in plan:
+            launch()
+
+    def _record(self, state_in: State, state_out: State, control: Control, dt: float) -> list:
+        """The step as a list of zero-argument callables (recorded Warp launches)."""
         model = self.model
         device = model.device
-        common_tail = [
+        tail = [
             model.inv_mass, model.drag, model.gravity, model.ground_enabled, model.ground_height,
             model.contact_radius, model.ground_friction, control.wind, state_in.x, state_in.v, dt,
             self._use_old_velocity,
@@ -81,41 +106,53 @@ class EulerSolver:
             lattice = model.lattice
             head = [lattice.nx, lattice.ny, lattice.spacing_i, lattice.spacing_j,
                     model.lattice_stiffness, model.lattice_damping]
-            kernel = integrate.integrate_springs_lattice
+        elif self.serial:
+            head = [model.forward_offsets, model.forward_neighbor, model.forward_rest_length,
+                    model.forward_stiffness, model.forward_damping]
+            tail.append(model.particle_count)
         else:
             head = [model.adjacency_offsets, model.adjacency_neighbor, model.adjacency_rest_length,
                     model.adjacency_stiffness, model.adjacency_damping]
-            kernel = integrate.integrate_springs_csr
-        wp.launch(kernel, dim=model.particle_count, inputs=head + common_tail,
-                  outputs=[state_out.x, state_out.v], device=device)
+        outputs = [state_out.x, state_out.v]
+        if self.serial:
+            kernel = (integrate.integrate_springs_lattice_serial if self.use_lattice
+                      else integrate.integrate_springs_csr_serial)
+            plan = [_record(kernel, 1, [*head, *tail, self._force_accumulator], outputs, device)]
+        else:
+            kernel = integrate.integrate_springs_lattice if self.use_lattice else integrate.integrate_springs_csr
+            plan = [_record(kernel, model.particle_count, head + tail, outputs, device)]
         if self._limiting:
-            self._limit_strain(state_out, dt)
+            plan += self._record_strain_limit(state_out, dt)
+        return plan
 
-    def _limit_strain(self, state: State, dt: float) -> None:
+    def _record_strain_limit(self, state: State, dt: float) -> list:
         model = self.model
         device = model.device
-        wp.copy(self._x_predicted, state.x)
         max_stretch = 1.0 + self.strain_limit
-        if device.is_cpu:
-            wp.launch(
-                strain_limit.limit_strain_sequential, dim=1,
-                inputs=[model.limit_indices, model.limit_rest_length, model.inv_mass, max_stretch,
-                        model.limit_count, self.strain_limit_iterations],
-                outputs=[state.x], device=device,
-            )
-        else:
-            starts = model.limit_color_starts
-            for _iteration in range(self.strain_limit_iterations):
-                for begin, end in itertools.pairwise(starts):
-                    wp.launch(
-                        strain_limit.limit_strain, dim=end - begin,
-                        inputs=[model.limit_indices, model.limit_rest_length, model.inv_mass, max_stretch,
-                                begin],
-                        outputs=[state.x], device=device,
-                    )
-        wp.launch(
-            strain_limit.apply_position_correction, dim=model.particle_count,
-            inputs=[model.inv_mass, model.ground_enabled, model.ground_height, model.contact_radius,
-                    model.ground_friction, self._x_predicted, 1.0 / dt],
-            outputs=[state.x, state.v], device=device,
-        )
+        ground = [model.ground_enabled, model.ground_height, model.contact_radius, model.ground_friction]
+        if self.serial:
+            return [_record(
+                strain_limit.limit_strain_serial, 1,
+                [model.limit_indices, model.limit_rest_length, model.inv_mass, max_stretch, model.limit_count,
+                 self.strain_limit_iterations, *ground, 1.0 / dt, self._x_predicted],
+                [state.x, state.v], device,
+            )]
+        plan = [_record(strain_limit.copy_positions, model.particle_count, [state.x], [self._x_predicted], device)]
+        starts = model.limit_color_starts
+        for _iteration in range(self.strain_limit_iterations):
+            for begin, end in itertools.pairwise(starts):
+                plan.append(_record(
+                    strain_limit.limit_strain, end - begin,
+                    [model.limit_indices, model.limit_rest_length, model.inv_mass, max_stretch, begin],
+                    [state.x], device,
+                ))
+        plan.append(_record(
+            strain_limit.apply_position_correction, model.particle_count,
+            [model.inv_mass, *ground, self._x_predicted, 1.0 / dt], [state.x, state.v], device,
+        ))
+        return plan
+
+
+def _record(kernel, dim, inputs, outputs, device):
+    """A recorded launch: its ``launch`` method replays it with the bound arguments."""
+    return wp.launch(kernel, dim=dim, inputs=inputs, outputs=outputs, device=device, record_cmd=True).launch
