@@ -12,11 +12,11 @@ Particles with inverse mass 0 are pinned: their position and velocity are copied
 
 import warp as wp
 
-# Forward simulation only: no adjoint code, which halves compile time.
-wp.set_module_options({"enable_backward": False})
-
 from .contact import resolve_ground_contact
 from .springs import add_forward_lattice_springs, lattice_spring_force, spring_force
+
+# Forward simulation only: no adjoint code, which halves compile time.
+wp.set_module_options({"enable_backward": False})
 
 
 @wp.func

@@ -7,10 +7,10 @@ CPU and GPU.
 
 import warp as wp
 
+from .contact import resolve_ground_contact
+
 # Forward simulation only: no adjoint code, which halves compile time.
 wp.set_module_options({"enable_backward": False})
-
-from .contact import resolve_ground_contact
 
 
 @wp.func

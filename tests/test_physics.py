@@ -92,7 +92,7 @@ def test_energy_of_undamped_spring(integrator, bounded):
 def test_air_drag_relaxes_to_wind_speed():
     mass, drag_per_area, area = 0.01, 0.5, 0.02
     wind = np.array([2.0, 0.0, 0.0])
-    cloth = wc.Cloth(np.zeros((2, 3)) + [[0, 0, 0], [1, 0, 0]], springs={}, masses=[mass, mass],
+    cloth = wc.Cloth([[0, 0, 0], [1, 0, 0]], springs={}, masses=[mass, mass],
                      areas=[area, area], material=spring_material(air_damping=drag_per_area))
     sim = wc.Simulator(wc.Scene(cloth, gravity=(0, 0, 0), wind=wind), dt=1.0e-4, strain_limit=None,
                        device="cpu")

@@ -1,0 +1,72 @@
+"""The spring passes (lattice/CSR, serial/parallel) are the same physics; CUDA agrees with the CPU."""
+
+import numpy as np
+import pytest
+import warp as wp
+
+import warp_cloth as wc
+
+
+def _windy_hanging_scene():
+    material = wc.Material(density=0.2, k_structural=5.0, k_shear=0.5, k_bending=0.05, d_structural=0.01,
+                           d_shear=0.001, d_bending=0.0001, air_damping=0.05, thickness=0.002)
+    cloth = wc.Cloth.grid(nx=7, ny=6, spacing=0.05, material=material, origin=(0, 0, 0.3), plane="xz")
+    scene = wc.Scene(cloth, ground=True, ground_height=0.0, wind=(0.5, 1.0, 0.0))
+    scene.pin([0, 6])
+    return scene
+
+
+def _run(scene, steps=400, **options):
+    sim = wc.Simulator(scene, dt=2.0e-3, strain_limit=0.1, **options)
+    sim.step(steps)
+    return sim.positions(), sim.velocities()
+
+
+@pytest.mark.parametrize(("spring_kernel", "serial"), [("lattice", False), ("csr", True), ("csr", False)])
+def test_every_spring_pass_matches_the_serial_lattice_pass(spring_kernel, serial):
+    scene = _windy_hanging_scene()
+    x_ref, v_ref = _run(scene, device="cpu", spring_kernel="lattice", serial=True)
+    x, v = _run(scene, device="cpu", spring_kernel=spring_kernel, serial=serial)
+    assert np.abs(x_ref - scene.cloth.positions).max() > 0.02  # the cloth moved
+    np.testing.assert_allclose(x, x_ref, atol=1e-4)
+    np.testing.assert_allclose(v, v_ref, atol=1e-2)
+
+
+def test_serial_cpu_run_is_deterministic():
+    scene = _windy_hanging_scene()
+    a, _ = _run(scene, device="cpu")
+    b, _ = _run(scene, device="cpu")
+    assert np.array_equal(a, b)
+
+
+def _cuda_devices():
+    return [d.alias for d in wp.get_cuda_devices()] if wp.is_cuda_available() else []
+
+
+@pytest.mark.cuda
+@pytest.mark.parametrize("spring_kernel", ["lattice", "csr"])
+def test_cuda_matches_cpu(spring_kernel):
+    devices = _cuda_devices()
+    assert devices, "no CUDA device: run the cuda tests on a GPU machine"
+    scene = _windy_hanging_scene()
+    x_cpu, v_cpu = _run(scene, device="cpu", spring_kernel=spring_kernel)
+    for device in devices:
+        x_gpu, v_gpu = _run(scene, device=device, spring_kernel=spring_kernel)
+        np.testing.assert_allclose(x_gpu, x_cpu, atol=1e-4)
+        np.testing.assert_allclose(v_gpu, v_cpu, atol=1e-2)
+
+
+@pytest.mark.cuda
+def test_cuda_graph_replay_matches_plain_launches_and_pins_hold():
+    devices = _cuda_devices()
+    assert devices, "no CUDA device: run the cuda tests on a GPU machine"
+    scene = _windy_hanging_scene()
+    graph = wc.Simulator(scene, dt=2.0e-3, device=devices[0], cuda_graph=True)
+    plain = wc.Simulator(scene, dt=2.0e-3, device=devices[0], cuda_graph=False)
+    for _ in range(5):
+        graph.step(33)  # odd: the result alternates buffers
+        plain.step(33)
+    assert np.array_equal(graph.positions(), plain.positions())
+    assert np.array_equal(graph.positions()[scene.pinned], scene.cloth.positions[scene.pinned])
+    result = graph.run(duration=0.5, fps=30)
+    assert result.metrics["max_strain"] <= 0.1 + 1e-3
