@@ -11,7 +11,7 @@ import time
 
 import warp as wp
 
-sys.path.insert(0, os.path.join(os.path.dirname(__file__), ".."))
+sys.path.insert(0, os.path.join(os.path.dirname(__file__), ".."))  # run from a checkout too
 
 
 def describe_machine(device) -> dict:

@@ -13,7 +13,12 @@ Particles with inverse mass 0 are pinned: their position and velocity are copied
 import warp as wp
 
 from .contact import resolve_ground_contact
-from .springs import add_forward_lattice_springs, lattice_spring_force, spring_force
+from .springs import (
+    add_forward_lattice_springs,
+    gather_interior_lattice_springs,
+    lattice_spring_force,
+    spring_force,
+)
 
 # Forward simulation only: no adjoint code, which halves compile time.
 wp.set_module_options({"enable_backward": False})
@@ -95,6 +100,48 @@ def integrate_springs_csr(
     v_out[i] = v1
 
 
+@wp.func
+def gather_edge_lattice_springs(
+    x_in: wp.array(dtype=wp.vec3),
+    v_in: wp.array(dtype=wp.vec3),
+    x0: wp.vec3,
+    v0: wp.vec3,
+    i: int,
+    j: int,
+    nx: int,
+    ny: int,
+    hi: float,
+    hj: float,
+    hd: float,
+    stiffness: wp.vec3,
+    damping: wp.vec3,
+):
+    """Force on lattice particle (i, j) near an edge from the springs that exist there."""
+    ks = stiffness[0]
+    kh = stiffness[1]
+    kb = stiffness[2]
+    ds = damping[0]
+    dh = damping[1]
+    db = damping[2]
+    f = wp.vec3(0.0)
+    # structural
+    f += lattice_spring_force(x_in, v_in, x0, v0, i, j, 1, 0, nx, ny, hi, ks, ds)
+    f += lattice_spring_force(x_in, v_in, x0, v0, i, j, -1, 0, nx, ny, hi, ks, ds)
+    f += lattice_spring_force(x_in, v_in, x0, v0, i, j, 0, 1, nx, ny, hj, ks, ds)
+    f += lattice_spring_force(x_in, v_in, x0, v0, i, j, 0, -1, nx, ny, hj, ks, ds)
+    # shear
+    f += lattice_spring_force(x_in, v_in, x0, v0, i, j, 1, 1, nx, ny, hd, kh, dh)
+    f += lattice_spring_force(x_in, v_in, x0, v0, i, j, -1, -1, nx, ny, hd, kh, dh)
+    f += lattice_spring_force(x_in, v_in, x0, v0, i, j, 1, -1, nx, ny, hd, kh, dh)
+    f += lattice_spring_force(x_in, v_in, x0, v0, i, j, -1, 1, nx, ny, hd, kh, dh)
+    # bending
+    f += lattice_spring_force(x_in, v_in, x0, v0, i, j, 2, 0, nx, ny, 2.0 * hi, kb, db)
+    f += lattice_spring_force(x_in, v_in, x0, v0, i, j, -2, 0, nx, ny, 2.0 * hi, kb, db)
+    f += lattice_spring_force(x_in, v_in, x0, v0, i, j, 0, 2, nx, ny, 2.0 * hj, kb, db)
+    f += lattice_spring_force(x_in, v_in, x0, v0, i, j, 0, -2, nx, ny, 2.0 * hj, kb, db)
+    return f
+
+
 @wp.kernel
 def integrate_springs_lattice(
     # Model
@@ -140,28 +187,11 @@ def integrate_springs_lattice(
     hi = spacing_i
     hj = spacing_j
     hd = wp.sqrt(hi * hi + hj * hj)
-    ks = stiffness[0]
-    kh = stiffness[1]
-    kb = stiffness[2]
-    ds = damping[0]
-    dh = damping[1]
-    db = damping[2]
     f = wp.vec3(0.0)
-    # structural
-    f += lattice_spring_force(x_in, v_in, x0, v0, i, j, 1, 0, nx, ny, hi, ks, ds)
-    f += lattice_spring_force(x_in, v_in, x0, v0, i, j, -1, 0, nx, ny, hi, ks, ds)
-    f += lattice_spring_force(x_in, v_in, x0, v0, i, j, 0, 1, nx, ny, hj, ks, ds)
-    f += lattice_spring_force(x_in, v_in, x0, v0, i, j, 0, -1, nx, ny, hj, ks, ds)
-    # shear
-    f += lattice_spring_force(x_in, v_in, x0, v0, i, j, 1, 1, nx, ny, hd, kh, dh)
-    f += lattice_spring_force(x_in, v_in, x0, v0, i, j, -1, -1, nx, ny, hd, kh, dh)
-    f += lattice_spring_force(x_in, v_in, x0, v0, i, j, 1, -1, nx, ny, hd, kh, dh)
-    f += lattice_spring_force(x_in, v_in, x0, v0, i, j, -1, 1, nx, ny, hd, kh, dh)
-    # bending
-    f += lattice_spring_force(x_in, v_in, x0, v0, i, j, 2, 0, nx, ny, 2.0 * hi, kb, db)
-    f += lattice_spring_force(x_in, v_in, x0, v0, i, j, -2, 0, nx, ny, 2.0 * hi, kb, db)
-    f += lattice_spring_force(x_in, v_in, x0, v0, i, j, 0, 2, nx, ny, 2.0 * hj, kb, db)
-    f += lattice_spring_force(x_in, v_in, x0, v0, i, j, 0, -2, nx, ny, 2.0 * hj, kb, db)
+    if i >= 2 and i + 2 < nx and j >= 2 and j + 2 < ny:
+        f = gather_interior_lattice_springs(x_in, v_in, x0, v0, p, nx, wp.vec3(hi, hj, hd), stiffness, damping)
+    else:
+        f = gather_edge_lattice_springs(x_in, v_in, x0, v0, i, j, nx, ny, hi, hj, hd, stiffness, damping)
     x1, v1 = advance_particle(
         x0, v0, f, w, drag[p], gravity, wind[0], dt, use_old_velocity,
         ground_enabled, ground_height, contact_radius, ground_friction,

@@ -155,3 +155,71 @@ def add_forward_lattice_springs(
     force_accumulator[p + nx - 1] = force_accumulator[p + nx - 1] - fe
     force_accumulator[p + 2 * nx] = force_accumulator[p + 2 * nx] - fg
     return fa + fb + fc + fd + fe + fg
+
+
+@wp.func
+def sum_three_springs(
+    x_in: wp.array(dtype=wp.vec3),
+    v_in: wp.array(dtype=wp.vec3),
+    x0: wp.vec3,
+    v0: wp.vec3,
+    qa: int,
+    qb: int,
+    qc: int,
+    rest: wp.vec3,
+    stiffness: wp.vec3,
+    damping: wp.vec3,
+):
+    """Total force on a particle at (x0, v0) from springs to qa, qb, qc with one division for all three.
+
+    ``rest``, ``stiffness`` and ``damping`` hold the three springs' coefficients in that order.
+    """
+    la = x_in[qa] - x0
+    lb = x_in[qb] - x0
+    lc = x_in[qc] - x0
+    La = guarded_length(la)
+    Lb = guarded_length(lb)
+    Lc = guarded_length(lc)
+    ab = La * Lb
+    inv_abc = 1.0 / (ab * Lc)
+    fa = spring_force_from_offset(la, v_in[qa] - v0, La, inv_abc * Lb * Lc, rest[0], stiffness[0], damping[0])
+    fb = spring_force_from_offset(lb, v_in[qb] - v0, Lb, inv_abc * La * Lc, rest[1], stiffness[1], damping[1])
+    fc = spring_force_from_offset(lc, v_in[qc] - v0, Lc, inv_abc * ab, rest[2], stiffness[2], damping[2])
+    return fa + fb + fc
+
+
+@wp.func
+def gather_interior_lattice_springs(
+    x_in: wp.array(dtype=wp.vec3),
+    v_in: wp.array(dtype=wp.vec3),
+    x0: wp.vec3,
+    v0: wp.vec3,
+    p: int,
+    nx: int,
+    rest: wp.vec3,
+    stiffness: wp.vec3,
+    damping: wp.vec3,
+):
+    """Force on an interior lattice particle (two or more rows and columns from every edge) from its 12 springs.
+
+    ``rest`` holds the (along i, along j, diagonal) spacings; ``stiffness`` and ``damping`` the
+    (structural, shear, bending) coefficients. No bounds checks, four divisions in all.
+    """
+    hi = rest[0]
+    hj = rest[1]
+    hd = rest[2]
+    ks = stiffness[0]
+    kh = stiffness[1]
+    kb = stiffness[2]
+    ds = damping[0]
+    dh = damping[1]
+    db = damping[2]
+    f = sum_three_springs(x_in, v_in, x0, v0, p + 1, p - 1, p + nx,
+                          wp.vec3(hi, hi, hj), wp.vec3(ks, ks, ks), wp.vec3(ds, ds, ds))
+    f += sum_three_springs(x_in, v_in, x0, v0, p - nx, p + nx + 1, p - nx - 1,
+                           wp.vec3(hj, hd, hd), wp.vec3(ks, kh, kh), wp.vec3(ds, dh, dh))
+    f += sum_three_springs(x_in, v_in, x0, v0, p + nx - 1, p - nx + 1, p + 2,
+                           wp.vec3(hd, hd, 2.0 * hi), wp.vec3(kh, kh, kb), wp.vec3(dh, dh, db))
+    f += sum_three_springs(x_in, v_in, x0, v0, p - 2, p + 2 * nx, p - 2 * nx,
+                           wp.vec3(2.0 * hi, 2.0 * hj, 2.0 * hj), wp.vec3(kb, kb, kb), wp.vec3(db, db, db))
+    return f

@@ -9,14 +9,24 @@
     result = sim.run(duration=2.0, fps=30, usd="hang.usd")
 """
 
-from . import materials
-from .cloth import Cloth
-from .errors import ConfigurationError, SimulationDiverged, WarpClothError
-from .materials import Material
-from .model import Control, Model, State
-from .scene import Scene
-from .simulator import RunResult, Simulator
-from .solver import EulerSolver
+import os as _os
+
+# In a source checkout, kernels/ and robots/ sit beside this folder (the installed package maps them
+# in as warp_cloth.kernels and warp_cloth.robots): let the checkout import them under those names.
+_checkout = _os.path.dirname(_os.path.dirname(_os.path.abspath(__file__)))
+if _os.path.isfile(_os.path.join(_checkout, "pyproject.toml")) and _os.path.isfile(
+    _os.path.join(_checkout, "kernels", "__init__.py")
+) and not _os.path.isdir(_os.path.join(_os.path.dirname(__file__), "kernels")):
+    __path__.append(_checkout)
+
+from . import materials  # noqa: E402
+from .cloth import Cloth  # noqa: E402
+from .errors import ConfigurationError, SimulationDiverged, WarpClothError  # noqa: E402
+from .materials import Material  # noqa: E402
+from .model import Control, Model, State  # noqa: E402
+from .scene import Scene  # noqa: E402
+from .simulator import RunResult, Simulator  # noqa: E402
+from .solver import EulerSolver  # noqa: E402
 
 __version__ = "0.1.0"
 

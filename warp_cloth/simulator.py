@@ -77,7 +77,8 @@ class Simulator:
             serial=serial,
         )
         positions = scene.cloth.positions
-        self._states = [State(positions, self.device), State(positions, self.device)]
+        self._buffers = (State(positions, self.device), State(positions, self.device))
+        self._states = list(self._buffers)  # [current, next], swapped every substep
         self.control = Control(scene.wind, self.device)
         self._extremes = wp.zeros(2, dtype=float, device=self.device)
         self._use_graph = bool(cuda_graph) and self.device.is_cuda
@@ -124,14 +125,15 @@ class Simulator:
         if substeps == 0:
             return
         if self._use_graph:
-            graph = self._graphs.get(substeps)
+            # A graph holds fixed buffer addresses: one per (substeps, which buffer is current).
+            key = (substeps, self._states[0] is self._buffers[0])
+            graph = self._graphs.get(key)
             if graph is None:
                 with wp.ScopedCapture(device=self.device) as capture:
                     self._launch_substeps(substeps)
-                # An odd count leaves the result in the other buffer: the graph swaps nothing, so
-                # it is captured with the buffers' roles fixed and we swap afterwards.
-                graph = self._graphs[substeps] = capture.graph
-                self._undo_swaps(substeps)
+                graph = self._graphs[key] = capture.graph
+                if substeps % 2:  # capturing swapped the buffers as if it had run: undo that
+                    self._states.reverse()
             wp.capture_launch(graph)
             if substeps % 2:
                 self._states.reverse()
@@ -139,11 +141,6 @@ class Simulator:
             self._launch_substeps(substeps)
         self.steps += substeps
         self.time += substeps * self.dt
-
-    def _undo_swaps(self, substeps: int) -> None:
-        # Capturing ran _launch_substeps, which swapped the buffers as if it had run.
-        if substeps % 2:
-            self._states.reverse()
 
     def _launch_substeps(self, substeps: int) -> None:
         for _ in range(substeps):
