@@ -5,6 +5,7 @@ import warp as wp
 import warp_cloth as wc
 
 wp.config.quiet = True
+wp.config.log_level = wp.LOG_WARNING
 wp.init()
 
 

@@ -38,7 +38,8 @@ def test_single_spring_period(integrator):
 @pytest.mark.parametrize("integrator", ["symplectic_euler", "explicit_euler"])
 def test_free_fall(integrator):
     g, dt, steps = 9.81, 1.0e-3, 500
-    cloth = wc.Cloth([[0.0, 0.0, 10.0], [1.0, 0.0, 10.0]], springs={}, masses=[1.0, 1.0])
+    cloth = wc.Cloth([[0.0, 0.0, 10.0], [1.0, 0.0, 10.0]], springs={}, masses=[1.0, 1.0],
+                     material=spring_material())  # no air drag
     sim = wc.Simulator(wc.Scene(cloth, gravity=(0.0, 0.0, -g)), integrator=integrator, dt=dt,
                        strain_limit=None, device="cpu")
     sim.step(steps)

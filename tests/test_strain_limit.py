@@ -48,3 +48,19 @@ def test_equal_masses_share_the_correction():
     sim.set_positions([[0, 0, 0], [2.0, 0, 0]])
     sim.step(1)
     np.testing.assert_allclose(sim.positions()[:, 0], [0.45, 1.55], rtol=1e-6)
+
+
+def test_the_seed_hanging_experiment_settles_into_a_corner_hung_shape():
+    from warp_cloth.experiments import seed_hanging_scene
+
+    scene = seed_hanging_scene()
+    sim = wc.Simulator(scene, dt=1.0e-3, strain_limit=0.1, device="cpu")
+    result = sim.run(duration=4.0, fps=30)
+    x = sim.positions()
+    assert result.metrics["max_speed"] < 0.2  # at rest, as the paper's final configuration
+    # hung by corner 0, the opposite corner ends lowest: below it by more than the rest diagonal
+    # (gravity stretches it) and by at most 1.1 x the shortest spring path (4 shear + 5 structural)
+    assert int(np.argmin(x[:, 2])) == scene.cloth.particle_count - 1
+    drop = x[0, 2] - x[:, 2].min()
+    shortest_path = 4 * np.hypot(0.08, 0.08) + 5 * 0.08
+    assert np.hypot(9 * 0.08, 4 * 0.08) < drop <= 1.1 * shortest_path + 1e-3

@@ -45,3 +45,14 @@ def test_a_failed_write_leaves_the_old_file_whole(tmp_path, monkeypatch, seed_ha
         sim.run(duration=0.1, fps=30, usd=path)
     assert path.read_text() == "precious"
     assert os.listdir(tmp_path) == ["hang.usd"]
+
+
+def test_written_files_get_the_users_usual_permissions(tmp_path):
+    from warp_cloth._atomic import write_text
+
+    umask = os.umask(0o022)
+    try:
+        write_text(tmp_path / "m.json", "{}")
+    finally:
+        os.umask(umask)
+    assert (tmp_path / "m.json").stat().st_mode & 0o777 == 0o644

@@ -18,6 +18,9 @@ def atomic_path(path):
         raise FileNotFoundError(f"cannot write {target}: directory {directory} does not exist")
     handle, temporary = tempfile.mkstemp(prefix=f".{target.stem}.", suffix=target.suffix, dir=directory)
     os.close(handle)
+    umask = os.umask(0)
+    os.umask(umask)
+    os.chmod(temporary, 0o666 & ~umask)  # mkstemp makes 0600; give the file the user's usual mode
     try:
         yield temporary
         os.replace(temporary, target)

@@ -57,6 +57,7 @@ def run_command(args) -> dict:
     from .simulator import Simulator
 
     wp.config.quiet = True
+    wp.config.log_level = wp.LOG_WARNING  # no per-module load timings in the summary
     scene = seed_hanging_scene()
     sim = Simulator(scene, integrator=args.integrator, dt=args.dt, strain_limit=_strain_limit(args.strain_limit),
                     strain_limit_iterations=args.strain_limit_iterations, device=args.device)

@@ -49,7 +49,9 @@ SPRING_TYPES = ("structural", "shear", "bending")
 
 # The seed paper's Table I. Its springs are per spring, independent of spacing. The paper gives no
 # mass; we choose 0.2 kg m^-2 (a light cotton cloth, 200 g m^-2), so its 10 x 5 cloth at 80 mm
-# (0.72 m x 0.32 m) weighs 46 g. Air damping and thickness are ours too (the paper gives none).
+# (0.72 m x 0.32 m) weighs 46 g. Air damping and thickness are ours too (the paper gives none):
+# air drag on cloth, 0.5 rho_air C_d v^2 with C_d ~ 1, linearised at v ~ 0.5 m/s, is ~0.3 kg m^-2 s^-1,
+# which lets the hung cloth settle in a few seconds instead of swinging for minutes.
 SEED_TABLE_I = Material(
     density=0.2,
     k_structural=0.3,
@@ -58,7 +60,7 @@ SEED_TABLE_I = Material(
     d_structural=0.01,
     d_shear=0.001,
     d_bending=0.0001,
-    air_damping=0.0,
+    air_damping=0.3,
     thickness=0.002,
 )
 
