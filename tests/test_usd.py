@@ -24,6 +24,10 @@ def test_usd_file_has_the_frames_and_last_points_equal_the_simulator(tmp_path, s
     points = mesh.GetPointsAttr()
     assert points.GetTimeSamples() == [float(k) for k in range(frames + 1)]
     np.testing.assert_array_equal(np.asarray(points.Get(frames)), sim.positions())
+    # every frame is its own snapshot: frame 0 is the start, and the cloth moves between frames
+    np.testing.assert_array_equal(np.asarray(points.Get(0)), seed_hanging_scene.cloth.positions)
+    moves = [np.abs(np.asarray(points.Get(k + 1)) - np.asarray(points.Get(k))).max() for k in range(frames)]
+    assert min(moves) > 0.0
     counts = mesh.GetFaceVertexCountsAttr()
     assert counts.GetNumTimeSamples() == 0 and list(counts.Get()) == [4] * (9 * 4)
     extent = np.asarray(mesh.GetExtentAttr().Get(frames))

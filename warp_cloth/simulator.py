@@ -94,12 +94,13 @@ class Simulator:
         return self._states[0]
 
     def positions(self) -> np.ndarray:
-        """Current particle positions [m], numpy (n, 3)."""
-        return self._states[0].x.numpy()
+        """Current particle positions [m], a numpy copy (n, 3)."""
+        # On the CPU .numpy() is a view of the live buffer: copy, or later steps would change it.
+        return self._states[0].x.numpy().copy()
 
     def velocities(self) -> np.ndarray:
-        """Current particle velocities [m/s], numpy (n, 3)."""
-        return self._states[0].v.numpy()
+        """Current particle velocities [m/s], a numpy copy (n, 3)."""
+        return self._states[0].v.numpy().copy()
 
     def set_positions(self, positions) -> None:
         """Set positions [m] (n, 3); pinned particles are then held at their new place."""
