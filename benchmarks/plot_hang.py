@@ -12,12 +12,12 @@ import argparse
 import matplotlib
 
 matplotlib.use("Agg")
-import matplotlib.pyplot as plt  # noqa: E402
-import warp as wp  # noqa: E402
+import matplotlib.pyplot as plt
+import warp as wp
 
-import warp_cloth as wc  # noqa: E402
-from warp_cloth._atomic import atomic_path  # noqa: E402
-from warp_cloth.experiments import seed_hanging_scene  # noqa: E402
+import warp_cloth as wc
+from warp_cloth._atomic import atomic_path
+from warp_cloth.experiments import seed_hanging_scene
 
 
 def main():
