@@ -14,8 +14,8 @@ from .errors import ConfigurationError
 from .kernels import integrate, strain_limit
 from .model import Control, Model, State
 
-# Name -> use_old_velocity flag of the integrate kernels.
-INTEGRATORS = {"symplectic_euler": 0, "explicit_euler": 1}
+# Name -> use_old_velocity flag of the integrate kernels ("forward_euler" names explicit Euler too).
+INTEGRATORS = {"symplectic_euler": 0, "explicit_euler": 1, "forward_euler": 1}
 SPRING_KERNELS = ("auto", "lattice", "csr")
 
 
