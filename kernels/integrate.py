@@ -30,7 +30,9 @@ def advance_particle(
     v0: wp.vec3,
     spring_total: wp.vec3,
     inv_mass: float,
-    drag: float,
+    drag: wp.array(dtype=float),
+    drag_enabled: int,
+    p: int,
     gravity: wp.vec3,
     wind: wp.vec3,
     dt: float,
@@ -40,8 +42,13 @@ def advance_particle(
     contact_radius: float,
     ground_friction: float,
 ):
-    """One Euler step for a free particle; returns the new position [m] and velocity [m/s]."""
-    force = spring_total + drag * (wind - v0)
+    """One Euler step for free particle p; returns the new position [m] and velocity [m/s].
+
+    Air drag ``drag[p] * (wind - v0)`` is read only when ``drag_enabled`` (saves a load per particle).
+    """
+    force = spring_total
+    if drag_enabled != 0:
+        force += drag[p] * (wind - v0)
     v1 = v0 + (force * inv_mass + gravity) * dt
     x1 = x0 + v1 * dt
     if use_old_velocity != 0:
@@ -61,6 +68,7 @@ def integrate_springs_csr(
     adjacency_damping: wp.array(dtype=float),
     inv_mass: wp.array(dtype=float),
     drag: wp.array(dtype=float),
+    drag_enabled: int,
     gravity: wp.vec3,
     ground_enabled: int,
     ground_height: float,
@@ -93,7 +101,7 @@ def integrate_springs_csr(
             x0, x_in[j], v0, v_in[j], adjacency_rest_length[e], adjacency_stiffness[e], adjacency_damping[e]
         )
     x1, v1 = advance_particle(
-        x0, v0, total, w, drag[i], gravity, wind[0], dt, use_old_velocity,
+        x0, v0, total, w, drag, drag_enabled, i, gravity, wind[0], dt, use_old_velocity,
         ground_enabled, ground_height, contact_radius, ground_friction,
     )
     x_out[i] = x1
@@ -153,6 +161,7 @@ def integrate_springs_lattice(
     damping: wp.vec3,
     inv_mass: wp.array(dtype=float),
     drag: wp.array(dtype=float),
+    drag_enabled: int,
     gravity: wp.vec3,
     ground_enabled: int,
     ground_height: float,
@@ -193,7 +202,7 @@ def integrate_springs_lattice(
     else:
         f = gather_edge_lattice_springs(x_in, v_in, x0, v0, i, j, nx, ny, hi, hj, hd, stiffness, damping)
     x1, v1 = advance_particle(
-        x0, v0, f, w, drag[p], gravity, wind[0], dt, use_old_velocity,
+        x0, v0, f, w, drag, drag_enabled, p, gravity, wind[0], dt, use_old_velocity,
         ground_enabled, ground_height, contact_radius, ground_friction,
     )
     x_out[p] = x1
@@ -271,6 +280,7 @@ def integrate_springs_lattice_serial(
     damping: wp.vec3,
     inv_mass: wp.array(dtype=float),
     drag: wp.array(dtype=float),
+    drag_enabled: int,
     gravity: wp.vec3,
     ground_enabled: int,
     ground_height: float,
@@ -316,7 +326,7 @@ def integrate_springs_lattice_serial(
                 v_out[p] = v0
             else:
                 x1, v1 = advance_particle(
-                    x0, v0, f, w, drag[p], gravity, w0, dt, use_old_velocity,
+                    x0, v0, f, w, drag, drag_enabled, p, gravity, w0, dt, use_old_velocity,
                     ground_enabled, ground_height, contact_radius, ground_friction,
                 )
                 x_out[p] = x1
@@ -333,6 +343,7 @@ def integrate_springs_csr_serial(
     forward_damping: wp.array(dtype=float),
     inv_mass: wp.array(dtype=float),
     drag: wp.array(dtype=float),
+    drag_enabled: int,
     gravity: wp.vec3,
     ground_enabled: int,
     ground_height: float,
@@ -368,7 +379,7 @@ def integrate_springs_csr_serial(
             v_out[p] = v0
         else:
             x1, v1 = advance_particle(
-                x0, v0, f, w, drag[p], gravity, w0, dt, use_old_velocity,
+                x0, v0, f, w, drag, drag_enabled, p, gravity, w0, dt, use_old_velocity,
                 ground_enabled, ground_height, contact_radius, ground_friction,
             )
             x_out[p] = x1

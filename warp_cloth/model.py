@@ -59,6 +59,7 @@ class Model:
         self.pinned = scene.pinned.copy()
         self.inv_mass = wp.array(inv_mass, dtype=float, device=device)
         self.drag = wp.array(cloth.material.air_damping * cloth.areas, dtype=float, device=device)
+        self.drag_enabled = int(cloth.material.air_damping > 0.0)
 
         material = cloth.material
         pairs, rest, stiffness, damping, kinds = [], [], [], [], []

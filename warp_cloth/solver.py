@@ -98,7 +98,7 @@ class EulerSolver:
         model = self.model
         device = model.device
         tail = [
-            model.inv_mass, model.drag, model.gravity, model.ground_enabled, model.ground_height,
+            model.inv_mass, model.drag, model.drag_enabled, model.gravity, model.ground_enabled, model.ground_height,
             model.contact_radius, model.ground_friction, control.wind, state_in.x, state_in.v, dt,
             self._use_old_velocity,
         ]
