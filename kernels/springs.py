@@ -101,6 +101,40 @@ def guarded_length(l: wp.vec3):
 
 
 @wp.func
+def three_spring_forces(
+    x_in: wp.array(dtype=wp.vec3),
+    v_in: wp.array(dtype=wp.vec3),
+    x0: wp.vec3,
+    v0: wp.vec3,
+    qa: int,
+    qb: int,
+    qc: int,
+    rest: wp.vec3,
+    stiffness: wp.vec3,
+    damping: wp.vec3,
+):
+    """Forces on a particle at (x0, v0) from springs to qa, qb, qc, with one division for all three.
+
+    ``rest``, ``stiffness`` and ``damping`` hold the three springs' coefficients in that order.
+    Division is the largest per-spring cost, so lengths are inverted together: 1/La = Lb Lc / (La Lb Lc).
+    Lengths are clamped to SPRING_MIN_LENGTH (1e-9 m), so the product of three stays a normal float
+    and the force stays finite (its direction is arbitrary at such lengths).
+    """
+    la = x_in[qa] - x0
+    lb = x_in[qb] - x0
+    lc = x_in[qc] - x0
+    La = guarded_length(la)
+    Lb = guarded_length(lb)
+    Lc = guarded_length(lc)
+    ab = La * Lb
+    inv_abc = 1.0 / (ab * Lc)
+    fa = spring_force_from_offset(la, v_in[qa] - v0, La, inv_abc * Lb * Lc, rest[0], stiffness[0], damping[0])
+    fb = spring_force_from_offset(lb, v_in[qb] - v0, Lb, inv_abc * La * Lc, rest[1], stiffness[1], damping[1])
+    fc = spring_force_from_offset(lc, v_in[qc] - v0, Lc, inv_abc * ab, rest[2], stiffness[2], damping[2])
+    return fa, fb, fc
+
+
+@wp.func
 def add_forward_lattice_springs(
     x_in: wp.array(dtype=wp.vec3),
     v_in: wp.array(dtype=wp.vec3),
@@ -115,39 +149,21 @@ def add_forward_lattice_springs(
 ):
     """The six forward springs of an interior lattice particle p; returns their force on p.
 
-    Neighbours p+1 (structural), p+2 (bending), p+nx (structural), p+nx+1 and p+nx-1 (shear),
-    p+2nx (bending); each reaction is stored for the neighbour. ``rest`` holds the (along i,
-    along j, diagonal) spacings. Lengths are inverted in threes (one division for three
-    springs): division is the single biggest cost of a spring on a CPU. At |l| below SPRING_MIN_LENGTH the length is
-    clamped, so the force stays finite (its direction is then arbitrary).
+    Neighbours p+1 and p+nx (structural), p+2 and p+2nx (bending), p+nx+1 and p+nx-1 (shear);
+    each reaction is stored for the neighbour. ``rest`` holds the (along i, along j, diagonal)
+    spacings; ``stiffness`` and ``damping`` the (structural, shear, bending) coefficients.
     """
-    la = x_in[p + 1] - x0
-    lb = x_in[p + 2] - x0
-    lc = x_in[p + nx] - x0
-    ld = x_in[p + nx + 1] - x0
-    le = x_in[p + nx - 1] - x0
-    lg = x_in[p + 2 * nx] - x0
-    La = guarded_length(la)
-    Lb = guarded_length(lb)
-    Lc = guarded_length(lc)
-    Ld = guarded_length(ld)
-    Le = guarded_length(le)
-    Lg = guarded_length(lg)
-    # Lengths are >= 1e-9 m, so a product of three stays above float32's smallest normal.
-    ab = La * Lb
-    de = Ld * Le
-    inv_abc = 1.0 / (ab * Lc)
-    inv_deg = 1.0 / (de * Lg)
-    fa = spring_force_from_offset(la, v_in[p + 1] - v0, La, inv_abc * Lb * Lc, rest[0], stiffness[0], damping[0])
-    fb = spring_force_from_offset(lb, v_in[p + 2] - v0, Lb, inv_abc * La * Lc, 2.0 * rest[0], stiffness[2],
-                                  damping[2])
-    fc = spring_force_from_offset(lc, v_in[p + nx] - v0, Lc, inv_abc * ab, rest[1], stiffness[0], damping[0])
-    fd = spring_force_from_offset(ld, v_in[p + nx + 1] - v0, Ld, inv_deg * Le * Lg, rest[2], stiffness[1],
-                                  damping[1])
-    fe = spring_force_from_offset(le, v_in[p + nx - 1] - v0, Le, inv_deg * Ld * Lg, rest[2], stiffness[1],
-                                  damping[1])
-    fg = spring_force_from_offset(lg, v_in[p + 2 * nx] - v0, Lg, inv_deg * de, 2.0 * rest[1], stiffness[2],
-                                  damping[2])
+    hi = rest[0]
+    hj = rest[1]
+    hd = rest[2]
+    fa, fb, fc = three_spring_forces(
+        x_in, v_in, x0, v0, p + 1, p + 2, p + nx, wp.vec3(hi, 2.0 * hi, hj),
+        wp.vec3(stiffness[0], stiffness[2], stiffness[0]), wp.vec3(damping[0], damping[2], damping[0]),
+    )
+    fd, fe, fg = three_spring_forces(
+        x_in, v_in, x0, v0, p + nx + 1, p + nx - 1, p + 2 * nx, wp.vec3(hd, hd, 2.0 * hj),
+        wp.vec3(stiffness[1], stiffness[1], stiffness[2]), wp.vec3(damping[1], damping[1], damping[2]),
+    )
     force_accumulator[p + 1] = force_accumulator[p + 1] - fa
     force_accumulator[p + 2] = force_accumulator[p + 2] - fb
     force_accumulator[p + nx] = force_accumulator[p + nx] - fc
@@ -170,21 +186,8 @@ def sum_three_springs(
     stiffness: wp.vec3,
     damping: wp.vec3,
 ):
-    """Total force on a particle at (x0, v0) from springs to qa, qb, qc with one division for all three.
-
-    ``rest``, ``stiffness`` and ``damping`` hold the three springs' coefficients in that order.
-    """
-    la = x_in[qa] - x0
-    lb = x_in[qb] - x0
-    lc = x_in[qc] - x0
-    La = guarded_length(la)
-    Lb = guarded_length(lb)
-    Lc = guarded_length(lc)
-    ab = La * Lb
-    inv_abc = 1.0 / (ab * Lc)
-    fa = spring_force_from_offset(la, v_in[qa] - v0, La, inv_abc * Lb * Lc, rest[0], stiffness[0], damping[0])
-    fb = spring_force_from_offset(lb, v_in[qb] - v0, Lb, inv_abc * La * Lc, rest[1], stiffness[1], damping[1])
-    fc = spring_force_from_offset(lc, v_in[qc] - v0, Lc, inv_abc * ab, rest[2], stiffness[2], damping[2])
+    """Total force of ``three_spring_forces``."""
+    fa, fb, fc = three_spring_forces(x_in, v_in, x0, v0, qa, qb, qc, rest, stiffness, damping)
     return fa + fb + fc
 
 
