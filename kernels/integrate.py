@@ -12,7 +12,7 @@ Particles with inverse mass 0 are pinned: their position and velocity are copied
 
 import warp as wp
 
-from .contact import resolve_ground_contact
+from .particles import ParticleModel, apply_ground
 from .springs import (
     add_forward_lattice_springs,
     gather_interior_lattice_springs,
@@ -26,36 +26,28 @@ wp.set_module_options({"enable_backward": False})
 
 @wp.func
 def advance_particle(
+    particles: ParticleModel,
+    p: int,
     x0: wp.vec3,
     v0: wp.vec3,
     spring_total: wp.vec3,
     inv_mass: float,
-    drag: wp.array(dtype=float),
-    drag_enabled: int,
-    p: int,
-    gravity: wp.vec3,
     wind: wp.vec3,
     dt: float,
     use_old_velocity: int,
-    ground_enabled: int,
-    ground_height: float,
-    contact_radius: float,
-    ground_friction: float,
 ):
     """One Euler step for free particle p; returns the new position [m] and velocity [m/s].
 
     Air drag ``drag[p] * (wind - v0)`` is read only when ``drag_enabled`` (saves a load per particle).
     """
     force = spring_total
-    if drag_enabled != 0:
-        force += drag[p] * (wind - v0)
-    v1 = v0 + (force * inv_mass + gravity) * dt
+    if particles.drag_enabled != 0:
+        force += particles.drag[p] * (wind - v0)
+    v1 = v0 + (force * inv_mass + particles.gravity) * dt
     x1 = x0 + v1 * dt
     if use_old_velocity != 0:
         x1 = x0 + v0 * dt
-    if ground_enabled != 0:
-        x1, v1 = resolve_ground_contact(x1, v1, ground_height, contact_radius, ground_friction)
-    return x1, v1
+    return apply_ground(particles, x1, v1)
 
 
 @wp.kernel
@@ -66,14 +58,7 @@ def integrate_springs_csr(
     adjacency_rest_length: wp.array(dtype=float),
     adjacency_stiffness: wp.array(dtype=float),
     adjacency_damping: wp.array(dtype=float),
-    inv_mass: wp.array(dtype=float),
-    drag: wp.array(dtype=float),
-    drag_enabled: int,
-    gravity: wp.vec3,
-    ground_enabled: int,
-    ground_height: float,
-    contact_radius: float,
-    ground_friction: float,
+    particles: ParticleModel,
     # Control
     wind: wp.array(dtype=wp.vec3),
     # State in
@@ -89,7 +74,7 @@ def integrate_springs_csr(
     i = wp.tid()
     x0 = x_in[i]
     v0 = v_in[i]
-    w = inv_mass[i]
+    w = particles.inv_mass[i]
     if w == 0.0:
         x_out[i] = x0
         v_out[i] = v0
@@ -100,10 +85,7 @@ def integrate_springs_csr(
         total += spring_force(
             x0, x_in[j], v0, v_in[j], adjacency_rest_length[e], adjacency_stiffness[e], adjacency_damping[e]
         )
-    x1, v1 = advance_particle(
-        x0, v0, total, w, drag, drag_enabled, i, gravity, wind[0], dt, use_old_velocity,
-        ground_enabled, ground_height, contact_radius, ground_friction,
-    )
+    x1, v1 = advance_particle(particles, i, x0, v0, total, w, wind[0], dt, use_old_velocity)
     x_out[i] = x1
     v_out[i] = v1
 
@@ -159,14 +141,7 @@ def integrate_springs_lattice(
     spacing_j: float,
     stiffness: wp.vec3,
     damping: wp.vec3,
-    inv_mass: wp.array(dtype=float),
-    drag: wp.array(dtype=float),
-    drag_enabled: int,
-    gravity: wp.vec3,
-    ground_enabled: int,
-    ground_height: float,
-    contact_radius: float,
-    ground_friction: float,
+    particles: ParticleModel,
     # Control
     wind: wp.array(dtype=wp.vec3),
     # State in
@@ -186,7 +161,7 @@ def integrate_springs_lattice(
     p = wp.tid()
     x0 = x_in[p]
     v0 = v_in[p]
-    w = inv_mass[p]
+    w = particles.inv_mass[p]
     if w == 0.0:
         x_out[p] = x0
         v_out[p] = v0
@@ -201,10 +176,7 @@ def integrate_springs_lattice(
         f = gather_interior_lattice_springs(x_in, v_in, x0, v0, p, nx, wp.vec3(hi, hj, hd), stiffness, damping)
     else:
         f = gather_edge_lattice_springs(x_in, v_in, x0, v0, i, j, nx, ny, hi, hj, hd, stiffness, damping)
-    x1, v1 = advance_particle(
-        x0, v0, f, w, drag, drag_enabled, p, gravity, wind[0], dt, use_old_velocity,
-        ground_enabled, ground_height, contact_radius, ground_friction,
-    )
+    x1, v1 = advance_particle(particles, p, x0, v0, f, w, wind[0], dt, use_old_velocity)
     x_out[p] = x1
     v_out[p] = v1
 
@@ -278,14 +250,7 @@ def integrate_springs_lattice_serial(
     spacing_j: float,
     stiffness: wp.vec3,
     damping: wp.vec3,
-    inv_mass: wp.array(dtype=float),
-    drag: wp.array(dtype=float),
-    drag_enabled: int,
-    gravity: wp.vec3,
-    ground_enabled: int,
-    ground_height: float,
-    contact_radius: float,
-    ground_friction: float,
+    particles: ParticleModel,
     # Control
     wind: wp.array(dtype=wp.vec3),
     # State in
@@ -320,15 +285,12 @@ def integrate_springs_lattice_serial(
             else:
                 f += add_forward_lattice_springs_at_edge(x_in, v_in, x0, v0, p, i, j, nx, ny, rest, stiffness,
                                                          damping, force_accumulator)
-            w = inv_mass[p]
+            w = particles.inv_mass[p]
             if w == 0.0:
                 x_out[p] = x0
                 v_out[p] = v0
             else:
-                x1, v1 = advance_particle(
-                    x0, v0, f, w, drag, drag_enabled, p, gravity, w0, dt, use_old_velocity,
-                    ground_enabled, ground_height, contact_radius, ground_friction,
-                )
+                x1, v1 = advance_particle(particles, p, x0, v0, f, w, w0, dt, use_old_velocity)
                 x_out[p] = x1
                 v_out[p] = v1
 
@@ -341,14 +303,7 @@ def integrate_springs_csr_serial(
     forward_rest_length: wp.array(dtype=float),
     forward_stiffness: wp.array(dtype=float),
     forward_damping: wp.array(dtype=float),
-    inv_mass: wp.array(dtype=float),
-    drag: wp.array(dtype=float),
-    drag_enabled: int,
-    gravity: wp.vec3,
-    ground_enabled: int,
-    ground_height: float,
-    contact_radius: float,
-    ground_friction: float,
+    particles: ParticleModel,
     # Control
     wind: wp.array(dtype=wp.vec3),
     # State in
@@ -373,14 +328,11 @@ def integrate_springs_csr_serial(
         for e in range(forward_offsets[p], forward_offsets[p + 1]):
             f += add_forward_spring(x_in, v_in, x0, v0, forward_neighbor[e], forward_rest_length[e],
                                     forward_stiffness[e], forward_damping[e], force_accumulator)
-        w = inv_mass[p]
+        w = particles.inv_mass[p]
         if w == 0.0:
             x_out[p] = x0
             v_out[p] = v0
         else:
-            x1, v1 = advance_particle(
-                x0, v0, f, w, drag, drag_enabled, p, gravity, w0, dt, use_old_velocity,
-                ground_enabled, ground_height, contact_radius, ground_friction,
-            )
+            x1, v1 = advance_particle(particles, p, x0, v0, f, w, w0, dt, use_old_velocity)
             x_out[p] = x1
             v_out[p] = v1

@@ -7,7 +7,7 @@ CPU and GPU.
 
 import warp as wp
 
-from .contact import resolve_ground_contact
+from .particles import ParticleModel, apply_ground
 
 # Forward simulation only: no adjoint code, which halves compile time.
 wp.set_module_options({"enable_backward": False})
@@ -43,11 +43,7 @@ def shorten_spring(
 
 @wp.func
 def correct_velocity(
-    inv_mass: wp.array(dtype=float),
-    ground_enabled: int,
-    ground_height: float,
-    contact_radius: float,
-    ground_friction: float,
+    particles: ParticleModel,
     x_predicted: wp.array(dtype=wp.vec3),
     inv_dt: float,
     i: int,
@@ -55,12 +51,11 @@ def correct_velocity(
     v: wp.array(dtype=wp.vec3),
 ):
     """``v += (x - x_predicted) / dt`` for a free particle, then ground contact again."""
-    if inv_mass[i] == 0.0:
+    if particles.inv_mass[i] == 0.0:
         return
     x1 = x[i]
     v1 = v[i] + (x1 - x_predicted[i]) * inv_dt
-    if ground_enabled != 0:
-        x1, v1 = resolve_ground_contact(x1, v1, ground_height, contact_radius, ground_friction)
+    x1, v1 = apply_ground(particles, x1, v1)
     x[i] = x1
     v[i] = v1
 
@@ -89,10 +84,7 @@ def limit_strain_serial(
     max_stretch: float,
     spring_count: int,
     iterations: int,
-    ground_enabled: int,
-    ground_height: float,
-    contact_radius: float,
-    ground_friction: float,
+    particles: ParticleModel,
     inv_dt: float,
     # Scratch
     x_predicted: wp.array(dtype=wp.vec3),
@@ -112,18 +104,13 @@ def limit_strain_serial(
         for s in range(spring_count):
             shorten_spring(spring_indices, spring_rest_length, inv_mass, max_stretch, s, x)
     for i in range(particle_count):
-        correct_velocity(inv_mass, ground_enabled, ground_height, contact_radius, ground_friction,
-                         x_predicted, inv_dt, i, x, v)
+        correct_velocity(particles, x_predicted, inv_dt, i, x, v)
 
 
 @wp.kernel
 def apply_position_correction(
     # Model
-    inv_mass: wp.array(dtype=float),
-    ground_enabled: int,
-    ground_height: float,
-    contact_radius: float,
-    ground_friction: float,
+    particles: ParticleModel,
     # State in
     x_predicted: wp.array(dtype=wp.vec3),
     inv_dt: float,
@@ -132,8 +119,7 @@ def apply_position_correction(
     v: wp.array(dtype=wp.vec3),
 ):
     """Velocities follow the strain-limit correction: ``v += (x - x_predicted) / dt``; contact again."""
-    correct_velocity(inv_mass, ground_enabled, ground_height, contact_radius, ground_friction,
-                     x_predicted, inv_dt, wp.tid(), x, v)
+    correct_velocity(particles, x_predicted, inv_dt, wp.tid(), x, v)
 
 
 @wp.kernel

@@ -10,6 +10,7 @@ import numpy as np
 import warp as wp
 
 from ._coloring import color_springs
+from .kernels.particles import ParticleModel
 from .materials import SPRING_TYPES
 from .scene import Scene
 
@@ -60,6 +61,16 @@ class Model:
         self.inv_mass = wp.array(inv_mass, dtype=float, device=device)
         self.drag = wp.array(cloth.material.air_damping * cloth.areas, dtype=float, device=device)
         self.drag_enabled = int(cloth.material.air_damping > 0.0)
+        self.particles = ParticleModel()
+        """Inverse mass, drag, gravity and ground, as the struct the kernels take."""
+        self.particles.inv_mass = self.inv_mass
+        self.particles.drag = self.drag
+        self.particles.drag_enabled = self.drag_enabled
+        self.particles.gravity = self.gravity
+        self.particles.ground_enabled = self.ground_enabled
+        self.particles.ground_height = self.ground_height
+        self.particles.contact_radius = self.contact_radius
+        self.particles.ground_friction = self.ground_friction
 
         material = cloth.material
         pairs, rest, stiffness, damping, kinds = [], [], [], [], []

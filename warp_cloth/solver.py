@@ -97,11 +97,7 @@ class EulerSolver:
         """The step as a list of zero-argument callables (recorded Warp launches)."""
         model = self.model
         device = model.device
-        tail = [
-            model.inv_mass, model.drag, model.drag_enabled, model.gravity, model.ground_enabled, model.ground_height,
-            model.contact_radius, model.ground_friction, control.wind, state_in.x, state_in.v, dt,
-            self._use_old_velocity,
-        ]
+        tail = [model.particles, control.wind, state_in.x, state_in.v, dt, self._use_old_velocity]
         if self.use_lattice:
             lattice = model.lattice
             head = [lattice.nx, lattice.ny, lattice.spacing_i, lattice.spacing_j,
@@ -129,12 +125,11 @@ class EulerSolver:
         model = self.model
         device = model.device
         max_stretch = 1.0 + self.strain_limit
-        ground = [model.ground_enabled, model.ground_height, model.contact_radius, model.ground_friction]
         if self.serial:
             return [_record(
                 strain_limit.limit_strain_serial, 1,
                 [model.limit_indices, model.limit_rest_length, model.inv_mass, max_stretch, model.limit_count,
-                 self.strain_limit_iterations, *ground, 1.0 / dt, self._x_predicted],
+                 self.strain_limit_iterations, model.particles, 1.0 / dt, self._x_predicted],
                 [state.x, state.v], device,
             )]
         plan = [_record(strain_limit.copy_positions, model.particle_count, [state.x], [self._x_predicted], device)]
@@ -148,7 +143,7 @@ class EulerSolver:
                 ))
         plan.append(_record(
             strain_limit.apply_position_correction, model.particle_count,
-            [model.inv_mass, *ground, self._x_predicted, 1.0 / dt], [state.x, state.v], device,
+            [model.particles, self._x_predicted, 1.0 / dt], [state.x, state.v], device,
         ))
         return plan
 

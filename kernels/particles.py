@@ -1,0 +1,35 @@
+"""The per-particle model and world constants that every particle pass reads, as one struct."""
+
+import warp as wp
+
+from .contact import resolve_ground_contact
+
+
+@wp.struct
+class ParticleModel:
+    """Particle constants and the world around them.
+
+    inv_mass: inverse masses [kg^-1], shape [particle_count]; 0 = pinned.
+    drag: air drag coefficient [kg s^-1], shape [particle_count]; read only if drag_enabled.
+    gravity: acceleration [m s^-2].
+    ground_enabled: 1 if the plane z = ground_height [m] is solid.
+    contact_radius: particles rest this far [m] above the ground.
+    ground_friction: Coulomb coefficient.
+    """
+
+    inv_mass: wp.array(dtype=float)
+    drag: wp.array(dtype=float)
+    drag_enabled: int
+    gravity: wp.vec3
+    ground_enabled: int
+    ground_height: float
+    contact_radius: float
+    ground_friction: float
+
+
+@wp.func
+def apply_ground(model: ParticleModel, x: wp.vec3, v: wp.vec3):
+    """Ground contact for one particle if the scene has a ground; returns position and velocity."""
+    if model.ground_enabled == 0:
+        return x, v
+    return resolve_ground_contact(x, v, model.ground_height, model.contact_radius, model.ground_friction)
