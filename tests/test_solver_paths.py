@@ -70,3 +70,14 @@ def test_cuda_graph_replay_matches_plain_launches_and_pins_hold():
     assert np.array_equal(graph.positions()[scene.pinned], scene.cloth.positions[scene.pinned])
     result = graph.run(duration=0.5, fps=30)
     assert result.metrics["max_strain"] <= 0.1 + 1e-3
+
+
+def test_an_edited_lattice_falls_back_to_the_csr_pass():
+    cloth = wc.Cloth.grid(nx=4, ny=4, spacing=0.1)
+    cloth.springs["bending"] = cloth.springs["bending"][:0]  # a user removes the bending springs
+    scene = wc.Scene(cloth)
+    auto = wc.Simulator(scene, device="cpu")
+    assert not auto.solver.use_lattice
+    with pytest.raises(ValueError, match="spring_kernel='lattice'"):
+        wc.Simulator(scene, device="cpu", spring_kernel="lattice")
+    assert wc.Simulator(wc.Scene(wc.Cloth.grid(nx=4, ny=4, spacing=0.1)), device="cpu").solver.use_lattice

@@ -28,6 +28,27 @@ class Lattice:
     spacing_i: float
     spacing_j: float
 
+    def describes(self, cloth: Cloth) -> bool:
+        """True if the cloth still has exactly this lattice's springs (the user may have edited them)."""
+        if cloth.particle_count != self.nx * self.ny:
+            return False
+        expected = lattice_springs(self.nx, self.ny)
+        return all(np.array_equal(cloth.springs[t], expected[t]) for t in SPRING_TYPES)
+
+
+def lattice_springs(nx: int, ny: int) -> dict:
+    """Structural, shear and bending springs of an nx x ny lattice, particle (i, j) = j * nx + i."""
+    index = np.arange(nx * ny).reshape(ny, nx)
+
+    def pairs(a, b):
+        return np.stack([a.reshape(-1), b.reshape(-1)], axis=1).astype(np.int32)
+
+    return {
+        "structural": np.concatenate([pairs(index[:, :-1], index[:, 1:]), pairs(index[:-1, :], index[1:, :])]),
+        "shear": np.concatenate([pairs(index[:-1, :-1], index[1:, 1:]), pairs(index[:-1, 1:], index[1:, :-1])]),
+        "bending": np.concatenate([pairs(index[:, :-2], index[:, 2:]), pairs(index[:-2, :], index[2:, :])]),
+    }
+
 
 class Cloth:
     """Particles joined by structural, shear and bending springs.
@@ -121,15 +142,7 @@ class Cloth:
             + (jj.reshape(-1, 1) * spacing_j) * axis_j[None, :]
         )
         index = np.arange(nx * ny).reshape(ny, nx)
-
-        def pairs(a, b):
-            return np.stack([a.reshape(-1), b.reshape(-1)], axis=1)
-
-        springs = {
-            "structural": np.concatenate([pairs(index[:, :-1], index[:, 1:]), pairs(index[:-1, :], index[1:, :])]),
-            "shear": np.concatenate([pairs(index[:-1, :-1], index[1:, 1:]), pairs(index[:-1, 1:], index[1:, :-1])]),
-            "bending": np.concatenate([pairs(index[:, :-2], index[:, 2:]), pairs(index[:-2, :], index[2:, :])]),
-        }
+        springs = lattice_springs(nx, ny)
         faces = np.stack(
             [index[:-1, :-1].reshape(-1), index[:-1, 1:].reshape(-1), index[1:, 1:].reshape(-1),
              index[1:, :-1].reshape(-1)], axis=1,

@@ -97,7 +97,8 @@ class Model:
 
         self._build_adjacency(pairs, rest, stiffness, damping)
         self._build_strain_limit_sets(pairs, rest, kinds)
-        self.lattice = cloth.lattice
+        # The index-arithmetic kernels are exact only while the springs are the lattice's own.
+        self.lattice = cloth.lattice if cloth.lattice is not None and cloth.lattice.describes(cloth) else None
         self.lattice_stiffness = wp.vec3(*(material.stiffness(t) for t in SPRING_TYPES))
         self.lattice_damping = wp.vec3(*(material.damping(t) for t in SPRING_TYPES))
         return self

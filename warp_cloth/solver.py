@@ -61,7 +61,10 @@ class EulerSolver:
         if spring_kernel not in SPRING_KERNELS:
             raise ConfigurationError(f"spring_kernel must be one of {SPRING_KERNELS}, got {spring_kernel!r}")
         if spring_kernel == "lattice" and model.lattice is None:
-            raise ConfigurationError("spring_kernel='lattice' needs a cloth built by Cloth.grid")
+            raise ConfigurationError(
+                "spring_kernel='lattice' needs a cloth built by Cloth.grid whose springs were not edited; "
+                "use 'csr' (or 'auto') for any other topology"
+            )
         self.model = model
         self.integrator = integrator
         self.strain_limit = None if strain_limit is None else float(strain_limit)
