@@ -19,7 +19,7 @@ if _os.path.isfile(_os.path.join(_checkout, "pyproject.toml")) and _os.path.isfi
 ) and not _os.path.isdir(_os.path.join(_os.path.dirname(__file__), "kernels")):
     __path__.append(_checkout)
 
-from . import materials  # noqa: E402
+from . import garments, materials  # noqa: E402
 from .cloth import Cloth  # noqa: E402
 from .errors import ConfigurationError, SimulationDiverged, WarpClothError  # noqa: E402
 from .materials import Material  # noqa: E402
@@ -43,5 +43,6 @@ __all__ = [
     "Simulator",
     "State",
     "WarpClothError",
+    "garments",
     "materials",
 ]

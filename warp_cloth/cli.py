@@ -8,7 +8,7 @@ import sys
 
 from .errors import WarpClothError
 
-BUILTIN_SCENES = ("hang",)
+BUILTIN_SCENES = ("hang", "towel", "shirt", "pants")
 
 
 def _parser() -> argparse.ArgumentParser:
@@ -24,11 +24,17 @@ def _parser() -> argparse.ArgumentParser:
         formatter_class=argparse.ArgumentDefaultsHelpFormatter,
     )
     run.add_argument("scene", nargs="?", default="hang", choices=BUILTIN_SCENES,
-                     help="built-in scene: 'hang' is the paper's Table I 10x5 cloth hung by one corner")
-    run.add_argument("--out", default="hang.usd", help="USD file to write (.usd, .usda or .usdc)")
+                     help="built-in scene: 'hang' is the paper's Table I 10x5 cloth hung by one corner; 'towel', "
+                          "'shirt' and 'pants' hang a garment by two points (top corners, shoulders, waist)")
+    run.add_argument("--garment", choices=("towel", "shirt", "pants"), default=None,
+                     help="hang this garment instead of the paper's cloth (same as naming it as the scene)")
+    run.add_argument("--spacing", type=float, default=0.04, help="garment lattice spacing [m]")
+    run.add_argument("--layers", type=int, default=2, choices=(1, 2), help="garment layers (2: front and back sewn)")
+    run.add_argument("--out", default=None, help="USD file to write (.usd, .usda or .usdc); default SCENE.usd")
     run.add_argument("--duration", type=float, default=4.0, help="simulated time [s]")
     run.add_argument("--fps", type=float, default=30.0, help="frames per second written to USD")
-    run.add_argument("--dt", type=float, default=1.0e-3, help="substep [s]")
+    run.add_argument("--dt", default=None,
+                     help="substep [s] or 'auto' (half the stability estimate); default 1e-3 for 'hang', auto else")
     run.add_argument("--integrator", default="symplectic_euler", choices=("symplectic_euler", "explicit_euler"),
                      help="time integration scheme")
     run.add_argument("--strain-limit", default="0.1",
@@ -49,26 +55,44 @@ def _strain_limit(text: str):
         raise WarpClothError(f"--strain-limit must be a number or 'none', got {text!r}") from None
 
 
+def _time_step(text, default):
+    if text is None:
+        return default
+    if text == "auto":
+        return "auto"
+    try:
+        return float(text)
+    except ValueError:
+        raise WarpClothError(f"--dt must be a number [s] or 'auto', got {text!r}") from None
+
+
 def run_command(args) -> dict:
     import warp as wp  # keep `--help` fast
 
     from ._atomic import write_text
-    from .experiments import seed_hanging_scene
+    from .experiments import garment_hanging_scene, seed_hanging_scene
     from .simulator import Simulator
 
     wp.config.quiet = True
     wp.config.log_level = wp.LOG_WARNING  # no per-module load timings in the summary
-    scene = seed_hanging_scene()
-    sim = Simulator(scene, integrator=args.integrator, dt=args.dt, strain_limit=_strain_limit(args.strain_limit),
+    garment = args.garment or (args.scene if args.scene != "hang" else None)
+    name = garment or "hang"
+    if garment is None:
+        scene = seed_hanging_scene()
+    else:
+        scene = garment_hanging_scene(garment, spacing=args.spacing, layers=args.layers)
+    out = args.out or f"{name}.usd"
+    dt = _time_step(args.dt, default=1.0e-3 if garment is None else "auto")
+    sim = Simulator(scene, integrator=args.integrator, dt=dt, strain_limit=_strain_limit(args.strain_limit),
                     strain_limit_iterations=args.strain_limit_iterations, device=args.device)
-    result = sim.run(duration=args.duration, fps=args.fps, usd=args.out, progress=not args.no_progress)
+    result = sim.run(duration=args.duration, fps=args.fps, usd=out, progress=not args.no_progress)
     m = result.metrics
-    print(f"scene {args.scene}: {m['particles']} particles, {m['springs']} springs on {m['device']}")
+    print(f"scene {name}: {m['particles']} particles, {m['springs']} springs on {m['device']}")
     print(f"simulated {m['sim_time_s']:.3f} s in {m['steps']} steps of {m['dt']:g} s ({m['integrator']}), "
           f"wall {m['wall_time_s']:.2f} s ({m['time_per_step_s'] * 1e6:.1f} us/step)")
     print(f"max strain {m['max_strain']:.4f}, lowest point z = {m['lowest_z']:.3f} m, "
           f"max speed {m['max_speed']:.3f} m/s")
-    print(f"wrote {result.frames + 1} frames to {args.out}")
+    print(f"wrote {result.frames + 1} frames to {out}")
     if args.json_path:
         write_text(args.json_path, json.dumps(m, indent=2, sort_keys=True) + "\n")
         print(f"wrote metrics to {args.json_path}")

@@ -8,7 +8,7 @@ import numpy as np
 
 from ._validate import finite_points, finite_vector, positive_float
 from .errors import ConfigurationError
-from .materials import SEED_TABLE_I, SPRING_TYPES, Material
+from .materials import LATTICE_SPRING_TYPES, SEED_TABLE_I, SPRING_TYPES, Material
 
 # In-plane axes (i direction, j direction) for each lattice plane. For "xz" rows go down (-z) from
 # the origin, so the lattice hangs from its first row like a curtain from a rod.
@@ -33,7 +33,9 @@ class Lattice:
         if cloth.particle_count != self.nx * self.ny:
             return False
         expected = lattice_springs(self.nx, self.ny)
-        return all(np.array_equal(cloth.springs[t], expected[t]) for t in SPRING_TYPES)
+        return len(cloth.springs["stitch"]) == 0 and all(
+            np.array_equal(cloth.springs[t], expected[t]) for t in LATTICE_SPRING_TYPES
+        )
 
 
 def lattice_springs(nx: int, ny: int) -> dict:
@@ -76,6 +78,7 @@ class Cloth:
         faces=None,
         name: str = "cloth",
         lattice: Lattice | None = None,
+        points: dict | None = None,
     ):
         if not isinstance(material, Material):
             raise ConfigurationError(f"material must be a warp_cloth.Material, got {type(material).__name__}")
@@ -93,6 +96,8 @@ class Cloth:
             raise ConfigurationError(f"name must be a plain identifier (letters, digits, _), got {name!r}")
         self.name = name
         self.lattice = lattice
+        self.points = self._check_points(points or {}, n)
+        """Named particles (a garment's shoulders, a towel's corners): name -> particle index."""
 
     # --- construction -------------------------------------------------------------------------
     @classmethod
@@ -158,6 +163,17 @@ class Cloth:
             name=name, lattice=Lattice(nx, ny, spacing_i, spacing_j),
         )
 
+    @classmethod
+    def from_mesh(cls, source, *, material: Material | None = None, name: str = "mesh", quads: bool = True) -> Cloth:
+        """A cloth from a mesh file (OBJ, PLY, STL, GLB, OFF) or a ``trimesh.Trimesh``.
+
+        See ``warp_cloth.meshes.cloth_from_mesh``; the material defaults to cotton.
+        """
+        from .materials import COTTON
+        from .meshes import cloth_from_mesh
+
+        return cloth_from_mesh(source, material=material or COTTON, name=name, quads=quads)
+
     # --- derived quantities -------------------------------------------------------------------
     @property
     def particle_count(self) -> int:
@@ -214,6 +230,35 @@ class Cloth:
                 raise ConfigurationError(f"springs[{spring_type!r}] joins a particle to itself")
             checked[spring_type] = pairs
         return checked
+
+    @staticmethod
+    def _check_points(points: dict, n: int) -> dict:
+        checked = {}
+        for label, index in points.items():
+            if not isinstance(label, str) or isinstance(index, bool) or not isinstance(index, (int, np.integer)) \
+                    or not 0 <= index < n:
+                raise ConfigurationError(
+                    f"points must map names to particle indices 0..{n - 1}, got {label!r}: {index!r}"
+                )
+            checked[label] = int(index)
+        return checked
+
+    def indices(self, particles) -> np.ndarray:
+        """Particle indices from indices and/or point names (``["left_shoulder", 3]``), shape (k,)."""
+        if isinstance(particles, (str, int, np.integer)):
+            items = [particles]
+        else:
+            items = list(np.asarray(particles, dtype=object).reshape(-1))
+        out = []
+        for item in items:
+            if isinstance(item, str):
+                if item not in self.points:
+                    known = ", ".join(sorted(self.points)) or "none"
+                    raise ConfigurationError(f"no point named {item!r} on cloth {self.name!r} (named points: {known})")
+                out.append(self.points[item])
+            else:
+                out.append(item)
+        return np.asarray(out, dtype=np.int64) if out else np.zeros(0, dtype=np.int64)
 
     @staticmethod
     def _check_faces(faces, n: int):

@@ -39,13 +39,18 @@ class Material:
             )
 
     def stiffness(self, spring_type: str) -> float:
-        return getattr(self, f"k_{spring_type}")
+        """Stiffness [N/m] of a spring type; stitches (seams joining two layers) use the structural one."""
+        return getattr(self, f"k_{_COEFFICIENTS_OF[spring_type]}")
 
     def damping(self, spring_type: str) -> float:
-        return getattr(self, f"d_{spring_type}")
+        """Damping [N s/m] of a spring type; stitches use the structural one."""
+        return getattr(self, f"d_{_COEFFICIENTS_OF[spring_type]}")
 
 
-SPRING_TYPES = ("structural", "shear", "bending")
+# The lattice's three spring types, plus stitches that sew two garment layers together.
+LATTICE_SPRING_TYPES = ("structural", "shear", "bending")
+SPRING_TYPES = (*LATTICE_SPRING_TYPES, "stitch")
+_COEFFICIENTS_OF = {"structural": "structural", "shear": "shear", "bending": "bending", "stitch": "structural"}
 
 # The seed paper's Table I. Its springs are per spring, independent of spacing. The paper gives no
 # mass; we choose 0.2 kg m^-2 (a light cotton cloth, 200 g m^-2), so its 10 x 5 cloth at 80 mm
@@ -85,4 +90,34 @@ COTTON = Material(
     thickness=0.0003,
 )
 
-PRESETS = {"seed_table_i": SEED_TABLE_I, "cotton": COTTON}
+# Denim (3/1 twill, 12-14 oz/yd^2, so about 0.42 kg m^-2, 0.8 mm thick). KES-F tensile data put
+# denim's low-load tensile stiffness at roughly three times a cotton shirting's, its bending
+# rigidity at roughly ten times (Kawabata and Niwa 1989; Hu, "Structure and mechanics of woven
+# fabrics", Woodhead 2004, ch. 4). Order-of-magnitude values: fit them to your own cloth.
+DENIM = Material(
+    density=0.42,
+    k_structural=3000.0,
+    k_shear=200.0,
+    k_bending=10.0,
+    d_structural=0.05,
+    d_shear=0.005,
+    d_bending=0.0005,
+    air_damping=0.05,
+    thickness=0.0008,
+)
+
+# Silk (charmeuse, 16-19 momme, so about 0.07 kg m^-2, 0.1 mm thick): about a third of cotton's
+# tensile stiffness, very low shear and bending rigidity (same sources). Light, so air drag matters.
+SILK = Material(
+    density=0.07,
+    k_structural=300.0,
+    k_shear=10.0,
+    k_bending=0.05,
+    d_structural=0.005,
+    d_shear=0.0005,
+    d_bending=0.00005,
+    air_damping=0.05,
+    thickness=0.0001,
+)
+
+PRESETS = {"seed_table_i": SEED_TABLE_I, "cotton": COTTON, "denim": DENIM, "silk": SILK}

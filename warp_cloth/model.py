@@ -11,11 +11,11 @@ import warp as wp
 
 from ._coloring import color_springs
 from .kernels.particles import ParticleModel
-from .materials import SPRING_TYPES
+from .materials import LATTICE_SPRING_TYPES, SPRING_TYPES
 from .scene import Scene
 
 # Springs that strain limiting keeps from over-stretching (bending springs bend, so they stay free).
-LIMITED_SPRING_TYPES = ("structural", "shear")
+LIMITED_SPRING_TYPES = ("structural", "shear", "stitch")
 
 
 class Model:
@@ -99,8 +99,8 @@ class Model:
         self._build_strain_limit_sets(pairs, rest, kinds)
         # The index-arithmetic kernels are exact only while the springs are the lattice's own.
         self.lattice = cloth.lattice if cloth.lattice is not None and cloth.lattice.describes(cloth) else None
-        self.lattice_stiffness = wp.vec3(*(material.stiffness(t) for t in SPRING_TYPES))
-        self.lattice_damping = wp.vec3(*(material.damping(t) for t in SPRING_TYPES))
+        self.lattice_stiffness = wp.vec3(*(material.stiffness(t) for t in LATTICE_SPRING_TYPES))
+        self.lattice_damping = wp.vec3(*(material.damping(t) for t in LATTICE_SPRING_TYPES))
         return self
 
     def _build_adjacency(self, pairs, rest, stiffness, damping):

@@ -42,12 +42,18 @@ class Scene:
         self._pinned = np.zeros(cloth.particle_count, dtype=bool)
 
     def pin(self, indices) -> Scene:
-        """Hold these particles fixed where they are (inverse mass 0). Returns the scene."""
-        self._pinned[particle_indices("pin indices", indices, self.cloth.particle_count)] = True
+        """Hold these particles fixed where they are (inverse mass 0). Returns the scene.
+
+        ``indices``: particle indices and/or the cloth's point names (``scene.pin(["left_shoulder"])``).
+        Pins are read when a Simulator is built from the scene.
+        """
+        chosen = particle_indices("pin indices", self.cloth.indices(indices), self.cloth.particle_count)
+        self._pinned[chosen] = True
         return self
 
     def unpin(self, indices) -> Scene:
-        self._pinned[particle_indices("unpin indices", indices, self.cloth.particle_count)] = False
+        chosen = particle_indices("unpin indices", self.cloth.indices(indices), self.cloth.particle_count)
+        self._pinned[chosen] = False
         return self
 
     @property

@@ -20,12 +20,25 @@ from .solver import EulerSolver
 
 @dataclass
 class RunResult:
-    """What ``Simulator.run`` returns: ``metrics`` (a dict of floats/ints), frame count, USD path."""
+    """What ``Simulator.run`` returns.
+
+    ``metrics`` (a dict), ``frames`` (frames simulated), ``usd`` (the file written, if any) and,
+    with ``keep_frames=True``, ``positions``: frame k's particle positions [m], (n, 3) each, k = 0..frames.
+    """
 
     metrics: dict
     frames: int
     usd: str | None = None
-    frame_times: list = field(default_factory=list)
+    positions: list = field(default_factory=list)
+    cloth: object = None
+
+    def export_mesh(self, path, frame: int = -1) -> None:
+        """Write frame ``frame`` (default the last) as a mesh file (.obj, .ply, .glb, ...) through trimesh."""
+        if not self.positions:
+            raise ConfigurationError("this run kept no frames: run it with keep_frames=True (or usd=...)")
+        from .meshes import export_mesh
+
+        export_mesh(path, self.cloth, self.positions[frame])
 
 
 class Simulator:
@@ -34,7 +47,8 @@ class Simulator:
     Args:
         scene: the Scene.
         integrator: "symplectic_euler" (the seed paper's equation 3) or "explicit_euler".
-        dt: substep [s].
+        dt: substep [s], or "auto": ``dt_safety`` times the stability estimate ``stable_dt()``.
+        dt_safety: the fraction of the estimate that ``dt="auto"`` takes (0 < dt_safety <= 1).
         strain_limit: Provot's tau (0.1 in his paper); None turns it off.
         strain_limit_iterations: Gauss-Seidel sweeps per substep.
         device: Warp device ("cpu", "cuda", "cuda:0"); default: Warp's default device.
@@ -50,7 +64,8 @@ class Simulator:
         scene: Scene,
         *,
         integrator: str = "symplectic_euler",
-        dt: float = 1.0e-3,
+        dt: float | str = 1.0e-3,
+        dt_safety: float = 0.5,
         strain_limit: float | None = 0.1,
         strain_limit_iterations: int = 8,
         device=None,
@@ -62,7 +77,13 @@ class Simulator:
     ):
         if not isinstance(scene, Scene):
             raise ConfigurationError(f"scene must be a warp_cloth.Scene, got {type(scene).__name__}")
-        self.dt = positive_float("dt", dt)
+        auto_dt = isinstance(dt, str)
+        if auto_dt and dt != "auto":
+            raise ConfigurationError(f'dt must be a number [s] or "auto", got {dt!r}')
+        self.dt = 1.0 if auto_dt else positive_float("dt", dt)
+        dt_safety = positive_float("dt_safety", dt_safety)
+        if dt_safety > 1.0:
+            raise ConfigurationError(f"dt_safety must be <= 1 (a fraction of the stable step), got {dt_safety}")
         self.max_speed = positive_float("max_speed", max_speed)
         self.max_distance = positive_float("max_distance", max_distance)
         try:
@@ -71,6 +92,8 @@ class Simulator:
             raise ConfigurationError(f"device {device!r} is not available: {error}") from None
         self.scene = scene
         self.model = Model.from_scene(scene, self.device)
+        if auto_dt:
+            self.dt = dt_safety * self.model.stable_dt()[0]
         self.solver = EulerSolver(
             self.model, integrator=integrator, strain_limit=strain_limit,
             strain_limit_iterations=strain_limit_iterations, spring_kernel=spring_kernel,
@@ -174,12 +197,14 @@ class Simulator:
             step=self.steps, time=self.time, particle=worst, suggested_dt=suggested,
         )
 
-    def run(self, duration: float, fps: float = 30.0, *, usd=None, progress: bool = False) -> RunResult:
+    def run(self, duration: float, fps: float = 30.0, *, usd=None, progress: bool = False,
+            keep_frames: bool = False) -> RunResult:
         """Simulate ``duration`` seconds, checking the state once per frame.
 
         Frame 0 is the state at the start; frame k is the state at the substep nearest k / fps
         (dt need not divide the frame time). With ``usd`` a file is written holding frames
-        0..round(duration * fps). Returns a RunResult whose metrics hold ``max_strain``,
+        0..round(duration * fps); ``keep_frames`` keeps them in ``result.positions`` (for mesh
+        export). Returns a RunResult whose metrics hold ``max_strain``,
         ``lowest_z``, ``steps``, ``wall_time_s``, ``time_per_step_s`` and more.
         """
         duration = positive_float("duration", duration)
@@ -191,7 +216,7 @@ class Simulator:
             )
         if usd is not None and not Path(usd).parent.is_dir():
             raise ConfigurationError(f"usd: directory {Path(usd).parent} does not exist")
-        record = usd is not None
+        record = usd is not None or keep_frames
         frames = [self.positions()] if record else []
         start_step = self.steps
         frames_iter = range(1, frame_count + 1)
