@@ -35,7 +35,7 @@ class RunResult:
     def export_mesh(self, path, frame: int = -1) -> None:
         """Write frame ``frame`` (default the last) as a mesh file (.obj, .ply, .glb, ...) through trimesh."""
         if not self.positions:
-            raise ConfigurationError("this run kept no frames: run it with keep_frames=True (or usd=...)")
+            raise ConfigurationError("this run kept no frames: run it with keep_frames=True")
         from .meshes import export_mesh
 
         export_mesh(path, self.cloth, self.positions[frame])
@@ -245,13 +245,20 @@ class Simulator:
             sim_time_s=steps * self.dt, dt=self.dt, integrator=self.solver.integrator,
             strain_limit=self.solver.strain_limit, device=str(self.device),
         )
-        if record:
-            cloth = self.scene.cloth
+        cloth = self.scene.cloth
+        if usd is not None:
             from .usd import write_cloth_usd
 
             write_cloth_usd(usd, name=cloth.name, faces=cloth.faces, frames=frames, fps=fps,
                             thickness=cloth.material.thickness)
-        return RunResult(metrics=metrics, frames=frame_count, usd=None if usd is None else str(usd))
+        return RunResult(metrics=metrics, frames=frame_count, usd=None if usd is None else str(usd),
+                         positions=frames if keep_frames else [], cloth=cloth)
+
+    def export_mesh(self, path) -> None:
+        """Write the current frame as a mesh file (.obj, .ply, .glb, .stl, .off) through trimesh."""
+        from .meshes import export_mesh
+
+        export_mesh(path, self.scene.cloth, self.positions())
 
     def metrics(self) -> dict:
         """Measures of the current state: max strain (structural and shear), lowest z [m], speeds."""
