@@ -12,7 +12,7 @@ Particles with inverse mass 0 are pinned: their position and velocity are copied
 
 import warp as wp
 
-from .particles import ParticleModel, apply_ground
+from .particles import ControlInputs, ParticleModel, apply_ground, move_pinned
 from .springs import (
     add_forward_lattice_springs,
     gather_interior_lattice_springs,
@@ -60,7 +60,7 @@ def integrate_springs_csr(
     adjacency_damping: wp.array(dtype=float),
     particles: ParticleModel,
     # Control
-    wind: wp.array(dtype=wp.vec3),
+    control: ControlInputs,
     # State in
     x_in: wp.array(dtype=wp.vec3),
     v_in: wp.array(dtype=wp.vec3),
@@ -76,8 +76,9 @@ def integrate_springs_csr(
     v0 = v_in[i]
     w = particles.inv_mass[i]
     if w == 0.0:
-        x_out[i] = x0
-        v_out[i] = v0
+        x_pinned, v_pinned = move_pinned(control, i, x0, dt)
+        x_out[i] = x_pinned
+        v_out[i] = v_pinned
         return
     total = wp.vec3(0.0)
     for e in range(adjacency_offsets[i], adjacency_offsets[i + 1]):
@@ -85,7 +86,7 @@ def integrate_springs_csr(
         total += spring_force(
             x0, x_in[j], v0, v_in[j], adjacency_rest_length[e], adjacency_stiffness[e], adjacency_damping[e]
         )
-    x1, v1 = advance_particle(particles, i, x0, v0, total, w, wind[0], dt, use_old_velocity)
+    x1, v1 = advance_particle(particles, i, x0, v0, total, w, control.wind[0], dt, use_old_velocity)
     x_out[i] = x1
     v_out[i] = v1
 
@@ -143,7 +144,7 @@ def integrate_springs_lattice(
     damping: wp.vec3,
     particles: ParticleModel,
     # Control
-    wind: wp.array(dtype=wp.vec3),
+    control: ControlInputs,
     # State in
     x_in: wp.array(dtype=wp.vec3),
     v_in: wp.array(dtype=wp.vec3),
@@ -163,8 +164,9 @@ def integrate_springs_lattice(
     v0 = v_in[p]
     w = particles.inv_mass[p]
     if w == 0.0:
-        x_out[p] = x0
-        v_out[p] = v0
+        x_pinned, v_pinned = move_pinned(control, p, x0, dt)
+        x_out[p] = x_pinned
+        v_out[p] = v_pinned
         return
     i = p % nx
     j = p / nx
@@ -176,7 +178,7 @@ def integrate_springs_lattice(
         f = gather_interior_lattice_springs(x_in, v_in, x0, v0, p, nx, wp.vec3(hi, hj, hd), stiffness, damping)
     else:
         f = gather_edge_lattice_springs(x_in, v_in, x0, v0, i, j, nx, ny, hi, hj, hd, stiffness, damping)
-    x1, v1 = advance_particle(particles, p, x0, v0, f, w, wind[0], dt, use_old_velocity)
+    x1, v1 = advance_particle(particles, p, x0, v0, f, w, control.wind[0], dt, use_old_velocity)
     x_out[p] = x1
     v_out[p] = v1
 
@@ -252,7 +254,7 @@ def integrate_springs_lattice_serial(
     damping: wp.vec3,
     particles: ParticleModel,
     # Control
-    wind: wp.array(dtype=wp.vec3),
+    control: ControlInputs,
     # State in
     x_in: wp.array(dtype=wp.vec3),
     v_in: wp.array(dtype=wp.vec3),
@@ -271,7 +273,7 @@ def integrate_springs_lattice_serial(
     lower index has already been added, so p is integrated at once: one pass, no atomics.
     """
     rest = wp.vec3(spacing_i, spacing_j, wp.sqrt(spacing_i * spacing_i + spacing_j * spacing_j))
-    w0 = wind[0]
+    w0 = control.wind[0]
     for j in range(ny):
         for i in range(nx):
             p = j * nx + i
@@ -287,8 +289,9 @@ def integrate_springs_lattice_serial(
                                                          damping, force_accumulator)
             w = particles.inv_mass[p]
             if w == 0.0:
-                x_out[p] = x0
-                v_out[p] = v0
+                x_pinned, v_pinned = move_pinned(control, p, x0, dt)
+                x_out[p] = x_pinned
+                v_out[p] = v_pinned
             else:
                 x1, v1 = advance_particle(particles, p, x0, v0, f, w, w0, dt, use_old_velocity)
                 x_out[p] = x1
@@ -305,7 +308,7 @@ def integrate_springs_csr_serial(
     forward_damping: wp.array(dtype=float),
     particles: ParticleModel,
     # Control
-    wind: wp.array(dtype=wp.vec3),
+    control: ControlInputs,
     # State in
     x_in: wp.array(dtype=wp.vec3),
     v_in: wp.array(dtype=wp.vec3),
@@ -319,7 +322,7 @@ def integrate_springs_csr_serial(
     v_out: wp.array(dtype=wp.vec3),
 ):
     """Any topology in one thread (launch dim 1): the CPU path, as the lattice one above."""
-    w0 = wind[0]
+    w0 = control.wind[0]
     for p in range(particle_count):
         x0 = x_in[p]
         v0 = v_in[p]
@@ -330,8 +333,9 @@ def integrate_springs_csr_serial(
                                     forward_stiffness[e], forward_damping[e], force_accumulator)
         w = particles.inv_mass[p]
         if w == 0.0:
-            x_out[p] = x0
-            v_out[p] = v0
+            x_pinned, v_pinned = move_pinned(control, p, x0, dt)
+            x_out[p] = x_pinned
+            v_out[p] = v_pinned
         else:
             x1, v1 = advance_particle(particles, p, x0, v0, f, w, w0, dt, use_old_velocity)
             x_out[p] = x1

@@ -27,6 +27,26 @@ class ParticleModel:
     ground_friction: float
 
 
+@wp.struct
+class ControlInputs:
+    """What the world imposes this step, read by every particle pass.
+
+    wind: air velocity [m s^-1], shape [1].
+    pin_velocity: velocity [m s^-1] of each pinned particle (a gripper moving it), shape
+        [particle_count]; ignored for free particles.
+    """
+
+    wind: wp.array(dtype=wp.vec3)
+    pin_velocity: wp.array(dtype=wp.vec3)
+
+
+@wp.func
+def move_pinned(control: ControlInputs, p: int, x0: wp.vec3, dt: float):
+    """A pinned particle moves with its prescribed velocity; at zero velocity it stays put to the bit."""
+    velocity = control.pin_velocity[p]
+    return x0 + velocity * dt, velocity
+
+
 @wp.func
 def apply_ground(model: ParticleModel, x: wp.vec3, v: wp.vec3):
     """Ground contact for one particle if the scene has a ground; returns position and velocity."""

@@ -116,3 +116,18 @@ def test_ground_friction_stops_a_sliding_particle_at_the_coulomb_distance():
     np.testing.assert_allclose(distance, v0 * v0 / (2 * mu * g), rtol=0.01)
     np.testing.assert_allclose(sim.velocities(), 0.0, atol=1e-6)
     np.testing.assert_allclose(sim.positions()[:, 2], 0.5 * material.thickness, atol=1e-7)
+
+
+def test_a_driven_pin_moves_at_its_velocity_and_drags_the_cloth():
+    cloth = wc.Cloth.grid(nx=4, ny=4, spacing=0.05, material=wc.materials.SEED_TABLE_I)
+    scene = wc.Scene(cloth, ground=True, ground_height=-0.001).pin([0, 3])
+    sim = wc.Simulator(scene, dt=1e-3, strain_limit=0.1, device="cpu")
+    sim.set_pin_velocity([0], (0.0, 0.0, 0.5))  # a gripper lifts corner 0 at 0.5 m/s
+    sim.step(400)
+    x = sim.positions()
+    np.testing.assert_allclose(x[0], cloth.positions[0] + [0.0, 0.0, 0.2], atol=1e-5)
+    np.testing.assert_allclose(sim.velocities()[0], [0.0, 0.0, 0.5], atol=1e-6)
+    assert np.array_equal(x[3], cloth.positions[3])  # the other pin holds
+    assert x[1, 2] > 0.05  # its neighbour was pulled up
+    with pytest.raises(ValueError, match="not pinned"):
+        sim.set_pin_velocity([5], (0, 0, 1))

@@ -10,7 +10,7 @@ import numpy as np
 import warp as wp
 
 from ._coloring import color_springs
-from .kernels.particles import ParticleModel
+from .kernels.particles import ControlInputs, ParticleModel
 from .materials import LATTICE_SPRING_TYPES, SPRING_TYPES
 from .scene import Scene
 
@@ -179,9 +179,15 @@ class State:
 class Control:
     """Per-step inputs from the world, kept in device arrays so a captured graph sees updates."""
 
-    def __init__(self, wind, device):
+    def __init__(self, wind, particle_count: int, device):
         self.wind = wp.array([wind], dtype=wp.vec3, device=device)
         """Air velocity [m s^-1], shape [1], vec3."""
+        self.pin_velocity = wp.zeros(particle_count, dtype=wp.vec3, device=device)
+        """Velocity [m s^-1] of each pinned particle (grippers moving them), shape [particle_count], vec3."""
+        self.inputs = ControlInputs()
+        """The same arrays as the struct the kernels take."""
+        self.inputs.wind = self.wind
+        self.inputs.pin_velocity = self.pin_velocity
 
     def set_wind(self, wind) -> None:
         self.wind.assign(np.asarray([wind], dtype=np.float32))

@@ -10,7 +10,7 @@ from pathlib import Path
 import numpy as np
 import warp as wp
 
-from ._validate import finite_points, positive_float
+from ._validate import finite_points, particle_indices, positive_float
 from .errors import ConfigurationError, SimulationDiverged
 from .kernels import diagnostics
 from .model import Control, Model, State
@@ -102,7 +102,7 @@ class Simulator:
         positions = scene.cloth.positions
         self._buffers = (State(positions, self.device), State(positions, self.device))
         self._states = list(self._buffers)  # [current, next], swapped every substep
-        self.control = Control(scene.wind, self.device)
+        self.control = Control(scene.wind, self.model.particle_count, self.device)
         self._extremes = wp.zeros(2, dtype=float, device=self.device)
         self._use_graph = bool(cuda_graph) and self.device.is_cuda
         self._graphs: dict = {}
@@ -135,6 +135,25 @@ class Simulator:
         v = finite_points("velocities", velocities, self.model.particle_count)
         v[self.model.pinned] = 0.0
         self._states[0].v.assign(v)
+
+    def set_pin_velocity(self, particles, velocity) -> None:
+        """Move pinned particles (indices or point names) with ``velocity`` [m/s] from the next step on.
+
+        A gripper holding the cloth drives it this way; velocity (0, 0, 0) holds them still.
+        The particles must be pinned in the scene. Takes one velocity (3,) or one per particle (k, 3).
+        """
+        indices = particle_indices("particles", self.scene.cloth.indices(particles), self.model.particle_count)
+        free = indices[self.model.inv_mass_host[indices] != 0.0]
+        if free.size:
+            raise ConfigurationError(
+                f"particles {free[:5].tolist()} are not pinned: pin them in the scene (scene.pin) to drive them"
+            )
+        velocity = np.asarray(velocity, dtype=np.float64)
+        velocity = np.broadcast_to(velocity, (len(indices), 3)) if velocity.shape == (3,) else velocity
+        velocity = finite_points("velocity", velocity, len(indices))
+        current = self.control.pin_velocity.numpy()
+        current[indices] = velocity
+        self.control.pin_velocity.assign(current)
 
     def stable_dt(self) -> float:
         """Estimated largest stable substep [s] for symplectic Euler on this model."""

@@ -100,7 +100,7 @@ class EulerSolver:
         """The step as a list of zero-argument callables (recorded Warp launches)."""
         model = self.model
         device = model.device
-        tail = [model.particles, control.wind, state_in.x, state_in.v, dt, self._use_old_velocity]
+        tail = [model.particles, control.inputs, state_in.x, state_in.v, dt, self._use_old_velocity]
         if self.use_lattice:
             lattice = model.lattice
             head = [lattice.nx, lattice.ny, lattice.spacing_i, lattice.spacing_j,
