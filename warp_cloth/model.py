@@ -10,6 +10,7 @@ import numpy as np
 import warp as wp
 
 from ._coloring import color_springs
+from .kernels.forces import CsrSprings, LatticeSprings
 from .kernels.particles import ControlInputs, ParticleModel
 from .materials import LATTICE_SPRING_TYPES, SPRING_TYPES
 from .scene import Scene
@@ -101,6 +102,16 @@ class Model:
         self.lattice = cloth.lattice if cloth.lattice is not None and cloth.lattice.describes(cloth) else None
         self.lattice_stiffness = wp.vec3(*(material.stiffness(t) for t in LATTICE_SPRING_TYPES))
         self.lattice_damping = wp.vec3(*(material.damping(t) for t in LATTICE_SPRING_TYPES))
+        self.lattice_springs = None
+        """The lattice as the struct the index-arithmetic kernels take (None if not a lattice)."""
+        if self.lattice is not None:
+            self.lattice_springs = LatticeSprings()
+            self.lattice_springs.nx = self.lattice.nx
+            self.lattice_springs.ny = self.lattice.ny
+            self.lattice_springs.spacing_i = self.lattice.spacing_i
+            self.lattice_springs.spacing_j = self.lattice.spacing_j
+            self.lattice_springs.stiffness = self.lattice_stiffness
+            self.lattice_springs.damping = self.lattice_damping
         return self
 
     def _build_adjacency(self, pairs, rest, stiffness, damping):
@@ -116,6 +127,9 @@ class Model:
         self.adjacency_rest_length = wp.array(np.tile(rest, 2)[order], dtype=float, device=device)
         self.adjacency_stiffness = wp.array(np.tile(stiffness, 2)[order], dtype=float, device=device)
         self.adjacency_damping = wp.array(np.tile(damping, 2)[order], dtype=float, device=device)
+        self.adjacency = _csr(self.adjacency_offsets, self.adjacency_neighbor, self.adjacency_rest_length,
+                              self.adjacency_stiffness, self.adjacency_damping)
+        """Every spring at both ends (gather), as the struct the kernels take."""
         # Each spring once, at its lower-index end (the CPU's one-pass scatter).
         low, high = pairs.min(axis=1), pairs.max(axis=1)
         order = np.argsort(low, kind="stable")
@@ -126,6 +140,9 @@ class Model:
         self.forward_rest_length = wp.array(rest[order], dtype=float, device=device)
         self.forward_stiffness = wp.array(stiffness[order], dtype=float, device=device)
         self.forward_damping = wp.array(damping[order], dtype=float, device=device)
+        self.forward = _csr(self.forward_offsets, self.forward_neighbor, self.forward_rest_length,
+                            self.forward_stiffness, self.forward_damping)
+        """Every spring once, at its lower end (the CPU's scatter), as the struct the kernels take."""
 
     def _build_strain_limit_sets(self, pairs, rest, kinds):
         limited_types = [SPRING_TYPES.index(t) for t in LIMITED_SPRING_TYPES]
@@ -164,6 +181,16 @@ class Model:
         limit = np.minimum(limit_spring, limit_damping)
         worst = int(np.argmin(limit))
         return float(limit[worst]), worst
+
+
+def _csr(offsets, neighbor, rest_length, stiffness, damping) -> CsrSprings:
+    springs = CsrSprings()
+    springs.offsets = offsets
+    springs.neighbor = neighbor
+    springs.rest_length = rest_length
+    springs.stiffness = stiffness
+    springs.damping = damping
+    return springs
 
 
 class State:

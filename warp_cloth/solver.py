@@ -100,26 +100,16 @@ class EulerSolver:
         """The step as a list of zero-argument callables (recorded Warp launches)."""
         model = self.model
         device = model.device
-        tail = [model.particles, control.inputs, state_in.x, state_in.v, dt, self._use_old_velocity]
-        if self.use_lattice:
-            lattice = model.lattice
-            head = [lattice.nx, lattice.ny, lattice.spacing_i, lattice.spacing_j,
-                    model.lattice_stiffness, model.lattice_damping]
-        elif self.serial:
-            head = [model.forward_offsets, model.forward_neighbor, model.forward_rest_length,
-                    model.forward_stiffness, model.forward_damping]
-            tail.append(model.particle_count)
-        else:
-            head = [model.adjacency_offsets, model.adjacency_neighbor, model.adjacency_rest_length,
-                    model.adjacency_stiffness, model.adjacency_damping]
+        springs = model.lattice_springs if self.use_lattice else (model.forward if self.serial else model.adjacency)
+        inputs = [springs, model.particles, control.inputs, state_in.x, state_in.v, dt, self._use_old_velocity]
         outputs = [state_out.x, state_out.v]
         if self.serial:
             kernel = (integrate.integrate_springs_lattice_serial if self.use_lattice
                       else integrate.integrate_springs_csr_serial)
-            plan = [_record(kernel, 1, [*head, *tail, self._force_accumulator], outputs, device)]
+            plan = [_record(kernel, 1, [*inputs, self._force_accumulator], outputs, device)]
         else:
             kernel = integrate.integrate_springs_lattice if self.use_lattice else integrate.integrate_springs_csr
-            plan = [_record(kernel, model.particle_count, head + tail, outputs, device)]
+            plan = [_record(kernel, model.particle_count, inputs, outputs, device)]
         if self._limiting:
             plan += self._record_strain_limit(state_out, dt)
         return plan
