@@ -55,7 +55,9 @@ def test_divergence_is_reported_with_step_particle_and_a_stable_dt():
     scene = wc.Scene(cloth)
     scene.pin([0])
     dt = 0.01
-    sim = wc.Simulator(scene, dt=dt, strain_limit=None, device="cpu")
+    with pytest.raises(ValueError, match="stable step"):
+        wc.Simulator(scene, dt=dt, strain_limit=None, device="cpu")  # refused before running
+    sim = wc.Simulator(scene, dt=dt, strain_limit=None, device="cpu", force=True)
     with pytest.raises(wc.SimulationDiverged) as info:
         sim.run(duration=1.0, fps=30)
     error = info.value

@@ -21,7 +21,8 @@ def _displacement_history(sim, steps, every):
 def test_single_spring_period(integrator):
     mass, k, rest, dt = 0.1, 10.0, 0.5, 1.0e-4
     scene, x0 = single_spring_scene(mass=mass, k=k, rest=rest)
-    sim = wc.Simulator(scene, integrator=integrator, dt=dt, strain_limit=None, device="cpu")
+    # undamped forward Euler is unstable at any step (slowly, here): force it past the refusal
+    sim = wc.Simulator(scene, integrator=integrator, dt=dt, strain_limit=None, device="cpu", force=True)
     sim.set_positions(x0)
     expected = 2.0 * math.pi * math.sqrt(mass / k)
     every = 5
@@ -74,7 +75,7 @@ def test_energy_of_undamped_spring(integrator, bounded):
     omega = math.sqrt(k / mass)
     dt = 0.01 / omega  # omega dt = 0.01
     scene, x0 = single_spring_scene(mass=mass, k=k, rest=rest)
-    sim = wc.Simulator(scene, integrator=integrator, dt=dt, strain_limit=None, device="cpu")
+    sim = wc.Simulator(scene, integrator=integrator, dt=dt, strain_limit=None, device="cpu", force=True)
     sim.set_positions(x0)
     e0 = _spring_energy(sim, mass, k, rest)
     ratios = []

@@ -25,24 +25,32 @@ from .errors import ConfigurationError, SimulationDiverged, WarpClothError  # no
 from .materials import Material  # noqa: E402
 from .model import Control, Model, State  # noqa: E402
 from .scene import Scene  # noqa: E402
-from .simulator import RunResult, Simulator  # noqa: E402
-from .solver import EulerSolver  # noqa: E402
+from .simulator import RunResult, Simulator, stable_dt  # noqa: E402
+from .solver import INTEGRATORS, EulerSolver, ImplicitEulerSolver, RK4Solver, Solver, make_solver  # noqa: E402
+from .stability import StableStep  # noqa: E402
 
 __version__ = "0.1.0"
 
 __all__ = [
+    "INTEGRATORS",
     "Cloth",
     "ConfigurationError",
     "Control",
     "EulerSolver",
+    "ImplicitEulerSolver",
     "Material",
     "Model",
+    "RK4Solver",
     "RunResult",
     "Scene",
     "SimulationDiverged",
     "Simulator",
+    "Solver",
+    "StableStep",
     "State",
     "WarpClothError",
     "garments",
+    "make_solver",
     "materials",
+    "stable_dt",
 ]

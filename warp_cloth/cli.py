@@ -35,8 +35,11 @@ def _parser() -> argparse.ArgumentParser:
     run.add_argument("--fps", type=float, default=30.0, help="frames per second written to USD")
     run.add_argument("--dt", default=None,
                      help="substep [s] or 'auto' (half the stability estimate); default 1e-3 for 'hang', auto else")
-    run.add_argument("--integrator", default="symplectic_euler", choices=("symplectic_euler", "explicit_euler"),
+    run.add_argument("--integrator", default="symplectic_euler",
+                     choices=("symplectic_euler", "explicit_euler", "rk4", "implicit_euler"),
                      help="time integration scheme")
+    run.add_argument("--force", action="store_true",
+                     help="run even if --dt is beyond twice the integrator's stable-step estimate")
     run.add_argument("--strain-limit", default="0.1",
                      help="Provot's tau: max spring stretch above rest length (0.1 = 10%%); 'none' turns it off")
     run.add_argument("--strain-limit-iterations", type=int, default=8, help="Gauss-Seidel sweeps per substep")
@@ -84,7 +87,7 @@ def run_command(args) -> dict:
     out = args.out or f"{name}.usd"
     dt = _time_step(args.dt, default=1.0e-3 if garment is None else "auto")
     sim = Simulator(scene, integrator=args.integrator, dt=dt, strain_limit=_strain_limit(args.strain_limit),
-                    strain_limit_iterations=args.strain_limit_iterations, device=args.device)
+                    strain_limit_iterations=args.strain_limit_iterations, device=args.device, force=args.force)
     result = sim.run(duration=args.duration, fps=args.fps, usd=out, progress=not args.no_progress)
     m = result.metrics
     print(f"scene {name}: {m['particles']} particles, {m['springs']} springs on {m['device']}")

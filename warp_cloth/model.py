@@ -87,6 +87,7 @@ class Model:
         stiffness = np.concatenate(stiffness)
         damping = np.concatenate(damping)
         kinds = np.concatenate(kinds)
+        self.spring_type_counts = [int(np.count_nonzero(kinds == k)) for k in range(len(SPRING_TYPES))]
         self.spring_count = len(pairs)
         self.spring_pairs_host = pairs
         self.spring_stiffness_host = stiffness
@@ -160,27 +161,12 @@ class Model:
         self.limit_indices = wp.array(pairs[selected], dtype=wp.vec2i, device=self.device)
         self.limit_rest_length = wp.array(rest[selected], dtype=float, device=self.device)
 
-    def stable_dt(self) -> tuple[float, int]:
-        """Largest stable symplectic-Euler step [s] by Gershgorin's bound, and the particle that sets it.
+    def stable_dt(self, integrator: str = "symplectic_euler") -> tuple[float, int]:
+        """Largest stable step [s] for an integrator and the particle that sets it (see stability.py)."""
+        from .stability import stable_step
 
-        The stiffest mode obeys omega^2 <= max_i 2 sum_k(i) / m_i; damping needs
-        dt <= m_i / sum_d(i) (plus air drag). Pinned particles are ignored.
-        """
-        n = self.particle_count
-        pairs = self.spring_pairs_host
-        k_sum = np.zeros(n)
-        d_sum = np.zeros(n)
-        for end in (0, 1):
-            np.add.at(k_sum, pairs[:, end], self.spring_stiffness_host)
-            np.add.at(d_sum, pairs[:, end], self.spring_damping_host)
-        d_sum += self.drag.numpy()
-        inv_mass = self.inv_mass_host.astype(np.float64)
-        with np.errstate(divide="ignore"):
-            limit_spring = np.where(k_sum * inv_mass > 0, 2.0 / np.sqrt(2.0 * k_sum * inv_mass), np.inf)
-            limit_damping = np.where(d_sum * inv_mass > 0, 1.0 / (d_sum * inv_mass), np.inf)
-        limit = np.minimum(limit_spring, limit_damping)
-        worst = int(np.argmin(limit))
-        return float(limit[worst]), worst
+        estimate = stable_step(self, integrator)
+        return estimate.dt, estimate.particle
 
 
 def _csr(offsets, neighbor, rest_length, stiffness, damping) -> CsrSprings:

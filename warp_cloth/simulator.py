@@ -15,7 +15,20 @@ from .errors import ConfigurationError, SimulationDiverged
 from .kernels import diagnostics
 from .model import Control, Model, State
 from .scene import Scene
-from .solver import EulerSolver
+from .solver import INTEGRATORS, make_solver
+from .stability import StableStep, stable_step
+from .stability import auto_dt as auto_dt_for
+
+# An explicit integrator refuses a step more than this many times its stable-step estimate
+# (Gershgorin's bound is conservative: the true limit is up to ~2x the estimate).
+STEP_REFUSAL_FACTOR = 2.0
+
+
+def stable_dt(scene: Scene, integrator: str = "symplectic_euler") -> StableStep:
+    """The largest stable step [s] for ``integrator`` on ``scene``, and which particle and springs limit it."""
+    if integrator not in INTEGRATORS:
+        raise ConfigurationError(f"integrator must be one of {list(INTEGRATORS)}, got {integrator!r}")
+    return stable_step(Model.from_scene(scene, "cpu"), integrator)
 
 
 @dataclass
@@ -46,15 +59,20 @@ class Simulator:
 
     Args:
         scene: the Scene.
-        integrator: "symplectic_euler" (the seed paper's equation 3) or "explicit_euler".
-        dt: substep [s], or "auto": ``dt_safety`` times the stability estimate ``stable_dt()``.
+        integrator: "symplectic_euler" (the seed paper's equation 3), "explicit_euler", "rk4" or
+            "implicit_euler" (backward Euler, Baraff-Witkin, solved by CG).
+        dt: substep [s], or "auto": ``dt_safety`` times the integrator's stable-step estimate
+            (implicit Euler: 10x the symplectic estimate, at most 1/30 s).
         dt_safety: the fraction of the estimate that ``dt="auto"`` takes (0 < dt_safety <= 1).
         strain_limit: Provot's tau (0.1 in his paper); None turns it off.
         strain_limit_iterations: Gauss-Seidel sweeps per substep.
         device: Warp device ("cpu", "cuda", "cuda:0"); default: Warp's default device.
         spring_kernel: "auto", "lattice" or "csr" (see EulerSolver).
         serial: one-thread in-order spring pass (None: on the CPU) or one thread per particle.
+        cg_tolerance, cg_max_iterations: the conjugate-gradient solve of "implicit_euler".
         cuda_graph: on CUDA, capture each frame's substeps as a graph and replay it.
+        force: run even when dt is more than twice the stable-step estimate of an explicit integrator
+            (by default that raises before running).
         max_speed: a particle faster than this [m/s] counts as a runaway state.
         max_distance: a particle farther than this from the origin [m] counts as runaway.
     """
@@ -71,7 +89,10 @@ class Simulator:
         device=None,
         spring_kernel: str = "auto",
         serial: bool | None = None,
+        cg_tolerance: float = 1.0e-5,
+        cg_max_iterations: int = 100,
         cuda_graph: bool = True,
+        force: bool = False,
         max_speed: float = 500.0,
         max_distance: float = 1.0e4,
     ):
@@ -92,12 +113,22 @@ class Simulator:
             raise ConfigurationError(f"device {device!r} is not available: {error}") from None
         self.scene = scene
         self.model = Model.from_scene(scene, self.device)
+        if integrator not in INTEGRATORS:
+            raise ConfigurationError(f"integrator must be one of {list(INTEGRATORS)}, got {integrator!r}")
+        self.stability = stable_step(self.model, integrator)
+        """The integrator's stable-step estimate for this model (a StableStep)."""
         if auto_dt:
-            self.dt = dt_safety * self.model.stable_dt()[0]
-        self.solver = EulerSolver(
+            self.dt = auto_dt_for(self.model, integrator, dt_safety)
+        elif self.dt > STEP_REFUSAL_FACTOR * self.stability.dt and not force:
+            raise ConfigurationError(
+                f"dt = {self.dt:g} s is more than {STEP_REFUSAL_FACTOR:g}x the stable step estimated for "
+                f"{integrator} ({self.stability.dt:.3g} s; {self.stability.note}); it would diverge. Use "
+                f'dt <= {self.stability.dt:.3g}, dt="auto", an implicit integrator, or force=True to try anyway'
+            )
+        self.solver = make_solver(
             self.model, integrator=integrator, strain_limit=strain_limit,
             strain_limit_iterations=strain_limit_iterations, spring_kernel=spring_kernel,
-            serial=serial,
+            serial=serial, cg_tolerance=cg_tolerance, cg_max_iterations=cg_max_iterations,
         )
         positions = scene.cloth.positions
         self._buffers = (State(positions, self.device), State(positions, self.device))
@@ -156,8 +187,8 @@ class Simulator:
         self.control.pin_velocity.assign(current)
 
     def stable_dt(self) -> float:
-        """Estimated largest stable substep [s] for symplectic Euler on this model."""
-        return self.model.stable_dt()[0]
+        """Estimated largest stable substep [s] for this simulator's integrator (inf for implicit Euler)."""
+        return self.stability.dt
 
     # --- stepping -----------------------------------------------------------------------------
     def step(self, substeps: int = 1) -> None:
@@ -204,15 +235,15 @@ class Simulator:
             badness = np.linalg.norm(v, axis=1) / self.max_speed + np.linalg.norm(x, axis=1) / self.max_distance
         badness = np.where(np.isfinite(badness), badness, np.inf)
         worst = int(np.argmax(badness))
-        estimate, _ = self.model.stable_dt()
-        suggested = min(0.5 * self.dt, 0.5 * estimate)
+        estimate = self.stability.dt
+        suggested = min(0.5 * self.dt, 0.5 * estimate) if estimate > 0 else 0.5 * self.dt
         what = "non-finite" if not np.all(np.isfinite(x[worst])) or not np.all(np.isfinite(v[worst])) \
             else f"running away (|v| = {np.linalg.norm(v[worst]):.3g} m/s, |x| = {np.linalg.norm(x[worst]):.3g} m)"
         raise SimulationDiverged(
             f"simulation diverged at step {self.steps} (t = {self.time:.6g} s): particle {worst} is {what}. "
             f"The step dt = {self.dt:g} s is too large or the scene is unstable; the stability estimate for "
-            f"this model is {estimate:.3g} s; try dt = {suggested:.3g} s "
-            f"({self.solver.integrator}; forward Euler needs damping to be stable at any step).",
+            f"{self.solver.integrator} on this model is {estimate:.3g} s ({self.stability.note}); "
+            f"try dt = {suggested:.3g} s.",
             step=self.steps, time=self.time, particle=worst, suggested_dt=suggested,
         )
 
@@ -296,9 +327,10 @@ class Simulator:
 
     def _load_kernels(self) -> None:
         # Compile/load once here so the first step's timing does not include it.
-        from .kernels import integrate, strain_limit
+        from .kernels import implicit, integrate, rk4, strain_limit
 
-        for module in (integrate, strain_limit, diagnostics):
+        needed = {"rk4": rk4, "implicit_euler": implicit}.get(self.solver.integrator, integrate)
+        for module in (needed, strain_limit, diagnostics):
             wp.load_module(module, device=self.device)
         if not math.isfinite(self.dt):
             raise ConfigurationError("dt must be finite")

@@ -1,7 +1,8 @@
-"""The Euler-family solver: ``step(state_in, state_out, control, dt)`` schedules the kernels.
+"""Solvers: ``step(state_in, state_out, control, dt)`` schedules the kernels of one step.
 
 ``step`` allocates nothing and never synchronises, so a frame of substeps can be captured as a
 CUDA graph. Scratch memory is allocated once, at construction, and only for passes that are on.
+Every solver ends a step with the same Provot strain limiting and ground contact.
 """
 
 from __future__ import annotations
@@ -11,43 +12,37 @@ import itertools
 import warp as wp
 
 from .errors import ConfigurationError
-from .kernels import integrate, strain_limit
+from .kernels import implicit, integrate, rk4, strain_limit
 from .model import Control, Model, State
 
-# Name -> use_old_velocity flag of the integrate kernels ("forward_euler" names explicit Euler too).
-INTEGRATORS = {"symplectic_euler": 0, "explicit_euler": 1, "forward_euler": 1}
+# Euler name -> use_old_velocity flag of the integrate kernels ("forward_euler" names explicit Euler too).
+EULER_INTEGRATORS = {"symplectic_euler": 0, "explicit_euler": 1, "forward_euler": 1}
+INTEGRATORS = (*EULER_INTEGRATORS, "rk4", "implicit_euler")
 SPRING_KERNELS = ("auto", "lattice", "csr")
 
 
-class EulerSolver:
-    """Symplectic (the seed paper's equation 3) or forward Euler with Provot strain limiting.
+class Solver:
+    """What every integrator shares: option checks, strain limiting, recorded launches.
 
     Args:
         model: the finalized Model.
-        integrator: "symplectic_euler" or "explicit_euler".
         strain_limit: Provot's tau: springs longer than (1 + tau) rest length are shortened after
             each position update; None turns strain limiting off.
         strain_limit_iterations: Gauss-Seidel sweeps over the coloured springs per step.
         spring_kernel: "lattice" (regular grids: neighbours by index arithmetic), "csr" (any
             topology) or "auto" (lattice when the cloth came from ``Cloth.grid``).
-        serial: run the spring pass as one thread visiting particles in order, each spring
-            evaluated once (fastest on a CPU), or one thread per particle gathering its springs
-            (the GPU's way). None picks serial on the CPU and parallel on CUDA. Both give the
-            same physics; the sum order differs, so results agree to float rounding.
     """
+
+    integrator = "base"
 
     def __init__(
         self,
         model: Model,
         *,
-        integrator: str = "symplectic_euler",
         strain_limit: float | None = 0.1,
         strain_limit_iterations: int = 8,
         spring_kernel: str = "auto",
-        serial: bool | None = None,
     ):
-        if integrator not in INTEGRATORS:
-            raise ConfigurationError(f"integrator must be one of {sorted(INTEGRATORS)}, got {integrator!r}")
         if strain_limit is not None:
             if isinstance(strain_limit, bool) or not isinstance(strain_limit, (int, float)):
                 raise ConfigurationError(f"strain_limit must be a number > 0 or None, got {strain_limit!r}")
@@ -66,20 +61,15 @@ class EulerSolver:
                 "use 'csr' (or 'auto') for any other topology"
             )
         self.model = model
-        self.integrator = integrator
         self.strain_limit = None if strain_limit is None else float(strain_limit)
         self.strain_limit_iterations = strain_limit_iterations
         self.use_lattice = model.lattice is not None and spring_kernel != "csr"
-        self.serial = model.device.is_cpu if serial is None else bool(serial)
-        self._force_accumulator = (
-            wp.zeros(model.particle_count, dtype=wp.vec3, device=model.device) if self.serial else None
-        )
-        self._use_old_velocity = INTEGRATORS[integrator]
         self._plans: dict = {}
         self._limiting = self.strain_limit is not None and model.limit_count > 0
-        self._x_predicted = (
-            wp.empty(model.particle_count, dtype=wp.vec3, device=model.device) if self._limiting else None
-        )
+        self._x_predicted = self._scratch() if self._limiting else None
+
+    def _scratch(self) -> wp.array:
+        return wp.zeros(self.model.particle_count, dtype=wp.vec3, device=self.model.device)
 
     def step(self, state_in: State, state_out: State, control: Control, dt: float) -> None:
         """Advance one step of ``dt`` seconds from ``state_in`` into ``state_out``.
@@ -92,33 +82,22 @@ class EulerSolver:
         if plan is None:
             if len(self._plans) >= 8:
                 self._plans.clear()
-            plan = self._plans[key] = self._record(state_in, state_out, control, float(dt))
+            plan = self._record(state_in, state_out, control, float(dt))
+            if self._limiting:
+                plan += self._record_strain_limit(state_out, float(dt))
+            self._plans[key] = plan
         for launch in plan:
             launch()
 
     def _record(self, state_in: State, state_out: State, control: Control, dt: float) -> list:
-        """The step as a list of zero-argument callables (recorded Warp launches)."""
-        model = self.model
-        device = model.device
-        springs = model.lattice_springs if self.use_lattice else (model.forward if self.serial else model.adjacency)
-        inputs = [springs, model.particles, control.inputs, state_in.x, state_in.v, dt, self._use_old_velocity]
-        outputs = [state_out.x, state_out.v]
-        if self.serial:
-            kernel = (integrate.integrate_springs_lattice_serial if self.use_lattice
-                      else integrate.integrate_springs_csr_serial)
-            plan = [_record(kernel, 1, [*inputs, self._force_accumulator], outputs, device)]
-        else:
-            kernel = integrate.integrate_springs_lattice if self.use_lattice else integrate.integrate_springs_csr
-            plan = [_record(kernel, model.particle_count, inputs, outputs, device)]
-        if self._limiting:
-            plan += self._record_strain_limit(state_out, dt)
-        return plan
+        """The integrator's part of a step as a list of zero-argument callables."""
+        raise NotImplementedError
 
     def _record_strain_limit(self, state: State, dt: float) -> list:
         model = self.model
         device = model.device
         max_stretch = 1.0 + self.strain_limit
-        if self.serial:
+        if device.is_cpu:
             return [_record(
                 strain_limit.limit_strain_serial, 1,
                 [model.limit_indices, model.limit_rest_length, model.inv_mass, max_stretch, model.limit_count,
@@ -139,6 +118,169 @@ class EulerSolver:
             [model.particles, self._x_predicted, 1.0 / dt], [state.x, state.v], device,
         ))
         return plan
+
+    def _springs(self):
+        """The gather topology for parallel passes: the lattice struct or the CSR adjacency."""
+        return self.model.lattice_springs if self.use_lattice else self.model.adjacency
+
+
+class EulerSolver(Solver):
+    """Symplectic (the seed paper's equation 3) or forward Euler, one fused kernel per step.
+
+    Args (beyond Solver's):
+        integrator: "symplectic_euler" or "explicit_euler" ("forward_euler").
+        serial: run the spring pass as one thread visiting particles in order, each spring
+            evaluated once (fastest on a CPU), or one thread per particle gathering its springs
+            (the GPU's way). None picks serial on the CPU and parallel on CUDA. Both give the
+            same physics; the sum order differs, so results agree to float rounding.
+    """
+
+    def __init__(self, model: Model, *, integrator: str = "symplectic_euler", serial: bool | None = None, **options):
+        if integrator not in EULER_INTEGRATORS:
+            raise ConfigurationError(f"integrator must be one of {list(INTEGRATORS)}, got {integrator!r}")
+        super().__init__(model, **options)
+        self.integrator = integrator
+        self.serial = model.device.is_cpu if serial is None else bool(serial)
+        self._force_accumulator = self._scratch() if self.serial else None
+        self._use_old_velocity = EULER_INTEGRATORS[integrator]
+
+    def _record(self, state_in: State, state_out: State, control: Control, dt: float) -> list:
+        model = self.model
+        springs = model.lattice_springs if self.use_lattice else (model.forward if self.serial else model.adjacency)
+        inputs = [springs, model.particles, control.inputs, state_in.x, state_in.v, dt, self._use_old_velocity]
+        outputs = [state_out.x, state_out.v]
+        if self.serial:
+            kernel = (integrate.integrate_springs_lattice_serial if self.use_lattice
+                      else integrate.integrate_springs_csr_serial)
+            return [_record(kernel, 1, [*inputs, self._force_accumulator], outputs, model.device)]
+        kernel = integrate.integrate_springs_lattice if self.use_lattice else integrate.integrate_springs_csr
+        return [_record(kernel, model.particle_count, inputs, outputs, model.device)]
+
+
+class RK4Solver(Solver):
+    """Classic fourth-order Runge-Kutta on positions and velocities (four force passes per step)."""
+
+    integrator = "rk4"
+
+    def __init__(self, model: Model, **options):
+        super().__init__(model, **options)
+        self._stage_x = self._scratch()
+        self._stage_v = self._scratch()
+        self._acceleration = self._scratch()
+        self._sum_v = self._scratch()
+        self._sum_a = self._scratch()
+
+    def _record(self, state_in: State, state_out: State, control: Control, dt: float) -> list:
+        model = self.model
+        n = model.particle_count
+        device = model.device
+        kernel = rk4.eval_acceleration_lattice if self.use_lattice else rk4.eval_acceleration_csr
+        head = [self._springs(), model.particles, control.inputs]
+        plan = []
+        stage_x, stage_v = state_in.x, state_in.v
+        for weight, first, h in ((1.0, 1, 0.5 * dt), (2.0, 0, 0.5 * dt), (2.0, 0, dt)):
+            plan.append(_record(kernel, n, [*head, stage_x, stage_v], [self._acceleration], device))
+            plan.append(_record(
+                rk4.rk4_stage, n,
+                [model.particles, control.inputs, state_in.x, state_in.v, stage_v, self._acceleration, weight,
+                 first, h],
+                [self._sum_v, self._sum_a, self._stage_x, self._stage_v], device,
+            ))
+            stage_x, stage_v = self._stage_x, self._stage_v
+        plan.append(_record(kernel, n, [*head, stage_x, stage_v], [self._acceleration], device))
+        plan.append(_record(
+            rk4.rk4_finish, n,
+            [model.particles, control.inputs, state_in.x, state_in.v, self._sum_v, self._sum_a, self._stage_v,
+             self._acceleration, dt],
+            [state_out.x, state_out.v], device,
+        ))
+        return plan
+
+
+class ImplicitEulerSolver(Solver):
+    """Backward Euler linearised once per step (Baraff and Witkin 1998), solved by conjugate gradients.
+
+    Args (beyond Solver's):
+        cg_tolerance: relative residual at which CG stops.
+        cg_max_iterations: the most CG iterations per step.
+
+    ``last_cg_iterations()`` tells how many iterations the last step used. On CUDA the solve
+    runs inside the frame's graph with device-side convergence checks where the driver supports
+    conditional graphs, else always ``cg_max_iterations``; on the CPU it checks every 5
+    iterations. The system uses the CSR adjacency (any topology).
+    """
+
+    integrator = "implicit_euler"
+
+    def __init__(self, model: Model, *, cg_tolerance: float = 1.0e-5, cg_max_iterations: int = 100, **options):
+        if not (isinstance(cg_tolerance, (int, float)) and 0.0 < cg_tolerance < 1.0):
+            raise ConfigurationError(f"cg_tolerance must be a number in (0, 1), got {cg_tolerance!r}")
+        if isinstance(cg_max_iterations, bool) or not isinstance(cg_max_iterations, int) or cg_max_iterations < 1:
+            raise ConfigurationError(f"cg_max_iterations must be an integer >= 1, got {cg_max_iterations!r}")
+        super().__init__(model, **options)
+        self.cg_tolerance = float(cg_tolerance)
+        self.cg_max_iterations = cg_max_iterations
+        n = model.particle_count
+        self._x_linear = self._scratch()  # positions the system is linearised at
+        self._rhs = self._scratch()
+        self._inv_diagonal = self._scratch()
+        self._dv = self._scratch()  # also the next step's initial guess
+        self._dt = 0.0
+        from warp.optim import linear
+
+        operator = linear.LinearOperator((3 * n, 3 * n), wp.mat33, model.device, matvec=self._matvec)
+        preconditioner = linear.aslinearoperator(self._inv_diagonal)
+        self._cg = linear.cg(
+            operator, self._rhs, self._dv, tol=self.cg_tolerance, maxiter=cg_max_iterations, M=preconditioner,
+            check_every=0 if model.device.is_cuda else 5, use_cuda_graph=False, run=False,
+        )
+        self._last = None
+
+    def _matvec(self, u, y, z, alpha, beta):
+        model = self.model
+        wp.launch(implicit.implicit_matvec, dim=model.particle_count,
+                  inputs=[model.adjacency, model.particles, self._x_linear, self._dt, u, y, float(alpha),
+                          float(beta)],
+                  outputs=[z], device=model.device)
+
+    def _solve(self):
+        self._last = self._cg()
+
+    def last_cg_iterations(self) -> int:
+        """CG iterations of the last step (synchronises on CUDA)."""
+        if self._last is None:
+            return 0
+        iterations = self._last[0]
+        return int(iterations.numpy()[0]) if isinstance(iterations, wp.array) else int(iterations)
+
+    def _record(self, state_in: State, state_out: State, control: Control, dt: float) -> list:
+        model = self.model
+        n = model.particle_count
+        device = model.device
+        self._dt = dt  # one dt per solver: the matvec reads it
+
+        return [
+            _record(strain_limit.copy_positions, n, [state_in.x], [self._x_linear], device),
+            _record(implicit.implicit_rhs, n,
+                    [model.adjacency, model.particles, control.inputs, state_in.x, state_in.v, dt],
+                    [self._rhs, self._inv_diagonal], device),
+            self._solve,
+            _record(implicit.implicit_finish, n,
+                    [model.particles, control.inputs, state_in.x, state_in.v, self._dv, dt],
+                    [state_out.x, state_out.v], device),
+        ]
+
+
+def make_solver(model: Model, *, integrator: str = "symplectic_euler", serial: bool | None = None,
+                cg_tolerance: float = 1.0e-5, cg_max_iterations: int = 100, **options) -> Solver:
+    """The solver for an integrator name: one of ``INTEGRATORS``."""
+    if integrator in EULER_INTEGRATORS:
+        return EulerSolver(model, integrator=integrator, serial=serial, **options)
+    if integrator == "rk4":
+        return RK4Solver(model, **options)
+    if integrator == "implicit_euler":
+        return ImplicitEulerSolver(model, cg_tolerance=cg_tolerance, cg_max_iterations=cg_max_iterations, **options)
+    raise ConfigurationError(f"integrator must be one of {list(INTEGRATORS)}, got {integrator!r}")
 
 
 def _record(kernel, dim, inputs, outputs, device):

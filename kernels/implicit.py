@@ -1,0 +1,137 @@
+"""Backward Euler linearised once per step (Baraff and Witkin 1998), matrix-free.
+
+Solve ``(M - dt D - dt^2 K) dv = dt (f0 + dt K v0)`` for the velocity change dv, with K and D
+the spring force Jacobians with respect to position and velocity at the step's start. The
+compressive part of K is dropped (``max(0, 1 - l0/|l|)``), which keeps the system symmetric
+positive definite, so conjugate gradients apply. Pinned particles are filtered: their rows are
+the identity with zero right-hand side, and free rows ignore pinned columns.
+"""
+
+import warp as wp
+
+from .forces import CsrSprings, csr_spring_total
+from .particles import ControlInputs, ParticleModel, apply_ground, move_pinned
+from .springs import guarded_length
+
+wp.set_module_options({"enable_backward": False})
+
+
+@wp.func
+def spring_jacobians(xi: wp.vec3, xj: wp.vec3, rest_length: float, stiffness: float, damping: float):
+    """(df_i/dx_j, df_i/dv_j) of one spring, 3x3 each; the compressive term is clamped at zero."""
+    l = xj - xi
+    length = guarded_length(l)
+    d = l * (1.0 / length)
+    outer = wp.outer(d, d)
+    tangent = wp.max(0.0, 1.0 - rest_length / length)
+    identity = wp.identity(n=3, dtype=float)
+    k = (outer + (identity - outer) * tangent) * stiffness
+    c = outer * damping
+    return k, c
+
+
+@wp.kernel
+def implicit_rhs(
+    # Model
+    springs: CsrSprings,
+    particles: ParticleModel,
+    # Control
+    control: ControlInputs,
+    # State in
+    x0: wp.array(dtype=wp.vec3),
+    v0: wp.array(dtype=wp.vec3),
+    dt: float,
+    # Out
+    rhs: wp.array(dtype=wp.vec3),
+    inv_diagonal: wp.array(dtype=wp.vec3),
+):
+    """Right-hand side dt (f0 + dt K v0) and the inverse diagonal of the system (Jacobi preconditioner)."""
+    p = wp.tid()
+    w = particles.inv_mass[p]
+    if w == 0.0:
+        rhs[p] = wp.vec3(0.0)
+        inv_diagonal[p] = wp.vec3(1.0)
+        return
+    xp = x0[p]
+    vp = v0[p]
+    mass = 1.0 / w
+    force = csr_spring_total(springs, x0, v0, xp, vp, p) + particles.gravity * mass
+    drag = float(0.0)
+    if particles.drag_enabled != 0:
+        drag = particles.drag[p]
+        force += (control.wind[0] - vp) * drag
+    stiffness_times_v = wp.vec3(0.0)
+    diagonal = wp.vec3(mass + dt * drag)
+    for e in range(springs.offsets[p], springs.offsets[p + 1]):
+        j = springs.neighbor[e]
+        k, c = spring_jacobians(xp, x0[j], springs.rest_length[e], springs.stiffness[e], springs.damping[e])
+        stiffness_times_v += k * (v0[j] - vp)
+        block = k * (dt * dt) + c * dt
+        diagonal += wp.vec3(block[0, 0], block[1, 1], block[2, 2])
+    rhs[p] = (force + stiffness_times_v * dt) * dt
+    inv_diagonal[p] = wp.cw_div(wp.vec3(1.0), diagonal)
+
+
+@wp.kernel
+def implicit_matvec(
+    # Model
+    springs: CsrSprings,
+    particles: ParticleModel,
+    # State in
+    x0: wp.array(dtype=wp.vec3),
+    dt: float,
+    # In: z = alpha A u + beta y
+    u: wp.array(dtype=wp.vec3),
+    y: wp.array(dtype=wp.vec3),
+    alpha: float,
+    beta: float,
+    # Out
+    z: wp.array(dtype=wp.vec3),
+):
+    """The system matrix (M - dt D - dt^2 K) times u, matrix-free, with pinned particles filtered."""
+    p = wp.tid()
+    w = particles.inv_mass[p]
+    up = u[p]
+    product = up
+    if w != 0.0:
+        product = up * (1.0 / w)
+        if particles.drag_enabled != 0:
+            product += up * (dt * particles.drag[p])
+        xp = x0[p]
+        for e in range(springs.offsets[p], springs.offsets[p + 1]):
+            j = springs.neighbor[e]
+            uj = wp.vec3(0.0)
+            if particles.inv_mass[j] != 0.0:
+                uj = u[j]
+            k, c = spring_jacobians(xp, x0[j], springs.rest_length[e], springs.stiffness[e], springs.damping[e])
+            product += (k * (dt * dt) + c * dt) * (up - uj)
+    z[p] = product * alpha + y[p] * beta
+
+
+@wp.kernel
+def implicit_finish(
+    # Model
+    particles: ParticleModel,
+    # Control
+    control: ControlInputs,
+    # State in
+    x0: wp.array(dtype=wp.vec3),
+    v0: wp.array(dtype=wp.vec3),
+    dv: wp.array(dtype=wp.vec3),
+    dt: float,
+    # State out
+    x_out: wp.array(dtype=wp.vec3),
+    v_out: wp.array(dtype=wp.vec3),
+):
+    """v1 = v0 + dv, x1 = x0 + dt v1, then ground contact; pinned particles follow their pin velocity."""
+    p = wp.tid()
+    x1 = wp.vec3(0.0)
+    v1 = wp.vec3(0.0)
+    if particles.inv_mass[p] == 0.0:
+        x1, v1 = move_pinned(control, p, x0[p], dt)
+    else:
+        v1 = v0[p] + dv[p]
+        x1 = x0[p] + v1 * dt
+        x1, v1 = apply_ground(particles, x1, v1)
+    x_out[p] = x1
+    v_out[p] = v1
