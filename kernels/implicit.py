@@ -72,6 +72,34 @@ def implicit_rhs(
     inv_diagonal[p] = wp.cw_div(wp.vec3(1.0), diagonal)
 
 
+@wp.func
+def system_row(
+    springs: CsrSprings,
+    particles: ParticleModel,
+    x0: wp.array(dtype=wp.vec3),
+    dt: float,
+    u: wp.array(dtype=wp.vec3),
+    p: int,
+):
+    """Row p of (M - dt D - dt^2 K) u; pinned rows are the identity, free rows ignore pinned columns."""
+    w = particles.inv_mass[p]
+    up = u[p]
+    product = up
+    if w != 0.0:
+        product = up * (1.0 / w)
+        if particles.drag_enabled != 0:
+            product += up * (dt * particles.drag[p])
+        xp = x0[p]
+        for e in range(springs.offsets[p], springs.offsets[p + 1]):
+            j = springs.neighbor[e]
+            uj = wp.vec3(0.0)
+            if particles.inv_mass[j] != 0.0:
+                uj = u[j]
+            k, c = spring_jacobians(xp, x0[j], springs.rest_length[e], springs.stiffness[e], springs.damping[e])
+            product += (k * (dt * dt) + c * dt) * (up - uj)
+    return product
+
+
 @wp.kernel
 def implicit_matvec(
     # Model
@@ -88,24 +116,76 @@ def implicit_matvec(
     # Out
     z: wp.array(dtype=wp.vec3),
 ):
-    """The system matrix (M - dt D - dt^2 K) times u, matrix-free, with pinned particles filtered."""
+    """The system matrix times u, matrix-free, for warp.optim's CG (one thread per particle)."""
     p = wp.tid()
-    w = particles.inv_mass[p]
-    up = u[p]
-    product = up
-    if w != 0.0:
-        product = up * (1.0 / w)
-        if particles.drag_enabled != 0:
-            product += up * (dt * particles.drag[p])
-        xp = x0[p]
-        for e in range(springs.offsets[p], springs.offsets[p + 1]):
-            j = springs.neighbor[e]
-            uj = wp.vec3(0.0)
-            if particles.inv_mass[j] != 0.0:
-                uj = u[j]
-            k, c = spring_jacobians(xp, x0[j], springs.rest_length[e], springs.stiffness[e], springs.damping[e])
-            product += (k * (dt * dt) + c * dt) * (up - uj)
-    z[p] = product * alpha + y[p] * beta
+    z[p] = system_row(springs, particles, x0, dt, u, p) * alpha + y[p] * beta
+
+
+@wp.kernel
+def implicit_cg_serial(
+    # Model
+    springs: CsrSprings,
+    particles: ParticleModel,
+    # State in
+    x0: wp.array(dtype=wp.vec3),
+    dt: float,
+    rhs: wp.array(dtype=wp.vec3),
+    inv_diagonal: wp.array(dtype=wp.vec3),
+    tolerance: float,
+    max_iterations: int,
+    # Scratch
+    residual: wp.array(dtype=wp.vec3),
+    preconditioned: wp.array(dtype=wp.vec3),
+    direction: wp.array(dtype=wp.vec3),
+    product: wp.array(dtype=wp.vec3),
+    # Out
+    dv: wp.array(dtype=wp.vec3),
+    iterations: wp.array(dtype=int),
+):
+    """Jacobi-preconditioned CG from dv = 0 in one thread (launch dim 1): the CPU path.
+
+    Stops when |r| <= tolerance |b| or after max_iterations; ``iterations[0]`` tells which.
+    """
+    n = rhs.shape[0]
+    b_norm_sq = float(0.0)
+    rz = float(0.0)
+    for p in range(n):
+        r = rhs[p]
+        dv[p] = wp.vec3(0.0)
+        residual[p] = r
+        z = wp.cw_mul(inv_diagonal[p], r)
+        preconditioned[p] = z
+        direction[p] = z
+        b_norm_sq += wp.dot(r, r)
+        rz += wp.dot(r, z)
+    threshold = tolerance * tolerance * b_norm_sq
+    used = int(0)
+    r_norm_sq = float(b_norm_sq)
+    while used < max_iterations and r_norm_sq > threshold:
+        p_ap = float(0.0)
+        for p in range(n):
+            ap = system_row(springs, particles, x0, dt, direction, p)
+            product[p] = ap
+            p_ap += wp.dot(direction[p], ap)
+        if p_ap <= 0.0:
+            break
+        alpha = rz / p_ap
+        r_norm_sq = float(0.0)
+        rz_new = float(0.0)
+        for p in range(n):
+            dv[p] = dv[p] + direction[p] * alpha
+            r = residual[p] - product[p] * alpha
+            residual[p] = r
+            z = wp.cw_mul(inv_diagonal[p], r)
+            preconditioned[p] = z
+            r_norm_sq += wp.dot(r, r)
+            rz_new += wp.dot(r, z)
+        beta = rz_new / rz
+        rz = rz_new
+        for p in range(n):
+            direction[p] = preconditioned[p] + direction[p] * beta
+        used += 1
+    iterations[0] = used
 
 
 @wp.kernel

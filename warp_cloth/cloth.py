@@ -195,14 +195,19 @@ class Cloth:
         return np.linalg.norm(x[pairs[:, 1]] - x[pairs[:, 0]], axis=1).astype(np.float32)
 
     def strain(self, positions, spring_types=("structural", "shear")) -> np.ndarray:
-        """Strain ``|l| / l0 - 1`` of every spring of the given types at ``positions`` (n, 3)."""
+        """Strain ``|l| / l0 - 1`` of the springs of the given types at ``positions`` (n, 3).
+
+        Springs of zero rest length have no strain and are left out.
+        """
         x = np.asarray(positions, dtype=np.float64)
         out = []
         for spring_type in spring_types:
             pairs = self.springs[spring_type]
-            if len(pairs):
-                length = np.linalg.norm(x[pairs[:, 1]] - x[pairs[:, 0]], axis=1)
-                out.append(length / self.rest_lengths(spring_type) - 1.0)
+            rest = self.rest_lengths(spring_type)
+            measurable = rest > 0.0  # strain is undefined for a spring of zero rest length
+            if np.any(measurable):
+                length = np.linalg.norm(x[pairs[measurable, 1]] - x[pairs[measurable, 0]], axis=1)
+                out.append(length / rest[measurable] - 1.0)
         return np.concatenate(out) if out else np.zeros(0)
 
     # --- checks -------------------------------------------------------------------------------

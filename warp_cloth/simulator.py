@@ -237,8 +237,10 @@ class Simulator:
         worst = int(np.argmax(badness))
         estimate = self.stability.dt
         suggested = min(0.5 * self.dt, 0.5 * estimate) if estimate > 0 else 0.5 * self.dt
+        with np.errstate(invalid="ignore", over="ignore"):
+            speed, distance = float(np.linalg.norm(v[worst])), float(np.linalg.norm(x[worst]))
         what = "non-finite" if not np.all(np.isfinite(x[worst])) or not np.all(np.isfinite(v[worst])) \
-            else f"running away (|v| = {np.linalg.norm(v[worst]):.3g} m/s, |x| = {np.linalg.norm(x[worst]):.3g} m)"
+            else f"running away (|v| = {speed:.3g} m/s, |x| = {distance:.3g} m)"
         raise SimulationDiverged(
             f"simulation diverged at step {self.steps} (t = {self.time:.6g} s): particle {worst} is {what}. "
             f"The step dt = {self.dt:g} s is too large or the scene is unstable; the stability estimate for "
@@ -313,7 +315,7 @@ class Simulator:
     def metrics(self) -> dict:
         """Measures of the current state: max strain (structural and shear), lowest z [m], speeds."""
         x = self.positions().astype(np.float64)
-        v = self.velocities()
+        v = self.velocities().astype(np.float64)
         strain = self.scene.cloth.strain(x)
         return {
             "max_strain": float(strain.max()) if strain.size else 0.0,

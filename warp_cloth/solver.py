@@ -204,10 +204,11 @@ class ImplicitEulerSolver(Solver):
         cg_tolerance: relative residual at which CG stops.
         cg_max_iterations: the most CG iterations per step.
 
-    ``last_cg_iterations()`` tells how many iterations the last step used. On CUDA the solve
-    runs inside the frame's graph with device-side convergence checks where the driver supports
-    conditional graphs, else always ``cg_max_iterations``; on the CPU it checks every 5
-    iterations. The system uses the CSR adjacency (any topology).
+    ``last_cg_iterations()`` tells how many iterations the last step used. Each solve starts
+    from dv = 0. On the CPU the whole CG is one single-thread launch that stops at the
+    tolerance; on CUDA it is warp.optim's CG inside the frame's graph, with device-side
+    convergence checks where the driver supports conditional graphs (else always
+    ``cg_max_iterations``). The system uses the CSR adjacency (any topology).
     """
 
     integrator = "implicit_euler"
@@ -224,17 +225,23 @@ class ImplicitEulerSolver(Solver):
         self._x_linear = self._scratch()  # positions the system is linearised at
         self._rhs = self._scratch()
         self._inv_diagonal = self._scratch()
-        self._dv = self._scratch()  # also the next step's initial guess
+        self._dv = self._scratch()
         self._dt = 0.0
-        from warp.optim import linear
-
-        operator = linear.LinearOperator((3 * n, 3 * n), wp.mat33, model.device, matvec=self._matvec)
-        preconditioner = linear.aslinearoperator(self._inv_diagonal)
-        self._cg = linear.cg(
-            operator, self._rhs, self._dv, tol=self.cg_tolerance, maxiter=cg_max_iterations, M=preconditioner,
-            check_every=0 if model.device.is_cuda else 5, use_cuda_graph=False, run=False,
-        )
         self._last = None
+        if model.device.is_cpu:
+            # One single-thread launch runs the whole CG (Warp's CG launches a dozen kernels per iteration).
+            self._cg_scratch = [self._scratch() for _ in range(4)]
+            self._iterations = wp.zeros(1, dtype=int, device=model.device)
+            self._cg = None
+        else:
+            from warp.optim import linear  # only implicit users on CUDA need it
+
+            operator = linear.LinearOperator((3 * n, 3 * n), wp.mat33, model.device, matvec=self._matvec)
+            preconditioner = linear.aslinearoperator(self._inv_diagonal)
+            self._cg = linear.cg(
+                operator, self._rhs, self._dv, tol=self.cg_tolerance, maxiter=cg_max_iterations,
+                M=preconditioner, check_every=0, use_cuda_graph=False, run=False,
+            )
 
     def _matvec(self, u, y, z, alpha, beta):
         model = self.model
@@ -244,10 +251,16 @@ class ImplicitEulerSolver(Solver):
                   outputs=[z], device=model.device)
 
     def _solve(self):
+        # Start from zero each step: warm-started from the last dv, Warp's CG stopped after 0
+        # iterations on a guess that was 5e-5 off (above the 1e-5 tolerance), which made the
+        # scheme gain energy like an explicit one.
+        self._dv.zero_()
         self._last = self._cg()
 
     def last_cg_iterations(self) -> int:
         """CG iterations of the last step (synchronises on CUDA)."""
+        if self._cg is None:
+            return int(self._iterations.numpy()[0])
         if self._last is None:
             return 0
         iterations = self._last[0]
@@ -259,12 +272,21 @@ class ImplicitEulerSolver(Solver):
         device = model.device
         self._dt = dt  # one dt per solver: the matvec reads it
 
+        if self._cg is None:
+            solve = _record(
+                implicit.implicit_cg_serial, 1,
+                [model.adjacency, model.particles, state_in.x, dt, self._rhs, self._inv_diagonal,
+                 self.cg_tolerance, self.cg_max_iterations, *self._cg_scratch],
+                [self._dv, self._iterations], device,
+            )
+        else:
+            solve = self._solve
         return [
             _record(strain_limit.copy_positions, n, [state_in.x], [self._x_linear], device),
             _record(implicit.implicit_rhs, n,
                     [model.adjacency, model.particles, control.inputs, state_in.x, state_in.v, dt],
                     [self._rhs, self._inv_diagonal], device),
-            self._solve,
+            solve,
             _record(implicit.implicit_finish, n,
                     [model.particles, control.inputs, state_in.x, state_in.v, self._dv, dt],
                     [state_out.x, state_out.v], device),
