@@ -81,3 +81,19 @@ def test_an_edited_lattice_falls_back_to_the_csr_pass():
     with pytest.raises(ValueError, match="spring_kernel='lattice'"):
         wc.Simulator(scene, device="cpu", spring_kernel="lattice")
     assert wc.Simulator(wc.Scene(wc.Cloth.grid(nx=4, ny=4, spacing=0.1)), device="cpu").solver.use_lattice
+
+
+@pytest.mark.cuda
+@pytest.mark.parametrize("integrator", ["rk4", "implicit_euler"])
+def test_cuda_matches_cpu_for_rk4_and_implicit_euler(integrator):
+    devices = _cuda_devices()
+    assert devices, "no CUDA device: run the cuda tests on a GPU machine"
+    scene = _windy_hanging_scene()
+    results = []
+    for device in ("cpu", devices[0]):
+        # solved tightly, so both devices' CG (their own implementations) reach the same answer
+        sim = wc.Simulator(scene, integrator=integrator, dt=2.0e-3, strain_limit=0.1, device=device,
+                           cg_tolerance=1e-7, cg_max_iterations=500)
+        sim.step(200)
+        results.append(sim.positions())
+    np.testing.assert_allclose(results[1], results[0], atol=1e-3)
