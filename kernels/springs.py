@@ -57,29 +57,6 @@ def lattice_spring_force(
     return spring_force(xi, x_in[k], vi, v_in[k], rest_length, stiffness, damping)
 
 
-@wp.kernel
-def eval_spring_forces(
-    # Model
-    spring_indices: wp.array(dtype=wp.vec2i),
-    spring_rest_length: wp.array(dtype=float),
-    spring_stiffness: wp.array(dtype=float),
-    spring_damping: wp.array(dtype=float),
-    # State in
-    x: wp.array(dtype=wp.vec3),
-    v: wp.array(dtype=wp.vec3),
-    # Out
-    forces: wp.array(dtype=wp.vec3),
-):
-    """Scatter each spring's force onto both ends (atomic adds); used for diagnostics and energy tests."""
-    s = wp.tid()
-    ij = spring_indices[s]
-    f = spring_force(
-        x[ij[0]], x[ij[1]], v[ij[0]], v[ij[1]], spring_rest_length[s], spring_stiffness[s], spring_damping[s]
-    )
-    wp.atomic_add(forces, ij[0], f)
-    wp.atomic_sub(forces, ij[1], f)
-
-
 @wp.func
 def spring_force_from_offset(
     l: wp.vec3,

@@ -132,3 +132,16 @@ def test_a_driven_pin_moves_at_its_velocity_and_drags_the_cloth():
     assert x[1, 2] > 0.05  # its neighbour was pulled up
     with pytest.raises(ValueError, match="not pinned"):
         sim.set_pin_velocity([5], (0, 0, 1))
+
+
+def test_wind_can_change_during_a_run():
+    cloth = wc.Cloth([[0, 0, 0], [1, 0, 0]], springs={}, masses=[0.01, 0.01], areas=[0.02, 0.02],
+                     material=spring_material(air_damping=0.5))
+    sim = wc.Simulator(wc.Scene(cloth, gravity=(0, 0, 0)), dt=1e-3, strain_limit=None, device="cpu")
+    sim.step(100)
+    assert np.allclose(sim.velocities(), 0.0)  # still air
+    sim.control.set_wind((0.0, 3.0, 0.0))
+    sim.step(2000)
+    np.testing.assert_allclose(sim.velocities()[:, 1], 3.0 * (1 - math.exp(-1.0 * 2.0)), rtol=2e-3)
+    with pytest.raises(ValueError, match="wind"):
+        sim.control.set_wind((0.0, math.nan, 0.0))

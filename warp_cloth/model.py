@@ -10,6 +10,7 @@ import numpy as np
 import warp as wp
 
 from ._coloring import color_springs
+from ._validate import finite_vector
 from .kernels.forces import CsrSprings, LatticeSprings
 from .kernels.particles import ControlInputs, ParticleModel
 from .materials import LATTICE_SPRING_TYPES, SPRING_TYPES
@@ -157,7 +158,6 @@ class Model:
         counts = np.bincount(colors, minlength=int(colors.max()) + 1 if colors.size else 0)
         self.limit_color_starts = [0, *np.cumsum(counts).tolist()]
         self.limit_count = len(selected)
-        self.limit_pairs_host = pairs[selected]
         self.limit_indices = wp.array(pairs[selected], dtype=wp.vec2i, device=self.device)
         self.limit_rest_length = wp.array(rest[selected], dtype=float, device=self.device)
 
@@ -203,4 +203,5 @@ class Control:
         self.inputs.pin_velocity = self.pin_velocity
 
     def set_wind(self, wind) -> None:
-        self.wind.assign(np.asarray([wind], dtype=np.float32))
+        """Change the air velocity [m s^-1] from the next step on (captured graphs see it too)."""
+        self.wind.assign(np.asarray([finite_vector("wind", wind)], dtype=np.float32))

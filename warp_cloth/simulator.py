@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import math
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -334,5 +333,3 @@ class Simulator:
         needed = {"rk4": rk4, "implicit_euler": implicit}.get(self.solver.integrator, integrate)
         for module in (needed, strain_limit, diagnostics):
             wp.load_module(module, device=self.device)
-        if not math.isfinite(self.dt):
-            raise ConfigurationError("dt must be finite")
