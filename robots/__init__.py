@@ -1,5 +1,10 @@
 """Rigid kinematic chains (UR5, Mitsubishi RV-M1), installed as ``warp_cloth.robots``.
 
-The arms, kinematics and grippers are the robot issue's work; this package holds the place the
-design fixes for them.
+Joints from DH rows or URDF-style origins, forward kinematics, geometric Jacobians and damped
+least-squares inverse kinematics. Grippers, trajectories and tasks are the robot issue's next steps.
 """
+
+from .chain import Joint, KinematicChain, KinematicsError, UnreachableTarget, rpy_pose
+from .models import RVM1, UR5
+
+__all__ = ["RVM1", "UR5", "Joint", "KinematicChain", "KinematicsError", "UnreachableTarget", "rpy_pose"]

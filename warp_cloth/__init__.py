@@ -19,11 +19,12 @@ if _os.path.isfile(_os.path.join(_checkout, "pyproject.toml")) and _os.path.isfi
 ) and not _os.path.isdir(_os.path.join(_os.path.dirname(__file__), "kernels")):
     __path__.append(_checkout)
 
-from . import garments, materials  # noqa: E402
+from . import garments, materials, robots  # noqa: E402
 from .cloth import Cloth  # noqa: E402
 from .errors import ConfigurationError, SimulationDiverged, WarpClothError  # noqa: E402
 from .materials import Material  # noqa: E402
 from .model import Control, Model, State  # noqa: E402
+from .robots import UnreachableTarget  # noqa: E402
 from .scene import Scene  # noqa: E402
 from .simulator import RunResult, Simulator, stable_dt  # noqa: E402
 from .solver import INTEGRATORS, EulerSolver, ImplicitEulerSolver, RK4Solver, Solver, make_solver  # noqa: E402
@@ -48,9 +49,11 @@ __all__ = [
     "Solver",
     "StableStep",
     "State",
+    "UnreachableTarget",
     "WarpClothError",
     "garments",
     "make_solver",
     "materials",
+    "robots",
     "stable_dt",
 ]

@@ -1,0 +1,251 @@
+"""Rigid kinematic chains: joints from DH rows or URDF-style origins, forward kinematics, Jacobians, IK.
+
+Each joint's transform from its parent frame is ``pre @ motion(q) @ post``. ``motion`` rotates
+about (revolute) or slides along (prismatic) the unit ``axis``. A standard Denavit-Hartenberg row
+(a, alpha, d, theta offset) is ``pre = I``, axis z, ``post = Rz(offset) Tz(d) Tx(a) Rx(alpha)``.
+A URDF joint is ``pre = origin(xyz, rpy)``, its axis, ``post = I``. Lengths in metres, angles in
+radians; poses are 4x4 homogeneous matrices.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+JOINT_KINDS = ("revolute", "prismatic")
+
+
+class KinematicsError(ValueError):
+    """A chain description or kinematics input that cannot be used (bad shape, NaN, unknown joint)."""
+
+
+class UnreachableTarget(KinematicsError):
+    """Inverse kinematics found no joint vector reaching the target.
+
+    ``position_error`` [m] and ``rotation_error`` [rad] are how far off the best solution was;
+    ``best_q`` is that joint vector.
+    """
+
+    def __init__(self, message: str, *, position_error: float, rotation_error: float, best_q: np.ndarray):
+        super().__init__(message)
+        self.position_error = position_error
+        self.rotation_error = rotation_error
+        self.best_q = best_q
+
+
+def rot_x(angle: float) -> np.ndarray:
+    c, s = np.cos(angle), np.sin(angle)
+    return np.array([[1, 0, 0, 0], [0, c, -s, 0], [0, s, c, 0], [0, 0, 0, 1]], dtype=np.float64)
+
+
+def rot_z(angle: float) -> np.ndarray:
+    c, s = np.cos(angle), np.sin(angle)
+    return np.array([[c, -s, 0, 0], [s, c, 0, 0], [0, 0, 1, 0], [0, 0, 0, 1]], dtype=np.float64)
+
+
+def translation(xyz) -> np.ndarray:
+    pose = np.eye(4)
+    pose[:3, 3] = xyz
+    return pose
+
+
+def rotation_about(axis: np.ndarray, angle: float) -> np.ndarray:
+    """4x4 rotation by ``angle`` about the unit ``axis`` (Rodrigues)."""
+    x, y, z = axis
+    k = np.array([[0, -z, y], [z, 0, -x], [-y, x, 0]])
+    pose = np.eye(4)
+    pose[:3, :3] = np.eye(3) + np.sin(angle) * k + (1 - np.cos(angle)) * (k @ k)
+    return pose
+
+
+def rpy_pose(xyz, rpy) -> np.ndarray:
+    """URDF origin: translation xyz, then fixed-axis roll-pitch-yaw (R = Rz(yaw) Ry(pitch) Rx(roll))."""
+    roll, pitch, yaw = rpy
+    cr, sr, cp, sp, cy, sy = np.cos(roll), np.sin(roll), np.cos(pitch), np.sin(pitch), np.cos(yaw), np.sin(yaw)
+    pose = translation(xyz)
+    pose[:3, :3] = [[cy * cp, cy * sp * sr - sy * cr, cy * sp * cr + sy * sr],
+                    [sy * cp, sy * sp * sr + cy * cr, sy * sp * cr - cy * sr],
+                    [-sp, cp * sr, cp * cr]]
+    return pose
+
+
+def rotation_error(current: np.ndarray, target: np.ndarray) -> np.ndarray:
+    """Axis-angle vector (3,) [rad] of the rotation taking ``current`` (3x3) to ``target`` (3x3), world frame."""
+    r = target @ current.T
+    angle = np.arccos(np.clip((np.trace(r) - 1.0) / 2.0, -1.0, 1.0))
+    axis = np.array([r[2, 1] - r[1, 2], r[0, 2] - r[2, 0], r[1, 0] - r[0, 1]])
+    if angle < 1e-9:
+        return 0.5 * axis
+    if np.pi - angle < 1e-6:  # 180 degrees: the axis is the eigenvector of r for eigenvalue 1
+        values, vectors = np.linalg.eigh(0.5 * (r + r.T))
+        return angle * vectors[:, np.argmax(values)]
+    return angle * axis / (2.0 * np.sin(angle))
+
+
+def _finite(name: str, value, shape) -> np.ndarray:
+    array = np.asarray(value, dtype=np.float64)
+    if shape is not None and array.shape != shape:
+        raise KinematicsError(f"{name} must have shape {shape}, got {array.shape}")
+    if not np.all(np.isfinite(array)):
+        raise KinematicsError(f"{name} holds NaN or inf")
+    return array
+
+
+@dataclass(frozen=True)
+class Joint:
+    """One joint: ``pre @ motion(q) @ post``; limits [rad or m], velocity limit [rad/s or m/s]."""
+
+    kind: str
+    axis: tuple
+    pre: np.ndarray
+    post: np.ndarray
+    lower: float
+    upper: float
+    velocity_limit: float
+    name: str = ""
+
+    def __post_init__(self):
+        if self.kind not in JOINT_KINDS:
+            raise KinematicsError(f"joint {self.name!r}: unknown joint type {self.kind!r}; use one of {JOINT_KINDS}")
+        axis = _finite(f"joint {self.name!r} axis", self.axis, (3,))
+        if np.linalg.norm(axis) < 1e-12:
+            raise KinematicsError(f"joint {self.name!r}: axis must not be zero")
+        object.__setattr__(self, "axis", tuple(axis / np.linalg.norm(axis)))
+        object.__setattr__(self, "pre", _finite(f"joint {self.name!r} pre", self.pre, (4, 4)))
+        object.__setattr__(self, "post", _finite(f"joint {self.name!r} post", self.post, (4, 4)))
+        if not (self.lower <= self.upper) or not self.velocity_limit > 0:
+            raise KinematicsError(f"joint {self.name!r}: need lower <= upper and velocity_limit > 0")
+
+    def transform(self, q: float) -> np.ndarray:
+        axis = np.asarray(self.axis)
+        motion = rotation_about(axis, q) if self.kind == "revolute" else translation(axis * q)
+        return self.pre @ motion @ self.post
+
+
+class KinematicChain:
+    """A serial chain of joints from a base pose to the flange, with a separate tool transform.
+
+    ``fk(q)`` is the flange (last joint frame) in the world; ``tool_pose(q) = fk(q) @ tool``
+    is the gripper tip, whose length the ``tool`` transform holds.
+    """
+
+    def __init__(self, joints: list, *, base=None, tool=None, name: str = "arm"):
+        if not joints:
+            raise KinematicsError("a chain needs at least one joint")
+        self.joints = list(joints)
+        self.base = np.eye(4) if base is None else _finite("base", base, (4, 4))
+        self.tool = np.eye(4) if tool is None else _finite("tool", tool, (4, 4))
+        self.name = name
+        self.lower = np.array([j.lower for j in self.joints])
+        self.upper = np.array([j.upper for j in self.joints])
+        self.velocity_limits = np.array([j.velocity_limit for j in self.joints])
+
+    @classmethod
+    def from_dh(cls, rows, *, kinds=None, lower=None, upper=None, velocity_limits=None, base=None, tool=None,
+                name: str = "arm") -> KinematicChain:
+        """A chain from standard DH rows (n, 4): a [m], alpha [rad], d [m], theta offset [rad]."""
+        table = np.asarray(rows, dtype=np.float64)
+        if table.ndim != 2 or table.shape[1] != 4 or len(table) == 0:
+            raise KinematicsError(f"a DH table must have shape (n, 4) (a, alpha, d, theta offset), got {table.shape}")
+        _finite("DH table", table, None)
+        n = len(table)
+        kinds = kinds or ["revolute"] * n
+        lower = np.full(n, -np.inf) if lower is None else np.asarray(lower, dtype=np.float64)
+        upper = np.full(n, np.inf) if upper is None else np.asarray(upper, dtype=np.float64)
+        velocity_limits = np.full(n, np.inf) if velocity_limits is None else np.asarray(velocity_limits, float)
+        if not (len(kinds) == len(lower) == len(upper) == len(velocity_limits) == n):
+            raise KinematicsError(f"kinds and limits must have one entry per DH row ({n})")
+        joints = []
+        for k, (a, alpha, d, offset) in enumerate(table):
+            post = rot_z(offset) @ translation((0, 0, d)) @ translation((a, 0, 0)) @ rot_x(alpha)
+            joints.append(Joint(kinds[k], (0.0, 0.0, 1.0), np.eye(4), post, float(lower[k]), float(upper[k]),
+                                float(velocity_limits[k]), name=f"joint{k + 1}"))
+        return cls(joints, base=base, tool=tool, name=name)
+
+    @property
+    def dof(self) -> int:
+        return len(self.joints)
+
+    def _check_q(self, q) -> np.ndarray:
+        return _finite("q", q, (self.dof,))
+
+    def frames(self, q) -> list:
+        """World poses (4x4) of the base and of every joint frame after its motion, length dof + 1."""
+        q = self._check_q(q)
+        poses = [self.base]
+        for joint, value in zip(self.joints, q, strict=True):
+            poses.append(poses[-1] @ joint.transform(value))
+        return poses
+
+    def fk(self, q) -> np.ndarray:
+        """Flange pose in the world frame (4x4)."""
+        return self.frames(q)[-1]
+
+    def tool_pose(self, q) -> np.ndarray:
+        """Tool (gripper tip) pose in the world frame: ``fk(q) @ tool``."""
+        return self.fk(q) @ self.tool
+
+    def jacobian(self, q, *, tool: bool = True) -> np.ndarray:
+        """Geometric Jacobian (6, dof): rows 0-2 linear [m], 3-5 angular [rad] velocity of the tool (or flange)."""
+        q = self._check_q(q)
+        pose = self.base
+        end = self.tool_pose(q) if tool else self.fk(q)
+        point = end[:3, 3]
+        columns = []
+        for joint, value in zip(self.joints, q, strict=True):
+            moving = pose @ joint.pre  # the frame the joint moves in
+            axis = moving[:3, :3] @ np.asarray(joint.axis)
+            if joint.kind == "revolute":
+                columns.append(np.concatenate([np.cross(axis, point - moving[:3, 3]), axis]))
+            else:
+                columns.append(np.concatenate([axis, np.zeros(3)]))
+            pose = pose @ joint.transform(value)
+        return np.stack(columns, axis=1)
+
+    def ik(self, target, q0=None, *, restarts: int = 8, position_tolerance: float = 1e-4,
+           rotation_tolerance: float = 1e-3, iterations: int = 200, damping: float = 0.05, seed: int = 0,
+           tool: bool = True) -> np.ndarray:
+        """Joint angles placing the tool (or flange) at ``target``: a 4x4 pose or a position (3,).
+
+        Damped least squares, joint limits respected (steps are clipped to them), from ``q0`` and
+        then ``restarts`` random starts within the limits. Raises UnreachableTarget with the best
+        solution's distance when no start reaches the tolerances.
+        """
+        target = np.asarray(target, dtype=np.float64)
+        if target.shape not in ((4, 4), (3,)):
+            raise KinematicsError(f"target must be a 4x4 pose or a position (3,), got shape {target.shape}")
+        _finite("target", target, None)
+        full_pose = target.shape == (4, 4)
+        goal = target[:3, 3] if full_pose else target
+        rng = np.random.default_rng(seed)
+        low = np.where(np.isfinite(self.lower), self.lower, -np.pi)
+        high = np.where(np.isfinite(self.upper), self.upper, np.pi)
+        starts = [np.clip(self._check_q(q0) if q0 is not None else 0.5 * (low + high), self.lower, self.upper)]
+        starts += [rng.uniform(low, high) for _ in range(restarts)]
+        best = (np.inf, np.inf, starts[0])
+        for q in starts:
+            for _ in range(iterations):
+                end = self.tool_pose(q) if tool else self.fk(q)
+                position_error = goal - end[:3, 3]
+                if full_pose:
+                    error = np.concatenate([position_error, rotation_error(end[:3, :3], target[:3, :3])])
+                    jac = self.jacobian(q, tool=tool)
+                else:
+                    error = position_error
+                    jac = self.jacobian(q, tool=tool)[:3]
+                p_err = float(np.linalg.norm(position_error))
+                r_err = float(np.linalg.norm(error[3:])) if full_pose else 0.0
+                if p_err + r_err < best[0] + best[1]:
+                    best = (p_err, r_err, q.copy())
+                if p_err <= position_tolerance and r_err <= rotation_tolerance:
+                    return q
+                step = jac.T @ np.linalg.solve(jac @ jac.T + damping * damping * np.eye(len(error)), error)
+                q = np.clip(q + step, self.lower, self.upper)
+        p_err, r_err, q_best = best
+        what = f"{p_err:.4g} m" + (f" and {r_err:.4g} rad" if full_pose else "")
+        raise UnreachableTarget(
+            f"{self.name}: no joint vector within its limits reaches the target; the best found is {what} away "
+            f"(tolerances {position_tolerance} m, {rotation_tolerance} rad)",
+            position_error=p_err, rotation_error=r_err, best_q=q_best,
+        )

@@ -1,0 +1,115 @@
+"""Kinematic chains: FK against an independent DH product, Jacobian, IK round trips, bad input."""
+
+import numpy as np
+import pytest
+
+import warp_cloth as wc
+from warp_cloth.robots import Joint, KinematicChain, KinematicsError, rpy_pose
+from warp_cloth.robots.models import UR5_DH
+
+
+def _dh_product(q, table):
+    """Standard DH written out independently: Rz(theta) Tz(d) Tx(a) Rx(alpha) per row."""
+    pose = np.eye(4)
+    for (a, alpha, d, offset), angle in zip(table, q, strict=True):
+        theta = angle + offset
+        ct, st, ca, sa = np.cos(theta), np.sin(theta), np.cos(alpha), np.sin(alpha)
+        pose = pose @ np.array([[ct, -st * ca, st * sa, a * ct], [st, ct * ca, -ct * sa, a * st],
+                                [0, sa, ca, d], [0, 0, 0, 1]])
+    return pose
+
+
+def test_ur5_forward_kinematics_matches_the_dh_product_and_the_zero_pose():
+    arm = wc.robots.UR5()
+    rng = np.random.default_rng(0)
+    for q in rng.uniform(-np.pi, np.pi, (100, 6)):
+        np.testing.assert_allclose(arm.fk(q), _dh_product(q, UR5_DH), atol=1e-9)
+    # at q = 0 the flange sits at (a2 + a3, -(d4 + d6), d1 - d5)
+    np.testing.assert_allclose(arm.fk(np.zeros(6))[:3, 3], [-0.81725, -0.19145, 0.089159 - 0.09465], atol=1e-9)
+
+
+def test_base_and_tool_transforms_place_the_arm():
+    base = np.eye(4)
+    base[:3, 3] = [1.0, 2.0, 0.5]
+    base[:3, :3] = [[-1, 0, 0], [0, -1, 0], [0, 0, 1]]  # facing the other way across a table
+    tool = np.eye(4)
+    tool[2, 3] = 0.15  # a 15 cm gripper along the flange z axis
+    arm = wc.robots.UR5(base=base, tool=tool)
+    q = np.array([0.3, -1.0, 1.2, -0.4, 0.8, 0.1])
+    np.testing.assert_allclose(arm.fk(q), base @ _dh_product(q, UR5_DH), atol=1e-12)
+    np.testing.assert_allclose(arm.tool_pose(q), base @ _dh_product(q, UR5_DH) @ tool, atol=1e-12)
+
+
+@pytest.mark.parametrize("make", [wc.robots.UR5, wc.robots.RVM1])
+def test_jacobian_matches_finite_differences(make):
+    arm = make()
+    rng = np.random.default_rng(1)
+    q = rng.uniform(arm.lower * 0.5, arm.upper * 0.5)
+    jac = arm.jacobian(q)
+    eps = 1e-6
+    for k in range(arm.dof):
+        dq = np.zeros(arm.dof)
+        dq[k] = eps
+        plus, minus = arm.tool_pose(q + dq), arm.tool_pose(q - dq)
+        np.testing.assert_allclose(jac[:3, k], (plus[:3, 3] - minus[:3, 3]) / (2 * eps), atol=1e-6)
+        omega = plus[:3, :3] @ minus[:3, :3].T  # ~ I + [w] 2 eps
+        np.testing.assert_allclose(jac[3:, k], np.array([omega[2, 1], omega[0, 2], omega[1, 0]]) / (2 * eps),
+                                   atol=1e-6)
+
+
+def test_ik_round_trip_reaches_50_random_poses():
+    arm = wc.robots.UR5()
+    rng = np.random.default_rng(2)
+    for _ in range(50):
+        q_true = rng.uniform(-np.pi, np.pi, 6)
+        target = arm.tool_pose(q_true)
+        q = arm.ik(target)
+        reached = arm.tool_pose(q)
+        assert np.linalg.norm(reached[:3, 3] - target[:3, 3]) < 1e-3
+        cos = (np.trace(reached[:3, :3].T @ target[:3, :3]) - 1) / 2
+        assert np.arccos(np.clip(cos, -1, 1)) < 0.01
+        assert np.all(q >= arm.lower) and np.all(q <= arm.upper)
+
+
+def test_position_ik_respects_the_rvm1_limits():
+    arm = wc.robots.RVM1()
+    rng = np.random.default_rng(3)
+    for _ in range(20):
+        q_true = rng.uniform(arm.lower, arm.upper)
+        goal = arm.tool_pose(q_true)[:3, 3]
+        q = arm.ik(goal)
+        assert np.linalg.norm(arm.tool_pose(q)[:3, 3] - goal) < 1e-3
+        assert np.all(q >= arm.lower - 1e-12) and np.all(q <= arm.upper + 1e-12)
+
+
+def test_an_unreachable_target_says_how_far_off_it_is():
+    arm = wc.robots.UR5()
+    reach = 0.425 + 0.39225 + 0.09465 + 0.0823 + 0.11
+    with pytest.raises(wc.UnreachableTarget, match="m away") as info:
+        arm.ik(np.array([2.0, 0.0, 0.3]), restarts=3)
+    assert info.value.position_error > 2.0 - reach - 0.1
+    assert info.value.best_q.shape == (6,)
+
+
+def test_urdf_style_joints():
+    # a revolute joint 0.5 m up the z axis turning about z, then a link 0.3 m along x (URDF origins)
+    joints = [
+        Joint("revolute", (0, 0, 1), rpy_pose((0, 0, 0.5), (0, 0, 0)), np.eye(4), -np.pi, np.pi, 1.0, "yaw"),
+        Joint("prismatic", (1, 0, 0), rpy_pose((0.3, 0, 0), (0, 0, 0)), np.eye(4), 0.0, 0.2, 0.5, "slide"),
+    ]
+    chain = KinematicChain(joints)
+    np.testing.assert_allclose(chain.fk([np.pi / 2, 0.1])[:3, 3], [0.0, 0.4, 0.5], atol=1e-12)
+    np.testing.assert_allclose(rpy_pose((0, 0, 0), (0, 0, np.pi / 2))[:3, :3], [[0, -1, 0], [1, 0, 0], [0, 0, 1]],
+                               atol=1e-12)
+
+
+@pytest.mark.parametrize(("make", "message"), [
+    (lambda: Joint("ball", (0, 0, 1), np.eye(4), np.eye(4), -1, 1, 1), "unknown joint type"),
+    (lambda: KinematicChain.from_dh(np.zeros((3, 3))), "shape"),
+    (lambda: wc.robots.UR5().ik(np.array([np.nan, 0, 0])), "NaN"),
+    (lambda: wc.robots.UR5().fk(np.zeros(5)), "shape"),
+    (lambda: wc.robots.UR5().ik(np.zeros((2, 2))), "4x4 pose or a position"),
+])
+def test_bad_kinematic_input_raises_a_clear_error(make, message):
+    with pytest.raises(KinematicsError, match=message):
+        make()
