@@ -113,3 +113,43 @@ def test_urdf_style_joints():
 def test_bad_kinematic_input_raises_a_clear_error(make, message):
     with pytest.raises(KinematicsError, match=message):
         make()
+
+
+def test_a_cartesian_path_becomes_a_joint_trajectory_within_the_speed_limits():
+    from warp_cloth.robots import Arc, JointTrajectory, Line
+
+    arm = wc.robots.UR5()
+    q0 = np.array([0.0, -1.5, 1.5, -1.57, -1.57, 0.0])
+    start = arm.tool_pose(q0)[:3, 3]
+    lift = start + [0.0, 0.0, 0.2]
+    arc_end = lift + [0.2, 0.2, 0.0]
+    path = [Line(tuple(lift), speed=0.5), Arc(tuple(lift + [0.2, 0.0, 0.0]), tuple(arc_end), speed=0.5),
+            Line(tuple(arc_end + [0.0, 0.0, -0.1]), speed=5.0)]  # too fast for the joints: slowed down
+    trajectory = JointTrajectory.from_path(arm, q0, path)
+    speeds = np.abs(trajectory.joint_speeds())
+    assert np.all(speeds <= arm.velocity_limits * (1 + 1e-9))
+    np.testing.assert_allclose(arm.tool_pose(trajectory.q(trajectory.duration))[:3, 3], arc_end + [0, 0, -0.1],
+                               atol=1e-3)
+    np.testing.assert_allclose(arm.tool_pose(trajectory.q(0.0)), arm.tool_pose(q0), atol=1e-12)
+    # orientation is held along the path
+    for t in np.linspace(0, trajectory.duration, 7):
+        np.testing.assert_allclose(arm.tool_pose(trajectory.q(t))[:3, :3], arm.tool_pose(q0)[:3, :3], atol=0.02)
+    # the first line takes its nominal time at 0.5 m/s; the arc (quarter circle of radius 0.2) too
+    nominal = 0.2 / 0.5 + (0.5 * np.pi * 0.2) / 0.5
+    assert trajectory.duration > nominal
+    mid = trajectory.q(0.2)  # halfway up the first line
+    np.testing.assert_allclose(arm.tool_pose(mid)[:3, 3], start + [0, 0, 0.1], atol=2e-3)
+
+
+def test_bad_paths_are_rejected():
+    from warp_cloth.robots import Arc, JointTrajectory, Line
+
+    arm = wc.robots.UR5()
+    q0 = np.array([0.0, -1.5, 1.5, -1.57, -1.57, 0.0])
+    start = arm.tool_pose(q0)[:3, 3]
+    with pytest.raises(KinematicsError, match="speed"):
+        JointTrajectory.from_path(arm, q0, [Line(tuple(start + 0.1), speed=0.0)])
+    with pytest.raises(KinematicsError, match="as far from its centre"):
+        JointTrajectory.from_path(arm, q0, [Arc(tuple(start + [0.1, 0, 0]), tuple(start + [0.5, 0, 0]), 0.5)])
+    with pytest.raises(wc.UnreachableTarget):
+        JointTrajectory.from_path(arm, q0, [Line(tuple(start + [3.0, 0, 0]), speed=0.5)])
