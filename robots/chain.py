@@ -208,7 +208,8 @@ class KinematicChain:
            tool: bool = True) -> np.ndarray:
         """Joint angles placing the tool (or flange) at ``target``: a 4x4 pose or a position (3,).
 
-        Damped least squares, joint limits respected (steps are clipped to them), from ``q0`` and
+        Damped least squares (damping ``damping`` far from the target, shrinking with the error),
+        joint limits respected (steps are clipped to them), from ``q0`` and
         then ``restarts`` random starts within the limits. Raises UnreachableTarget with the best
         solution's distance when no start reaches the tolerances.
         """
@@ -240,7 +241,13 @@ class KinematicChain:
                     best = (p_err, r_err, q.copy())
                 if p_err <= position_tolerance and r_err <= rotation_tolerance:
                     return q
-                step = jac.T @ np.linalg.solve(jac @ jac.T + damping * damping * np.eye(len(error)), error)
+                # damping shrinks with the error (Gauss-Newton near the solution, fast final convergence);
+                # steps are capped so a near-singular Jacobian cannot throw the arm across its range
+                lam = damping * min(1.0, 10.0 * float(np.linalg.norm(error))) + 1e-6
+                step = jac.T @ np.linalg.solve(jac @ jac.T + lam * lam * np.eye(len(error)), error)
+                size = float(np.linalg.norm(step))
+                if size > 0.5:
+                    step *= 0.5 / size
                 q = np.clip(q + step, self.lower, self.upper)
         p_err, r_err, q_best = best
         what = f"{p_err:.4g} m" + (f" and {r_err:.4g} rad" if full_pose else "")

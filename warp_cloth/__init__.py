@@ -19,9 +19,10 @@ if _os.path.isfile(_os.path.join(_checkout, "pyproject.toml")) and _os.path.isfi
 ) and not _os.path.isdir(_os.path.join(_os.path.dirname(__file__), "kernels")):
     __path__.append(_checkout)
 
-from . import garments, materials, robots  # noqa: E402
+from . import garments, grippers, materials, robots  # noqa: E402
 from .cloth import Cloth  # noqa: E402
 from .errors import ConfigurationError, SimulationDiverged, WarpClothError  # noqa: E402
+from .grippers import Gripper  # noqa: E402
 from .materials import Material  # noqa: E402
 from .model import Control, Model, State  # noqa: E402
 from .robots import UnreachableTarget  # noqa: E402
@@ -38,6 +39,7 @@ __all__ = [
     "ConfigurationError",
     "Control",
     "EulerSolver",
+    "Gripper",
     "ImplicitEulerSolver",
     "Material",
     "Model",
@@ -52,6 +54,7 @@ __all__ = [
     "UnreachableTarget",
     "WarpClothError",
     "garments",
+    "grippers",
     "make_solver",
     "materials",
     "robots",

@@ -59,6 +59,8 @@ class Model:
         inv_mass = (1.0 / cloth.masses.astype(np.float64)).astype(np.float32)
         inv_mass[scene.pinned] = 0.0
         self.inv_mass_host = inv_mass
+        self.free_inv_mass = (1.0 / cloth.masses.astype(np.float64)).astype(np.float32)
+        """Each particle's inverse mass when nothing holds it (for grippers that release)."""
         self.pinned = scene.pinned.copy()
         self.inv_mass = wp.array(inv_mass, dtype=float, device=device)
         self.drag = wp.array(cloth.material.air_damping * cloth.areas, dtype=float, device=device)
@@ -160,6 +162,11 @@ class Model:
         self.limit_count = len(selected)
         self.limit_indices = wp.array(pairs[selected], dtype=wp.vec2i, device=self.device)
         self.limit_rest_length = wp.array(rest[selected], dtype=float, device=self.device)
+
+    def set_inverse_mass(self, indices: np.ndarray, inverse_mass: np.ndarray) -> None:
+        """Change particles' inverse mass [kg^-1] (0 pins them), on the device and the host copy."""
+        self.inv_mass_host[indices] = inverse_mass
+        self.inv_mass.assign(self.inv_mass_host)
 
     def stable_dt(self, integrator: str = "symplectic_euler") -> tuple[float, int]:
         """Largest stable step [s] for an integrator and the particle that sets it (see stability.py)."""

@@ -40,6 +40,17 @@ class Scene:
         self.ground_friction = positive_float("ground_friction", ground_friction, allow_zero=True)
         self.wind = finite_vector("wind", wind)
         self._pinned = np.zeros(cloth.particle_count, dtype=bool)
+        self.grippers = []
+        """Grippers on robot arms (warp_cloth.grippers.Gripper), driven by Simulator.run."""
+
+    def add_gripper(self, gripper) -> Scene:
+        """Add a Gripper; it closes, carries and releases particles during ``Simulator.run``."""
+        from .grippers import Gripper
+
+        if not isinstance(gripper, Gripper):
+            raise ConfigurationError(f"add_gripper takes a warp_cloth.grippers.Gripper, got {type(gripper).__name__}")
+        self.grippers.append(gripper)
+        return self
 
     def pin(self, indices) -> Scene:
         """Hold these particles fixed where they are (inverse mass 0). Returns the scene.

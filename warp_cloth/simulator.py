@@ -279,6 +279,8 @@ class Simulator:
         wall_start = time.perf_counter()
         for frame in frames_iter:
             target = start_step + round(frame / (fps * self.dt))
+            if self.scene.grippers:
+                self._drive_grippers(target - self.steps)
             self.step(target - self.steps)
             self.check()
             if record:
@@ -310,6 +312,29 @@ class Simulator:
         from .meshes import export_mesh
 
         export_mesh(path, self.scene.cloth, self.positions())
+
+    def _drive_grippers(self, substeps: int) -> None:
+        """Close, open and move grippers for the coming frame (one readback of the positions)."""
+        if substeps <= 0:
+            return
+        now, later = self.time, self.time + substeps * self.dt
+        x = self.positions().astype(np.float64)
+        velocities = self.control.pin_velocity.numpy().copy()
+        for gripper in self.scene.grippers:
+            closed = gripper.held.size > 0
+            if closed and gripper.open_at is not None and gripper.open_at <= now + 0.5 * self.dt:
+                still_pinned = self.scene._pinned[gripper.held]
+                self.model.set_inverse_mass(gripper.held[~still_pinned],
+                                            self.model.free_inv_mass[gripper.held[~still_pinned]])
+                gripper.held = np.zeros(0, dtype=np.int64)
+                gripper.open_at = np.inf  # opened: it does not close again
+                continue
+            if not closed and gripper.close_at <= now + 0.5 * self.dt and gripper.open_at != np.inf:
+                gripper.close(self.scene.cloth, x, now)
+                self.model.set_inverse_mass(gripper.held, 0.0)
+            if gripper.held.size:
+                velocities[gripper.held] = (gripper.targets(later) - x[gripper.held]) / (later - now)
+        self.control.pin_velocity.assign(velocities.astype(np.float32))
 
     def metrics(self) -> dict:
         """Measures of the current state: max strain (structural and shear), lowest z [m], speeds."""

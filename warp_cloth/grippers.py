@@ -1,0 +1,85 @@
+"""Grippers on robot arms: close on cloth particles, carry them with the tool, release them.
+
+A closed gripper holds particles kinematically (inverse mass 0). Between two frames each held
+particle moves at constant velocity, so at every frame it sits exactly at its grasp offset in the
+tool frame (``tool_pose(q(t)) @ offset``); within a frame it follows the chord. Opening restores
+the particles' masses and leaves them with the gripper's velocity.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from ._validate import positive_float
+from .errors import ConfigurationError
+from .robots import JointTrajectory, KinematicChain
+
+
+class Gripper:
+    """A gripper at ``arm``'s tool frame, moving along ``trajectory`` (a JointTrajectory).
+
+    Args:
+        arm: the KinematicChain carrying it (its ``tool`` transform is the gripper's length).
+        trajectory: the arm's joint motion; time 0 is the start of the run.
+        close_at, open_at: times [s] it closes and opens (None: never opens).
+        radius: it takes the particles within this distance [m] of the tool tip, or
+        particles: these particles (indices or the cloth's point names) instead, or
+        nearest: the ``nearest`` particles to the tip.
+    """
+
+    def __init__(self, arm: KinematicChain, trajectory: JointTrajectory, *, close_at: float = 0.0,
+                 open_at: float | None = None, radius: float = 0.02, particles=None, nearest: int | None = None,
+                 name: str = "gripper"):
+        if not isinstance(arm, KinematicChain):
+            raise ConfigurationError(f"arm must be a KinematicChain (wc.robots.UR5(), ...), got {type(arm).__name__}")
+        if not isinstance(trajectory, JointTrajectory) or trajectory.joint_values.shape[1] != arm.dof:
+            raise ConfigurationError(f"trajectory must be a JointTrajectory of the arm's {arm.dof} joints")
+        self.arm = arm
+        self.trajectory = trajectory
+        self.close_at = positive_float("close_at", close_at, allow_zero=True)
+        self.open_at = None if open_at is None else positive_float("open_at", open_at)
+        if self.open_at is not None and self.open_at <= self.close_at:
+            raise ConfigurationError(f"open_at ({open_at}) must come after close_at ({close_at})")
+        self.radius = positive_float("radius", radius)
+        self.particles = particles
+        if nearest is not None and (isinstance(nearest, bool) or not isinstance(nearest, int) or nearest < 1):
+            raise ConfigurationError(f"nearest must be a positive integer, got {nearest!r}")
+        self.nearest = nearest
+        self.name = name
+        self.held = np.zeros(0, dtype=np.int64)
+        """Particles it holds now, shape (k,)."""
+        self.offsets = np.zeros((0, 3))
+        """The held particles' positions in the tool frame [m], shape (k, 3)."""
+
+    def tool_pose(self, t: float) -> np.ndarray:
+        """The gripper tip's world pose (4x4) at time t [s]."""
+        return self.arm.tool_pose(self.trajectory.q(t))
+
+    def choose(self, cloth, positions: np.ndarray, t: float) -> np.ndarray:
+        """The particles it closes on at time t: named, nearest, or within its radius of the tip."""
+        tip = self.tool_pose(t)[:3, 3]
+        if self.particles is not None:
+            chosen = cloth.indices(self.particles)
+            if chosen.size == 0 or chosen.min() < 0 or chosen.max() >= cloth.particle_count:
+                raise ConfigurationError(f"{self.name}: particles {self.particles!r} are not on the cloth")
+            return chosen
+        distance = np.linalg.norm(positions - tip, axis=1)
+        if self.nearest is not None:
+            return np.argsort(distance)[: self.nearest]
+        chosen = np.flatnonzero(distance <= self.radius)
+        if chosen.size == 0:
+            raise ConfigurationError(
+                f"{self.name} closes on no particle: the nearest is {distance.min():.4g} m from its tip at t = {t:g} s "
+                f"(radius {self.radius} m); move the arm, raise the radius, or name the particles"
+            )
+        return chosen
+
+    def close(self, cloth, positions: np.ndarray, t: float) -> None:
+        self.held = self.choose(cloth, positions, t)
+        pose = self.tool_pose(t)
+        self.offsets = (positions[self.held] - pose[:3, 3]) @ pose[:3, :3]  # R^T (x - p), row form
+
+    def targets(self, t: float) -> np.ndarray:
+        """World positions [m] of the held particles at time t, shape (k, 3)."""
+        pose = self.tool_pose(t)
+        return self.offsets @ pose[:3, :3].T + pose[:3, 3]
