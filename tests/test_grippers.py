@@ -79,3 +79,27 @@ def test_gripper_arguments_are_checked():
         wc.Gripper("ur5", trajectory)
     with pytest.raises(ValueError, match="Gripper"):
         scene.add_gripper("gripper")
+
+
+def test_the_arm_is_written_to_usd_as_capsules_that_follow_its_joints(tmp_path):
+    from pxr import Usd, UsdGeom
+
+    scene, gripper, _ = _lifting_scene()
+    path = tmp_path / "lift.usd"
+    sim = wc.Simulator(scene, dt=1e-3, strain_limit=0.1, device="cpu")
+    sim.run(duration=0.5, fps=10, usd=path)
+    stage = Usd.Stage.Open(str(path))
+    links = [p for p in stage.GetPrimAtPath("/World/UR5").GetChildren() if p.IsA(UsdGeom.Capsule)]
+    assert len(links) >= 4  # the UR5's links between joint origins more than 1 mm apart
+    frames = gripper.arm.frames(gripper.trajectory.q(sim.time))
+    origins = [f[:3, 3] for f in frames]
+    last = 5
+    for prim in links:
+        capsule = UsdGeom.Capsule(prim)
+        assert len(UsdGeom.Xformable(prim).GetOrderedXformOps()[0].GetTimeSamples()) == last + 1
+        matrix = np.array(UsdGeom.Xformable(prim).ComputeLocalToWorldTransform(last)).T
+        half = 0.5 * capsule.GetHeightAttr().Get()
+        ends = [(matrix @ np.array([0, 0, s * half, 1.0]))[:3] for s in (-1, 1)]
+        # each capsule's ends sit on two joint origins of the arm at the last frame
+        for end in ends:
+            assert min(np.linalg.norm(end - o) for o in origins) < 1e-6

@@ -269,6 +269,12 @@ class Simulator:
             raise ConfigurationError(f"usd: directory {Path(usd).parent} does not exist")
         record = usd is not None or keep_frames
         frames = [self.positions()] if record else []
+        arms = {}  # distinct arms carrying grippers -> their joint frames at every video frame
+        for gripper in self.scene.grippers:
+            arms.setdefault(id(gripper.arm), (gripper, []))
+        if usd is not None:
+            for gripper, arm_frames in arms.values():
+                arm_frames.append(gripper.arm.frames(gripper.trajectory.q(self.time)))
         start_step = self.steps
         frames_iter = range(1, frame_count + 1)
         bar = None
@@ -285,6 +291,9 @@ class Simulator:
             self.check()
             if record:
                 frames.append(self.positions())
+            if usd is not None:
+                for gripper, arm_frames in arms.values():
+                    arm_frames.append(gripper.arm.frames(gripper.trajectory.q(self.time)))
             if bar is not None:
                 bar.update(1)
         wp.synchronize_device(self.device)
@@ -302,8 +311,10 @@ class Simulator:
         if usd is not None:
             from .usd import write_cloth_usd
 
+            robots = {gripper.arm.name if len(arms) == 1 else f"{gripper.arm.name}_{k}": arm_frames
+                      for k, (gripper, arm_frames) in enumerate(arms.values())}
             write_cloth_usd(usd, name=cloth.name, faces=cloth.faces, frames=frames, fps=fps,
-                            thickness=cloth.material.thickness)
+                            thickness=cloth.material.thickness, robots=robots)
         return RunResult(metrics=metrics, frames=frame_count, usd=None if usd is None else str(usd),
                          positions=frames if keep_frames else [], cloth=cloth)
 

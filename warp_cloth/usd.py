@@ -9,8 +9,41 @@ import numpy as np
 
 from ._atomic import atomic_path
 
+ROBOT_LINK_RADIUS = 0.04  # [m] capsule radius drawn for robot links
 
-def write_cloth_usd(path, *, name: str, faces, frames: list, fps: float, thickness: float) -> None:
+
+def _prim_name(name: str) -> str:
+    """A valid USD prim name from an arm's name ("RV-M1" -> "RV_M1")."""
+    cleaned = "".join(c if c.isalnum() else "_" for c in name)
+    return cleaned if cleaned and not cleaned[0].isdigit() else f"arm_{cleaned}"
+
+
+def link_transforms(frames: list) -> tuple[list, np.ndarray]:
+    """Capsule placements for a chain's links, from its joint frames over time.
+
+    ``frames``: per video frame, the chain's joint frames (list of 4x4, base first). Returns the
+    link lengths [m] (one per pair of consecutive joint origins more than 1 mm apart) and their
+    transforms, shape (video frames, links, 4, 4): a z-axis capsule centred on the origin, moved
+    to lie between the two joint origins.
+    """
+    first = [np.asarray(f)[:3, 3] for f in frames[0]]
+    pairs = [(k, k + 1) for k in range(len(first) - 1) if np.linalg.norm(first[k + 1] - first[k]) > 1e-3]
+    lengths = [float(np.linalg.norm(first[b] - first[a])) for a, b in pairs]
+    transforms = np.zeros((len(frames), len(pairs), 4, 4))
+    for t, joints in enumerate(frames):
+        for link, (a, b) in enumerate(pairs):
+            p0, p1 = np.asarray(joints[a])[:3, 3], np.asarray(joints[b])[:3, 3]
+            z = (p1 - p0) / np.linalg.norm(p1 - p0)
+            helper = np.array([1.0, 0.0, 0.0]) if abs(z[0]) < 0.9 else np.array([0.0, 1.0, 0.0])
+            x = np.cross(helper, z)
+            x /= np.linalg.norm(x)
+            transforms[t, link, :3, :3] = np.stack([x, np.cross(z, x), z], axis=1)
+            transforms[t, link, :3, 3] = 0.5 * (p0 + p1)
+            transforms[t, link, 3, 3] = 1.0
+    return lengths, transforms
+
+
+def write_cloth_usd(path, *, name: str, faces, frames: list, fps: float, thickness: float, robots=None) -> None:
     """Write frames of particle positions to ``path`` (.usd, .usda or .usdc), whole or not at all.
 
     Args:
@@ -19,6 +52,8 @@ def write_cloth_usd(path, *, name: str, faces, frames: list, fps: float, thickne
         frames: list of (n, 3) positions [m]; frame k is written at time code k.
         fps: frames per second; sets ``timeCodesPerSecond`` and ``framesPerSecond``.
         thickness: cloth thickness [m], used as point width when there are no faces.
+        robots: optional {arm name: per-frame joint frames (see ``link_transforms``)}; each arm is
+            written as capsules (radius 4 cm) under ``/World/<arm>`` with time-sampled transforms.
     """
     from pxr import Gf, Sdf, Usd, UsdGeom, Vt  # lazy: pxr is heavy
 
@@ -50,6 +85,18 @@ def write_cloth_usd(path, *, name: str, faces, frames: list, fps: float, thickne
         points.Set(Vt.Vec3fArray.FromNumpy(positions), code)
         low, high = positions.min(axis=0), positions.max(axis=0)
         extent.Set(Vt.Vec3fArray([Gf.Vec3f(*low.tolist()), Gf.Vec3f(*high.tolist())]), code)
+    for arm_name, arm_frames in (robots or {}).items():
+        lengths, transforms = link_transforms(arm_frames)
+        arm_path = Sdf.Path("/World").AppendChild(_prim_name(arm_name))
+        UsdGeom.Xform.Define(stage, arm_path)
+        for link, length in enumerate(lengths):
+            capsule = UsdGeom.Capsule.Define(stage, arm_path.AppendChild(f"link{link}"))
+            capsule.CreateAxisAttr(UsdGeom.Tokens.z)
+            capsule.CreateHeightAttr(length)
+            capsule.CreateRadiusAttr(ROBOT_LINK_RADIUS)
+            op = capsule.AddTransformOp()
+            for code in range(len(transforms)):
+                op.Set(Gf.Matrix4d(transforms[code, link].T.tolist()), code)
     with atomic_path(path) as temporary:
         if not stage.GetRootLayer().Export(temporary):
             raise OSError(f"USD could not write {path}")
