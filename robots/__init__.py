@@ -8,8 +8,10 @@ joints' speed limits. Grippers and tasks are the robot issue's next steps.
 from .chain import Joint, KinematicChain, KinematicsError, UnreachableTarget, rpy_pose
 from .models import RVM1, UR5
 from .trajectory import Arc, JointTrajectory, Line
+from .urdf import load_urdf
 
 __all__ = [
     "RVM1", "UR5", "Arc", "Joint", "JointTrajectory", "KinematicChain", "KinematicsError", "Line", "UnreachableTarget",
+    "load_urdf",
     "rpy_pose",
 ]

@@ -153,3 +153,50 @@ def test_bad_paths_are_rejected():
         JointTrajectory.from_path(arm, q0, [Arc(tuple(start + [0.1, 0, 0]), tuple(start + [0.5, 0, 0]), 0.5)])
     with pytest.raises(wc.UnreachableTarget):
         JointTrajectory.from_path(arm, q0, [Line(tuple(start + [3.0, 0, 0]), speed=0.5)])
+
+
+UR5_LIKE_URDF = """<robot name="two_link">
+  <link name="base"/><link name="upper"/><link name="fore"/><link name="flange"/>
+  <joint name="shoulder" type="revolute">
+    <parent link="base"/><child link="upper"/>
+    <origin xyz="0 0 0.1" rpy="0 0 0"/><axis xyz="0 1 0"/>
+    <limit lower="-3" upper="3" velocity="2.0" effort="1"/>
+  </joint>
+  <joint name="elbow" type="continuous">
+    <parent link="upper"/><child link="fore"/>
+    <origin xyz="0.4 0 0" rpy="0 0 0"/><axis xyz="0 1 0"/>
+  </joint>
+  <joint name="tool_mount" type="fixed">
+    <parent link="fore"/><child link="flange"/>
+    <origin xyz="0.3 0 0" rpy="0 0 1.5707963267948966"/>
+  </joint>
+</robot>"""
+
+
+def test_a_urdf_chain_loads_with_its_limits_and_fixed_tool(tmp_path):
+    from warp_cloth.robots import load_urdf
+
+    path = tmp_path / "arm.urdf"
+    path.write_text(UR5_LIKE_URDF)
+    arm = load_urdf(path)
+    assert arm.dof == 2 and arm.name == "two_link"
+    assert arm.upper[0] == 3.0 and arm.velocity_limits[0] == 2.0 and arm.upper[1] == np.inf
+    # shoulder turns about +y: at q = (pi/2, 0) the arm points straight down from z = 0.1
+    np.testing.assert_allclose(arm.tool_pose([np.pi / 2, 0.0])[:3, 3], [0.0, 0.0, 0.1 - 0.7], atol=1e-12)
+    np.testing.assert_allclose(arm.tool_pose([0.0, 0.0])[:3, 3], [0.7, 0.0, 0.1], atol=1e-12)
+    q = arm.ik(np.array([0.3, 0.0, 0.5]))
+    np.testing.assert_allclose(arm.tool_pose(q)[:3, 3], [0.3, 0.0, 0.5], atol=1e-3)
+
+
+@pytest.mark.parametrize(("text", "message"), [
+    ("<robot><joint name='j' type='ball'><parent link='a'/><child link='b'/></joint></robot>", "unknown joint type"),
+    ("<robot>", "not valid XML"),
+    ("<robot></robot>", "no joints"),
+    ("<robot><joint name='j' type='revolute'><parent link='a'/><child link='b'/><origin xyz='0 0'/></joint></robot>",
+     "3 finite numbers"),
+])
+def test_a_bad_urdf_says_what_is_wrong(text, message):
+    from warp_cloth.robots import load_urdf
+
+    with pytest.raises(KinematicsError, match=message):
+        load_urdf(text)
