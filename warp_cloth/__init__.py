@@ -19,7 +19,7 @@ if _os.path.isfile(_os.path.join(_checkout, "pyproject.toml")) and _os.path.isfi
 ) and not _os.path.isdir(_os.path.join(_os.path.dirname(__file__), "kernels")):
     __path__.append(_checkout)
 
-from . import garments, grippers, materials, robots  # noqa: E402
+from . import garments, grippers, materials, robots, tasks  # noqa: E402
 from .cloth import Cloth  # noqa: E402
 from .errors import ConfigurationError, SimulationDiverged, WarpClothError  # noqa: E402
 from .grippers import Gripper  # noqa: E402
@@ -59,4 +59,5 @@ __all__ = [
     "materials",
     "robots",
     "stable_dt",
+    "tasks",
 ]

@@ -1,0 +1,53 @@
+"""Hang, Spread and Fold run end to end with UR5 arms and produce their metrics."""
+
+import numpy as np
+import pytest
+
+import warp_cloth as wc
+
+
+def _towel():
+    return wc.garments.towel(0.3, 0.3, 0.05, material=wc.materials.SEED_TABLE_I)
+
+
+def test_hang_lifts_a_corner_clear_of_the_table():
+    result = wc.tasks.Hang(_towel(), height=0.5).run(dt=1e-3, device="cpu")
+    m = result.metrics
+    assert m["cleared_table"] is True
+    # hung by a corner, the towel is about a (limited) diagonal tall and narrow
+    assert 0.3 < m["hang_height"] <= 1.1 * 0.3 * np.sqrt(2) + 0.01
+    assert m["hang_width"] < 0.3
+    assert m["max_strain"] <= 0.1 + 1e-3
+
+
+def test_spread_pulls_a_slack_towel_out_flat():
+    towel = _towel()
+    slack = towel.positions * np.array([0.6, 1.0, 1.0], dtype=np.float32) + np.float32([0.06, 0.0, 0.0])
+    task = wc.tasks.Spread(towel, start_positions=slack)
+    before = wc.tasks.coverage(task.cloth, task.start_positions) / task.flat_area
+    result = task.run(dt=1e-3, device="cpu")
+    assert before == pytest.approx(0.6, abs=0.05)
+    assert result.metrics["coverage"] > 0.8
+    assert result.metrics["coverage"] > before + 0.2
+
+
+def test_fold_brings_the_matched_particles_within_ten_percent_of_the_side():
+    result = wc.tasks.Fold(_towel()).run(dt=1e-3, device="cpu")
+    assert result.metrics["fold_error"] < 0.10
+
+
+def test_coverage_of_a_flat_lattice_is_its_area():
+    towel = _towel()
+    assert wc.tasks.coverage(towel, towel.positions) == pytest.approx(0.09, rel=0.03)
+
+
+def test_task_input_is_checked():
+    with pytest.raises(ValueError, match="no point named 'collar'"):
+        wc.tasks.Hang(_towel(), grasp="collar")
+    with pytest.raises(ValueError, match="lattice"):
+        mesh_like = wc.Cloth(_towel().positions, springs=_towel().springs, faces=_towel().faces)
+        wc.tasks.Fold(mesh_like)
+    with pytest.raises(ValueError, match="already"):
+        wc.tasks.Spread(_towel())  # flat already: nothing to spread
+    with pytest.raises(ValueError, match="start_positions"):
+        wc.tasks.Hang(_towel(), start_positions=np.zeros((3, 3)))

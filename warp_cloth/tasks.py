@@ -1,0 +1,201 @@
+"""Handling tasks with success metrics: Hang, Spread and Fold a cloth lying on a table with UR5 arms.
+
+Each task lays the cloth on a table (top at ``table_height``), stands UR5 arms beside it, points
+their grippers straight down at the grasp points, builds the gripper paths and runs the
+simulation. ``result.metrics`` then holds the simulator's metrics plus the task's own.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from .cloth import Cloth
+from .errors import ConfigurationError
+from .grippers import Gripper
+from .robots import UR5, Arc, JointTrajectory, Line
+from .scene import Scene
+from .simulator import RunResult, Simulator
+
+GRIPPER_LENGTH = 0.1  # [m] from the UR5 flange to the gripper tip
+ARM_CLEARANCE = 0.35  # [m] from the cloth's edge to an arm's base
+# A UR5 with its tool pointing down, elbow up: a start for IK near the table.
+_DOWN_GUESS = np.array([0.0, -1.2, 1.6, -2.0, -1.57, 0.0])
+
+
+def down_pose(position) -> np.ndarray:
+    """A tool pose pointing straight down (tool z along world -z) at ``position`` (3,) [m]."""
+    pose = np.diag([1.0, -1.0, -1.0, 1.0])
+    pose[:3, 3] = position
+    return pose
+
+
+def _arm_beside(point: np.ndarray, side: np.ndarray, table_height: float) -> object:
+    """A UR5 standing on the table plane, ARM_CLEARANCE beyond ``point`` along ``side`` (unit, horizontal)."""
+    base = np.eye(4)
+    base[:3, 3] = [point[0] + side[0] * ARM_CLEARANCE, point[1] + side[1] * ARM_CLEARANCE, table_height]
+    tool = np.eye(4)
+    tool[2, 3] = GRIPPER_LENGTH
+    return UR5(base=base, tool=tool)
+
+
+def _cross2(u: np.ndarray, v: np.ndarray) -> np.ndarray:
+    """z component of the cross product of 2D vectors (broadcasting)."""
+    return u[..., 0] * v[..., 1] - u[..., 1] * v[..., 0]
+
+
+def coverage(cloth: Cloth, positions: np.ndarray, cell: float | None = None) -> float:
+    """Area [m^2] the cloth covers seen from above (union of its projected faces), by rasterising."""
+    x = np.asarray(positions, dtype=np.float64)[:, :2]
+    faces = cloth.faces
+    triangles = faces if faces.shape[1] == 3 else np.concatenate([faces[:, [0, 1, 2]], faces[:, [0, 2, 3]]])
+    cell = cell or 0.25 * float(np.sqrt(cloth.areas.mean()))
+    low, high = x.min(axis=0), x.max(axis=0)
+    gx, gy = np.meshgrid(np.arange(low[0], high[0] + cell, cell), np.arange(low[1], high[1] + cell, cell))
+    points = np.stack([gx.reshape(-1), gy.reshape(-1)], axis=1) + 0.5 * cell
+    covered = np.zeros(len(points), dtype=bool)
+    for a, b, c in x[triangles]:
+        box = (points[:, 0] >= min(a[0], b[0], c[0])) & (points[:, 0] <= max(a[0], b[0], c[0])) \
+            & (points[:, 1] >= min(a[1], b[1], c[1])) & (points[:, 1] <= max(a[1], b[1], c[1])) & ~covered
+        if not box.any():
+            continue
+        p = points[box]
+        d1 = _cross2(b - a, p - a)
+        d2 = _cross2(c - b, p - b)
+        d3 = _cross2(a - c, p - c)
+        inside = ((d1 >= 0) & (d2 >= 0) & (d3 >= 0)) | ((d1 <= 0) & (d2 <= 0) & (d3 <= 0))
+        covered[np.flatnonzero(box)[inside]] = True
+    return float(covered.sum() * cell * cell)
+
+
+class Task:
+    """Shared set-up: the cloth laid on the table; subclasses add grippers and a metric."""
+
+    def __init__(self, cloth: Cloth, *, start_positions=None, table_height: float = 0.7, hold: float = 0.5):
+        if not isinstance(cloth, Cloth) or cloth.faces is None:
+            raise ConfigurationError("a task needs a wc.Cloth with faces (a towel, a garment, a grid)")
+        self.table_height = float(table_height)
+        self.hold = float(hold)
+        on_table = self.table_height + 0.5 * cloth.material.thickness
+        rest = cloth._rest_positions + [0.0, 0.0, on_table - cloth._rest_positions[:, 2].min()]
+        self.cloth = Cloth(rest, springs=cloth.springs, material=cloth.material, areas=cloth.areas, faces=cloth.faces,
+                           name=cloth.name, lattice=cloth.lattice, points=cloth.points)
+        """The cloth's rest shape, moved onto the table."""
+        start = rest if start_positions is None else np.asarray(start_positions, dtype=np.float64)
+        if start.shape != rest.shape or not np.all(np.isfinite(start)):
+            raise ConfigurationError(f"start_positions must be a finite {rest.shape} array")
+        self.start_positions = start + [0.0, 0.0, on_table - start[:, 2].min()]
+        """Where the particles start [m] (the rest shape unless given, e.g. a slack cloth), on the table."""
+        self.center = self.start_positions.mean(axis=0)
+        self.scene = Scene(self.cloth, ground=True, ground_height=self.table_height, ground_friction=0.5)
+        self.duration = 0.0
+
+    def _point(self, grasp) -> np.ndarray:
+        return self.start_positions[int(self.cloth.indices(grasp)[0])]
+
+    def _gripper(self, grasp, side, path_of, open_at=None) -> Gripper:
+        """A UR5 beside grasp point ``grasp`` on ``side``; ``path_of(point)`` gives its path segments."""
+        point = self._point(grasp)
+        arm = _arm_beside(point, np.asarray(side, dtype=np.float64), self.table_height)
+        q0 = arm.ik(down_pose(point), q0=_DOWN_GUESS)
+        trajectory = JointTrajectory.from_path(arm, q0, path_of(point))
+        self.duration = max(self.duration, trajectory.duration + self.hold)
+        if open_at is not None:
+            open_at = max(open_at, trajectory.duration)  # release only once the path is done
+        gripper = Gripper(arm, trajectory, particles=[int(self.cloth.indices(grasp)[0])], open_at=open_at)
+        self.scene.add_gripper(gripper)
+        return gripper
+
+    def metrics(self, sim: Simulator) -> dict:
+        raise NotImplementedError
+
+    def run(self, *, dt="auto", fps: float = 30.0, usd=None, device=None, **options) -> RunResult:
+        """Simulate the task to its end (paths plus ``hold``) and add its metrics to ``result.metrics``."""
+        sim = Simulator(self.scene, dt=dt, device=device, **options)
+        sim.set_positions(self.start_positions)
+        result = sim.run(duration=self.duration, fps=fps, usd=usd)
+        result.metrics.update(self.metrics(sim))
+        return result
+
+
+class Hang(Task):
+    """One arm grasps ``grasp`` (default a corner) of a cloth on the table and lifts it by ``height``.
+
+    Metrics: ``hang_height`` (top to bottom of the cloth [m]), ``hang_width`` (its largest
+    horizontal extent [m]) and ``cleared_table`` (no particle still on the table).
+    """
+
+    def __init__(self, cloth: Cloth, *, grasp="bottom_right", height: float = 0.6, speed: float = 0.5, **options):
+        super().__init__(cloth, **options)
+        self.gripper = self._gripper(grasp, (0.0, -1.0, 0.0),
+                                     lambda p: [Line(tuple(p + [0.0, 0.0, height]), speed)])
+
+    def metrics(self, sim: Simulator) -> dict:
+        x = sim.positions().astype(np.float64)
+        horizontal = x[:, :2] - x[:, :2].mean(axis=0)
+        _, _, axes = np.linalg.svd(horizontal, full_matrices=False)
+        along = horizontal @ axes[0]
+        return {"hang_height": float(x[:, 2].max() - x[:, 2].min()), "hang_width": float(along.max() - along.min()),
+                "cleared_table": bool(x[:, 2].min() > self.table_height + self.cloth.material.thickness + 1e-3)}
+
+
+class Spread(Task):
+    """Two arms grasp ``grasps`` and pull them apart, each at ``speed``, until they are ``span`` [m] apart.
+
+    Metric: ``coverage``, the area the cloth covers seen from above over its flat area.
+    """
+
+    def __init__(self, cloth: Cloth, *, grasps=("bottom_left", "bottom_right"), span: float | None = None,
+                 speed: float = 0.3, **options):
+        super().__init__(cloth, **options)
+        a, b = self._point(grasps[0]), self._point(grasps[1])
+        direction = (b - a) / np.linalg.norm(b - a)
+        flat = self.cloth.positions.astype(np.float64)
+        span = span or float(np.linalg.norm(flat[cloth.indices(grasps[1])[0]] - flat[cloth.indices(grasps[0])[0]]))
+        pull = 0.5 * (span - np.linalg.norm(b - a))
+        if pull <= 1e-6:  # float32 rest positions against float64 start: a micrometre of slack
+            raise ConfigurationError(f"the grasp points are already {np.linalg.norm(b - a):.3g} m apart (span {span})")
+        self.flat_area = coverage(self.cloth, flat)
+        self._gripper(grasps[0], -direction, lambda p: [Line(tuple(p - pull * direction), speed)])
+        self._gripper(grasps[1], direction, lambda p: [Line(tuple(p + pull * direction), speed)])
+
+    def metrics(self, sim: Simulator) -> dict:
+        return {"coverage": coverage(self.cloth, sim.positions()) / self.flat_area}
+
+
+class Fold(Task):
+    """Fold a rectangular lattice cloth in half: two arms carry one edge's corners over an arc onto the opposite ones.
+
+    The corners ``grasps`` travel a half circle about the fold line (the middle row) and are
+    released there. Metric: ``fold_error``, the mean distance between each particle of the
+    moved half and its mirror in the other half (SoftGym's ClothFold measure) over the side
+    that was folded.
+    """
+
+    def __init__(self, cloth: Cloth, *, grasps=("bottom_left", "bottom_right"), targets=("top_left", "top_right"),
+                 speed: float = 0.4, **options):
+        if cloth.lattice is None:
+            raise ConfigurationError("Fold needs a lattice cloth (Cloth.grid or garments.towel)")
+        super().__init__(cloth, **options)
+        for grasp, target in zip(grasps, targets, strict=True):
+            start, end = self._point(grasp), self._point(target)
+            center = 0.5 * (start + end)
+            side = np.array([np.sign(start[0] - self.center[0]) or -1.0, 0.0, 0.0])
+            normal = np.cross([0.0, 0.0, 1.0], end - start)  # so the arc rises over the cloth
+            self._gripper(grasp, side, lambda p, c=center, e=end, n=normal: [
+                Line(tuple(p + [0.0, 0.0, 0.01]), speed),
+                Arc(tuple(c + [0.0, 0.0, 0.01]), tuple(e + [0.0, 0.0, 0.01]), speed, turn=np.pi, normal=tuple(n)),
+            ], open_at=self._fold_time(start, end, speed))
+        self.duration = max(g.open_at for g in self.scene.grippers) + self.hold
+
+    @staticmethod
+    def _fold_time(start, end, speed) -> float:
+        """When to release: after the lift and the half circle at ``speed`` (joint limits may slow it)."""
+        return 0.01 / speed + np.pi * 0.5 * float(np.linalg.norm(end - start)) / speed
+
+    def metrics(self, sim: Simulator) -> dict:
+        nx, ny = self.cloth.lattice.nx, self.cloth.lattice.ny
+        x = sim.positions().astype(np.float64).reshape(ny, nx, 3)
+        half = ny // 2
+        moved, stayed = x[:half], x[::-1][:half]
+        side = (ny - 1) * self.cloth.lattice.spacing_j
+        return {"fold_error": float(np.linalg.norm(moved - stayed, axis=2).mean() / side)}
