@@ -97,3 +97,19 @@ def test_cli_help_explains_each_option(capsys):
     text = capsys.readouterr().out
     for option in ("--out", "--duration", "--fps", "--dt", "--integrator", "--strain-limit", "--device", "--json"):
         assert option in text
+
+
+def test_cli_lists_scenes_and_runs_a_robot_task(tmp_path, capsys):
+    assert cli.main(["scenes"]) == 0
+    listing = capsys.readouterr().out
+    for scene in ("hang", "shirt", "lift", "spread", "fold"):
+        assert scene in listing
+    out, metrics_path = tmp_path / "spread.usd", tmp_path / "m.json"
+    assert cli.main(["run", "spread", "--out", str(out), "--json", str(metrics_path), "--no-progress",
+                     "--device", "cpu"]) == 0
+    metrics = json.loads(metrics_path.read_text())
+    assert metrics["coverage"] > 0.8
+    from pxr import Usd
+
+    stage = Usd.Stage.Open(str(out))
+    assert stage.GetPrimAtPath("/World/UR5_0") and stage.GetPrimAtPath("/World/UR5_1")  # both arms

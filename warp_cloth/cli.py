@@ -8,7 +8,16 @@ import sys
 
 from .errors import WarpClothError
 
-BUILTIN_SCENES = ("hang", "towel", "shirt", "pants")
+SCENE_HELP = {
+    "hang": "the paper's Table I 10x5 cloth (80 mm) held by one corner 1 m above a table",
+    "towel": "a cotton towel hung by its two top corners",
+    "shirt": "a two-layer cotton shirt hung by its shoulders",
+    "pants": "two-layer denim pants hung by the waist corners",
+    "lift": "the Table I cloth on a table, one corner lifted 0.6 m by a UR5 (Hang task)",
+    "spread": "the Table I cloth laid slack, pulled flat by two UR5 arms (Spread task)",
+    "fold": "the Table I cloth folded in half by two UR5 arms (Fold task)",
+}
+BUILTIN_SCENES = tuple(SCENE_HELP)
 
 
 def _parser() -> argparse.ArgumentParser:
@@ -18,14 +27,16 @@ def _parser() -> argparse.ArgumentParser:
                     "With no command, runs the seed paper's hanging experiment and writes hang.usd.",
     )
     commands = parser.add_subparsers(dest="command")
+    commands.add_parser("scenes", help="list the built-in scenes", description="List the built-in scenes.")
     run = commands.add_parser(
         "run", help="run a built-in scene and write USD",
         description="Run a built-in scene, show a progress bar, print a summary and write a USD file.",
         formatter_class=argparse.ArgumentDefaultsHelpFormatter,
     )
     run.add_argument("scene", nargs="?", default="hang", choices=BUILTIN_SCENES,
-                     help="built-in scene: 'hang' is the paper's Table I 10x5 cloth hung by one corner; 'towel', "
-                          "'shirt' and 'pants' hang a garment by two points (top corners, shoulders, waist)")
+                     help="built-in scene (see 'warp-cloth scenes'): 'hang' is the paper's Table I 10x5 cloth hung "
+                          "by one corner; 'towel', 'shirt', 'pants' hang a garment; 'lift', 'spread', 'fold' are "
+                          "robot tasks")
     run.add_argument("--garment", choices=("towel", "shirt", "pants"), default=None,
                      help="hang this garment instead of the paper's cloth (same as naming it as the scene)")
     run.add_argument("--spacing", type=float, default=0.04, help="garment lattice spacing [m]")
@@ -73,28 +84,37 @@ def run_command(args) -> dict:
     import warp as wp  # keep `--help` fast
 
     from ._atomic import write_text
-    from .experiments import garment_hanging_scene, seed_hanging_scene
+    from .experiments import TASK_SCENES, garment_hanging_scene, seed_hanging_scene, seed_task
     from .simulator import Simulator
 
     wp.config.quiet = True
     wp.config.log_level = wp.LOG_WARNING  # no per-module load timings in the summary
-    garment = args.garment or (args.scene if args.scene != "hang" else None)
-    name = garment or "hang"
-    if garment is None:
-        scene = seed_hanging_scene()
+    options = {"integrator": args.integrator, "strain_limit": _strain_limit(args.strain_limit),
+               "strain_limit_iterations": args.strain_limit_iterations, "device": args.device, "force": args.force}
+    if args.scene in TASK_SCENES:
+        name = args.scene
+        out = args.out or f"{name}.usd"
+        task = seed_task(args.scene)
+        result = task.run(dt=_time_step(args.dt, default=1.0e-3), fps=args.fps, usd=out, **options)
     else:
-        scene = garment_hanging_scene(garment, spacing=args.spacing, layers=args.layers)
-    out = args.out or f"{name}.usd"
-    dt = _time_step(args.dt, default=1.0e-3 if garment is None else "auto")
-    sim = Simulator(scene, integrator=args.integrator, dt=dt, strain_limit=_strain_limit(args.strain_limit),
-                    strain_limit_iterations=args.strain_limit_iterations, device=args.device, force=args.force)
-    result = sim.run(duration=args.duration, fps=args.fps, usd=out, progress=not args.no_progress)
+        garment = args.garment or (args.scene if args.scene != "hang" else None)
+        name = garment or "hang"
+        scene = seed_hanging_scene() if garment is None else garment_hanging_scene(garment, spacing=args.spacing,
+                                                                                   layers=args.layers)
+        out = args.out or f"{name}.usd"
+        dt = _time_step(args.dt, default=1.0e-3 if garment is None else "auto")
+        sim = Simulator(scene, dt=dt, **options)
+        result = sim.run(duration=args.duration, fps=args.fps, usd=out, progress=not args.no_progress)
     m = result.metrics
     print(f"scene {name}: {m['particles']} particles, {m['springs']} springs on {m['device']}")
     print(f"simulated {m['sim_time_s']:.3f} s in {m['steps']} steps of {m['dt']:g} s ({m['integrator']}), "
           f"wall {m['wall_time_s']:.2f} s ({m['time_per_step_s'] * 1e6:.1f} us/step)")
     print(f"max strain {m['max_strain']:.4f}, lowest point z = {m['lowest_z']:.3f} m, "
           f"max speed {m['max_speed']:.3f} m/s")
+    task_metrics = {k: m[k] for k in ("hang_height", "hang_width", "cleared_table", "coverage", "fold_error") if k in m}
+    if task_metrics:
+        print("task: " + ", ".join(f"{k} {v:.4g}" if isinstance(v, float) else f"{k} {v}"
+                                   for k, v in task_metrics.items()))
     print(f"wrote {result.frames + 1} frames to {out}")
     if args.json_path:
         write_text(args.json_path, json.dumps(m, indent=2, sort_keys=True) + "\n")
@@ -111,9 +131,13 @@ def main(argv=None) -> int:
     if args.command is None:
         parser.print_help()
         return 2
+    if args.command == "scenes":
+        for name, text in SCENE_HELP.items():
+            print(f"{name:8} {text}")
+        return 0
     try:
         run_command(args)
-    except (WarpClothError, OSError) as error:
+    except (WarpClothError, ValueError, OSError) as error:  # ValueError: robots.KinematicsError too
         print(f"warp-cloth: error: {error}", file=sys.stderr)
         return 1
     return 0
