@@ -5,6 +5,7 @@ from __future__ import annotations
 import argparse
 import json
 import sys
+from pathlib import Path
 
 from .errors import WarpClothError
 
@@ -27,16 +28,19 @@ def _parser() -> argparse.ArgumentParser:
                     "With no command, runs the seed paper's hanging experiment and writes hang.usd.",
     )
     commands = parser.add_subparsers(dest="command")
-    commands.add_parser("scenes", help="list the built-in scenes", description="List the built-in scenes.")
+    scenes = commands.add_parser("scenes", help="list the built-in scenes",
+                                 description="List the built-in scenes, or print one's scene file.")
+    scenes.add_argument("--show", metavar="NAME", default=None,
+                        help="print a built-in scene file (a starting point for your own TOML scene)")
     run = commands.add_parser(
         "run", help="run a built-in scene and write USD",
         description="Run a built-in scene, show a progress bar, print a summary and write a USD file.",
         formatter_class=argparse.ArgumentDefaultsHelpFormatter,
     )
-    run.add_argument("scene", nargs="?", default="hang", choices=BUILTIN_SCENES,
+    run.add_argument("scene", nargs="?", default="hang",
                      help="built-in scene (see 'warp-cloth scenes'): 'hang' is the paper's Table I 10x5 cloth hung "
                           "by one corner; 'towel', 'shirt', 'pants' hang a garment; 'lift', 'spread', 'fold' are "
-                          "robot tasks")
+                          "robot tasks; or a TOML scene file (its [solver] and [run] options apply)")
     run.add_argument("--garment", choices=("towel", "shirt", "pants"), default=None,
                      help="hang this garment instead of the paper's cloth (same as naming it as the scene)")
     run.add_argument("--spacing", type=float, default=0.04, help="garment lattice spacing [m]")
@@ -80,6 +84,21 @@ def _time_step(text, default):
         raise WarpClothError(f"--dt must be a number [s] or 'auto', got {text!r}") from None
 
 
+def _run_scene_file(args, out):
+    from .scenefile import load_scene_file
+    from .simulator import Simulator
+
+    scene_file = load_scene_file(args.scene)
+    solver = dict(scene_file.solver)
+    dt = solver.pop("dt", "auto")
+    if scene_file.task is not None:
+        return scene_file.task.run(dt=dt, fps=scene_file.run.get("fps", args.fps), usd=out, device=args.device,
+                                   **solver)
+    sim = Simulator(scene_file.scene, dt=dt, device=args.device, **solver)
+    return sim.run(duration=scene_file.run.get("duration", args.duration), fps=scene_file.run.get("fps", args.fps),
+                   usd=out, progress=not args.no_progress)
+
+
 def run_command(args) -> dict:
     import warp as wp  # keep `--help` fast
 
@@ -91,7 +110,13 @@ def run_command(args) -> dict:
     wp.config.log_level = wp.LOG_WARNING  # no per-module load timings in the summary
     options = {"integrator": args.integrator, "strain_limit": _strain_limit(args.strain_limit),
                "strain_limit_iterations": args.strain_limit_iterations, "device": args.device, "force": args.force}
-    if args.scene in TASK_SCENES:
+    if args.scene.endswith(".toml"):
+        name = Path(args.scene).stem
+        out = args.out or f"{name}.usd"
+        result = _run_scene_file(args, out)
+    elif args.scene not in BUILTIN_SCENES:
+        raise WarpClothError(f"unknown scene {args.scene!r}: use one of {list(BUILTIN_SCENES)} or a .toml file")
+    elif args.scene in TASK_SCENES:
         name = args.scene
         out = args.out or f"{name}.usd"
         task = seed_task(args.scene)
@@ -132,8 +157,19 @@ def main(argv=None) -> int:
         parser.print_help()
         return 2
     if args.command == "scenes":
+        from .scenefile import builtin_scene_files
+
+        files = builtin_scene_files()
+        if args.show is not None:
+            if args.show not in files:
+                print(f"warp-cloth: error: no scene file for {args.show!r}; files: {sorted(files)}", file=sys.stderr)
+                return 1
+            print(files[args.show].read_text(), end="")
+            return 0
         for name, text in SCENE_HELP.items():
             print(f"{name:8} {text}")
+        for name, path in files.items():
+            print(f"{name:8} scene file {path.name} (warp-cloth scenes --show {name})")
         return 0
     try:
         run_command(args)

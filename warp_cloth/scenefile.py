@@ -1,0 +1,152 @@
+"""Scene files (TOML): a cloth and its material, the world, an optional robot task, solver and run options.
+
+    [cloth]   kind = "grid" | "towel" | "shirt" | "pants" | "mesh", and that kind's sizes;
+              material = a preset name or a table of Material fields
+    [world]   gravity, ground, ground_height, ground_friction, wind, pins (indices or point names)
+    [task]    kind = "hang" | "spread" | "fold", and that task's options (robots stand beside the cloth)
+    [solver]  integrator, dt, strain_limit, strain_limit_iterations, cg_tolerance, cg_max_iterations
+    [run]     duration, fps
+
+Unknown sections and keys are rejected with the ones allowed. The built-in scenes ship as such
+files in ``warp_cloth/scenes``.
+"""
+
+from __future__ import annotations
+
+import sys
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from . import garments, tasks
+from .cloth import Cloth
+from .errors import ConfigurationError
+from .materials import PRESETS, Material
+from .scene import Scene
+
+if sys.version_info >= (3, 11):
+    import tomllib
+else:  # pragma: no cover - Python 3.10
+    import tomli as tomllib
+
+BUILTIN_DIRECTORY = Path(__file__).parent / "scenes"
+_CLOTH_KEYS = {
+    "grid": {"nx", "ny", "spacing", "plane", "origin", "particle_mass"},
+    "towel": {"width", "height", "spacing", "plane", "origin"},
+    "shirt": {"spacing", "layers", "layer_gap", "plane", "origin", "body_width", "body_length", "armhole",
+              "sleeve_length", "cuff_width", "sleeve_drop", "neck_width", "neck_depth"},
+    "pants": {"spacing", "layers", "layer_gap", "plane", "origin", "waist_width", "length", "rise", "leg_width"},
+    "mesh": {"path", "quads"},
+}
+_WORLD_KEYS = {"gravity", "ground", "ground_height", "ground_friction", "wind", "pins"}
+_TASK_KEYS = {
+    "hang": {"grasp", "height", "speed", "table_height", "hold"},
+    "spread": {"grasps", "span", "speed", "slack", "table_height", "hold"},
+    "fold": {"grasps", "targets", "speed", "table_height", "hold"},
+}
+_SOLVER_KEYS = {"integrator", "dt", "strain_limit", "strain_limit_iterations", "cg_tolerance", "cg_max_iterations"}
+_RUN_KEYS = {"duration", "fps"}
+
+
+@dataclass
+class SceneFile:
+    """What a scene file describes: ``scene`` (or ``task``), solver options and run options."""
+
+    scene: Scene
+    task: object | None = None
+    solver: dict = field(default_factory=dict)
+    run: dict = field(default_factory=dict)
+    source: str = ""
+
+
+def _check_keys(where: str, table, allowed: set) -> dict:
+    if not isinstance(table, dict):
+        raise ConfigurationError(f"scene file: [{where}] must be a table")
+    unknown = sorted(set(table) - allowed)
+    if unknown:
+        raise ConfigurationError(f"scene file: unknown key(s) {unknown} in [{where}]; allowed: {sorted(allowed)}")
+    return dict(table)
+
+
+def _material(value) -> Material:
+    if isinstance(value, str):
+        if value not in PRESETS:
+            raise ConfigurationError(f"scene file: [cloth] material {value!r} is not a preset; use one of "
+                                     f"{sorted(PRESETS)} or a table of Material fields")
+        return PRESETS[value]
+    fields = set(Material.__dataclass_fields__)
+    return Material(**_check_keys("cloth.material", value, fields))
+
+
+def _cloth(table: dict, base: Path) -> Cloth:
+    kind = table.pop("kind", None)
+    if kind not in _CLOTH_KEYS:
+        raise ConfigurationError(f"scene file: [cloth] kind must be one of {sorted(_CLOTH_KEYS)}, got {kind!r}")
+    material = _material(table.pop("material", "cotton"))
+    name = table.pop("name", kind)
+    options = _check_keys(f"cloth ({kind})", table, _CLOTH_KEYS[kind])
+    if kind == "grid":
+        return Cloth.grid(material=material, name=name, **options)
+    if kind == "towel":
+        return garments.towel(material=material, name=name, **options)
+    if kind == "shirt":
+        return garments.shirt(material=material, name=name, **options)
+    if kind == "pants":
+        return garments.pants(material=material, name=name, **options)
+    path = Path(options.pop("path", ""))
+    return Cloth.from_mesh(path if path.is_absolute() else base / path, material=material, name=name, **options)
+
+
+def _task(table: dict, cloth: Cloth):
+    kind = table.pop("kind", None)
+    if kind not in _TASK_KEYS:
+        raise ConfigurationError(f"scene file: [task] kind must be one of {sorted(_TASK_KEYS)}, got {kind!r}")
+    options = _check_keys(f"task ({kind})", table, _TASK_KEYS[kind])
+    if kind == "hang":
+        return tasks.Hang(cloth, **options)
+    if kind == "spread":
+        slack = float(options.pop("slack", 0.6))
+        grasps = tuple(options.get("grasps", ("bottom_left", "bottom_right")))
+        a, b = (cloth.positions[cloth.indices(g)[0]].astype(np.float64) for g in grasps)
+        direction = (b - a) / np.linalg.norm(b - a)
+        x = cloth.positions.astype(np.float64)
+        along = (x - a) @ direction
+        start = x - np.outer((1.0 - slack) * along, direction)  # squeeze the cloth along the pull
+        return tasks.Spread(cloth, start_positions=start, **options)
+    return tasks.Fold(cloth, **options)
+
+
+def load_scene_file(path) -> SceneFile:
+    """Read a TOML scene file (a path, or a built-in scene's name) into a scene or task."""
+    path = Path(path)
+    if not path.suffix and (BUILTIN_DIRECTORY / f"{path}.toml").is_file():
+        path = BUILTIN_DIRECTORY / f"{path}.toml"
+    if not path.is_file():
+        raise ConfigurationError(f"scene file {path} does not exist")
+    try:
+        document = tomllib.loads(path.read_text())
+    except tomllib.TOMLDecodeError as error:
+        raise ConfigurationError(f"scene file {path} is not valid TOML: {error}") from None
+    _check_keys("top level", document, {"cloth", "world", "task", "solver", "run"})
+    if "cloth" not in document:
+        raise ConfigurationError(f"scene file {path} has no [cloth] section")
+    cloth = _cloth(dict(document["cloth"]), path.parent)
+    world = _check_keys("world", document.get("world", {}), _WORLD_KEYS)
+    solver = _check_keys("solver", document.get("solver", {}), _SOLVER_KEYS)
+    run = _check_keys("run", document.get("run", {}), _RUN_KEYS)
+    if "task" in document:
+        if world:
+            raise ConfigurationError("scene file: a [task] lays the cloth on its own table; leave out [world]")
+        task = _task(dict(document["task"]), cloth)
+        return SceneFile(task.scene, task, solver, run, str(path))
+    pins = world.pop("pins", [])
+    scene = Scene(cloth, **world)
+    if pins:
+        scene.pin(pins)
+    return SceneFile(scene, None, solver, run, str(path))
+
+
+def builtin_scene_files() -> dict:
+    """Built-in scene name -> its TOML file."""
+    return {p.stem: p for p in sorted(BUILTIN_DIRECTORY.glob("*.toml"))}
