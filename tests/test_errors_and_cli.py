@@ -102,7 +102,7 @@ def test_cli_help_explains_each_option(capsys):
 def test_cli_lists_scenes_and_runs_a_robot_task(tmp_path, capsys):
     assert cli.main(["scenes"]) == 0
     listing = capsys.readouterr().out
-    for scene in ("hang", "shirt", "lift", "spread", "fold"):
+    for scene in ("hang", "pinned", "shirt", "pants", "towel", "spread", "fold"):
         assert scene in listing
     out, metrics_path = tmp_path / "spread.usd", tmp_path / "m.json"
     assert cli.main(["run", "spread", "--out", str(out), "--json", str(metrics_path), "--no-progress",

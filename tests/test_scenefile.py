@@ -9,8 +9,8 @@ from warp_cloth.experiments import seed_hanging_scene
 from warp_cloth.scenefile import builtin_scene_files, load_scene_file
 
 
-def test_the_hang_scene_file_is_the_seed_experiment():
-    from_file = load_scene_file("hang")
+def test_the_pinned_scene_file_is_the_seed_experiment():
+    from_file = load_scene_file("pinned")
     a = wc.Simulator(from_file.scene, device="cpu", **from_file.solver)
     b = wc.Simulator(seed_hanging_scene(), dt=1e-3, strain_limit=0.1, device="cpu")
     a.step(300)
@@ -19,11 +19,23 @@ def test_the_hang_scene_file_is_the_seed_experiment():
     assert from_file.run == {"duration": 4.0, "fps": 30.0}
 
 
-def test_a_task_scene_file_runs_its_task():
-    scene_file = load_scene_file(builtin_scene_files()["towel_spread"])
+def test_the_default_hang_is_the_seed_cloth_lifted_clear_by_a_ur5():
+    scene_file = load_scene_file(builtin_scene_files()["hang"])
+    assert scene_file.scene.cloth.particle_count == 50
     solver = dict(scene_file.solver)
     result = scene_file.task.run(dt=solver.pop("dt"), device="cpu", **solver)
-    assert result.metrics["coverage"] > 0.8
+    m = result.metrics
+    assert m["cleared_table"] is True and m["max_strain"] <= 0.1 + 1e-3
+    # hung by a corner: about one (limited) diagonal of the 0.72 m x 0.32 m cloth tall
+    assert np.hypot(0.72, 0.32) < m["hang_height"] <= 1.1 * (4 * np.hypot(0.08, 0.08) + 5 * 0.08) + 1e-3
+
+
+def test_every_built_in_scene_file_loads():
+    files = builtin_scene_files()
+    assert {"hang", "pinned", "towel", "shirt", "pants", "spread", "fold"} <= set(files)
+    for path in files.values():
+        loaded = load_scene_file(path)
+        assert loaded.scene.cloth.particle_count > 0
 
 
 @pytest.mark.parametrize(("text", "message"), [
@@ -45,7 +57,7 @@ def test_a_bad_scene_file_says_what_is_wrong(tmp_path, text, message):
 
 
 def test_cli_shows_and_runs_a_scene_file(tmp_path, capsys):
-    assert cli.main(["scenes", "--show", "hang"]) == 0
+    assert cli.main(["scenes", "--show", "pinned"]) == 0
     text = capsys.readouterr().out
     assert "[cloth]" in text and "seed_table_i" in text
     path = tmp_path / "mine.toml"

@@ -9,17 +9,6 @@ from pathlib import Path
 
 from .errors import WarpClothError
 
-SCENE_HELP = {
-    "hang": "the paper's Table I 10x5 cloth (80 mm) held by one corner 1 m above a table",
-    "towel": "a cotton towel hung by its two top corners",
-    "shirt": "a two-layer cotton shirt hung by its shoulders",
-    "pants": "two-layer denim pants hung by the waist corners",
-    "lift": "the Table I cloth on a table, one corner lifted 0.6 m by a UR5 (Hang task)",
-    "spread": "the Table I cloth laid slack, pulled flat by two UR5 arms (Spread task)",
-    "fold": "the Table I cloth folded in half by two UR5 arms (Fold task)",
-}
-BUILTIN_SCENES = tuple(SCENE_HELP)
-
 
 def _parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(
@@ -38,26 +27,26 @@ def _parser() -> argparse.ArgumentParser:
         formatter_class=argparse.ArgumentDefaultsHelpFormatter,
     )
     run.add_argument("scene", nargs="?", default="hang",
-                     help="built-in scene (see 'warp-cloth scenes'): 'hang' is the paper's Table I 10x5 cloth hung "
-                          "by one corner; 'towel', 'shirt', 'pants' hang a garment; 'lift', 'spread', 'fold' are "
-                          "robot tasks; or a TOML scene file (its [solver] and [run] options apply)")
+                     help="a built-in scene (see 'warp-cloth scenes'; 'hang' is the paper's experiment, lifted by a "
+                          "UR5) or a TOML scene file. Options given here override the file's")
     run.add_argument("--garment", choices=("towel", "shirt", "pants"), default=None,
-                     help="hang this garment instead of the paper's cloth (same as naming it as the scene)")
-    run.add_argument("--spacing", type=float, default=0.04, help="garment lattice spacing [m]")
-    run.add_argument("--layers", type=int, default=2, choices=(1, 2), help="garment layers (2: front and back sewn)")
+                     help="hang this garment (the same as naming its scene)")
+    run.add_argument("--spacing", type=float, default=None, help="override the cloth's lattice spacing [m]")
+    run.add_argument("--layers", type=int, default=None, choices=(1, 2),
+                     help="override a shirt's or pants' layers (2: front and back sewn)")
     run.add_argument("--out", default=None, help="USD file to write (.usd, .usda or .usdc); default SCENE.usd")
-    run.add_argument("--duration", type=float, default=4.0, help="simulated time [s]")
-    run.add_argument("--fps", type=float, default=30.0, help="frames per second written to USD")
-    run.add_argument("--dt", default=None,
-                     help="substep [s] or 'auto' (half the stability estimate); default 1e-3 for 'hang', auto else")
-    run.add_argument("--integrator", default="symplectic_euler",
+    run.add_argument("--duration", type=float, default=None,
+                     help="simulated time [s] (default: the scene's; a task runs to its end)")
+    run.add_argument("--fps", type=float, default=None, help="frames per second written to USD (default 30)")
+    run.add_argument("--dt", default=None, help="substep [s] or 'auto' (half the stability estimate)")
+    run.add_argument("--integrator", default=None,
                      choices=("symplectic_euler", "explicit_euler", "rk4", "implicit_euler"),
                      help="time integration scheme")
     run.add_argument("--force", action="store_true",
                      help="run even if --dt is beyond twice the integrator's stable-step estimate")
-    run.add_argument("--strain-limit", default="0.1",
+    run.add_argument("--strain-limit", default=None,
                      help="Provot's tau: max spring stretch above rest length (0.1 = 10%%); 'none' turns it off")
-    run.add_argument("--strain-limit-iterations", type=int, default=8, help="Gauss-Seidel sweeps per substep")
+    run.add_argument("--strain-limit-iterations", type=int, default=None, help="Gauss-Seidel sweeps per substep")
     run.add_argument("--device", default=None, help="Warp device: cpu, cuda, cuda:0 (default: Warp's default)")
     run.add_argument("--json", dest="json_path", default=None, metavar="PATH", help="also write the metrics as JSON")
     run.add_argument("--no-progress", action="store_true", help="hide the progress bar")
@@ -84,54 +73,45 @@ def _time_step(text, default):
         raise WarpClothError(f"--dt must be a number [s] or 'auto', got {text!r}") from None
 
 
-def _run_scene_file(args, out):
-    from .scenefile import load_scene_file
-    from .simulator import Simulator
-
-    scene_file = load_scene_file(args.scene)
-    solver = dict(scene_file.solver)
-    dt = solver.pop("dt", "auto")
-    if scene_file.task is not None:
-        return scene_file.task.run(dt=dt, fps=scene_file.run.get("fps", args.fps), usd=out, device=args.device,
-                                   **solver)
-    sim = Simulator(scene_file.scene, dt=dt, device=args.device, **solver)
-    return sim.run(duration=scene_file.run.get("duration", args.duration), fps=scene_file.run.get("fps", args.fps),
-                   usd=out, progress=not args.no_progress)
-
-
 def run_command(args) -> dict:
     import warp as wp  # keep `--help` fast
 
     from ._atomic import write_text
-    from .experiments import TASK_SCENES, garment_hanging_scene, seed_hanging_scene, seed_task
+    from .scenefile import builtin_scene_files, load_scene_file
     from .simulator import Simulator
 
     wp.config.quiet = True
     wp.config.log_level = wp.LOG_WARNING  # no per-module load timings in the summary
-    options = {"integrator": args.integrator, "strain_limit": _strain_limit(args.strain_limit),
-               "strain_limit_iterations": args.strain_limit_iterations, "device": args.device, "force": args.force}
-    if args.scene.endswith(".toml"):
-        name = Path(args.scene).stem
-        out = args.out or f"{name}.usd"
-        result = _run_scene_file(args, out)
-    elif args.scene not in BUILTIN_SCENES:
-        raise WarpClothError(f"unknown scene {args.scene!r}: use one of {list(BUILTIN_SCENES)} or a .toml file")
-    elif args.scene in TASK_SCENES:
-        name = args.scene
-        out = args.out or f"{name}.usd"
-        task = seed_task(args.scene)
-        result = task.run(dt=_time_step(args.dt, default=1.0e-3), fps=args.fps, usd=out, **options)
+    name = args.garment or args.scene
+    builtins = builtin_scene_files()
+    if name.endswith(".toml"):
+        path = Path(name)
+    elif name in builtins:
+        path = builtins[name]
     else:
-        garment = args.garment or (args.scene if args.scene != "hang" else None)
-        name = garment or "hang"
-        scene = seed_hanging_scene() if garment is None else garment_hanging_scene(garment, spacing=args.spacing,
-                                                                                   layers=args.layers)
-        out = args.out or f"{name}.usd"
-        dt = _time_step(args.dt, default=1.0e-3 if garment is None else "auto")
-        sim = Simulator(scene, dt=dt, **options)
-        result = sim.run(duration=args.duration, fps=args.fps, usd=out, progress=not args.no_progress)
+        raise WarpClothError(f"unknown scene {name!r}: use one of {sorted(builtins)} or a .toml scene file")
+    overrides = {k: v for k, v in (("spacing", args.spacing), ("layers", args.layers)) if v is not None}
+    scene_file = load_scene_file(path, cloth_overrides=overrides)
+    solver = dict(scene_file.solver)
+    for key, value in (("integrator", args.integrator), ("strain_limit_iterations", args.strain_limit_iterations)):
+        if value is not None:
+            solver[key] = value
+    if args.strain_limit is not None:
+        solver["strain_limit"] = _strain_limit(args.strain_limit)
+    dt = _time_step(args.dt, default=solver.pop("dt", "auto"))
+    fps = args.fps if args.fps is not None else scene_file.run.get("fps", 30.0)
+    duration = args.duration if args.duration is not None else scene_file.run.get("duration")
+    out = args.out or f"{path.stem}.usd"
+    options = {**solver, "device": args.device, "force": args.force}
+    if scene_file.task is not None:
+        result = scene_file.task.run(dt=dt, fps=fps, usd=out, duration=duration, progress=not args.no_progress,
+                                     **options)
+    else:
+        sim = Simulator(scene_file.scene, dt=dt, **options)
+        result = sim.run(duration=duration if duration is not None else 4.0, fps=fps, usd=out,
+                         progress=not args.no_progress)
     m = result.metrics
-    print(f"scene {name}: {m['particles']} particles, {m['springs']} springs on {m['device']}")
+    print(f"scene {path.stem}: {m['particles']} particles, {m['springs']} springs on {m['device']}")
     print(f"simulated {m['sim_time_s']:.3f} s in {m['steps']} steps of {m['dt']:g} s ({m['integrator']}), "
           f"wall {m['wall_time_s']:.2f} s ({m['time_per_step_s'] * 1e6:.1f} us/step)")
     print(f"max strain {m['max_strain']:.4f}, lowest point z = {m['lowest_z']:.3f} m, "
@@ -157,19 +137,18 @@ def main(argv=None) -> int:
         parser.print_help()
         return 2
     if args.command == "scenes":
-        from .scenefile import builtin_scene_files
+        from .scenefile import builtin_scene_files, describe
 
         files = builtin_scene_files()
         if args.show is not None:
             if args.show not in files:
-                print(f"warp-cloth: error: no scene file for {args.show!r}; files: {sorted(files)}", file=sys.stderr)
+                print(f"warp-cloth: error: no built-in scene {args.show!r}; scenes: {sorted(files)}", file=sys.stderr)
                 return 1
             print(files[args.show].read_text(), end="")
             return 0
-        for name, text in SCENE_HELP.items():
-            print(f"{name:8} {text}")
         for name, path in files.items():
-            print(f"{name:8} scene file {path.name} (warp-cloth scenes --show {name})")
+            print(f"{name:8} {describe(path)}")
+        print("\nwarp-cloth scenes --show NAME prints a scene file; warp-cloth run NAME (or FILE.toml) runs it.")
         return 0
     try:
         run_command(args)

@@ -119,7 +119,8 @@ class Cloth:
         +x, j along +y), "xz" (hanging: i along +x, j along -z) or "yz". Masses come from
         ``material.density`` times each particle's lattice area (a corner gets a quarter cell, an
         edge half, an inner particle one), unless ``particle_mass`` [kg] gives every particle the
-        same mass.
+        same mass. The corners are named points: ``bottom_left`` is particle 0 lying flat ("xy"),
+        ``top_left`` when hanging ("xz", "yz", where rows go down); ``*_right`` ends the row.
         """
         for label, count in (("nx", nx), ("ny", ny)):
             if isinstance(count, bool) or not isinstance(count, (int, np.integer)):
@@ -158,9 +159,12 @@ class Cloth:
         masses = None
         if particle_mass is not None:
             masses = np.full(nx * ny, positive_float("particle_mass", particle_mass))
+        first, last = ("bottom", "top") if plane == "xy" else ("top", "bottom")  # "xz"/"yz" rows go down
+        corners = {f"{first}_left": 0, f"{first}_right": nx - 1, f"{last}_left": (ny - 1) * nx,
+                   f"{last}_right": ny * nx - 1}
         return cls(
             positions, springs=springs, material=material, masses=masses, areas=areas, faces=faces,
-            name=name, lattice=Lattice(nx, ny, spacing_i, spacing_j),
+            name=name, lattice=Lattice(nx, ny, spacing_i, spacing_j), points=corners,
         )
 
     @classmethod

@@ -50,30 +50,3 @@ def garment_hanging_scene(garment: str, *, spacing: float = 0.04, layers: int = 
 
 GARMENTS = ("towel", "shirt", "pants")
 
-
-def seed_task(kind: str):
-    """The paper's Table I cloth (10 x 5, 80 mm) on a 0.7 m table, handled by UR5 arms.
-
-    "lift": one arm lifts a corner 0.6 m (Hang); "spread": two arms pull a
-    cloth laid at 60 % of its length out flat (Spread); "fold": two arms fold it in half, long
-    edge onto long edge (Fold; across the length the arcs leave a UR5's reach).
-    """
-    from . import tasks
-
-    cloth = Cloth.grid(nx=SEED_NX, ny=SEED_NY, spacing=SEED_SPACING, material=SEED_TABLE_I, plane="xy",
-                       name="towel")
-    corners = {"first": 0, "last_in_row": SEED_NX - 1, "far_first": (SEED_NY - 1) * SEED_NX,
-               "far_last": SEED_NY * SEED_NX - 1}
-    cloth.points.update({"bottom_left": corners["first"], "bottom_right": corners["last_in_row"],
-                         "top_left": corners["far_first"], "top_right": corners["far_last"]})
-    if kind == "lift":
-        return tasks.Hang(cloth, grasp="bottom_right", height=0.6)
-    if kind == "spread":
-        slack = cloth.positions * [0.6, 1.0, 1.0]
-        return tasks.Spread(cloth, start_positions=slack)
-    if kind == "fold":
-        return tasks.Fold(cloth)
-    raise ConfigurationError(f"task must be one of {TASK_SCENES}, got {kind!r}")
-
-
-TASK_SCENES = ("lift", "spread", "fold")

@@ -232,9 +232,8 @@ def towel(
     axis_u, axis_v = (np.asarray(a) for a in _PLANE_AXES[plane])
     uv = flat._rest_positions
     positions = np.asarray(finite_vector("origin", origin)) + uv[:, 0:1] * axis_u + uv[:, 1:2] * axis_v
-    points = {"bottom_left": 0, "bottom_right": nx - 1, "top_left": (ny - 1) * nx, "top_right": ny * nx - 1}
     cloth = Cloth(positions, springs=flat.springs, material=material, areas=flat.areas, faces=flat.faces,
-                  name=name, lattice=flat.lattice, points=points)
+                  name=name, lattice=flat.lattice, points=flat.points)  # v runs up: row 0 is the bottom
     cloth.layer = np.zeros(cloth.particle_count, dtype=np.int8)
     cloth.seams = {}
     return cloth

@@ -41,9 +41,9 @@ _CLOTH_KEYS = {
 }
 _WORLD_KEYS = {"gravity", "ground", "ground_height", "ground_friction", "wind", "pins"}
 _TASK_KEYS = {
-    "hang": {"grasp", "height", "speed", "table_height", "hold"},
-    "spread": {"grasps", "span", "speed", "slack", "table_height", "hold"},
-    "fold": {"grasps", "targets", "speed", "table_height", "hold"},
+    "hang": {"grasp", "height", "speed", "table_height", "hold", "arm_height"},
+    "spread": {"grasps", "span", "speed", "slack", "table_height", "hold", "arm_height"},
+    "fold": {"grasps", "targets", "speed", "table_height", "hold", "arm_height"},
 }
 _SOLVER_KEYS = {"integrator", "dt", "strain_limit", "strain_limit_iterations", "cg_tolerance", "cg_max_iterations"}
 _RUN_KEYS = {"duration", "fps"}
@@ -117,8 +117,11 @@ def _task(table: dict, cloth: Cloth):
     return tasks.Fold(cloth, **options)
 
 
-def load_scene_file(path) -> SceneFile:
-    """Read a TOML scene file (a path, or a built-in scene's name) into a scene or task."""
+def load_scene_file(path, *, cloth_overrides: dict | None = None) -> SceneFile:
+    """Read a TOML scene file (a path, or a built-in scene's name) into a scene or task.
+
+    ``cloth_overrides`` replaces keys of the [cloth] table (the CLI's --spacing and --layers).
+    """
     path = Path(path)
     if not path.suffix and (BUILTIN_DIRECTORY / f"{path}.toml").is_file():
         path = BUILTIN_DIRECTORY / f"{path}.toml"
@@ -131,7 +134,7 @@ def load_scene_file(path) -> SceneFile:
     _check_keys("top level", document, {"cloth", "world", "task", "solver", "run"})
     if "cloth" not in document:
         raise ConfigurationError(f"scene file {path} has no [cloth] section")
-    cloth = _cloth(dict(document["cloth"]), path.parent)
+    cloth = _cloth({**document["cloth"], **(cloth_overrides or {})}, path.parent)
     world = _check_keys("world", document.get("world", {}), _WORLD_KEYS)
     solver = _check_keys("solver", document.get("solver", {}), _SOLVER_KEYS)
     run = _check_keys("run", document.get("run", {}), _RUN_KEYS)
@@ -150,3 +153,13 @@ def load_scene_file(path) -> SceneFile:
 def builtin_scene_files() -> dict:
     """Built-in scene name -> its TOML file."""
     return {p.stem: p for p in sorted(BUILTIN_DIRECTORY.glob("*.toml"))}
+
+
+def describe(path) -> str:
+    """A scene file's leading comment, as one line."""
+    lines = []
+    for line in Path(path).read_text().splitlines():
+        if not line.startswith("#"):
+            break
+        lines.append(line.lstrip("# ").strip())
+    return " ".join(lines)

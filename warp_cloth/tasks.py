@@ -29,10 +29,10 @@ def down_pose(position) -> np.ndarray:
     return pose
 
 
-def _arm_beside(point: np.ndarray, side: np.ndarray, table_height: float) -> object:
-    """A UR5 standing on the table plane, ARM_CLEARANCE beyond ``point`` along ``side`` (unit, horizontal)."""
+def _arm_beside(point: np.ndarray, side: np.ndarray, base_height: float) -> object:
+    """A UR5 with its base at ``base_height``, ARM_CLEARANCE beyond ``point`` along ``side`` (unit, horizontal)."""
     base = np.eye(4)
-    base[:3, 3] = [point[0] + side[0] * ARM_CLEARANCE, point[1] + side[1] * ARM_CLEARANCE, table_height]
+    base[:3, 3] = [point[0] + side[0] * ARM_CLEARANCE, point[1] + side[1] * ARM_CLEARANCE, base_height]
     tool = np.eye(4)
     tool[2, 3] = GRIPPER_LENGTH
     return UR5(base=base, tool=tool)
@@ -70,11 +70,14 @@ def coverage(cloth: Cloth, positions: np.ndarray, cell: float | None = None) -> 
 class Task:
     """Shared set-up: the cloth laid on the table; subclasses add grippers and a metric."""
 
-    def __init__(self, cloth: Cloth, *, start_positions=None, table_height: float = 0.7, hold: float = 0.5):
+    def __init__(self, cloth: Cloth, *, start_positions=None, table_height: float = 0.7, hold: float = 0.5,
+                 arm_height: float = 0.0):
         if not isinstance(cloth, Cloth) or cloth.faces is None:
             raise ConfigurationError("a task needs a wc.Cloth with faces (a towel, a garment, a grid)")
         self.table_height = float(table_height)
         self.hold = float(hold)
+        self.arm_height = float(arm_height)
+        """Height [m] of the arms' bases above the table top (a pedestal lets a UR5 lift higher)."""
         on_table = self.table_height + 0.5 * cloth.material.thickness
         rest = cloth._rest_positions + [0.0, 0.0, on_table - cloth._rest_positions[:, 2].min()]
         self.cloth = Cloth(rest, springs=cloth.springs, material=cloth.material, areas=cloth.areas, faces=cloth.faces,
@@ -95,7 +98,7 @@ class Task:
     def _gripper(self, grasp, side, path_of, open_at=None) -> Gripper:
         """A UR5 beside grasp point ``grasp`` on ``side``; ``path_of(point)`` gives its path segments."""
         point = self._point(grasp)
-        arm = _arm_beside(point, np.asarray(side, dtype=np.float64), self.table_height)
+        arm = _arm_beside(point, np.asarray(side, dtype=np.float64), self.table_height + self.arm_height)
         q0 = arm.ik(down_pose(point), q0=_DOWN_GUESS)
         trajectory = JointTrajectory.from_path(arm, q0, path_of(point))
         self.duration = max(self.duration, trajectory.duration + self.hold)
@@ -108,11 +111,14 @@ class Task:
     def metrics(self, sim: Simulator) -> dict:
         raise NotImplementedError
 
-    def run(self, *, dt="auto", fps: float = 30.0, usd=None, device=None, **options) -> RunResult:
-        """Simulate the task to its end (paths plus ``hold``) and add its metrics to ``result.metrics``."""
+    def run(self, *, dt="auto", fps: float = 30.0, usd=None, device=None, duration: float | None = None,
+            progress: bool = False, **options) -> RunResult:
+        """Simulate the task (to its end: paths plus ``hold``, unless ``duration`` [s] is given) and add
+        its metrics to ``result.metrics``."""
         sim = Simulator(self.scene, dt=dt, device=device, **options)
         sim.set_positions(self.start_positions)
-        result = sim.run(duration=self.duration, fps=fps, usd=usd)
+        result = sim.run(duration=self.duration if duration is None else duration, fps=fps, usd=usd,
+                         progress=progress)
         result.metrics.update(self.metrics(sim))
         return result
 
