@@ -66,3 +66,19 @@ def test_cli_shows_and_runs_a_scene_file(tmp_path, capsys):
     assert cli.main(["run", str(path), "--out", str(out), "--no-progress", "--device", "cpu"]) == 0
     assert out.stat().st_size > 0
     assert cli.main(["run", "nonsense", "--no-progress"]) == 1
+
+
+def test_a_scene_file_can_place_the_robots(tmp_path):
+    text = load_scene_file("hang").source
+    from pathlib import Path
+
+    source = Path(text).read_text()
+    moved = source.replace("arm_height = 0.4", "bases = [[0.72, -0.35, 1.1, 0.0]]")
+    path = tmp_path / "placed.toml"
+    path.write_text(moved)
+    scene_file = load_scene_file(path)
+    base = scene_file.task.scene.grippers[0].arm.base
+    np.testing.assert_allclose(base[:3, 3], [0.72, -0.35, 1.1])
+    path.write_text(source.replace("arm_height = 0.4", "bases = [[0.0, 0.0]]"))
+    with pytest.raises(ValueError, match="arm base must be"):
+        load_scene_file(path)

@@ -3,7 +3,8 @@
     [cloth]   kind = "grid" | "towel" | "shirt" | "pants" | "mesh", and that kind's sizes;
               material = a preset name or a table of Material fields
     [world]   gravity, ground, ground_height, ground_friction, wind, pins (indices or point names)
-    [task]    kind = "hang" | "spread" | "fold", and that task's options (robots stand beside the cloth)
+    [task]    kind = "hang" | "spread" | "fold", and that task's options; the UR5 arms stand beside the
+              grasp points, or at bases = [[x, y, z, yaw], ...] (one per gripper)
     [solver]  integrator, dt, strain_limit, strain_limit_iterations, cg_tolerance, cg_max_iterations
     [run]     duration, fps
 
@@ -41,9 +42,9 @@ _CLOTH_KEYS = {
 }
 _WORLD_KEYS = {"gravity", "ground", "ground_height", "ground_friction", "wind", "pins"}
 _TASK_KEYS = {
-    "hang": {"grasp", "height", "speed", "table_height", "hold", "arm_height"},
-    "spread": {"grasps", "span", "speed", "slack", "table_height", "hold", "arm_height"},
-    "fold": {"grasps", "targets", "speed", "table_height", "hold", "arm_height"},
+    "hang": {"grasp", "height", "speed", "table_height", "hold", "arm_height", "bases"},
+    "spread": {"grasps", "span", "speed", "slack", "table_height", "hold", "arm_height", "bases"},
+    "fold": {"grasps", "targets", "speed", "table_height", "hold", "arm_height", "bases"},
 }
 _SOLVER_KEYS = {"integrator", "dt", "strain_limit", "strain_limit_iterations", "cg_tolerance", "cg_max_iterations"}
 _RUN_KEYS = {"duration", "fps"}

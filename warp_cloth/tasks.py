@@ -1,6 +1,7 @@
 """Handling tasks with success metrics: Hang, Spread and Fold a cloth lying on a table with UR5 arms.
 
-Each task lays the cloth on a table (top at ``table_height``), stands UR5 arms beside it, points
+Each task lays the cloth on a table (top at ``table_height``), stands UR5 arms beside it (or at
+``bases``: one 4x4 pose or [x, y, z, yaw] per gripper), points
 their grippers straight down at the grasp points, builds the gripper paths and runs the
 simulation. ``result.metrics`` then holds the simulator's metrics plus the task's own.
 """
@@ -43,6 +44,20 @@ def _cross2(u: np.ndarray, v: np.ndarray) -> np.ndarray:
     return u[..., 0] * v[..., 1] - u[..., 1] * v[..., 0]
 
 
+def _base_pose(value) -> np.ndarray:
+    """An arm base from a 4x4 pose or (x, y, z, yaw) [m, m, m, rad]."""
+    array = np.asarray(value, dtype=np.float64)
+    if array.shape == (4, 4) and np.all(np.isfinite(array)):
+        return array
+    if array.shape == (4,) and np.all(np.isfinite(array)):
+        x, y, z, yaw = array
+        pose = np.eye(4)
+        pose[:2, :2] = [[np.cos(yaw), -np.sin(yaw)], [np.sin(yaw), np.cos(yaw)]]
+        pose[:3, 3] = [x, y, z]
+        return pose
+    raise ConfigurationError(f"an arm base must be a 4x4 pose or [x, y, z, yaw], got {value!r}")
+
+
 def coverage(cloth: Cloth, positions: np.ndarray, cell: float | None = None) -> float:
     """Area [m^2] the cloth covers seen from above (union of its projected faces), by rasterising."""
     x = np.asarray(positions, dtype=np.float64)[:, :2]
@@ -71,13 +86,15 @@ class Task:
     """Shared set-up: the cloth laid on the table; subclasses add grippers and a metric."""
 
     def __init__(self, cloth: Cloth, *, start_positions=None, table_height: float = 0.7, hold: float = 0.5,
-                 arm_height: float = 0.0):
+                 arm_height: float = 0.0, bases=None):
         if not isinstance(cloth, Cloth) or cloth.faces is None:
             raise ConfigurationError("a task needs a wc.Cloth with faces (a towel, a garment, a grid)")
         self.table_height = float(table_height)
         self.hold = float(hold)
         self.arm_height = float(arm_height)
         """Height [m] of the arms' bases above the table top (a pedestal lets a UR5 lift higher)."""
+        self.bases = None if bases is None else [_base_pose(b) for b in bases]
+        """Explicit arm base poses (4x4), one per gripper in order; None places them beside the grasps."""
         on_table = self.table_height + 0.5 * cloth.material.thickness
         rest = cloth._rest_positions + [0.0, 0.0, on_table - cloth._rest_positions[:, 2].min()]
         self.cloth = Cloth(rest, springs=cloth.springs, material=cloth.material, areas=cloth.areas, faces=cloth.faces,
@@ -98,7 +115,15 @@ class Task:
     def _gripper(self, grasp, side, path_of, open_at=None) -> Gripper:
         """A UR5 beside grasp point ``grasp`` on ``side``; ``path_of(point)`` gives its path segments."""
         point = self._point(grasp)
-        arm = _arm_beside(point, np.asarray(side, dtype=np.float64), self.table_height + self.arm_height)
+        k = len(self.scene.grippers)
+        if self.bases is not None:
+            if k >= len(self.bases):
+                raise ConfigurationError(f"bases gives {len(self.bases)} arm pose(s); this task needs one per gripper")
+            tool = np.eye(4)
+            tool[2, 3] = GRIPPER_LENGTH
+            arm = UR5(base=self.bases[k], tool=tool)
+        else:
+            arm = _arm_beside(point, np.asarray(side, dtype=np.float64), self.table_height + self.arm_height)
         q0 = arm.ik(down_pose(point), q0=_DOWN_GUESS)
         trajectory = JointTrajectory.from_path(arm, q0, path_of(point))
         self.duration = max(self.duration, trajectory.duration + self.hold)
