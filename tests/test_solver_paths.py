@@ -97,3 +97,18 @@ def test_cuda_matches_cpu_for_rk4_and_implicit_euler(integrator):
         sim.step(200)
         results.append(sim.positions())
     np.testing.assert_allclose(results[1], results[0], atol=1e-3)
+
+
+@pytest.mark.cuda
+def test_cuda_runs_a_robot_task_like_the_cpu():
+    """Grippers update pin velocities and inverse masses between graph replays."""
+    devices = _cuda_devices()
+    assert devices, "no CUDA device: run the cuda tests on a GPU machine"
+    towel = wc.garments.towel(0.3, 0.3, 0.05, material=wc.materials.SEED_TABLE_I)
+    slack = towel.positions * np.array([0.6, 1.0, 1.0], dtype=np.float32) + np.float32([0.06, 0.0, 0.0])
+    results = []
+    for device in ("cpu", devices[0]):
+        task = wc.tasks.Spread(towel, start_positions=slack)
+        results.append(task.run(dt=1e-3, device=device).metrics["coverage"])
+    assert results[1] == pytest.approx(results[0], abs=0.02)
+    assert results[1] > 0.8
