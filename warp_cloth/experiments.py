@@ -1,6 +1,5 @@
 """Built-in scenes: the seed paper's hanging experiment."""
 
-from . import garments
 from .cloth import Cloth
 from .errors import ConfigurationError
 from .materials import SEED_TABLE_I
@@ -24,29 +23,18 @@ def seed_hanging_scene() -> Scene:
     return scene
 
 
-GARMENT_HANG_HEIGHT = 1.5  # [m] height of the held points above the floor
-
-
-def garment_hanging_scene(garment: str, *, spacing: float = 0.04, layers: int = 2) -> Scene:
-    """A garment held at two points 1.5 m above the floor: a towel by its top corners, a shirt by
-    its shoulders (both layers), pants by the waist corners (both layers)."""
-    if garment == "towel":
-        cloth = garments.towel(spacing=spacing, plane="xz", origin=(0.0, 0.0, GARMENT_HANG_HEIGHT - 0.4))
-        held = ["top_left", "top_right"]
-    elif garment == "shirt":
-        cloth = garments.shirt(spacing, layers=layers, origin=(0.0, 0.0, GARMENT_HANG_HEIGHT - 0.7))
-        held = ["left_shoulder", "right_shoulder"]
-    elif garment == "pants":
-        cloth = garments.pants(spacing, layers=layers, origin=(0.0, 0.0, GARMENT_HANG_HEIGHT - 1.0))
-        held = ["waist_left", "waist_right"]
-    else:
-        raise ConfigurationError(f"garment must be one of {GARMENTS}, got {garment!r}")
-    if layers == 2 and garment != "towel":
-        held += [f"{name}_back" for name in held]
-    scene = Scene(cloth, gravity=(0.0, 0.0, -9.81), ground=True, ground_height=0.0)
-    scene.pin(held)
-    return scene
-
-
 GARMENTS = ("towel", "shirt", "pants")
 
+
+def garment_hanging_scene(garment: str, *, spacing: float | None = None, layers: int | None = None) -> Scene:
+    """A garment hung by two points 1.5 m up: the built-in scene file of that name.
+
+    A towel hangs by its top corners, a shirt by its shoulders and pants by the waist corners
+    (both layers). ``spacing`` and ``layers`` override the file's.
+    """
+    from .scenefile import load_scene_file
+
+    if garment not in GARMENTS:
+        raise ConfigurationError(f"garment must be one of {GARMENTS}, got {garment!r}")
+    overrides = {k: v for k, v in (("spacing", spacing), ("layers", layers)) if v is not None}
+    return load_scene_file(garment, cloth_overrides=overrides).scene
