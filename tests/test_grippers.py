@@ -9,14 +9,6 @@ from warp_cloth.robots import JointTrajectory, Line
 TABLE = 0.7
 
 
-def _down_pose(position):
-    """Tool pointing straight down (its z axis along -z), at ``position``."""
-    pose = np.eye(4)
-    pose[:3, :3] = [[1, 0, 0], [0, -1, 0], [0, 0, -1]]
-    pose[:3, 3] = position
-    return pose
-
-
 def _lifting_scene(close_radius=0.02, open_at=1.3):
     towel = wc.garments.towel(0.3, 0.3, 0.05, material=wc.materials.SEED_TABLE_I,
                               origin=(0.0, 0.0, TABLE + 0.001))
@@ -27,7 +19,7 @@ def _lifting_scene(close_radius=0.02, open_at=1.3):
     tool[2, 3] = 0.1  # a 10 cm gripper
     arm = wc.robots.UR5(base=base, tool=tool)
     corner = towel.positions[towel.points["bottom_right"]].astype(np.float64)
-    q0 = arm.ik(_down_pose(corner), q0=np.array([0.0, -1.2, 1.6, -2.0, -1.57, 0.0]))
+    q0 = arm.ik(wc.tasks.down_pose(corner), q0=np.array([0.0, -1.2, 1.6, -2.0, -1.57, 0.0]))
     trajectory = JointTrajectory.from_path(arm, q0, [Line(tuple(corner + [0.0, 0.0, 0.6]), speed=0.6)])
     gripper = wc.Gripper(arm, trajectory, close_at=0.0, open_at=open_at, radius=close_radius)
     scene.add_gripper(gripper)
@@ -57,7 +49,7 @@ def test_held_particles_follow_the_tool_and_released_ones_fall():
     drop = lifted[corner, 2] - result.positions[-1][corner, 2]
     falling_time = 1.6 - held_times[-1] - 1 / fps
     assert drop == pytest.approx(0.5 * 9.81 * falling_time**2, rel=0.3)
-    assert gripper.held.size == 0 and np.all(sim.model.inv_mass_host > 0)
+    assert gripper.held.size == 0 and gripper.released and np.all(sim.model.inv_mass_host > 0)
 
 
 def test_a_gripper_that_closes_on_nothing_says_how_far_the_cloth_is():

@@ -198,7 +198,6 @@ def pattern_cloth(
     cloth.layer = layer
     cloth.seams = seams
     cloth.outline = outline
-    cloth.boundary = np.flatnonzero(np.concatenate([on_outline] * layers))
     return cloth
 
 

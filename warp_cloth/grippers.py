@@ -50,6 +50,8 @@ class Gripper:
         """Particles it holds now, shape (k,)."""
         self.offsets = np.zeros((0, 3))
         """The held particles' positions in the tool frame [m], shape (k, 3)."""
+        self.released = False
+        """True once it has opened; a gripper closes once and opens once."""
 
     def tool_pose(self, t: float) -> np.ndarray:
         """The gripper tip's world pose (4x4) at time t [s]."""

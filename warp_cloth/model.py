@@ -168,13 +168,6 @@ class Model:
         self.inv_mass_host[indices] = inverse_mass
         self.inv_mass.assign(self.inv_mass_host)
 
-    def stable_dt(self, integrator: str = "symplectic_euler") -> tuple[float, int]:
-        """Largest stable step [s] for an integrator and the particle that sets it (see stability.py)."""
-        from .stability import stable_step
-
-        estimate = stable_step(self, integrator)
-        return estimate.dt, estimate.particle
-
 
 def _csr(offsets, neighbor, rest_length, stiffness, damping) -> CsrSprings:
     springs = CsrSprings()

@@ -338,9 +338,9 @@ class Simulator:
                 self.model.set_inverse_mass(gripper.held[~still_pinned],
                                             self.model.free_inv_mass[gripper.held[~still_pinned]])
                 gripper.held = np.zeros(0, dtype=np.int64)
-                gripper.open_at = np.inf  # opened: it does not close again
+                gripper.released = True
                 continue
-            if not closed and gripper.close_at <= now + 0.5 * self.dt and gripper.open_at != np.inf:
+            if not closed and not gripper.released and gripper.close_at <= now + 0.5 * self.dt:
                 gripper.close(self.scene.cloth, x, now)
                 self.model.set_inverse_mass(gripper.held, 0.0)
             if gripper.held.size:
