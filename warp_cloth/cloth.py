@@ -180,6 +180,13 @@ class Cloth:
 
     # --- derived quantities -------------------------------------------------------------------
     @property
+    def rest_positions(self) -> np.ndarray:
+        """Rest particle positions [m], float64, shape (n, 3) (a read-only view)."""
+        view = self._rest_positions.view()
+        view.flags.writeable = False
+        return view
+
+    @property
     def particle_count(self) -> int:
         return int(self.positions.shape[0])
 

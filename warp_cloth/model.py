@@ -11,6 +11,7 @@ import warp as wp
 
 from ._coloring import color_springs
 from ._validate import finite_vector
+from .kernels.collision import Colliders
 from .kernels.forces import CsrSprings, LatticeSprings
 from .kernels.particles import ControlInputs, ParticleModel
 from .materials import LATTICE_SPRING_TYPES, SPRING_TYPES
@@ -54,7 +55,10 @@ class Model:
         self.ground_enabled = int(scene.ground)
         self.ground_height = scene.ground_height
         self.ground_friction = scene.ground_friction
+        self.thickness = cloth.material.thickness
         self.contact_radius = 0.5 * cloth.material.thickness
+        self.rest_positions = cloth.rest_positions.astype(np.float32)
+        self.faces = cloth.faces
 
         inv_mass = (1.0 / cloth.masses.astype(np.float64)).astype(np.float32)
         inv_mass[scene.pinned] = 0.0
@@ -116,7 +120,52 @@ class Model:
             self.lattice_springs.spacing_j = self.lattice.spacing_j
             self.lattice_springs.stiffness = self.lattice_stiffness
             self.lattice_springs.damping = self.lattice_damping
+        self._build_colliders(scene.colliders)
         return self
+
+    def _build_colliders(self, colliders: list) -> None:
+        """The scene's obstacles as the struct the collision kernel takes (None when there are none)."""
+        self.collider_list = list(colliders)
+        self.collider_count = len(colliders)
+        self.colliders_moving = any(c.moving for c in colliders)
+        self.colliders = None
+        if not colliders:
+            return
+        device = self.device
+        # wp.Mesh objects must outlive the kernels that read their ids.
+        self.collider_meshes = [
+            wp.Mesh(points=wp.array(c.vertices, dtype=wp.vec3, device=device),
+                    indices=wp.array(c.faces.reshape(-1), dtype=int, device=device))
+            if c.kind == 3 else None for c in colliders
+        ]
+        struct = Colliders()
+        struct.count = len(colliders)
+        struct.kind = wp.array([c.kind for c in colliders], dtype=int, device=device)
+        struct.pose = wp.array([pose_to_transform(c.pose_at(0.0)) for c in colliders], dtype=wp.transform,
+                               device=device)
+        struct.linear_velocity = wp.zeros(len(colliders), dtype=wp.vec3, device=device)
+        struct.angular_velocity = wp.zeros(len(colliders), dtype=wp.vec3, device=device)
+        struct.size = wp.array([c.size() for c in colliders], dtype=wp.vec3, device=device)
+        struct.mesh = wp.array([0 if m is None else m.id for m in self.collider_meshes], dtype=wp.uint64,
+                               device=device)
+        struct.friction = wp.array([c.friction for c in colliders], dtype=float, device=device)
+        struct.static_friction = wp.array([c.static_friction for c in colliders], dtype=float, device=device)
+        self.colliders = struct
+
+    def set_collider_motion(self, now: float, later: float) -> None:
+        """Place every moving collider at its pose at ``now`` [s] with the twist that reaches ``later``'s pose."""
+        if not self.colliders_moving:
+            return
+        span = later - now
+        poses, linear, angular = [], [], []
+        for collider in self.collider_list:
+            start, end = collider.pose_at(now), collider.pose_at(later)
+            poses.append(pose_to_transform(start))
+            linear.append((end[:3, 3] - start[:3, 3]) / span)
+            angular.append(rotation_vector(end[:3, :3] @ start[:3, :3].T) / span)
+        self.colliders.pose.assign(poses)
+        self.colliders.linear_velocity.assign(np.asarray(linear, dtype=np.float32))
+        self.colliders.angular_velocity.assign(np.asarray(angular, dtype=np.float32))
 
     def _build_adjacency(self, pairs, rest, stiffness, damping):
         n = self.particle_count
@@ -167,6 +216,41 @@ class Model:
         """Change particles' inverse mass [kg^-1] (0 pins them), on the device and the host copy."""
         self.inv_mass_host[indices] = inverse_mass
         self.inv_mass.assign(self.inv_mass_host)
+
+
+def matrix_to_quaternion(rotation: np.ndarray) -> np.ndarray:
+    """Unit quaternion (x, y, z, w) of a 3x3 rotation matrix (Shepperd's method)."""
+    m = np.asarray(rotation, dtype=np.float64)
+    trace = np.trace(m)
+    if trace > 0.0:
+        s = 2.0 * np.sqrt(trace + 1.0)
+        q = [(m[2, 1] - m[1, 2]) / s, (m[0, 2] - m[2, 0]) / s, (m[1, 0] - m[0, 1]) / s, 0.25 * s]
+    else:
+        k = int(np.argmax(np.diag(m)))
+        i, j = (k + 1) % 3, (k + 2) % 3
+        s = 2.0 * np.sqrt(1.0 + m[k, k] - m[i, i] - m[j, j])
+        q = [0.0, 0.0, 0.0, (m[j, i] - m[i, j]) / s]
+        q[k] = 0.25 * s
+        q[i] = (m[i, k] + m[k, i]) / s
+        q[j] = (m[j, k] + m[k, j]) / s
+    q = np.asarray(q)
+    return q / np.linalg.norm(q)
+
+
+def pose_to_transform(pose: np.ndarray) -> wp.transform:
+    """A 4x4 homogeneous transform as a wp.transform (translation, quaternion)."""
+    return wp.transform(wp.vec3(*pose[:3, 3]), wp.quat(*matrix_to_quaternion(pose[:3, :3])))
+
+
+def rotation_vector(rotation: np.ndarray) -> np.ndarray:
+    """Axis times angle [rad] of a 3x3 rotation matrix, shape (3,)."""
+    q = matrix_to_quaternion(rotation)
+    if q[3] < 0.0:
+        q = -q
+    sine = np.linalg.norm(q[:3])
+    if sine < 1e-12:
+        return 2.0 * q[:3]
+    return q[:3] / sine * 2.0 * np.arctan2(sine, q[3])
 
 
 def _csr(offsets, neighbor, rest_length, stiffness, damping) -> CsrSprings:

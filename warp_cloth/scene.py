@@ -19,6 +19,9 @@ class Scene:
         ground_height: height of that plane [m].
         ground_friction: Coulomb friction coefficient (dimensionless, >= 0).
         wind: air velocity [m s^-1]; it pulls the cloth through ``Material.air_damping``.
+        table: a collider (usually ``colliders.Box``) standing for the table, so the cloth can hang
+            over its edge; it is the first of ``colliders``.
+        colliders: further obstacles (``warp_cloth.colliders``); more with ``add_collider``.
     """
 
     def __init__(
@@ -30,6 +33,8 @@ class Scene:
         ground_height: float = 0.0,
         ground_friction: float = 0.5,
         wind=(0.0, 0.0, 0.0),
+        table=None,
+        colliders=(),
     ):
         if not isinstance(cloth, Cloth):
             raise ConfigurationError(f"cloth must be a warp_cloth.Cloth, got {type(cloth).__name__}")
@@ -42,6 +47,22 @@ class Scene:
         self._pinned = np.zeros(cloth.particle_count, dtype=bool)
         self.grippers = []
         """Grippers on robot arms (warp_cloth.grippers.Gripper), driven by Simulator.run."""
+        self.colliders = []
+        """Obstacles (warp_cloth.colliders), read when a Simulator is built."""
+        self.table = table
+        for collider in ([] if table is None else [table]) + list(colliders):
+            self.add_collider(collider)
+
+    def add_collider(self, collider) -> Scene:
+        """Add an obstacle (a ``warp_cloth.colliders`` Sphere, Box, Capsule or Mesh). Returns the scene."""
+        from .colliders import Collider
+
+        if not isinstance(collider, Collider):
+            raise ConfigurationError(
+                f"add_collider takes a warp_cloth.colliders Sphere, Box, Capsule or Mesh, got {type(collider).__name__}"
+            )
+        self.colliders.append(collider)
+        return self
 
     def add_gripper(self, gripper) -> Scene:
         """Add a Gripper; it closes, carries and releases particles during ``Simulator.run``."""

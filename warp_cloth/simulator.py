@@ -10,6 +10,7 @@ import numpy as np
 import warp as wp
 
 from ._validate import finite_points, particle_indices, positive_float
+from .collision import ContactPasses
 from .errors import ConfigurationError, SimulationDiverged
 from .kernels import diagnostics
 from .model import Control, Model, State
@@ -74,6 +75,16 @@ class Simulator:
             (by default that raises before running).
         max_speed: a particle faster than this [m/s] counts as a runaway state.
         max_distance: a particle farther than this from the origin [m] counts as runaway.
+        self_collision: keep the cloth from passing through itself (hash grid of particles, plus
+            the cloth's triangles unless ``self_collision_triangles=False``).
+        collision_thickness: distance [m] kept between layers; default the material's thickness.
+        self_collision_friction: Coulomb coefficient between layers.
+        self_collision_triangles: also test particles against triangles (needed when the lattice
+            spacing is much larger than the thickness, or a layer slips through between particles).
+        self_collision_iterations: self-collision passes per substep.
+
+    The scene's colliders (``scene.add_collider``, ``Scene(table=...)``) act in every substep;
+    ``run`` moves those with a trajectory frame by frame.
     """
 
     def __init__(
@@ -94,6 +105,11 @@ class Simulator:
         force: bool = False,
         max_speed: float = 500.0,
         max_distance: float = 1.0e4,
+        self_collision: bool = False,
+        collision_thickness: float | None = None,
+        self_collision_friction: float = 0.3,
+        self_collision_triangles: bool = True,
+        self_collision_iterations: int = 1,
     ):
         if not isinstance(scene, Scene):
             raise ConfigurationError(f"scene must be a warp_cloth.Scene, got {type(scene).__name__}")
@@ -124,10 +140,16 @@ class Simulator:
                 f"{integrator} ({self.stability.dt:.3g} s; {self.stability.note}); it would diverge. Use "
                 f'dt <= {self.stability.dt:.3g}, dt="auto", an implicit integrator, or force=True to try anyway'
             )
+        self.contacts = ContactPasses(
+            self.model, self_collision=self_collision, thickness=collision_thickness,
+            friction=self_collision_friction, triangles=self_collision_triangles,
+            iterations=self_collision_iterations,
+        )
+        """The self-collision and collider passes at the end of each substep (collision.ContactPasses)."""
         self.solver = make_solver(
             self.model, integrator=integrator, strain_limit=strain_limit,
             strain_limit_iterations=strain_limit_iterations, spring_kernel=spring_kernel,
-            serial=serial, cg_tolerance=cg_tolerance, cg_max_iterations=cg_max_iterations,
+            serial=serial, cg_tolerance=cg_tolerance, cg_max_iterations=cg_max_iterations, contacts=self.contacts,
         )
         positions = scene.cloth.positions
         self._buffers = (State(positions, self.device), State(positions, self.device))
@@ -287,6 +309,8 @@ class Simulator:
             target = start_step + round(frame / (fps * self.dt))
             if self.scene.grippers:
                 self._drive_grippers(target - self.steps)
+            if self.model.colliders_moving and target > self.steps:
+                self.model.set_collider_motion(self.time, self.time + (target - self.steps) * self.dt)
             self.step(target - self.steps)
             self.check()
             if record:
@@ -364,8 +388,9 @@ class Simulator:
 
     def _load_kernels(self) -> None:
         # Compile/load once here so the first step's timing does not include it.
-        from .kernels import implicit, integrate, rk4, strain_limit
+        from .kernels import collision, implicit, integrate, rk4, strain_limit
 
         needed = {"rk4": rk4, "implicit_euler": implicit}.get(self.solver.integrator, integrate)
-        for module in (needed, strain_limit, diagnostics):
+        modules = (needed, strain_limit, diagnostics) + ((collision,) if self.contacts.active else ())
+        for module in modules:
             wp.load_module(module, device=self.device)

@@ -31,6 +31,8 @@ class Solver:
         strain_limit_iterations: Gauss-Seidel sweeps over the coloured springs per step.
         spring_kernel: "lattice" (regular grids: neighbours by index arithmetic), "csr" (any
             topology) or "auto" (lattice when the cloth came from ``Cloth.grid``).
+        contacts: a ``collision.ContactPasses`` run at the end of each step (self-collision and
+            colliders); None runs none.
     """
 
     integrator = "base"
@@ -42,6 +44,7 @@ class Solver:
         strain_limit: float | None = 0.1,
         strain_limit_iterations: int = 8,
         spring_kernel: str = "auto",
+        contacts=None,
     ):
         if strain_limit is not None:
             if isinstance(strain_limit, bool) or not isinstance(strain_limit, (int, float)):
@@ -65,6 +68,7 @@ class Solver:
         self.strain_limit_iterations = strain_limit_iterations
         self.use_lattice = model.lattice is not None and spring_kernel != "csr"
         self._plans: dict = {}
+        self.contacts = contacts if contacts is not None and contacts.active else None
         self._limiting = self.strain_limit is not None and model.limit_count > 0
         self._x_predicted = self._scratch() if self._limiting else None
 
@@ -77,6 +81,11 @@ class Solver:
         The launches for a given (states, control, dt) are recorded the first time and replayed
         after, which keeps Python's per-launch cost out of small scenes.
         """
+        for launch in self.step_plan(state_in, state_out, control, dt):
+            launch()
+
+    def step_plan(self, state_in: State, state_out: State, control: Control, dt: float) -> list:
+        """The recorded launches of one step (recorded on first use for these states and dt)."""
         key = (id(state_in), id(state_out), id(control), float(dt))
         plan = self._plans.get(key)
         if plan is None:
@@ -85,9 +94,20 @@ class Solver:
             plan = self._record(state_in, state_out, control, float(dt))
             if self._limiting:
                 plan += self._record_strain_limit(state_out, float(dt))
+            if self.contacts is not None:
+                plan += self.contacts.record(state_out, float(dt), _record)
             self._plans[key] = plan
-        for launch in plan:
-            launch()
+        return plan
+
+    def launch_names(self, state_in: State, state_out: State, control: Control, dt: float) -> list:
+        """The names of the kernels and host calls one step runs, in order (for checking a schedule)."""
+        self.step_plan(state_in, state_out, control, dt)
+        names = []
+        for launch in self._plans[(id(state_in), id(state_out), id(control), float(dt))]:
+            owner = getattr(launch, "__self__", None)
+            names.append(owner.kernel.key if owner is not None and hasattr(owner, "kernel")
+                         else getattr(launch, "launch_name", getattr(launch, "__name__", "host call")))
+        return names
 
     def _record(self, state_in: State, state_out: State, control: Control, dt: float) -> list:
         """The integrator's part of a step as a list of zero-argument callables."""

@@ -8,6 +8,7 @@ from __future__ import annotations
 import numpy as np
 
 from ._atomic import atomic_path
+from .colliders import segment_frame
 
 ROBOT_LINK_RADIUS = 0.04  # [m] capsule radius drawn for robot links
 
@@ -32,14 +33,7 @@ def link_transforms(frames: list) -> tuple[list, np.ndarray]:
     transforms = np.zeros((len(frames), len(pairs), 4, 4))
     for t, joints in enumerate(frames):
         for link, (a, b) in enumerate(pairs):
-            p0, p1 = np.asarray(joints[a])[:3, 3], np.asarray(joints[b])[:3, 3]
-            z = (p1 - p0) / np.linalg.norm(p1 - p0)
-            helper = np.array([1.0, 0.0, 0.0]) if abs(z[0]) < 0.9 else np.array([0.0, 1.0, 0.0])
-            x = np.cross(helper, z)
-            x /= np.linalg.norm(x)
-            transforms[t, link, :3, :3] = np.stack([x, np.cross(z, x), z], axis=1)
-            transforms[t, link, :3, 3] = 0.5 * (p0 + p1)
-            transforms[t, link, 3, 3] = 1.0
+            transforms[t, link] = segment_frame(np.asarray(joints[a])[:3, 3], np.asarray(joints[b])[:3, 3])
     return lengths, transforms
 
 

@@ -1,0 +1,400 @@
+"""Contact with obstacles (spheres, boxes, capsules, triangle meshes) and of the cloth with itself.
+
+Both are position corrections applied after the integrator and strain limiting, so they hold at
+any step size: a particle found inside is put back on the surface, its approaching normal
+velocity is removed and Coulomb friction slows its tangential velocity. A stiff penalty force
+would have to stop a layer within the thickness (a few mm) and would shrink the stable step of
+the explicit integrators by orders of magnitude.
+"""
+
+import warp as wp
+
+from .particles import ParticleModel
+
+COLLIDER_SPHERE = wp.constant(0)
+COLLIDER_BOX = wp.constant(1)
+COLLIDER_CAPSULE = wp.constant(2)
+COLLIDER_MESH = wp.constant(3)
+
+
+@wp.struct
+class Colliders:
+    """Rigid obstacles, each in its own body frame moved by ``pose``.
+
+    kind: COLLIDER_* per collider, shape [count].
+    pose: body-to-world transform at the current substep, shape [count].
+    linear_velocity, angular_velocity: the body's twist in the world frame [m/s], [rad/s]
+        (about the body origin), shape [count]; integrated into ``pose`` each substep.
+    size: sphere (radius, 0, 0); box half extents; capsule (radius, half length along z, 0);
+        mesh (search distance, 0, 0) [m]. Shape [count].
+    mesh: wp.Mesh ids (0 for other kinds), shape [count].
+    friction, static_friction: Coulomb coefficients, shape [count].
+    """
+
+    count: int
+    kind: wp.array(dtype=int)
+    pose: wp.array(dtype=wp.transform)
+    linear_velocity: wp.array(dtype=wp.vec3)
+    angular_velocity: wp.array(dtype=wp.vec3)
+    size: wp.array(dtype=wp.vec3)
+    mesh: wp.array(dtype=wp.uint64)
+    friction: wp.array(dtype=float)
+    static_friction: wp.array(dtype=float)
+
+
+@wp.func
+def box_distance(p: wp.vec3, half: wp.vec3):
+    """Signed distance [m] from p to a box centred at the origin, and the outward normal."""
+    q = wp.vec3(wp.abs(p[0]) - half[0], wp.abs(p[1]) - half[1], wp.abs(p[2]) - half[2])
+    outside = wp.vec3(wp.max(q[0], 0.0), wp.max(q[1], 0.0), wp.max(q[2], 0.0))
+    outside_length = wp.length(outside)
+    if outside_length > 0.0:
+        n = wp.vec3(wp.sign(p[0]) * outside[0], wp.sign(p[1]) * outside[1], wp.sign(p[2]) * outside[2])
+        return outside_length, n / outside_length
+    # Inside: leave through the nearest face.
+    axis = int(0)
+    if q[1] > q[axis]:
+        axis = 1
+    if q[2] > q[axis]:
+        axis = 2
+    n = wp.vec3(0.0)
+    if p[axis] >= 0.0:
+        n[axis] = 1.0
+    else:
+        n[axis] = -1.0
+    return q[axis], n
+
+
+@wp.func
+def collider_distance(colliders: Colliders, c: int, p: wp.vec3):
+    """Signed distance [m] from body-frame point p to collider c's surface, and the body-frame normal."""
+    kind = colliders.kind[c]
+    size = colliders.size[c]
+    if kind == COLLIDER_SPHERE:
+        r = wp.length(p)
+        n = wp.vec3(0.0, 0.0, 1.0)
+        if r > 0.0:
+            n = p / r
+        return r - size[0], n
+    if kind == COLLIDER_BOX:
+        return box_distance(p, size)
+    if kind == COLLIDER_CAPSULE:
+        axis_point = wp.vec3(0.0, 0.0, wp.clamp(p[2], -size[1], size[1]))
+        offset = p - axis_point
+        r = wp.length(offset)
+        n = wp.vec3(1.0, 0.0, 0.0)
+        if r > 0.0:
+            n = offset / r
+        return r - size[0], n
+    # Triangle mesh: the sign comes from the closest face's normal.
+    query = wp.mesh_query_point_sign_normal(colliders.mesh[c], p, size[0])
+    if not query.result:
+        return size[0], wp.vec3(0.0, 0.0, 1.0)
+    closest = wp.mesh_eval_position(colliders.mesh[c], query.face, query.u, query.v)
+    offset = p - closest
+    r = wp.length(offset)
+    n = wp.mesh_eval_face_normal(colliders.mesh[c], query.face)
+    if r > 1.0e-9:
+        n = offset / r * query.sign
+    return r * query.sign, n
+
+
+@wp.func
+def contact_velocity(v_relative: wp.vec3, n: wp.vec3, friction: float, static_friction: float):
+    """Relative velocity after contact: approach along n removed, Coulomb friction on the rest.
+
+    The normal speed removed bounds the tangential change: below ``static_friction`` times it the
+    particle sticks, above it slides, losing ``friction`` times it.
+    """
+    normal_speed = wp.dot(v_relative, n)
+    if normal_speed >= 0.0:
+        return v_relative
+    tangential = v_relative - normal_speed * n
+    tangential_speed = wp.length(tangential)
+    if tangential_speed <= -static_friction * normal_speed:
+        return wp.vec3(0.0)
+    return tangential * (1.0 - wp.min(-friction * normal_speed / tangential_speed, 1.0))
+
+
+@wp.func
+def tangential_part(u: wp.vec3, n: wp.vec3):
+    return u - wp.dot(u, n) * n
+
+
+@wp.kernel
+def collide_with_colliders(
+    model: ParticleModel,
+    colliders: Colliders,
+    dt: float,
+    x: wp.array(dtype=wp.vec3),
+    v: wp.array(dtype=wp.vec3),
+):
+    """Project each free particle out of every collider (particle radius model.contact_radius).
+
+    Friction acts on the position too: the tangential velocity it removes is also taken off this
+    step's displacement, so a particle that sticks does not creep downhill by g sin(theta) dt^2 a step.
+    """
+    p = wp.tid()
+    if model.inv_mass[p] == 0.0:
+        return
+    xp = x[p]
+    vp = v[p]
+    touched = int(0)
+    for c in range(colliders.count):
+        pose = colliders.pose[c]
+        local = wp.transform_point(wp.transform_inverse(pose), xp)
+        distance, normal = collider_distance(colliders, c, local)
+        if distance < model.contact_radius:
+            n = wp.transform_vector(pose, normal)
+            xp = xp + (model.contact_radius - distance) * n
+            omega = colliders.angular_velocity[c]
+            body_velocity = colliders.linear_velocity[c] + wp.cross(omega, xp - wp.transform_get_translation(pose))
+            relative = vp - body_velocity
+            after = contact_velocity(relative, n, colliders.friction[c], colliders.static_friction[c])
+            xp = xp + tangential_part(after - relative, n) * dt
+            vp = body_velocity + after
+            touched = 1
+    if touched == 1:
+        x[p] = xp
+        v[p] = vp
+
+
+@wp.kernel
+def advance_collider_poses(colliders: Colliders, dt: float):
+    """Move each collider by its twist over one substep (zero twist leaves the pose bit-exact)."""
+    c = wp.tid()
+    pose = colliders.pose[c]
+    omega = colliders.angular_velocity[c]
+    position = wp.transform_get_translation(pose) + colliders.linear_velocity[c] * dt
+    rotation = wp.transform_get_rotation(pose)
+    if wp.length(omega) > 0.0:
+        rotation = wp.normalize(rotation + 0.5 * dt * wp.quat(omega[0], omega[1], omega[2], 0.0) * rotation)
+    colliders.pose[c] = wp.transform(position, rotation)
+
+
+@wp.struct
+class SelfContact:
+    """What the self-collision passes read and accumulate.
+
+    grid: wp.HashGrid id over the particle positions, built each substep.
+    mesh: wp.Mesh id of the cloth's triangles (0 when triangle tests are off).
+    thickness: particles and triangles are kept this far apart [m].
+    exclusion: pairs closer than this in the rest shape never collide [m].
+    friction: Coulomb coefficient between layers.
+    rest: rest positions [m], shape [particle_count].
+    triangles: vertex indices, shape [triangle_count, 3].
+    dx, dv, count: per-particle correction sums and contact counts (zeroed after each apply).
+    """
+
+    grid: wp.uint64
+    mesh: wp.uint64
+    thickness: float
+    exclusion: float
+    friction: float
+    rest: wp.array(dtype=wp.vec3)
+    triangles: wp.array(dtype=wp.vec3i)
+    dx: wp.array(dtype=wp.vec3)
+    dv: wp.array(dtype=wp.vec3)
+    count: wp.array(dtype=float)
+
+
+@wp.func
+def friction_change(v_relative: wp.vec3, n: wp.vec3, depth: float, dt: float, friction: float):
+    """Relative velocity change of one contact: approach removed, tangential slowed by Coulomb friction.
+
+    The normal speed is the larger of the approach speed and the depth resolved per second, so a
+    resting contact (where the integrator's gravity step made both equal) is counted once.
+    """
+    normal_speed = wp.dot(v_relative, n)
+    change = wp.vec3(0.0)
+    if normal_speed < 0.0:
+        change = -normal_speed * n
+    tangential = v_relative - normal_speed * n
+    tangential_speed = wp.length(tangential)
+    if tangential_speed > 0.0:
+        pressure = wp.max(-normal_speed, depth / dt)
+        change = change - tangential * (wp.min(friction * pressure, tangential_speed) / tangential_speed)
+    return change
+
+
+@wp.kernel
+def self_contact_particles(
+    contact: SelfContact,
+    inv_mass: wp.array(dtype=float),
+    x: wp.array(dtype=wp.vec3),
+    v: wp.array(dtype=wp.vec3),
+    dt: float,
+):
+    """Particle-particle contacts from the hash grid; each particle gathers its own share."""
+    i = wp.tid()
+    wi = inv_mass[i]
+    if wi == 0.0:
+        return
+    xi = x[i]
+    rest_i = contact.rest[i]
+    dx = wp.vec3(0.0)
+    dv = wp.vec3(0.0)
+    touching = float(0.0)
+    query = wp.hash_grid_query(contact.grid, xi, contact.thickness)
+    j = int(0)
+    while wp.hash_grid_query_next(query, j):
+        if j == i:
+            continue
+        offset = xi - x[j]
+        distance = wp.length(offset)
+        if distance >= contact.thickness:
+            continue
+        rest_offset = rest_i - contact.rest[j]
+        if wp.length(rest_offset) < contact.exclusion:
+            continue
+        n = wp.normalize(rest_offset)  # coincident particles part along their rest offset
+        if distance > 1.0e-9:
+            n = offset / distance
+        share = wi / (wi + inv_mass[j])
+        depth = contact.thickness - distance
+        change = share * friction_change(v[i] - v[j], n, depth, dt, contact.friction)
+        dx += share * depth * n + tangential_part(change, n) * dt
+        dv += change
+        touching += 1.0
+    if touching > 0.0:
+        wp.atomic_add(contact.dx, i, dx)
+        wp.atomic_add(contact.dv, i, dv)
+        wp.atomic_add(contact.count, i, touching)
+
+
+@wp.func
+def closest_on_triangle(p: wp.vec3, a: wp.vec3, b: wp.vec3, c: wp.vec3):
+    """Barycentric weights (of a, b, c) of the point of triangle abc closest to p (Ericson 5.1.5)."""
+    ab = b - a
+    ac = c - a
+    ap = p - a
+    d1 = wp.dot(ab, ap)
+    d2 = wp.dot(ac, ap)
+    if d1 <= 0.0 and d2 <= 0.0:
+        return wp.vec3(1.0, 0.0, 0.0)
+    bp = p - b
+    d3 = wp.dot(ab, bp)
+    d4 = wp.dot(ac, bp)
+    if d3 >= 0.0 and d4 <= d3:
+        return wp.vec3(0.0, 1.0, 0.0)
+    vc = d1 * d4 - d3 * d2
+    if vc <= 0.0 and d1 >= 0.0 and d3 <= 0.0:
+        t = d1 / (d1 - d3)
+        return wp.vec3(1.0 - t, t, 0.0)
+    cp = p - c
+    d5 = wp.dot(ab, cp)
+    d6 = wp.dot(ac, cp)
+    if d6 >= 0.0 and d5 <= d6:
+        return wp.vec3(0.0, 0.0, 1.0)
+    vb = d5 * d2 - d1 * d6
+    if vb <= 0.0 and d2 >= 0.0 and d6 <= 0.0:
+        t = d2 / (d2 - d6)
+        return wp.vec3(1.0 - t, 0.0, t)
+    va = d3 * d6 - d5 * d4
+    if va <= 0.0 and (d4 - d3) >= 0.0 and (d5 - d6) >= 0.0:
+        t = (d4 - d3) / ((d4 - d3) + (d5 - d6))
+        return wp.vec3(0.0, 1.0 - t, t)
+    denominator = va + vb + vc
+    if denominator <= 0.0:  # degenerate triangle: take its first vertex
+        return wp.vec3(1.0, 0.0, 0.0)
+    wb = vb / denominator
+    wc = vc / denominator
+    return wp.vec3(1.0 - wb - wc, wb, wc)
+
+
+@wp.kernel
+def self_contact_triangles(
+    contact: SelfContact,
+    inv_mass: wp.array(dtype=float),
+    x: wp.array(dtype=wp.vec3),
+    v: wp.array(dtype=wp.vec3),
+    dt: float,
+):
+    """Particle-triangle contacts from the cloth mesh's BVH; the triangle's corners take their shares."""
+    p = wp.tid()
+    xp = x[p]
+    w_p = inv_mass[p]
+    rest_p = contact.rest[p]
+    h = contact.thickness
+    query = wp.mesh_query_aabb(contact.mesh, xp - wp.vec3(h), xp + wp.vec3(h))
+    face = int(0)
+    while wp.mesh_query_aabb_next(query, face):
+        tri = contact.triangles[face]
+        a = tri[0]
+        b = tri[1]
+        c = tri[2]
+        if a == p or b == p or c == p:
+            continue
+        near = wp.min(wp.length(rest_p - contact.rest[a]),
+                      wp.min(wp.length(rest_p - contact.rest[b]), wp.length(rest_p - contact.rest[c])))
+        if near < contact.exclusion:
+            continue
+        wa = inv_mass[a]
+        wb = inv_mass[b]
+        wc = inv_mass[c]
+        weights = closest_on_triangle(xp, x[a], x[b], x[c])
+        closest = weights[0] * x[a] + weights[1] * x[b] + weights[2] * x[c]
+        offset = xp - closest
+        distance = wp.length(offset)
+        if distance >= h:
+            continue
+        n = wp.vec3(0.0)
+        if distance > 1.0e-9:
+            n = offset / distance
+        else:
+            n = wp.normalize(wp.cross(x[b] - x[a], x[c] - x[a]))
+        total = w_p + weights[0] * weights[0] * wa + weights[1] * weights[1] * wb + weights[2] * weights[2] * wc
+        if total == 0.0:
+            continue
+        depth = h - distance
+        v_triangle = weights[0] * v[a] + weights[1] * v[b] + weights[2] * v[c]
+        change = friction_change(v[p] - v_triangle, n, depth, dt, contact.friction) / total
+        push = (depth / total) * n + tangential_part(change, n) * dt
+        wp.atomic_add(contact.dx, p, w_p * push)
+        wp.atomic_add(contact.dv, p, w_p * change)
+        wp.atomic_add(contact.count, p, 1.0)
+        for k in range(3):
+            corner = tri[k]
+            share = inv_mass[corner] * weights[k]
+            wp.atomic_sub(contact.dx, corner, share * push)
+            wp.atomic_sub(contact.dv, corner, share * change)
+            wp.atomic_add(contact.count, corner, 1.0)
+
+
+@wp.kernel
+def apply_self_contact(
+    contact: SelfContact,
+    x: wp.array(dtype=wp.vec3),
+    v: wp.array(dtype=wp.vec3),
+):
+    """Move each particle by the mean of its contact corrections (Jacobi averaging), then clear the sums."""
+    i = wp.tid()
+    count = contact.count[i]
+    if count == 0.0:
+        return
+    x[i] = x[i] + contact.dx[i] / count
+    v[i] = v[i] + contact.dv[i] / count
+    contact.dx[i] = wp.vec3(0.0)
+    contact.dv[i] = wp.vec3(0.0)
+    contact.count[i] = 0.0
+
+
+@wp.kernel
+def list_hashed_pairs(
+    grid: wp.uint64,
+    x: wp.array(dtype=wp.vec3),
+    radius: float,
+    capacity: int,
+    pairs: wp.array(dtype=wp.vec2i),
+    count: wp.array(dtype=int),
+):
+    """Every pair i < j closer than ``radius``, found through the hash grid (up to ``capacity`` written)."""
+    i = wp.tid()
+    xi = x[i]
+    query = wp.hash_grid_query(grid, xi, radius)
+    j = int(0)
+    while wp.hash_grid_query_next(query, j):
+        if j > i and wp.length(xi - x[j]) < radius:
+            slot = wp.atomic_add(count, 0, 1)
+            if slot < capacity:
+                pairs[slot] = wp.vec2i(i, j)

@@ -1,0 +1,237 @@
+"""Self-collision and colliders: hashed pairs against brute force, no layer or obstacle crossed, friction angles."""
+
+import dataclasses
+
+import numpy as np
+import pytest
+
+import warp_cloth as wc
+from warp_cloth import colliders, collision
+from warp_cloth.meshes import triangles
+from warp_cloth.model import rotation_vector
+
+FREE_AIR = dataclasses.replace(wc.materials.SEED_TABLE_I, air_damping=0.0)
+
+
+def brute_force_pairs(points, radius):
+    distance = np.linalg.norm(points[:, None] - points[None], axis=2)
+    i, j = np.nonzero(np.triu(distance < radius, 1))
+    return np.stack([i, j], axis=1)
+
+
+@pytest.mark.parametrize("seed", [0, 1])
+def test_hashed_pairs_equal_brute_force_on_random_clouds(seed):
+    rng = np.random.default_rng(seed)
+    points = rng.uniform(-0.6, 0.2, size=(300, 3))  # negative coordinates too
+    pairs = collision.hashed_pairs(points, 0.08)
+    assert len(pairs) > 50
+    np.testing.assert_array_equal(pairs, brute_force_pairs(points, 0.08))
+
+
+def test_hashed_pairs_equal_brute_force_on_a_crumpled_lattice():
+    cloth = wc.Cloth.grid(nx=12, ny=12, spacing=0.02, origin=(-0.1, -0.3, -0.05), plane="xy")
+    rng = np.random.default_rng(3)
+    points = cloth.positions + rng.normal(scale=0.006, size=cloth.positions.shape)
+    pairs = collision.hashed_pairs(points, 0.021)
+    np.testing.assert_array_equal(pairs, brute_force_pairs(points.astype(np.float32), 0.021))
+
+
+def fold(self_collision):
+    cloth = wc.Cloth.grid(nx=10, ny=5, spacing=0.08, plane="xy", material=wc.materials.SEED_TABLE_I, name="towel")
+    task = wc.tasks.Fold(cloth, speed=0.4)
+    sim = wc.Simulator(task.scene, dt=1.0e-3, device="cpu", self_collision=self_collision)
+    sim.set_positions(task.start_positions)
+    result = sim.run(task.duration, fps=30, keep_frames=True)
+    return task, result
+
+
+def top_below_bottom(task, x, margin):
+    """Top-half particles lying over the bottom half's surface but lower than it plus ``margin``."""
+    nx, ny = task.cloth.lattice.nx, task.cloth.lattice.ny
+    bottom_rows = np.arange((ny // 2) * nx, ny * nx)  # rows from the fold line to the far edge
+    tris = triangles(task.cloth.faces)
+    tris = tris[np.all(np.isin(tris, bottom_rows), axis=1)]
+    low = []
+    for p in range(0, (ny // 2) * nx):
+        for a, b, c in tris:
+            # Barycentric coordinates of p's xy in the triangle's xy.
+            t = np.array([x[b, :2] - x[a, :2], x[c, :2] - x[a, :2]]).T
+            if abs(np.linalg.det(t)) < 1e-12:
+                continue
+            u, v = np.linalg.solve(t, x[p, :2] - x[a, :2])
+            if u >= 0 and v >= 0 and u + v <= 1:
+                surface = (1 - u - v) * x[a, 2] + u * x[b, 2] + v * x[c, 2]
+                if x[p, 2] < surface + margin:
+                    low.append(p)
+                break
+    return low
+
+
+def test_folded_towel_keeps_its_layers_apart():
+    task, result = fold(self_collision=True)
+    thickness = task.cloth.material.thickness
+    rest = task.cloth.rest_positions
+    rest_distance = np.linalg.norm(rest[:, None] - rest[None], axis=2)
+    far_at_rest = rest_distance >= collision.REST_EXCLUSION_THICKNESSES * thickness
+    for frame in result.positions:
+        distance = np.linalg.norm(frame[:, None] - frame[None], axis=2)
+        assert distance[far_at_rest].min() >= 0.5 * thickness
+    assert top_below_bottom(task, result.positions[-1].astype(np.float64), 0.5 * thickness) == []
+
+
+def test_without_self_collision_the_fold_passes_through():
+    # The same check must catch a fold that sinks through itself, or it proves nothing.
+    task, result = fold(self_collision=False)
+    thickness = task.cloth.material.thickness
+    assert len(top_below_bottom(task, result.positions[-1].astype(np.float64), 0.5 * thickness)) > 5
+
+
+def test_cloth_drapes_over_a_sphere_without_entering_it():
+    sphere = colliders.Sphere(center=(0.0, 0.0, 0.3), radius=0.1, friction=0.5)
+    cloth = wc.Cloth.grid(nx=15, ny=15, spacing=0.025, origin=(-0.175, -0.175, 0.45), plane="xy")
+    scene = wc.Scene(cloth, ground=True, colliders=[sphere])
+    sim = wc.Simulator(scene, dt=1.0e-3, device="cpu")
+    result = sim.run(1.2, fps=30, keep_frames=True)
+    radius = 0.5 * cloth.material.thickness
+    for frame in result.positions:
+        assert sphere.signed_distance(frame).min() >= radius - 1e-4
+    x = result.positions[-1]
+    centre = 7 * 15 + 7
+    assert abs(x[centre, 2] - (0.4 + radius)) < 2e-3  # the middle rests on the top of the sphere
+    assert x[:, 2].min() < 0.3  # and the rest hangs down around it
+
+
+def test_cloth_hangs_over_the_table_edge_and_stays_out_of_the_box():
+    table = colliders.Box(center=(0.0, 0.0, 0.35), half_extents=(0.3, 0.3, 0.35), friction=0.6)
+    assert table.top == pytest.approx(0.7)
+    cloth = wc.Cloth.grid(nx=12, ny=6, spacing=0.03, origin=(0.15, -0.075, 0.72), plane="xy")
+    scene = wc.Scene(cloth, table=table)
+    assert scene.colliders == [table]
+    sim = wc.Simulator(scene, dt=1.0e-3, device="cpu")
+    result = sim.run(1.5, fps=30, keep_frames=True)
+    radius = 0.5 * cloth.material.thickness
+    for frame in result.positions:
+        assert table.signed_distance(frame).min() >= radius - 1e-4
+    x = result.positions[-1]
+    on_table = x[:, 0] < 0.28
+    assert np.abs(x[on_table, 2] - (0.7 + radius)).max() < 2e-3
+    assert x[:, 2].min() < 0.6  # the part past the edge hangs down
+
+
+@pytest.mark.parametrize(("slope_degrees", "slides"), [(20.0, False), (35.0, True)])
+def test_cloth_on_a_tilted_box_slides_only_past_the_friction_angle(slope_degrees, slides):
+    mu = 0.5  # friction angle atan(0.5) = 26.6 degrees
+    theta = np.deg2rad(slope_degrees)
+    rotation = np.array([[1.0, 0.0, 0.0], [0.0, np.cos(theta), -np.sin(theta)], [0.0, np.sin(theta), np.cos(theta)]])
+    box = colliders.Box(center=(0.0, 0.0, 0.0), half_extents=(0.3, 0.6, 0.05), rotation=rotation, friction=mu)
+    cloth = wc.Cloth.grid(nx=5, ny=5, spacing=0.02, origin=(-0.04, -0.04, 0.0), plane="xy", material=FREE_AIR)
+    radius = 0.5 * FREE_AIR.thickness
+    on_slope = (cloth.positions + [0.0, 0.0, 0.05 + radius]) @ rotation.T
+    downhill = rotation @ np.array([0.0, -1.0, 0.0])
+    scene = wc.Scene(cloth, colliders=[box])
+    sim = wc.Simulator(scene, dt=1.0e-3, device="cpu")
+    sim.set_positions(on_slope)
+    duration = 0.5
+    sim.run(duration, fps=30)
+    travelled = float((sim.positions() - on_slope).mean(axis=0) @ downhill)
+    if slides:
+        expected = 0.5 * 9.81 * (np.sin(theta) - mu * np.cos(theta)) * duration**2
+        assert travelled == pytest.approx(expected, rel=0.1)
+    else:
+        assert abs(travelled) < 1e-3
+    assert box.signed_distance(sim.positions()).min() >= radius - 1e-4
+
+
+def test_a_moving_capsule_pushes_a_hanging_cloth_without_entering_it():
+    # A bar sweeping through a cloth pinned along its top edge, at 0.3 m/s along +y.
+    def sweep(t):
+        pose = np.eye(4)
+        pose[1, 3] = -0.1 + 0.3 * t
+        return pose
+
+    bar = colliders.Capsule((-0.3, 0.0, 0.85), (0.3, 0.0, 0.85), radius=0.02, trajectory=sweep, friction=0.2)
+    cloth = wc.Cloth.grid(nx=9, ny=7, spacing=0.03, origin=(-0.12, 0.0, 1.0), plane="xz")
+    scene = wc.Scene(cloth, colliders=[bar])
+    scene.pin(range(9))
+    sim = wc.Simulator(scene, dt=1.0e-3, device="cpu")
+    fps = 30
+    result = sim.run(0.6, fps=fps, keep_frames=True)
+    radius = 0.5 * cloth.material.thickness
+    for k, frame in enumerate(result.positions):
+        assert bar.signed_distance(frame, k / fps).min() >= radius - 2e-4
+    assert result.positions[-1][:, 1].max() > 0.05  # it was pushed along
+
+
+def test_cloth_drapes_over_a_triangle_mesh():
+    import trimesh
+
+    ball = colliders.Mesh(trimesh.creation.icosphere(subdivisions=2, radius=0.1), pose=np.eye(4), friction=0.5)
+    cloth = wc.Cloth.grid(nx=10, ny=10, spacing=0.03, origin=(-0.135, -0.135, 0.15), plane="xy")
+    sim = wc.Simulator(wc.Scene(cloth, colliders=[ball], ground=True, ground_height=-0.1), dt=1.0e-3, device="cpu")
+    sim.run(0.8, fps=30)
+    x = sim.positions()
+    # The faceted sphere's flat faces lie inside the true sphere: test against the mesh itself.
+    assert ball.signed_distance(x).min() >= 0.0
+    assert x[:, 2].max() < 0.11  # it came down onto the ball...
+    assert x[:, 2].max() > 0.09  # ...and rests on it
+
+
+def test_robot_link_capsules_follow_the_arm():
+    cloth = wc.garments.towel(0.4, 0.3, 0.05)
+    task = wc.tasks.Hang(cloth, height=0.3)
+    gripper = task.scene.grippers[0]
+    links = colliders.robot_links(gripper, radius=0.04)
+    assert len(links) >= 3
+    for t in (0.0, 0.4):
+        frames = gripper.arm.frames(gripper.trajectory.q(t))
+        origins = [f[:3, 3] for f in frames]
+        for link in links:
+            pose = link.pose_at(t)
+            ends = pose[:3, 3] + np.outer([-1.0, 1.0], pose[:3, 2] * link.half_length)
+            assert min(np.linalg.norm(origins - ends[0], axis=1)) < 1e-9
+            assert min(np.linalg.norm(origins - ends[1], axis=1)) < 1e-9
+
+
+def test_rotation_vector_of_a_known_turn():
+    angle = 0.3
+    rotation = np.array([[np.cos(angle), -np.sin(angle), 0.0], [np.sin(angle), np.cos(angle), 0.0], [0.0, 0.0, 1.0]])
+    np.testing.assert_allclose(rotation_vector(rotation), [0.0, 0.0, angle], atol=1e-12)
+
+
+def test_only_the_passes_a_scene_needs_are_launched():
+    cloth = wc.Cloth.grid(nx=4, ny=4, spacing=0.02, plane="xy")
+
+    def names(scene, **options):
+        sim = wc.Simulator(scene, device="cpu", **options)
+        return sim.solver.launch_names(sim._states[0], sim._states[1], sim.control, sim.dt)
+
+    bare = names(wc.Scene(cloth))
+    assert not any("contact" in n or "collide" in n or "hash" in n or "mesh" in n for n in bare)
+    assert names(wc.Scene(cloth), self_collision=False) == bare
+    assert sim_contacts_built(wc.Scene(cloth)) == (None, None)
+    with_ball = names(wc.Scene(cloth, colliders=[colliders.Sphere((0, 0, -1), 0.1)]))
+    assert with_ball == [*bare, "collide_with_colliders"]
+    particles_only = names(wc.Scene(cloth), self_collision=True, self_collision_triangles=False)
+    assert particles_only == [*bare, "hash_grid_build", "self_contact_particles", "apply_self_contact"]
+
+
+def sim_contacts_built(scene):
+    contacts = wc.Simulator(scene, device="cpu").contacts
+    return contacts.grid, contacts.mesh
+
+
+@pytest.mark.parametrize(("make", "message"), [
+    (lambda: colliders.Sphere((0, 0, 0), -1.0), "radius"),
+    (lambda: colliders.Box((0, 0, 0), (0.1, 0.0, 0.1)), "half_extents"),
+    (lambda: colliders.Box((0, 0, 0), (0.1, 0.1, 0.1), rotation=np.ones((3, 3))), "rotation"),
+    (lambda: colliders.Capsule((0, 0, 0), (0, 0, 0), 0.1), "same point"),
+    (lambda: colliders.Sphere((0, 0, 0), 0.1, friction=0.5, static_friction=0.2), "static_friction"),
+    (lambda: colliders.Sphere((0, 0, 0), 0.1, trajectory=lambda t: np.eye(3)), "4x4"),
+    (lambda: colliders.Mesh("/no/such/file.obj"), "does not exist"),
+    (lambda: wc.Scene(wc.Cloth.grid(nx=2, ny=2, spacing=0.1)).add_collider("table"), "add_collider"),
+    (lambda: wc.Simulator(wc.Scene(wc.Cloth.grid(nx=2, ny=2, spacing=0.1)), device="cpu", self_collision=True,
+                          collision_thickness=-1.0), "collision_thickness"),
+])
+def test_bad_collision_input_is_refused_clearly(make, message):
+    with pytest.raises(wc.ConfigurationError, match=message):
+        make()

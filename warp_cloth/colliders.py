@@ -1,0 +1,289 @@
+"""Rigid obstacles the cloth cannot enter: spheres, boxes, capsules and triangle meshes, static or moving.
+
+Each collider's shape is given in its body frame; ``pose`` (a 4x4 body-to-world transform) places
+it, or ``trajectory`` (a callable ``t -> 4x4``) moves it. ``Simulator.run`` samples a trajectory at
+every video frame and moves the body at constant linear and angular velocity in between, the way
+grippers move held particles. Particles stay ``thickness / 2`` outside every surface, with
+Coulomb friction: they stick while the tangential speed is below ``static_friction`` times the
+normal speed removed, and slide losing ``friction`` times it otherwise.
+
+    table = wc.colliders.Box(center=(0, 0, 0.35), half_extents=(0.4, 0.3, 0.35), friction=0.6)
+    scene = wc.Scene(cloth, table=table)
+    scene.add_collider(wc.colliders.Sphere(center=(0, 0, 0.9), radius=0.1))
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+
+import numpy as np
+
+from ._validate import finite_vector, positive_float
+from .errors import ConfigurationError
+
+SPHERE, BOX, CAPSULE, MESH = 0, 1, 2, 3  # must match kernels/collision.py COLLIDER_*
+
+
+def _rotation_matrix(rotation) -> np.ndarray:
+    """A 3x3 rotation from a 3x3 matrix or a quaternion (x, y, z, w); None is the identity."""
+    if rotation is None:
+        return np.eye(3)
+    array = np.asarray(rotation, dtype=np.float64)
+    if array.shape == (4,):
+        norm = np.linalg.norm(array)
+        if not np.isfinite(norm) or norm == 0.0:
+            raise ConfigurationError(f"rotation quaternion must be finite and non-zero, got {tuple(array)}")
+        x, y, z, w = array / norm
+        return np.array([
+            [1 - 2 * (y * y + z * z), 2 * (x * y - z * w), 2 * (x * z + y * w)],
+            [2 * (x * y + z * w), 1 - 2 * (x * x + z * z), 2 * (y * z - x * w)],
+            [2 * (x * z - y * w), 2 * (y * z + x * w), 1 - 2 * (x * x + y * y)],
+        ])
+    if array.shape != (3, 3) or not np.all(np.isfinite(array)):
+        raise ConfigurationError(f"rotation must be a 3x3 matrix or a quaternion (x, y, z, w), got shape {array.shape}")
+    if not np.allclose(array @ array.T, np.eye(3), atol=1e-6) or np.linalg.det(array) < 0.0:
+        raise ConfigurationError("rotation must be a proper rotation matrix (orthonormal, determinant +1)")
+    return array
+
+
+def _pose_matrix(name: str, pose) -> np.ndarray:
+    array = np.asarray(pose, dtype=np.float64)
+    if array.shape != (4, 4) or not np.all(np.isfinite(array)):
+        raise ConfigurationError(f"{name} must be a finite 4x4 homogeneous transform, got shape {array.shape}")
+    _rotation_matrix(array[:3, :3])
+    return array
+
+
+def segment_frame(p0, p1) -> np.ndarray:
+    """The 4x4 frame centred between p0 and p1 whose z axis runs from p0 to p1."""
+    p0, p1 = np.asarray(p0, dtype=np.float64), np.asarray(p1, dtype=np.float64)
+    z = (p1 - p0) / np.linalg.norm(p1 - p0)
+    helper = np.array([1.0, 0.0, 0.0]) if abs(z[0]) < 0.9 else np.array([0.0, 1.0, 0.0])
+    x = np.cross(helper, z)
+    x /= np.linalg.norm(x)
+    frame = np.eye(4)
+    frame[:3, :3] = np.stack([x, np.cross(z, x), z], axis=1)
+    frame[:3, 3] = 0.5 * (p0 + p1)
+    return frame
+
+
+class Collider:
+    """What every collider has: a body frame (pose or trajectory) and Coulomb friction.
+
+    Args:
+        friction: kinetic Coulomb coefficient (>= 0).
+        static_friction: static coefficient (>= friction); None: equal to ``friction``.
+        pose: fixed body-to-world 4x4 transform; None: the identity.
+        trajectory: callable ``t [s] -> 4x4`` body-to-world transform; overrides ``pose``.
+        name: a label for messages and metrics.
+    """
+
+    kind = -1
+
+    def __init__(self, *, friction: float = 0.5, static_friction: float | None = None, pose=None,
+                 trajectory: Callable | None = None, name: str = "", placement=None):
+        self.friction = positive_float("friction", friction, allow_zero=True)
+        self.static_friction = self.friction if static_friction is None else positive_float(
+            "static_friction", static_friction, allow_zero=True)
+        if self.static_friction < self.friction:
+            raise ConfigurationError(
+                f"static_friction ({self.static_friction}) must be >= friction ({self.friction})")
+        self.name = name or type(self).__name__.lower()
+        self.pose = np.eye(4) if pose is None else _pose_matrix("pose", pose)
+        self._placement = np.eye(4) if placement is None else placement  # the shape's frame in the body frame
+        if trajectory is not None and not callable(trajectory):
+            raise ConfigurationError("trajectory must be a callable t -> 4x4 pose")
+        self.trajectory = trajectory
+        if trajectory is not None:
+            self.pose_at(0.0)  # fail now, not mid-run
+
+    @property
+    def moving(self) -> bool:
+        return self.trajectory is not None
+
+    def pose_at(self, t: float) -> np.ndarray:
+        """The shape-to-world transform at time t [s]: the body's pose (or trajectory) times the shape's placement."""
+        body = self.pose if self.trajectory is None else _pose_matrix(f"{self.name} trajectory({t:g})",
+                                                                      self.trajectory(t))
+        return body @ self._placement
+
+    def size(self) -> tuple:
+        """The three shape numbers the kernel reads (see kernels.collision.Colliders)."""
+        raise NotImplementedError
+
+    def local_distance(self, points: np.ndarray) -> np.ndarray:
+        """Signed distance [m] of shape-frame points (n, 3) to the surface (negative inside)."""
+        raise NotImplementedError
+
+    def signed_distance(self, points, t: float = 0.0) -> np.ndarray:
+        """Signed distance [m] of world points (n, 3) to the surface at time t; negative inside."""
+        pose = self.pose_at(t)
+        local = (np.asarray(points, dtype=np.float64) - pose[:3, 3]) @ pose[:3, :3]
+        return self.local_distance(local)
+
+
+class Sphere(Collider):
+    """A ball of ``radius`` [m] at ``center`` [m] (body frame)."""
+
+    kind = SPHERE
+
+    def __init__(self, center, radius: float, **options):
+        placement = np.eye(4)
+        placement[:3, 3] = finite_vector("center", center)
+        self.radius = positive_float("radius", radius)
+        super().__init__(placement=placement, **options)
+
+    def size(self):
+        return (self.radius, 0.0, 0.0)
+
+    def local_distance(self, points):
+        return np.linalg.norm(points, axis=1) - self.radius
+
+
+class Box(Collider):
+    """A box of ``half_extents`` [m] centred at ``center`` [m], turned by ``rotation`` (3x3 or quaternion xyzw)."""
+
+    kind = BOX
+
+    def __init__(self, center, half_extents, rotation=None, **options):
+        center = finite_vector("center", center)
+        half = finite_vector("half_extents", half_extents)
+        if min(half) <= 0.0:
+            raise ConfigurationError(f"half_extents must all be > 0, got {half}")
+        self.half_extents = half
+        placement = np.eye(4)
+        placement[:3, :3] = _rotation_matrix(rotation)
+        placement[:3, 3] = center
+        super().__init__(placement=placement, **options)
+
+    def size(self):
+        return self.half_extents
+
+    @property
+    def top(self) -> float:
+        """Height [m] of the highest point of the box at time 0."""
+        corners = np.array([[sx, sy, sz] for sx in (-1, 1) for sy in (-1, 1) for sz in (-1, 1)]) * self.half_extents
+        pose = self.pose_at(0.0)
+        return float((corners @ pose[:3, :3].T + pose[:3, 3])[:, 2].max())
+
+    def local_distance(self, points):
+        q = np.abs(points) - np.asarray(self.half_extents)
+        outside = np.linalg.norm(np.maximum(q, 0.0), axis=1)
+        return outside + np.minimum(q.max(axis=1), 0.0)
+
+
+class Capsule(Collider):
+    """The points within ``radius`` [m] of the segment p0-p1 [m] (body frame)."""
+
+    kind = CAPSULE
+
+    def __init__(self, p0, p1, radius: float, **options):
+        p0, p1 = np.asarray(finite_vector("p0", p0)), np.asarray(finite_vector("p1", p1))
+        self.radius = positive_float("radius", radius)
+        self.half_length = 0.5 * float(np.linalg.norm(p1 - p0))
+        if self.half_length == 0.0:
+            raise ConfigurationError("Capsule p0 and p1 are the same point: use a Sphere")
+        super().__init__(placement=segment_frame(p0, p1), **options)
+
+    def size(self):
+        return (self.radius, self.half_length, 0.0)
+
+    def local_distance(self, points):
+        axis = np.zeros_like(points)
+        axis[:, 2] = np.clip(points[:, 2], -self.half_length, self.half_length)
+        return np.linalg.norm(points - axis, axis=1) - self.radius
+
+
+class Mesh(Collider):
+    """A triangle mesh (a trimesh.Trimesh or a mesh file) as an obstacle; closed meshes have an inside.
+
+    The side of a point comes from the nearest face's normal, so an open mesh (a single sheet)
+    pushes particles to the side its normals face.
+    """
+
+    kind = MESH
+
+    def __init__(self, mesh, pose=None, **options):
+        from .meshes import _load_trimesh
+
+        loaded = _load_trimesh(mesh)
+        if not np.all(np.isfinite(loaded.vertices)):
+            raise ConfigurationError("collider mesh has NaN or infinite vertex coordinates")
+        self.vertices = np.asarray(loaded.vertices, dtype=np.float64)
+        self.faces = np.asarray(loaded.faces, dtype=np.int32)
+        extent = self.vertices.max(axis=0) - self.vertices.min(axis=0)
+        self.search_distance = float(np.linalg.norm(extent)) + 1.0
+        self._trimesh = loaded
+        super().__init__(pose=pose, **options)
+
+    def size(self):
+        return (self.search_distance, 0.0, 0.0)
+
+    def local_distance(self, points):
+        """Brute force over every face (for checks, not speed): the distance to the closest face,
+        negative where the point lies behind that face's normal."""
+        a, b, c = (self.vertices[self.faces[:, k]] for k in range(3))
+        normals = np.cross(b - a, c - a)
+        normals /= np.linalg.norm(normals, axis=1, keepdims=True)
+        out = np.empty(len(points))
+        for row, p in enumerate(np.asarray(points, dtype=np.float64)):
+            closest = _closest_on_triangles(p, a, b, c)
+            offsets = p - closest
+            distances = np.linalg.norm(offsets, axis=1)
+            k = int(np.argmin(distances))
+            out[row] = distances[k] if offsets[k] @ normals[k] >= 0.0 else -distances[k]
+        return out
+
+
+def _closest_on_triangles(p, a, b, c):
+    """The point of each triangle (a[k], b[k], c[k]) closest to p (Ericson's regions), shape (f, 3)."""
+    ab, ac, ap = b - a, c - a, p - a
+    d1, d2 = np.einsum("ij,ij->i", ab, ap), np.einsum("ij,ij->i", ac, ap)
+    bp = p - b
+    d3, d4 = np.einsum("ij,ij->i", ab, bp), np.einsum("ij,ij->i", ac, bp)
+    cp = p - c
+    d5, d6 = np.einsum("ij,ij->i", ab, cp), np.einsum("ij,ij->i", ac, cp)
+    va, vb, vc = d3 * d6 - d5 * d4, d5 * d2 - d1 * d6, d1 * d4 - d3 * d2
+    with np.errstate(divide="ignore", invalid="ignore"):
+        denominator = va + vb + vc
+        v, w = vb / denominator, vc / denominator
+        result = a + ab * v[:, None] + ac * w[:, None]
+        t_ab = d1 / (d1 - d3)
+        t_ac = d2 / (d2 - d6)
+        t_bc = (d4 - d3) / ((d4 - d3) + (d5 - d6))
+    regions = [
+        ((d4 - d3 >= 0) & (d5 - d6 >= 0) & (va <= 0), b + (c - b) * t_bc[:, None]),
+        ((vb <= 0) & (d2 >= 0) & (d6 <= 0), a + ac * t_ac[:, None]),
+        ((d6 >= 0) & (d5 <= d6), c),
+        ((vc <= 0) & (d1 >= 0) & (d3 <= 0), a + ab * t_ab[:, None]),
+        ((d3 >= 0) & (d4 <= d3), b),
+        ((d1 <= 0) & (d2 <= 0), a),
+    ]
+    for mask, point in regions:  # later entries win, as in Ericson's order of tests
+        result = np.where(mask[:, None], point, result)
+    return result
+
+
+def robot_links(gripper, radius: float = 0.04, friction: float = 0.5, skip_last: int = 1) -> list:
+    """Capsules along a gripper's arm links, moving with its trajectory (add each with ``scene.add_collider``).
+
+    One capsule joins each pair of consecutive joint origins more than 1 mm apart; the last
+    ``skip_last`` links (the wrist, next to the cloth the gripper holds) are left out.
+    """
+    arm, trajectory = gripper.arm, gripper.trajectory
+    origins = [frame[:3, 3] for frame in arm.frames(trajectory.q(0.0))]
+    pairs = [(k, k + 1) for k in range(len(origins) - 1) if np.linalg.norm(origins[k + 1] - origins[k]) > 1e-3]
+    if skip_last:
+        pairs = pairs[:-skip_last]
+    links = []
+    for a, b in pairs:
+        length = float(np.linalg.norm(origins[b] - origins[a]))
+
+        def link_pose(t, a=a, b=b):
+            frames = arm.frames(trajectory.q(t))
+            return segment_frame(frames[a][:3, 3], frames[b][:3, 3])
+
+        # The body frame is the link's segment frame: the capsule runs along its z axis.
+        links.append(Capsule((0.0, 0.0, -0.5 * length), (0.0, 0.0, 0.5 * length), radius, friction=friction,
+                             trajectory=link_pose, name=f"{arm.name}_link{a}"))
+    return links

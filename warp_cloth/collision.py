@@ -1,0 +1,158 @@
+"""The contact passes that end every substep: self-collision, then the scene's colliders.
+
+Only what the scene needs is built and launched: no hash grid, mesh or scratch array exists
+without self-collision, and no collider pass runs without colliders.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import warp as wp
+
+from ._validate import positive_float
+from .errors import ConfigurationError
+from .kernels import collision, strain_limit
+from .meshes import triangles
+from .model import Model, State
+
+# Pairs closer than this many thicknesses in the rest shape never collide, so the lattice does not fight itself.
+REST_EXCLUSION_THICKNESSES = 2.0
+
+
+class ContactPasses:
+    """Self-collision and obstacle contact for one model, recorded into a solver's step.
+
+    Args:
+        model: the finalized Model.
+        self_collision: keep the cloth from passing through itself.
+        thickness: the distance [m] kept between layers; default the material's thickness.
+        friction: Coulomb coefficient between layers.
+        triangles: also test particles against the cloth's triangles (BVH of a ``wp.Mesh``),
+            which stops a layer slipping through a lattice coarser than the thickness; needs faces.
+        iterations: self-collision passes per substep (each rebuilds the hash grid).
+        exclusion: rest distance [m] below which pairs never collide; default 2 x thickness.
+    """
+
+    def __init__(self, model: Model, *, self_collision: bool = False, thickness: float | None = None,
+                 friction: float = 0.3, triangles: bool = True, iterations: int = 1,
+                 exclusion: float | None = None):
+        self.model = model
+        self.self_collision = bool(self_collision)
+        self.thickness = model.thickness if thickness is None else positive_float("collision_thickness", thickness)
+        self.friction = positive_float("self_collision_friction", friction, allow_zero=True)
+        if isinstance(iterations, bool) or not isinstance(iterations, int) or iterations < 1:
+            raise ConfigurationError(f"self_collision_iterations must be an integer >= 1, got {iterations!r}")
+        self.iterations = iterations
+        self.exclusion = (REST_EXCLUSION_THICKNESSES * self.thickness if exclusion is None
+                          else positive_float("self_collision_exclusion", exclusion, allow_zero=True))
+        self.use_triangles = False
+        self.grid = None
+        self.mesh = None
+        if self.self_collision:
+            self._build_self_contact(bool(triangles))
+
+    @property
+    def active(self) -> bool:
+        return self.self_collision or self.model.colliders is not None
+
+    def _build_self_contact(self, use_triangles: bool) -> None:
+        model = self.model
+        device = model.device
+        n = model.particle_count
+        # A hashed grid: a few cells per particle is plenty, and fewer cells are cheaper to clear per build.
+        side = grid_side(n)
+        self.grid = wp.HashGrid(side, side, side, device=device)
+        self.grid.reserve(n)  # so the builds inside a captured graph do not allocate
+        contact = collision.SelfContact()
+        contact.grid = self.grid.id
+        contact.thickness = self.thickness
+        contact.exclusion = self.exclusion
+        contact.friction = self.friction
+        contact.rest = wp.array(model.rest_positions, dtype=wp.vec3, device=device)
+        contact.dx = wp.zeros(n, dtype=wp.vec3, device=device)
+        contact.dv = wp.zeros(n, dtype=wp.vec3, device=device)
+        contact.count = wp.zeros(n, dtype=float, device=device)
+        contact.mesh = 0
+        tris = np.zeros((0, 3), dtype=np.int32)
+        if use_triangles:
+            if model.faces is None:
+                raise ConfigurationError(
+                    "self_collision_triangles=True needs a cloth with faces; pass faces= or use "
+                    "self_collision_triangles=False (particle pairs only)"
+                )
+            tris = triangles(model.faces).astype(np.int32)
+            self._mesh_points = wp.zeros(n, dtype=wp.vec3, device=device)
+            self.mesh = wp.Mesh(points=self._mesh_points, indices=wp.array(tris.reshape(-1), dtype=int, device=device))
+            contact.mesh = self.mesh.id
+            self.use_triangles = True
+        contact.triangles = wp.array(tris, dtype=wp.vec3i, device=device)
+        self.contact = contact
+
+    def record(self, state: State, dt: float, record) -> list:
+        """The launches that end a substep on ``state``, as zero-argument callables."""
+        model = self.model
+        device = model.device
+        n = model.particle_count
+        plan = []
+        if self.self_collision:
+            contact = self.contact
+            inputs = [contact, model.inv_mass, state.x, state.v, dt]
+            for _ in range(self.iterations):
+                plan.append(_named("hash_grid_build", lambda x=state.x: self.grid.build(x, self.thickness)))
+                plan.append(record(collision.self_contact_particles, n, inputs, [], device))
+                if self.use_triangles:
+                    plan.append(record(strain_limit.copy_positions, n, [state.x], [self._mesh_points], device))
+                    plan.append(_named("mesh_refit", self.mesh.refit))
+                    plan.append(record(collision.self_contact_triangles, n, inputs, [], device))
+                plan.append(record(collision.apply_self_contact, n, [contact], [state.x, state.v], device))
+        if model.colliders is not None:
+            if model.colliders_moving:
+                plan.append(record(collision.advance_collider_poses, model.collider_count, [model.colliders, dt], [],
+                                   device))
+            plan.append(record(collision.collide_with_colliders, n, [model.particles, model.colliders, dt],
+                               [state.x, state.v], device))
+        return plan
+
+
+
+def _named(name: str, call):
+    """A host call in a recorded plan, with a name for ``Solver.launch_names``."""
+
+    def named():
+        call()
+
+    named.launch_name = name
+    return named
+
+
+def grid_side(point_count: int) -> int:
+    """Cells per axis of a hash grid for this many points: a few cells per point, 8 to 128."""
+    return int(np.clip(np.ceil((4.0 * point_count) ** (1.0 / 3.0)), 8, 128))
+
+
+def hashed_pairs(points, radius: float, device="cpu") -> np.ndarray:
+    """All pairs of points closer than ``radius`` [m], through a ``wp.HashGrid``: (m, 2) int, i < j, sorted.
+
+    The same search the self-collision pass runs, exposed for checks and for users' own tools.
+    """
+    from ._validate import finite_points
+
+    x = finite_points("points", points)
+    radius = positive_float("radius", radius)
+    device = wp.get_device(device)
+    n = len(x)
+    positions = wp.array(x, dtype=wp.vec3, device=device)
+    grid = wp.HashGrid(*(grid_side(n),) * 3, device=device)
+    grid.build(positions, radius)
+    capacity = max(16 * n, 64)
+    while True:
+        pairs = wp.zeros(capacity, dtype=wp.vec2i, device=device)
+        count = wp.zeros(1, dtype=int, device=device)
+        wp.launch(collision.list_hashed_pairs, dim=n, inputs=[grid.id, positions, radius, capacity],
+                  outputs=[pairs, count], device=device)
+        found = int(count.numpy()[0])
+        if found <= capacity:
+            break
+        capacity = found
+    result = pairs.numpy()[:found].astype(np.int64)
+    return result[np.lexsort((result[:, 1], result[:, 0]))]
