@@ -11,3 +11,6 @@ nvidia-smi --query-gpu=name,memory.total,driver_version --format=csv,noheader | 
 python3 -m pytest -q -m cuda -p no:cacheprovider tests/test_solver_paths.py 2>&1 | tee "$OUT/pytest_cuda.txt"
 python3 benchmarks/step_throughput.py --device cuda --sizes ${SIZES:-32 128 256 512 1024} \
   --frames ${FRAMES:-20} --out "$OUT" 2>&1 | tee "$OUT/step_throughput_cuda.txt"
+python3 -m pytest -q -m cuda -p no:cacheprovider tests/test_collision.py 2>&1 | tee "$OUT/pytest_cuda_collision.txt"
+python3 benchmarks/collision_cost.py --device cuda --sizes ${COLLISION_SIZES:-64 128 256 512} \
+  --out "$OUT" 2>&1 | tee "$OUT/collision_cost_cuda.txt"

@@ -235,3 +235,102 @@ def sim_contacts_built(scene):
 def test_bad_collision_input_is_refused_clearly(make, message):
     with pytest.raises(wc.ConfigurationError, match=message):
         make()
+
+
+def test_a_scene_file_describes_colliders_and_self_collision(tmp_path):
+    from warp_cloth.scenefile import load_scene_file
+
+    drape = load_scene_file("drape")
+    assert [c.name for c in drape.scene.colliders] == ["table", "ball"]
+    assert drape.solver["self_collision"] is True
+    assert load_scene_file("fold").solver["self_collision"] is True
+    path = tmp_path / "bad.toml"
+    path.write_text("[cloth]\nkind = 'towel'\n[[colliders]]\nkind = 'cone'\n")
+    with pytest.raises(wc.ConfigurationError, match="kind must be one of"):
+        load_scene_file(path)
+    path.write_text("[cloth]\nkind = 'towel'\n[[colliders]]\nkind = 'sphere'\ncenter = [0, 0, 0]\nradius = 1\n"
+                    "size = 2\n")
+    with pytest.raises(wc.ConfigurationError, match=r"unknown key\(s\) \['size'\]"):
+        load_scene_file(path)
+
+
+def test_a_task_on_a_box_table_lifts_the_towel_off_it():
+    towel = wc.garments.towel(0.3, 0.2, 0.05, material=wc.materials.SEED_TABLE_I)
+    task = wc.tasks.Hang(towel, height=0.5, table="box")
+    table = task.scene.table
+    assert isinstance(table, colliders.Box) and not task.scene.ground
+    assert table.top == pytest.approx(task.table_height)
+    result = task.run(device="cpu", dt=1e-3)
+    assert result.metrics["cleared_table"] is True
+    with pytest.raises(wc.ConfigurationError, match="table must be"):
+        wc.tasks.Hang(towel, table="desk")
+
+
+def test_usd_holds_the_colliders_and_a_moving_ones_poses(tmp_path):
+    from pxr import Usd, UsdGeom
+
+    def rise(t):
+        pose = np.eye(4)
+        pose[2, 3] = 0.1 * t
+        return pose
+
+    cloth = wc.Cloth.grid(nx=3, ny=3, spacing=0.05, origin=(0, 0, 0.5), plane="xy")
+    box = colliders.Box((0.0, 0.0, 0.2), (0.2, 0.1, 0.05), name="table")
+    ball = colliders.Sphere((0.0, 0.0, 0.0), 0.05, trajectory=rise, name="ball")
+    sim = wc.Simulator(wc.Scene(cloth, table=box, colliders=[ball]), device="cpu")
+    path = tmp_path / "scene.usda"
+    sim.run(0.2, fps=10, usd=path)
+    stage = Usd.Stage.Open(str(path))
+    cube = UsdGeom.Cube(stage.GetPrimAtPath("/World/colliders/table"))
+    matrix = np.asarray(cube.ComputeLocalToWorldTransform(0)).T
+    np.testing.assert_allclose(np.diag(matrix)[:3], [0.2, 0.1, 0.05])  # unit cube scaled to the half extents
+    sphere = UsdGeom.Sphere(stage.GetPrimAtPath("/World/colliders/ball"))
+    assert sphere.GetRadiusAttr().Get() == pytest.approx(0.05)
+    heights = [np.asarray(sphere.ComputeLocalToWorldTransform(k)).T[2, 3] for k in range(3)]
+    np.testing.assert_allclose(heights, [0.0, 0.01, 0.02], atol=1e-9)
+
+
+def _cuda_devices():
+    import warp as wp
+
+    return list(wp.get_cuda_devices()) if wp.is_cuda_available() else []
+
+
+def _drape_scene():
+    cloth = wc.Cloth.grid(nx=12, ny=12, spacing=0.02, origin=(-0.11, -0.11, 0.3), plane="xy")
+    moving = colliders.Capsule((-0.3, 0.0, 0.0), (0.3, 0.0, 0.0), 0.02, name="bar",
+                               trajectory=lambda t: np.array([[1, 0, 0, 0], [0, 1, 0, 0.05 * t], [0, 0, 1, 0.1],
+                                                              [0, 0, 0, 1.0]]))
+    return wc.Scene(cloth, ground=True, colliders=[colliders.Sphere((0.0, 0.0, 0.15), 0.06), moving])
+
+
+@pytest.mark.cuda
+def test_cuda_collisions_match_the_cpu_and_graphs_match_plain_launches():
+    devices = _cuda_devices()
+    assert devices, "no CUDA device: run the cuda tests on a GPU machine"
+    scene = _drape_scene()
+    final = {}
+    for device, graph in (("cpu", False), (devices[0], True), (devices[0], False)):
+        sim = wc.Simulator(scene, dt=1e-3, device=device, self_collision=True, cuda_graph=graph)
+        result = sim.run(0.5, fps=30, keep_frames=True)
+        for k, frame in enumerate(result.positions):
+            for collider in scene.colliders:
+                assert collider.signed_distance(frame, k / 30).min() >= 0.5 * scene.cloth.material.thickness - 2e-4
+        final[(str(device), graph)] = sim.positions()
+    cpu = final[("cpu", False)]
+    for key, x in final.items():
+        # Contact sums are atomic on the GPU (their order varies), so agreement is to a tolerance.
+        np.testing.assert_allclose(x, cpu, atol=2e-3, err_msg=str(key))
+
+
+@pytest.mark.cuda
+def test_cuda_fold_keeps_its_layers_apart():
+    devices = _cuda_devices()
+    assert devices, "no CUDA device: run the cuda tests on a GPU machine"
+    cloth = wc.Cloth.grid(nx=10, ny=5, spacing=0.08, plane="xy", material=wc.materials.SEED_TABLE_I, name="towel")
+    task = wc.tasks.Fold(cloth, speed=0.4)
+    sim = wc.Simulator(task.scene, dt=1.0e-3, device=devices[0], self_collision=True)
+    sim.set_positions(task.start_positions)
+    result = sim.run(task.duration, fps=30, keep_frames=True)
+    thickness = cloth.material.thickness
+    assert top_below_bottom(task, result.positions[-1].astype(np.float64), 0.5 * thickness) == []

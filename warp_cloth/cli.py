@@ -47,6 +47,8 @@ def _parser() -> argparse.ArgumentParser:
     run.add_argument("--strain-limit", default=None,
                      help="Provot's tau: max spring stretch above rest length (0.1 = 10%%); 'none' turns it off")
     run.add_argument("--strain-limit-iterations", type=int, default=None, help="Gauss-Seidel sweeps per substep")
+    run.add_argument("--self-collision", choices=("on", "off"), default=None,
+                     help="keep the cloth from passing through itself (default: the scene's; off if unset)")
     run.add_argument("--device", default=None, help="Warp device: cpu, cuda, cuda:0 (default: Warp's default)")
     run.add_argument("--json", dest="json_path", default=None, metavar="PATH", help="also write the metrics as JSON")
     run.add_argument("--no-progress", action="store_true", help="hide the progress bar")
@@ -98,6 +100,8 @@ def run_command(args) -> dict:
             solver[key] = value
     if args.strain_limit is not None:
         solver["strain_limit"] = _strain_limit(args.strain_limit)
+    if args.self_collision is not None:
+        solver["self_collision"] = args.self_collision == "on"
     dt = _time_step(args.dt, default=solver.pop("dt", "auto"))
     fps = args.fps if args.fps is not None else scene_file.run.get("fps", 30.0)
     duration = args.duration if args.duration is not None else scene_file.run.get("duration")

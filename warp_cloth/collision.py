@@ -29,12 +29,14 @@ class ContactPasses:
         friction: Coulomb coefficient between layers.
         triangles: also test particles against the cloth's triangles (BVH of a ``wp.Mesh``),
             which stops a layer slipping through a lattice coarser than the thickness; needs faces.
+            "auto": on when some face edge is longer than the thickness (particles of that
+            diameter would leave gaps a particle could pass), off otherwise.
         iterations: self-collision passes per substep (each rebuilds the hash grid).
         exclusion: rest distance [m] below which pairs never collide; default 2 x thickness.
     """
 
     def __init__(self, model: Model, *, self_collision: bool = False, thickness: float | None = None,
-                 friction: float = 0.3, triangles: bool = True, iterations: int = 1,
+                 friction: float = 0.3, triangles: bool | str = "auto", iterations: int = 1,
                  exclusion: float | None = None):
         self.model = model
         self.self_collision = bool(self_collision)
@@ -46,10 +48,23 @@ class ContactPasses:
         self.exclusion = (REST_EXCLUSION_THICKNESSES * self.thickness if exclusion is None
                           else positive_float("self_collision_exclusion", exclusion, allow_zero=True))
         self.use_triangles = False
+        # Cells twice the query radius: a query visits 2 x 2 x 2 cells instead of 3 x 3 x 3.
+        self.cell_size = 2.0 * self.thickness
         self.grid = None
         self.mesh = None
+        if triangles == "auto":
+            triangles = model.faces is not None and self._longest_edge() > self.thickness
+        elif not isinstance(triangles, bool):
+            raise ConfigurationError(f'self_collision_triangles must be True, False or "auto", got {triangles!r}')
         if self.self_collision:
-            self._build_self_contact(bool(triangles))
+            self._build_self_contact(triangles)
+
+    def _longest_edge(self) -> float:
+        faces = self.model.faces
+        rest = self.model.rest_positions
+        corners = rest[faces]
+        edges = corners - np.roll(corners, 1, axis=1)
+        return float(np.linalg.norm(edges, axis=2).max())
 
     @property
     def active(self) -> bool:
@@ -98,7 +113,7 @@ class ContactPasses:
             contact = self.contact
             inputs = [contact, model.inv_mass, state.x, state.v, dt]
             for _ in range(self.iterations):
-                plan.append(_named("hash_grid_build", lambda x=state.x: self.grid.build(x, self.thickness)))
+                plan.append(_named("hash_grid_build", lambda x=state.x: self.grid.build(x, self.cell_size)))
                 plan.append(record(collision.self_contact_particles, n, inputs, [], device))
                 if self.use_triangles:
                     plan.append(record(strain_limit.copy_positions, n, [state.x], [self._mesh_points], device))
@@ -143,7 +158,7 @@ def hashed_pairs(points, radius: float, device="cpu") -> np.ndarray:
     n = len(x)
     positions = wp.array(x, dtype=wp.vec3, device=device)
     grid = wp.HashGrid(*(grid_side(n),) * 3, device=device)
-    grid.build(positions, radius)
+    grid.build(positions, 2.0 * radius)
     capacity = max(16 * n, 64)
     while True:
         pairs = wp.zeros(capacity, dtype=wp.vec2i, device=device)

@@ -5,7 +5,11 @@
     [world]   gravity, ground, ground_height, ground_friction, wind, pins (indices or point names)
     [task]    kind = "hang" | "spread" | "fold", and that task's options; the UR5 arms stand beside the
               grasp points, or at bases = [[x, y, z, yaw], ...] (one per gripper)
-    [solver]  integrator, dt, strain_limit, strain_limit_iterations, cg_tolerance, cg_max_iterations
+    [solver]  integrator, dt, strain_limit, strain_limit_iterations, cg_tolerance, cg_max_iterations,
+              self_collision, collision_thickness, self_collision_friction, self_collision_triangles,
+              self_collision_iterations
+    [[colliders]]  kind = "sphere" | "box" | "capsule" | "mesh", that shape's fields (center, radius,
+              half_extents, rotation, p0, p1, path) and friction, static_friction, name; one table each
     [run]     duration, fps
 
 Unknown sections and keys are rejected with the ones allowed. The built-in scenes ship as such
@@ -20,7 +24,7 @@ from pathlib import Path
 
 import numpy as np
 
-from . import garments, tasks
+from . import colliders, garments, tasks
 from .cloth import Cloth
 from .errors import ConfigurationError
 from .materials import PRESETS, Material
@@ -42,11 +46,20 @@ _CLOTH_KEYS = {
 }
 _WORLD_KEYS = {"gravity", "ground", "ground_height", "ground_friction", "wind", "pins"}
 _TASK_KEYS = {
-    "hang": {"grasp", "height", "speed", "table_height", "hold", "arm_height", "bases"},
-    "spread": {"grasps", "span", "speed", "slack", "table_height", "hold", "arm_height", "bases"},
-    "fold": {"grasps", "targets", "speed", "table_height", "hold", "arm_height", "bases"},
+    "hang": {"grasp", "height", "speed", "table_height", "hold", "arm_height", "bases", "table"},
+    "spread": {"grasps", "span", "speed", "slack", "table_height", "hold", "arm_height", "bases", "table"},
+    "fold": {"grasps", "targets", "speed", "table_height", "hold", "arm_height", "bases", "table"},
 }
-_SOLVER_KEYS = {"integrator", "dt", "strain_limit", "strain_limit_iterations", "cg_tolerance", "cg_max_iterations"}
+_SOLVER_KEYS = {"integrator", "dt", "strain_limit", "strain_limit_iterations", "cg_tolerance", "cg_max_iterations",
+                "self_collision", "collision_thickness", "self_collision_friction", "self_collision_triangles",
+                "self_collision_iterations"}
+_COMMON_COLLIDER_KEYS = {"friction", "static_friction", "name"}
+_COLLIDER_KEYS = {
+    "sphere": (colliders.Sphere, {"center", "radius"}),
+    "box": (colliders.Box, {"center", "half_extents", "rotation"}),
+    "capsule": (colliders.Capsule, {"p0", "p1", "radius"}),
+    "mesh": (colliders.Mesh, {"path"}),
+}
 _RUN_KEYS = {"duration", "fps"}
 
 
@@ -99,6 +112,22 @@ def _cloth(table: dict, base: Path) -> Cloth:
     return Cloth.from_mesh(path if path.is_absolute() else base / path, material=material, name=name, **options)
 
 
+def _collider(table, base: Path):
+    if not isinstance(table, dict):
+        raise ConfigurationError("scene file: each [[colliders]] entry must be a table")
+    table = dict(table)
+    kind = table.pop("kind", None)
+    if kind not in _COLLIDER_KEYS:
+        raise ConfigurationError(
+            f"scene file: [[colliders]] kind must be one of {sorted(_COLLIDER_KEYS)}, got {kind!r}")
+    shape, keys = _COLLIDER_KEYS[kind]
+    options = _check_keys(f"colliders ({kind})", table, keys | _COMMON_COLLIDER_KEYS)
+    if kind == "mesh":
+        path = Path(options.pop("path", ""))
+        return shape(path if path.is_absolute() else base / path, **options)
+    return shape(**options)
+
+
 def _task(table: dict, cloth: Cloth):
     kind = table.pop("kind", None)
     if kind not in _TASK_KEYS:
@@ -132,20 +161,26 @@ def load_scene_file(path, *, cloth_overrides: dict | None = None) -> SceneFile:
         document = tomllib.loads(path.read_text())
     except tomllib.TOMLDecodeError as error:
         raise ConfigurationError(f"scene file {path} is not valid TOML: {error}") from None
-    _check_keys("top level", document, {"cloth", "world", "task", "solver", "run"})
+    _check_keys("top level", document, {"cloth", "world", "task", "solver", "run", "colliders"})
     if "cloth" not in document:
         raise ConfigurationError(f"scene file {path} has no [cloth] section")
     cloth = _cloth({**document["cloth"], **(cloth_overrides or {})}, path.parent)
     world = _check_keys("world", document.get("world", {}), _WORLD_KEYS)
     solver = _check_keys("solver", document.get("solver", {}), _SOLVER_KEYS)
     run = _check_keys("run", document.get("run", {}), _RUN_KEYS)
+    entries = document.get("colliders", [])
+    if not isinstance(entries, list):
+        raise ConfigurationError("scene file: colliders must be an array of tables ([[colliders]])")
+    obstacles = [_collider(entry, path.parent) for entry in entries]
     if "task" in document:
         if world:
             raise ConfigurationError("scene file: a [task] lays the cloth on its own table; leave out [world]")
         task = _task(dict(document["task"]), cloth)
+        for obstacle in obstacles:
+            task.scene.add_collider(obstacle)
         return SceneFile(task.scene, task, solver, run, str(path))
     pins = world.pop("pins", [])
-    scene = Scene(cloth, **world)
+    scene = Scene(cloth, colliders=obstacles, **world)
     if pins:
         scene.pin(pins)
     return SceneFile(scene, None, solver, run, str(path))

@@ -80,7 +80,8 @@ class Simulator:
         collision_thickness: distance [m] kept between layers; default the material's thickness.
         self_collision_friction: Coulomb coefficient between layers.
         self_collision_triangles: also test particles against triangles (needed when the lattice
-            spacing is much larger than the thickness, or a layer slips through between particles).
+            spacing is larger than the thickness, or a layer slips through between particles);
+            "auto" turns them on exactly then.
         self_collision_iterations: self-collision passes per substep.
 
     The scene's colliders (``scene.add_collider``, ``Scene(table=...)``) act in every substep;
@@ -108,7 +109,7 @@ class Simulator:
         self_collision: bool = False,
         collision_thickness: float | None = None,
         self_collision_friction: float = 0.3,
-        self_collision_triangles: bool = True,
+        self_collision_triangles: bool | str = "auto",
         self_collision_iterations: int = 1,
     ):
         if not isinstance(scene, Scene):
@@ -294,9 +295,12 @@ class Simulator:
         arms = {}  # distinct arms carrying grippers -> their joint frames at every video frame
         for gripper in self.scene.grippers:
             arms.setdefault(id(gripper.arm), (gripper, []))
+        collider_poses = [[] for _ in self.scene.colliders] if usd is not None else []
         if usd is not None:
             for gripper, arm_frames in arms.values():
                 arm_frames.append(gripper.arm.frames(gripper.trajectory.q(self.time)))
+            for collider, poses in zip(self.scene.colliders, collider_poses, strict=True):
+                poses.append(collider.pose_at(self.time))
         start_step = self.steps
         frames_iter = range(1, frame_count + 1)
         bar = None
@@ -318,6 +322,9 @@ class Simulator:
             if usd is not None:
                 for gripper, arm_frames in arms.values():
                     arm_frames.append(gripper.arm.frames(gripper.trajectory.q(self.time)))
+                for collider, poses in zip(self.scene.colliders, collider_poses, strict=True):
+                    if collider.moving:
+                        poses.append(collider.pose_at(self.time))
             if bar is not None:
                 bar.update(1)
         wp.synchronize_device(self.device)
@@ -338,7 +345,8 @@ class Simulator:
             robots = {gripper.arm.name if len(arms) == 1 else f"{gripper.arm.name}_{k}": arm_frames
                       for k, (gripper, arm_frames) in enumerate(arms.values())}
             write_cloth_usd(usd, name=cloth.name, faces=cloth.faces, frames=frames, fps=fps,
-                            thickness=cloth.material.thickness, robots=robots)
+                            thickness=cloth.material.thickness, robots=robots,
+                            colliders=list(zip(self.scene.colliders, collider_poses, strict=True)))
         return RunResult(metrics=metrics, frames=frame_count, usd=None if usd is None else str(usd),
                          positions=frames if keep_frames else [], cloth=cloth)
 

@@ -1,6 +1,7 @@
 """Handling tasks with success metrics: Hang, Spread and Fold a cloth lying on a table with UR5 arms.
 
-Each task lays the cloth on a table (top at ``table_height``), stands UR5 arms beside it (or at
+Each task lays the cloth on a table (top at ``table_height``: an endless plane, or with
+``table="box"`` a box the cloth can hang over), stands UR5 arms beside it (or at
 ``bases``: one 4x4 pose or [x, y, z, yaw] per gripper), points
 their grippers straight down at the grasp points, builds the gripper paths and runs the
 simulation. ``result.metrics`` then holds the simulator's metrics plus the task's own.
@@ -11,6 +12,7 @@ from __future__ import annotations
 import numpy as np
 
 from .cloth import Cloth
+from .colliders import Box, Collider
 from .errors import ConfigurationError
 from .grippers import Gripper
 from .robots import UR5, Arc, JointTrajectory, Line
@@ -19,6 +21,7 @@ from .simulator import RunResult, Simulator
 
 GRIPPER_LENGTH = 0.1  # [m] from the UR5 flange to the gripper tip
 ARM_CLEARANCE = 0.35  # [m] from the cloth's edge to an arm's base
+TABLE_MARGIN = 0.1  # [m] a table="box" reaches this far beyond the cloth laid on it
 # A UR5 with its tool pointing down, elbow up: a start for IK near the table.
 _DOWN_GUESS = np.array([0.0, -1.2, 1.6, -2.0, -1.57, 0.0])
 
@@ -86,7 +89,7 @@ class Task:
     """Shared set-up: the cloth laid on the table; subclasses add grippers and a metric."""
 
     def __init__(self, cloth: Cloth, *, start_positions=None, table_height: float = 0.7, hold: float = 0.5,
-                 arm_height: float = 0.0, bases=None):
+                 arm_height: float = 0.0, bases=None, table="plane"):
         if not isinstance(cloth, Cloth) or cloth.faces is None:
             raise ConfigurationError("a task needs a wc.Cloth with faces (a towel, a garment, a grid)")
         self.table_height = float(table_height)
@@ -106,8 +109,24 @@ class Task:
         self.start_positions = start + [0.0, 0.0, on_table - start[:, 2].min()]
         """Where the particles start [m] (the rest shape unless given, e.g. a slack cloth), on the table."""
         self.center = self.start_positions.mean(axis=0)
-        self.scene = Scene(self.cloth, ground=True, ground_height=self.table_height, ground_friction=0.5)
+        self.scene = Scene(self.cloth, table=self._table(table), ground=table == "plane",
+                           ground_height=self.table_height, ground_friction=0.5)
         self.duration = 0.0
+
+    def _table(self, table):
+        """The table: "plane" (an endless plane at table_height), "box" (a TABLE_MARGIN-wider box under
+        the cloth, whose edges it can hang over), or a colliders.Box of the user's."""
+        if isinstance(table, Collider):
+            return table
+        if table == "plane":
+            return None
+        if table != "box":
+            raise ConfigurationError(f'table must be "plane", "box" or a warp_cloth.colliders.Box, got {table!r}')
+        low = self.start_positions[:, :2].min(axis=0) - TABLE_MARGIN
+        high = self.start_positions[:, :2].max(axis=0) + TABLE_MARGIN
+        half_height = 0.5 * self.table_height
+        return Box(center=(*(0.5 * (low + high)), half_height), half_extents=(*(0.5 * (high - low)), half_height),
+                   friction=0.5, name="table")
 
     def _point(self, grasp) -> np.ndarray:
         return self.start_positions[int(self.cloth.indices(grasp)[0])]

@@ -37,7 +37,8 @@ def link_transforms(frames: list) -> tuple[list, np.ndarray]:
     return lengths, transforms
 
 
-def write_cloth_usd(path, *, name: str, faces, frames: list, fps: float, thickness: float, robots=None) -> None:
+def write_cloth_usd(path, *, name: str, faces, frames: list, fps: float, thickness: float, robots=None,
+                    colliders=None) -> None:
     """Write frames of particle positions to ``path`` (.usd, .usda or .usdc), whole or not at all.
 
     Args:
@@ -48,6 +49,8 @@ def write_cloth_usd(path, *, name: str, faces, frames: list, fps: float, thickne
         thickness: cloth thickness [m], used as point width when there are no faces.
         robots: optional {arm name: per-frame joint frames (see ``link_transforms``)}; each arm is
             written as capsules (radius 4 cm) under ``/World/<arm>`` with time-sampled transforms.
+        colliders: optional list of (collider, per-frame 4x4 poses); each becomes a Sphere, Cube,
+            Capsule or Mesh prim under ``/World/colliders``, its transform time-sampled if it moves.
     """
     from pxr import Gf, Sdf, Usd, UsdGeom, Vt  # lazy: pxr is heavy
 
@@ -91,6 +94,46 @@ def write_cloth_usd(path, *, name: str, faces, frames: list, fps: float, thickne
             op = capsule.AddTransformOp()
             for code in range(len(transforms)):
                 op.Set(Gf.Matrix4d(transforms[code, link].T.tolist()), code)
+    if colliders:
+        _write_colliders(stage, colliders)
     with atomic_path(path) as temporary:
         if not stage.GetRootLayer().Export(temporary):
             raise OSError(f"USD could not write {path}")
+
+
+def _write_colliders(stage, colliders) -> None:
+    from pxr import Gf, Sdf, UsdGeom, Vt
+
+    root = Sdf.Path("/World/colliders")
+    UsdGeom.Scope.Define(stage, root)
+    used = set()
+    for collider, poses in colliders:
+        name = _prim_name(collider.name)
+        while name in used:
+            name += "_"
+        used.add(name)
+        prim_path = root.AppendChild(name)
+        size = collider.size()
+        if collider.kind == 0:
+            prim = UsdGeom.Sphere.Define(stage, prim_path)
+            prim.CreateRadiusAttr(size[0])
+        elif collider.kind == 1:
+            prim = UsdGeom.Cube.Define(stage, prim_path)
+            prim.CreateSizeAttr(2.0)  # a unit half-extent cube, scaled to the box
+        elif collider.kind == 2:
+            prim = UsdGeom.Capsule.Define(stage, prim_path)
+            prim.CreateAxisAttr(UsdGeom.Tokens.z)
+            prim.CreateHeightAttr(2.0 * size[1])
+            prim.CreateRadiusAttr(size[0])
+        else:
+            prim = UsdGeom.Mesh.Define(stage, prim_path)
+            prim.CreatePointsAttr(Vt.Vec3fArray.FromNumpy(collider.vertices.astype(np.float32)))
+            prim.CreateFaceVertexCountsAttr(Vt.IntArray([3] * len(collider.faces)))
+            prim.CreateFaceVertexIndicesAttr(Vt.IntArray.FromNumpy(collider.faces.reshape(-1).astype(np.int32)))
+        op = prim.AddTransformOp()
+        scale = np.diag([*size, 1.0]) if collider.kind == 1 else np.eye(4)
+        if collider.moving:
+            for code, pose in enumerate(poses):
+                op.Set(Gf.Matrix4d((pose @ scale).T.tolist()), code)
+        else:
+            op.Set(Gf.Matrix4d((poses[0] @ scale).T.tolist()))

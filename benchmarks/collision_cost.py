@@ -1,0 +1,83 @@
+"""What each contact pass costs: a substep with colliders, self-collision (particle pairs, plus triangles) on and off.
+
+A square cloth of N x N particles, 1 m across, is dropped 1 cm above a ball on a box table, and
+timed once it lies on them (so contacts exist). Each configuration is timed in the same run as
+the bare step (springs, gravity, drag, strain limiting; no contact pass), and printed as the
+ratio to it. On CUDA each frame of substeps is one captured graph.
+
+    python benchmarks/collision_cost.py --device cpu --sizes 16 32 64
+    python benchmarks/collision_cost.py --device cuda --sizes 64 128 256 512
+"""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+
+from common import describe_machine, emit, median_time, write_results
+
+import warp_cloth as wc
+from warp_cloth import colliders
+
+CONFIGURATIONS = {
+    "bare": ({}, False),
+    "colliders": ({}, True),
+    "self_particles": ({"self_collision": True, "self_collision_triangles": False}, False),
+    "self_triangles": ({"self_collision": True}, False),
+    "everything": ({"self_collision": True}, True),
+}
+
+
+def scene(dim: int, with_colliders: bool) -> wc.Scene:
+    spacing = 1.0 / (dim - 1)
+    # Thickness at most the spacing, so the lattice is not thicker than it is wide.
+    material = dataclasses.replace(wc.materials.SEED_TABLE_I, thickness=min(0.002, 0.5 * spacing))
+    ball = colliders.Sphere(center=(0.0, 0.0, 0.95), radius=0.25)
+    cloth = wc.Cloth.grid(nx=dim, ny=dim, spacing=spacing, material=material, origin=(-0.5, -0.5, 1.21), plane="xy")
+    table = colliders.Box(center=(0.0, 0.0, 0.35), half_extents=(0.4, 0.4, 0.35)) if with_colliders else None
+    return wc.Scene(cloth, table=table, colliders=[ball] if with_colliders else [])
+
+
+def measure(dim: int, device, substeps: int, repeats: int) -> list:
+    rows = []
+    bare_seconds = None
+    for name, (options, with_colliders) in CONFIGURATIONS.items():
+        sim = wc.Simulator(scene(dim, with_colliders), dt="auto", device=device, **options)
+        settle = max(1, round(0.06 / sim.dt / substeps))  # fall the centimetre onto the ball first
+        for _ in range(settle):
+            sim.step(substeps)
+        sim.check()
+        seconds = median_time(lambda sim=sim: sim.step(substeps), repeats, device) / substeps
+        if name == "bare":
+            bare_seconds = seconds
+        row = {"particles": dim * dim, "dim": dim, "configuration": name, "dt": sim.dt,
+               "us_per_substep": round(seconds * 1e6, 2), "ratio_to_bare": round(seconds / bare_seconds, 3)}
+        rows.append(row)
+        emit(f"collision_cost.{dim}.{name}", "us_per_substep", row["us_per_substep"])
+        emit(f"collision_cost.{dim}.{name}", "ratio_to_bare", row["ratio_to_bare"])
+    return rows
+
+
+def main():
+    parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser.add_argument("--device", default="cpu")
+    parser.add_argument("--sizes", type=int, nargs="+", default=[16, 32, 64])
+    parser.add_argument("--substeps", type=int, default=10, help="substeps per timed frame")
+    parser.add_argument("--repeats", type=int, default=7)
+    parser.add_argument("--out", default="bench_out")
+    args = parser.parse_args()
+    machine = describe_machine(args.device)
+    print(f"machine: {machine}")
+    rows = []
+    for dim in args.sizes:
+        rows += measure(dim, args.device, args.substeps, args.repeats)
+    print(f"{'N':>6} {'configuration':>15} {'us/substep':>11} {'x bare':>7}")
+    for row in rows:
+        print(f"{row['dim']:>5}² {row['configuration']:>15} {row['us_per_substep']:>11.1f} "
+              f"{row['ratio_to_bare']:>7.2f}")
+    device_tag = "cuda" if "cuda" in args.device else "cpu"
+    write_results(args.out, f"collision_cost_{device_tag}", rows, machine)
+
+
+if __name__ == "__main__":
+    main()
