@@ -1,7 +1,7 @@
 """What each contact pass costs: a substep with colliders, self-collision (particle pairs, plus triangles) on and off.
 
-A square cloth of N x N particles, 1 m across, is dropped 1 cm above a ball on a box table, and
-timed once it lies on them (so contacts exist). Each configuration is timed in the same run as
+A square cloth of N x N particles, 1 m across, is dropped 3 mm above a ball on a box table, and
+timed once it touches them (so contacts exist). Each configuration is timed in the same run as
 the bare step (springs, gravity, drag, strain limiting; no contact pass), and printed as the
 ratio to it. On CUDA each frame of substeps is one captured graph.
 
@@ -13,6 +13,8 @@ from __future__ import annotations
 
 import argparse
 import dataclasses
+import sys
+import time
 
 from common import describe_machine, emit, median_time, write_results
 
@@ -33,7 +35,7 @@ def scene(dim: int, with_colliders: bool) -> wc.Scene:
     # Thickness at most the spacing, so the lattice is not thicker than it is wide.
     material = dataclasses.replace(wc.materials.SEED_TABLE_I, thickness=min(0.002, 0.5 * spacing))
     ball = colliders.Sphere(center=(0.0, 0.0, 0.95), radius=0.25)
-    cloth = wc.Cloth.grid(nx=dim, ny=dim, spacing=spacing, material=material, origin=(-0.5, -0.5, 1.21), plane="xy")
+    cloth = wc.Cloth.grid(nx=dim, ny=dim, spacing=spacing, material=material, origin=(-0.5, -0.5, 1.203), plane="xy")
     table = colliders.Box(center=(0.0, 0.0, 0.35), half_extents=(0.4, 0.4, 0.35)) if with_colliders else None
     return wc.Scene(cloth, table=table, colliders=[ball] if with_colliders else [])
 
@@ -43,10 +45,13 @@ def measure(dim: int, device, substeps: int, repeats: int) -> list:
     bare_seconds = None
     for name, (options, with_colliders) in CONFIGURATIONS.items():
         sim = wc.Simulator(scene(dim, with_colliders), dt="auto", device=device, **options)
-        settle = max(1, round(0.06 / sim.dt / substeps))  # fall the centimetre onto the ball first
+        start = time.perf_counter()
+        settle = min(300, max(1, round(0.03 / sim.dt / substeps)))  # fall the 3 mm onto the ball first
         for _ in range(settle):
             sim.step(substeps)
         sim.check()
+        print(f"  {dim}² {name}: dt {sim.dt:.3g} s, settled in {settle * substeps} substeps "
+              f"({time.perf_counter() - start:.1f} s)", file=sys.stderr, flush=True)
         seconds = median_time(lambda sim=sim: sim.step(substeps), repeats, device) / substeps
         if name == "bare":
             bare_seconds = seconds

@@ -19,7 +19,7 @@ if _os.path.isfile(_os.path.join(_checkout, "pyproject.toml")) and _os.path.isfi
 ) and not _os.path.isdir(_os.path.join(_os.path.dirname(__file__), "kernels")):
     __path__.append(_checkout)
 
-from . import garments, grippers, materials, robots, tasks  # noqa: E402
+from . import colliders, collision, garments, grippers, materials, robots, tasks  # noqa: E402
 from .cloth import Cloth  # noqa: E402
 from .errors import ConfigurationError, SimulationDiverged, WarpClothError  # noqa: E402
 from .grippers import Gripper  # noqa: E402
@@ -53,6 +53,8 @@ __all__ = [
     "State",
     "UnreachableTarget",
     "WarpClothError",
+    "colliders",
+    "collision",
     "garments",
     "grippers",
     "make_solver",
