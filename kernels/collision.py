@@ -29,9 +29,13 @@ class Colliders:
         mesh (search distance, 0, 0) [m]. Shape [count].
     mesh: wp.Mesh ids (0 for other kinds), shape [count].
     friction, static_friction: Coulomb coefficients, shape [count].
+    world_start: world w's colliders are ``world_start[w]:world_start[w + 1]``, shape [worlds + 1];
+        they touch only that world's particles (w * world_particles .. (w + 1) * world_particles - 1).
     """
 
     count: int
+    world_start: wp.array(dtype=int)
+    world_particles: int
     kind: wp.array(dtype=int)
     pose: wp.array(dtype=wp.transform)
     linear_velocity: wp.array(dtype=wp.vec3)
@@ -140,7 +144,8 @@ def collide_with_colliders(
     xp = x[p]
     vp = v[p]
     touched = int(0)
-    for c in range(colliders.count):
+    world = p / colliders.world_particles
+    for c in range(colliders.world_start[world], colliders.world_start[world + 1]):
         pose = colliders.pose[c]
         local = wp.transform_point(wp.transform_inverse(pose), xp)
         distance, normal = collider_distance(colliders, c, local)
@@ -176,8 +181,9 @@ def advance_collider_poses(colliders: Colliders, dt: float):
 class SelfContact:
     """What the self-collision passes read and accumulate.
 
-    grid: wp.HashGrid id over the particle positions, built each substep.
-    mesh: wp.Mesh id of the cloth's triangles (0 when triangle tests are off).
+    grid: wp.HashGrid id over the particle positions, built each substep, grouped by world.
+    mesh: wp.Mesh id of the cloth's triangles, grouped by world (0 when triangle tests are off).
+    world_particles: particles per world; particles meet only particles and triangles of their world.
     thickness: particles and triangles are kept this far apart [m].
     exclusion: pairs closer than this in the rest shape never collide [m].
     friction: Coulomb coefficient between layers.
@@ -188,6 +194,7 @@ class SelfContact:
 
     grid: wp.uint64
     mesh: wp.uint64
+    world_particles: int
     thickness: float
     exclusion: float
     friction: float
@@ -235,7 +242,7 @@ def self_contact_particles(
     dx = wp.vec3(0.0)
     dv = wp.vec3(0.0)
     touching = float(0.0)
-    query = wp.hash_grid_query(contact.grid, xi, contact.thickness)
+    query = wp.hash_grid_query(contact.grid, xi, contact.thickness, i / contact.world_particles)
     j = int(0)
     while wp.hash_grid_query_next(query, j):
         if j == i:
@@ -316,9 +323,10 @@ def self_contact_triangles(
     w_p = inv_mass[p]
     rest_p = contact.rest[p]
     h = contact.thickness
-    query = wp.mesh_query_aabb(contact.mesh, xp - wp.vec3(h), xp + wp.vec3(h))
+    root = wp.mesh_get_group_root(contact.mesh, p / contact.world_particles)
+    query = wp.bvh_query_aabb(wp.mesh_get_bvh(contact.mesh), xp - wp.vec3(h), xp + wp.vec3(h), root)
     face = int(0)
-    while wp.mesh_query_aabb_next(query, face):
+    while wp.bvh_query_next(query, face):
         tri = contact.triangles[face]
         a = tri[0]
         b = tri[1]

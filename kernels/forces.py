@@ -18,10 +18,12 @@ class LatticeSprings:
     """A regular lattice: particle (i, j) = j * nx + i, spacings [m] along i and j.
 
     stiffness, damping: (structural, shear, bending) coefficients [N/m], [N s/m].
+    worlds: copies of the lattice one after another (world w's particles start at w * nx * ny).
     """
 
     nx: int
     ny: int
+    worlds: int
     spacing_i: float
     spacing_j: float
     stiffness: wp.vec3
@@ -51,9 +53,10 @@ def gather_edge_lattice_springs(
     v0: wp.vec3,
     i: int,
     j: int,
+    base: int,
     rest: wp.vec3,
 ):
-    """Force on lattice particle (i, j) near an edge from the springs that exist there."""
+    """Force on lattice particle (i, j) of the world starting at ``base``, near an edge."""
     nx = springs.nx
     ny = springs.ny
     hi = rest[0]
@@ -67,20 +70,20 @@ def gather_edge_lattice_springs(
     db = springs.damping[2]
     f = wp.vec3(0.0)
     # structural
-    f += lattice_spring_force(x_in, v_in, x0, v0, i, j, 1, 0, nx, ny, hi, ks, ds)
-    f += lattice_spring_force(x_in, v_in, x0, v0, i, j, -1, 0, nx, ny, hi, ks, ds)
-    f += lattice_spring_force(x_in, v_in, x0, v0, i, j, 0, 1, nx, ny, hj, ks, ds)
-    f += lattice_spring_force(x_in, v_in, x0, v0, i, j, 0, -1, nx, ny, hj, ks, ds)
+    f += lattice_spring_force(x_in, v_in, x0, v0, i, j, 1, 0, nx, ny, base, hi, ks, ds)
+    f += lattice_spring_force(x_in, v_in, x0, v0, i, j, -1, 0, nx, ny, base, hi, ks, ds)
+    f += lattice_spring_force(x_in, v_in, x0, v0, i, j, 0, 1, nx, ny, base, hj, ks, ds)
+    f += lattice_spring_force(x_in, v_in, x0, v0, i, j, 0, -1, nx, ny, base, hj, ks, ds)
     # shear
-    f += lattice_spring_force(x_in, v_in, x0, v0, i, j, 1, 1, nx, ny, hd, kh, dh)
-    f += lattice_spring_force(x_in, v_in, x0, v0, i, j, -1, -1, nx, ny, hd, kh, dh)
-    f += lattice_spring_force(x_in, v_in, x0, v0, i, j, 1, -1, nx, ny, hd, kh, dh)
-    f += lattice_spring_force(x_in, v_in, x0, v0, i, j, -1, 1, nx, ny, hd, kh, dh)
+    f += lattice_spring_force(x_in, v_in, x0, v0, i, j, 1, 1, nx, ny, base, hd, kh, dh)
+    f += lattice_spring_force(x_in, v_in, x0, v0, i, j, -1, -1, nx, ny, base, hd, kh, dh)
+    f += lattice_spring_force(x_in, v_in, x0, v0, i, j, 1, -1, nx, ny, base, hd, kh, dh)
+    f += lattice_spring_force(x_in, v_in, x0, v0, i, j, -1, 1, nx, ny, base, hd, kh, dh)
     # bending
-    f += lattice_spring_force(x_in, v_in, x0, v0, i, j, 2, 0, nx, ny, 2.0 * hi, kb, db)
-    f += lattice_spring_force(x_in, v_in, x0, v0, i, j, -2, 0, nx, ny, 2.0 * hi, kb, db)
-    f += lattice_spring_force(x_in, v_in, x0, v0, i, j, 0, 2, nx, ny, 2.0 * hj, kb, db)
-    f += lattice_spring_force(x_in, v_in, x0, v0, i, j, 0, -2, nx, ny, 2.0 * hj, kb, db)
+    f += lattice_spring_force(x_in, v_in, x0, v0, i, j, 2, 0, nx, ny, base, 2.0 * hi, kb, db)
+    f += lattice_spring_force(x_in, v_in, x0, v0, i, j, -2, 0, nx, ny, base, 2.0 * hi, kb, db)
+    f += lattice_spring_force(x_in, v_in, x0, v0, i, j, 0, 2, nx, ny, base, 2.0 * hj, kb, db)
+    f += lattice_spring_force(x_in, v_in, x0, v0, i, j, 0, -2, nx, ny, base, 2.0 * hj, kb, db)
     return f
 
 
@@ -104,11 +107,12 @@ def lattice_spring_total(
     """Total spring force [N] on lattice particle p (interior particles take the branch-free path)."""
     nx = springs.nx
     i = p % nx
-    j = p / nx
+    row = p / nx
+    j = row % springs.ny  # the row within p's world
     rest = lattice_rest(springs)
     if i >= 2 and i + 2 < nx and j >= 2 and j + 2 < springs.ny:
         return gather_interior_lattice_springs(x_in, v_in, x0, v0, p, nx, rest, springs.stiffness, springs.damping)
-    return gather_edge_lattice_springs(springs, x_in, v_in, x0, v0, i, j, rest)
+    return gather_edge_lattice_springs(springs, x_in, v_in, x0, v0, i, j, (row - j) * nx, rest)
 
 
 @wp.func

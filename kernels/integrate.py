@@ -198,9 +198,10 @@ def integrate_springs_lattice_serial(
     nx = springs.nx
     ny = springs.ny
     rest = lattice_rest(springs)
-    for j in range(ny):
+    for row in range(ny * springs.worlds):
+        j = row % ny  # the row within its world: worlds follow one another
         for i in range(nx):
-            p = j * nx + i
+            p = row * nx + i
             x0 = x_in[p]
             v0 = v_in[p]
             f = force_accumulator[p]

@@ -44,16 +44,20 @@ def lattice_spring_force(
     dj: int,
     nx: int,
     ny: int,
+    base: int,
     rest_length: float,
     stiffness: float,
     damping: float,
 ):
-    """Force [N] on lattice particle (i, j) from its neighbour (i + di, j + dj), zero off the lattice."""
+    """Force [N] on lattice particle (i, j) from its neighbour (i + di, j + dj), zero off the lattice.
+
+    (i, j) count within one world's lattice, whose first particle is ``base``.
+    """
     ni = i + di
     nj = j + dj
     if ni < 0 or ni >= nx or nj < 0 or nj >= ny:
         return wp.vec3(0.0)
-    k = nj * nx + ni
+    k = base + nj * nx + ni
     return spring_force(xi, x_in[k], vi, v_in[k], rest_length, stiffness, damping)
 
 

@@ -27,6 +27,7 @@ from .materials import Material  # noqa: E402
 from .model import Control, Model, State  # noqa: E402
 from .robots import UnreachableTarget  # noqa: E402
 from .scene import Scene  # noqa: E402
+from .search import SearchResult, search  # noqa: E402
 from .simulator import RunResult, Simulator, stable_dt  # noqa: E402
 from .solver import INTEGRATORS, EulerSolver, ImplicitEulerSolver, RK4Solver, Solver, make_solver  # noqa: E402
 from .stability import StableStep  # noqa: E402
@@ -46,6 +47,7 @@ __all__ = [
     "RK4Solver",
     "RunResult",
     "Scene",
+    "SearchResult",
     "SimulationDiverged",
     "Simulator",
     "Solver",
@@ -60,6 +62,7 @@ __all__ = [
     "make_solver",
     "materials",
     "robots",
+    "search",
     "stable_dt",
     "tasks",
 ]

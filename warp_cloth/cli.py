@@ -7,6 +7,8 @@ import json
 import sys
 from pathlib import Path
 
+import numpy as np
+
 from .errors import WarpClothError
 
 
@@ -52,7 +54,121 @@ def _parser() -> argparse.ArgumentParser:
     run.add_argument("--device", default=None, help="Warp device: cpu, cuda, cuda:0 (default: Warp's default)")
     run.add_argument("--json", dest="json_path", default=None, metavar="PATH", help="also write the metrics as JSON")
     run.add_argument("--no-progress", action="store_true", help="hide the progress bar")
+    search = commands.add_parser(
+        "search", help="rank candidate grasps (or other task options) of a task scene",
+        description="Simulate candidate grasps of a task scene together, as worlds of one batch, print the "
+                    "ranking and write the best candidate's run to USD.",
+        formatter_class=argparse.ArgumentDefaultsHelpFormatter,
+    )
+    search.add_argument("scene", nargs="?", default="hang", help="a built-in task scene or a TOML file with a [task]")
+    search.add_argument("--grasp", default=None,
+                        help="hang's grasp candidates: all-corners, edges, grid (every particle), grid:K (every "
+                             "K-th along each side), or names/indices separated by commas")
+    search.add_argument("--vary", action="append", default=[], metavar="KEY=V1,V2",
+                        help="another task option to vary (numbers or names); several multiply out")
+    search.add_argument("--metric", default=None, help="the task metric to rank by (default: the task's own)")
+    search.add_argument("--minimize", action="store_true", help="smaller metric is better")
+    search.add_argument("--batch-size", type=int, default=1024, help="worlds per batched run")
+    search.add_argument("--top", type=int, default=20, help="rows of the ranking to print")
+    search.add_argument("--out", default=None, help="USD file for the best candidate's replay (default SCENE_best.usd)")
+    search.add_argument("--dt", default=None, help="substep [s] or 'auto'")
+    search.add_argument("--duration", type=float, default=None, help="simulated time [s] (default: the task's)")
+    search.add_argument("--self-collision", choices=("on", "off"), default=None)
+    search.add_argument("--device", default=None, help="Warp device: cpu, cuda, cuda:0")
+    search.add_argument("--json", dest="json_path", default=None, metavar="PATH", help="also write the ranking as JSON")
+    search.add_argument("--no-progress", action="store_true", help="hide the progress bar")
     return parser
+
+
+DEFAULT_TASK_METRICS = {"hang": "hang_height", "spread": "coverage", "fold": "fold_error"}
+
+
+def grasp_candidates(cloth, spec: str) -> list:
+    """Grasp points for a search: "all-corners", "edges", "grid", "grid:K" or "name,3,...", as a list."""
+    lattice = cloth.lattice
+    if spec == "all-corners":
+        corners = [name for name in ("bottom_left", "bottom_right", "top_left", "top_right") if name in cloth.points]
+        if not corners:
+            raise WarpClothError(f"cloth {cloth.name!r} has no named corners; name the grasp points instead")
+        return corners
+    if spec in ("edges", "grid") or spec.startswith("grid:"):
+        if lattice is None:
+            raise WarpClothError(f"--grasp {spec} needs a lattice cloth (grid or towel); name the grasp points instead")
+        i, j = np.meshgrid(np.arange(lattice.nx), np.arange(lattice.ny))
+        index = j * lattice.nx + i
+        if spec == "edges":
+            on_edge = (i == 0) | (j == 0) | (i == lattice.nx - 1) | (j == lattice.ny - 1)
+            return sorted(int(p) for p in index[on_edge])
+        step = 1
+        if spec.startswith("grid:"):
+            try:
+                step = int(spec[5:])
+            except ValueError:
+                raise WarpClothError(f"--grasp grid:K needs an integer K, got {spec!r}") from None
+            if step < 1:
+                raise WarpClothError(f"--grasp grid:K needs K >= 1, got {step}")
+        keep = (i % step == 0) & (j % step == 0)
+        return sorted(int(p) for p in index[keep])
+    return [int(item) if item.strip().lstrip("-").isdigit() else item.strip() for item in spec.split(",") if item]
+
+
+def _values(text: str) -> list:
+    values = []
+    for item in text.split(","):
+        try:
+            values.append(float(item))
+        except ValueError:
+            values.append(item.strip())
+    return values
+
+
+def search_command(args) -> None:
+    import itertools
+
+    from ._atomic import write_text
+    from .scenefile import builtin_scene_files, load_scene_file
+    from .search import search
+
+    builtins = builtin_scene_files()
+    path = Path(args.scene) if args.scene not in builtins else builtins[args.scene]
+    scene_file = load_scene_file(path)
+    make = scene_file.task_factory()
+    kind = scene_file.task_table.get("kind")
+    axes = []
+    if args.grasp is not None or kind == "hang":
+        if kind != "hang":
+            raise WarpClothError("--grasp varies the hang task's grasp; use --vary for other tasks' options")
+        axes.append(("grasp", grasp_candidates(scene_file.cloth, args.grasp or "all-corners")))
+    for item in args.vary:
+        key, _, text = item.partition("=")
+        if not key or not text:
+            raise WarpClothError(f"--vary takes KEY=V1,V2,..., got {item!r}")
+        axes.append((key.strip(), _values(text)))
+    if not axes:
+        raise WarpClothError("nothing to search over: give --grasp (hang) or --vary KEY=V1,V2")
+    candidates = [dict(zip([k for k, _ in axes], combo, strict=True))
+                  for combo in itertools.product(*[v for _, v in axes])]
+    metric = args.metric or DEFAULT_TASK_METRICS[kind]
+    solver = dict(scene_file.solver)
+    dt = _time_step(args.dt, default=solver.pop("dt", "auto"))
+    if args.self_collision is not None:
+        solver["self_collision"] = args.self_collision == "on"
+    result = search(make, candidates, metric=metric, maximize=False if args.minimize else None,
+                    device=args.device, batch_size=args.batch_size, duration=args.duration, dt=dt,
+                    progress=not args.no_progress, **solver)
+    worlds = len(candidates)
+    print(f"scene {path.stem}: {worlds} candidates in batches of up to {args.batch_size} worlds, "
+          f"{result.wall_time_s:.2f} s")
+    print(result.format_table(args.top))
+    out = args.out or f"{path.stem}_best.usd"
+    best = result.replay(usd=out)
+    print(f"best {result.best['candidate']}: {metric} {result.best['score']:.5g} "
+          f"(replayed alone: {best.metrics[metric]:.5g}); wrote {out}")
+    if args.json_path:
+        keys = ("rank", "index", "candidate", "score", "failed", "reason")
+        rows = [{k: row[k] for k in keys} for row in result.table]
+        write_text(args.json_path, json.dumps({"metric": metric, "rows": rows}, indent=2, default=str) + "\n")
+        print(f"wrote the ranking to {args.json_path}")
 
 
 def _strain_limit(text: str):
@@ -155,7 +271,10 @@ def main(argv=None) -> int:
         print("\nwarp-cloth scenes --show NAME prints a scene file; warp-cloth run NAME (or FILE.toml) runs it.")
         return 0
     try:
-        run_command(args)
+        if args.command == "search":
+            search_command(args)
+        else:
+            run_command(args)
     except (WarpClothError, ValueError, OSError) as error:  # ValueError: robots.KinematicsError too
         print(f"warp-cloth: error: {error}", file=sys.stderr)
         return 1

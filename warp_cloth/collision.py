@@ -60,7 +60,7 @@ class ContactPasses:
             self._build_self_contact(triangles)
 
     def _longest_edge(self) -> float:
-        faces = self.model.faces
+        faces = self.model.world_faces
         rest = self.model.rest_positions
         corners = rest[faces]
         edges = corners - np.roll(corners, 1, axis=1)
@@ -77,9 +77,13 @@ class ContactPasses:
         # A hashed grid: a few cells per particle is plenty, and fewer cells are cheaper to clear per build.
         side = grid_side(n)
         self.grid = wp.HashGrid(side, side, side, device=device)
-        self.grid.reserve(n)  # so the builds inside a captured graph do not allocate
+        self.grid.reserve(n, with_groups=True)  # so the builds inside a captured graph do not allocate
+        # Each particle's world is its hash-grid group: worlds never see each other.
+        self._groups = wp.array((np.arange(n) // model.world_particles).astype(np.int32), dtype=wp.int32,
+                                device=device)
         contact = collision.SelfContact()
         contact.grid = self.grid.id
+        contact.world_particles = model.world_particles
         contact.thickness = self.thickness
         contact.exclusion = self.exclusion
         contact.friction = self.friction
@@ -97,7 +101,9 @@ class ContactPasses:
                 )
             tris = triangles(model.faces).astype(np.int32)
             self._mesh_points = wp.zeros(n, dtype=wp.vec3, device=device)
-            self.mesh = wp.Mesh(points=self._mesh_points, indices=wp.array(tris.reshape(-1), dtype=int, device=device))
+            face_world = (tris[:, 0] // model.world_particles).astype(np.int32)
+            self.mesh = wp.Mesh(points=self._mesh_points, indices=wp.array(tris.reshape(-1), dtype=int, device=device),
+                                groups=wp.array(face_world, dtype=wp.int32, device=device))
             contact.mesh = self.mesh.id
             self.use_triangles = True
         contact.triangles = wp.array(tris, dtype=wp.vec3i, device=device)
@@ -113,7 +119,8 @@ class ContactPasses:
             contact = self.contact
             inputs = [contact, model.inv_mass, state.x, state.v, dt]
             for _ in range(self.iterations):
-                plan.append(_named("hash_grid_build", lambda x=state.x: self.grid.build(x, self.cell_size)))
+                build = lambda x=state.x: self.grid.build(x, self.cell_size, self._groups)  # noqa: E731
+                plan.append(_named("hash_grid_build", build))
                 plan.append(record(collision.self_contact_particles, n, inputs, [], device))
                 if self.use_triangles:
                     plan.append(record(strain_limit.copy_positions, n, [state.x], [self._mesh_points], device))

@@ -11,6 +11,7 @@ import warp as wp
 
 from ._coloring import color_springs
 from ._validate import finite_vector
+from .errors import ConfigurationError
 from .kernels.collision import Colliders
 from .kernels.forces import CsrSprings, LatticeSprings
 from .kernels.particles import ControlInputs, ParticleModel
@@ -46,29 +47,54 @@ class Model:
 
     @classmethod
     def from_scene(cls, scene: Scene, device) -> Model:
+        """One scene on ``device``."""
+        return cls.from_scenes([scene], device)
+
+    @classmethod
+    def from_scenes(cls, scenes: list, device) -> Model:
+        """W scenes of one topology as W independent worlds, one after another in every array.
+
+        World w's particles are ``w * n .. (w + 1) * n - 1`` (n particles per world), its springs
+        likewise. Worlds may differ in positions, material, pins, grippers and colliders; they share
+        gravity, ground and thickness. Nothing couples two worlds.
+        """
+        scenes = list(scenes)
+        if not scenes or not all(isinstance(sc, Scene) for sc in scenes):
+            raise ConfigurationError("a Model needs one or more warp_cloth.Scene objects")
+        first = scenes[0]
+        _check_same_world(scenes)
         self = object.__new__(cls)
-        cloth = scene.cloth
         device = wp.get_device(device)
         self.device = device
-        self.particle_count = cloth.particle_count
-        self.gravity = wp.vec3(*scene.gravity)
-        self.ground_enabled = int(scene.ground)
-        self.ground_height = scene.ground_height
-        self.ground_friction = scene.ground_friction
-        self.thickness = cloth.material.thickness
-        self.contact_radius = 0.5 * cloth.material.thickness
-        self.rest_positions = cloth.rest_positions.astype(np.float32)
-        self.faces = cloth.faces
+        self.world_count = len(scenes)
+        n = first.cloth.particle_count
+        self.world_particles = n
+        """Particles per world."""
+        self.particle_count = n * self.world_count
+        self.gravity = wp.vec3(*first.gravity)
+        self.ground_enabled = int(first.ground)
+        self.ground_height = first.ground_height
+        self.ground_friction = first.ground_friction
+        self.thickness = first.cloth.material.thickness
+        self.contact_radius = 0.5 * self.thickness
+        self.rest_positions = np.concatenate([sc.cloth.rest_positions for sc in scenes]).astype(np.float32)
+        self.world_faces = first.cloth.faces
+        """One world's faces (its own particle indices), or None."""
+        self.faces = None if first.cloth.faces is None else np.concatenate(
+            [first.cloth.faces + w * n for w in range(self.world_count)])
+        """Every world's faces in global particle indices, or None."""
 
-        inv_mass = (1.0 / cloth.masses.astype(np.float64)).astype(np.float32)
-        inv_mass[scene.pinned] = 0.0
-        self.inv_mass_host = inv_mass
-        self.free_inv_mass = (1.0 / cloth.masses.astype(np.float64)).astype(np.float32)
+        free_inv_mass = np.concatenate([1.0 / sc.cloth.masses.astype(np.float64) for sc in scenes]).astype(np.float32)
+        self.free_inv_mass = free_inv_mass
         """Each particle's inverse mass when nothing holds it (for grippers that release)."""
-        self.pinned = scene.pinned.copy()
+        self.pinned = np.concatenate([sc.pinned + w * n for w, sc in enumerate(scenes)])
+        inv_mass = free_inv_mass.copy()
+        inv_mass[self.pinned] = 0.0
+        self.inv_mass_host = inv_mass
         self.inv_mass = wp.array(inv_mass, dtype=float, device=device)
-        self.drag = wp.array(cloth.material.air_damping * cloth.areas, dtype=float, device=device)
-        self.drag_enabled = int(cloth.material.air_damping > 0.0)
+        self.drag = wp.array(np.concatenate([sc.cloth.material.air_damping * sc.cloth.areas for sc in scenes]),
+                             dtype=float, device=device)
+        self.drag_enabled = int(any(sc.cloth.material.air_damping > 0.0 for sc in scenes))
         self.particles = ParticleModel()
         """Inverse mass, drag, gravity and ground, as the struct the kernels take."""
         self.particles.inv_mass = self.inv_mass
@@ -80,21 +106,15 @@ class Model:
         self.particles.contact_radius = self.contact_radius
         self.particles.ground_friction = self.ground_friction
 
-        material = cloth.material
-        pairs, rest, stiffness, damping, kinds = [], [], [], [], []
-        for type_index, spring_type in enumerate(SPRING_TYPES):
-            p = cloth.springs[spring_type]
-            pairs.append(p)
-            rest.append(cloth.rest_lengths(spring_type))
-            stiffness.append(np.full(len(p), material.stiffness(spring_type), dtype=np.float32))
-            damping.append(np.full(len(p), material.damping(spring_type), dtype=np.float32))
-            kinds.append(np.full(len(p), type_index, dtype=np.int32))
-        pairs = np.concatenate(pairs).astype(np.int32)
-        rest = np.concatenate(rest)
-        stiffness = np.concatenate(stiffness)
-        damping = np.concatenate(damping)
-        kinds = np.concatenate(kinds)
-        self.spring_type_counts = [int(np.count_nonzero(kinds == k)) for k in range(len(SPRING_TYPES))]
+        world_pairs, kinds = _spring_topology(first.cloth)
+        m = len(world_pairs)
+        self.world_springs = m
+        pairs = np.concatenate([world_pairs + w * n for w in range(self.world_count)]).astype(np.int32)
+        rest = np.concatenate([_spring_rest_lengths(sc.cloth) for sc in scenes])
+        stiffness = np.concatenate([_spring_coefficients(sc.cloth, "stiffness") for sc in scenes])
+        damping = np.concatenate([_spring_coefficients(sc.cloth, "damping") for sc in scenes])
+        self.spring_type_counts = [int(np.count_nonzero(kinds == k)) * self.world_count
+                                   for k in range(len(SPRING_TYPES))]
         self.spring_count = len(pairs)
         self.spring_pairs_host = pairs
         self.spring_stiffness_host = stiffness
@@ -105,9 +125,26 @@ class Model:
         self.spring_damping = wp.array(damping, dtype=float, device=device)
 
         self._build_adjacency(pairs, rest, stiffness, damping)
-        self._build_strain_limit_sets(pairs, rest, kinds)
-        # The index-arithmetic kernels are exact only while the springs are the lattice's own.
-        self.lattice = cloth.lattice if cloth.lattice is not None and cloth.lattice.describes(cloth) else None
+        self._build_strain_limit_sets(world_pairs, rest, kinds)
+        self._build_lattice(scenes)
+        self._build_colliders([(w, c) for w, sc in enumerate(scenes) for c in sc.colliders])
+        return self
+
+    def world_of(self, particles) -> np.ndarray:
+        """The world of each global particle index."""
+        return np.asarray(particles) // self.world_particles
+
+    def _build_lattice(self, scenes: list) -> None:
+        # The index-arithmetic kernels are exact only while the springs are the lattice's own, and
+        # they read one spacing and one set of coefficients: every world must share them.
+        cloth = scenes[0].cloth
+        material = cloth.material
+        coefficients = [(tuple(sc.cloth.material.stiffness(t) for t in LATTICE_SPRING_TYPES),
+                         tuple(sc.cloth.material.damping(t) for t in LATTICE_SPRING_TYPES)) for sc in scenes]
+        same = all(c == coefficients[0] for c in coefficients) and all(
+            sc.cloth.lattice is not None and sc.cloth.lattice == cloth.lattice and sc.cloth.lattice.describes(sc.cloth)
+            for sc in scenes)
+        self.lattice = cloth.lattice if same else None
         self.lattice_stiffness = wp.vec3(*(material.stiffness(t) for t in LATTICE_SPRING_TYPES))
         self.lattice_damping = wp.vec3(*(material.damping(t) for t in LATTICE_SPRING_TYPES))
         self.lattice_springs = None
@@ -116,16 +153,16 @@ class Model:
             self.lattice_springs = LatticeSprings()
             self.lattice_springs.nx = self.lattice.nx
             self.lattice_springs.ny = self.lattice.ny
+            self.lattice_springs.worlds = self.world_count
             self.lattice_springs.spacing_i = self.lattice.spacing_i
             self.lattice_springs.spacing_j = self.lattice.spacing_j
             self.lattice_springs.stiffness = self.lattice_stiffness
             self.lattice_springs.damping = self.lattice_damping
-        self._build_colliders(scene.colliders)
-        return self
 
-    def _build_colliders(self, colliders: list) -> None:
-        """The scene's obstacles as the struct the collision kernel takes (None when there are none)."""
-        self.collider_list = list(colliders)
+    def _build_colliders(self, placed: list) -> None:
+        """The worlds' obstacles, (world, collider) pairs, as the struct the collision kernel takes (None if none)."""
+        colliders = [c for _, c in placed]
+        self.collider_list = colliders
         self.collider_count = len(colliders)
         self.colliders_moving = any(c.moving for c in colliders)
         self.colliders = None
@@ -140,6 +177,9 @@ class Model:
         ]
         struct = Colliders()
         struct.count = len(colliders)
+        starts = np.searchsorted([w for w, _ in placed], np.arange(self.world_count + 1))  # placed in world order
+        struct.world_start = wp.array(starts.astype(np.int32), dtype=int, device=device)
+        struct.world_particles = self.world_particles
         struct.kind = wp.array([c.kind for c in colliders], dtype=int, device=device)
         struct.pose = wp.array([pose_to_transform(c.pose_at(0.0)) for c in colliders], dtype=wp.transform,
                                device=device)
@@ -197,17 +237,39 @@ class Model:
                             self.forward_stiffness, self.forward_damping)
         """Every spring once, at its lower end (the CPU's scatter), as the struct the kernels take."""
 
-    def _build_strain_limit_sets(self, pairs, rest, kinds):
+    def _build_strain_limit_sets(self, world_pairs, rest, kinds):
+        """Structural, shear and stitch springs by colour; within a colour, world by world.
+
+        Each world is coloured as it would be alone (worlds with the same pins share one
+        colouring), so a serial sweep treats every world's springs in the same order as a
+        single-world run: a batched world matches its lone run to the bit on the CPU.
+        """
+        n, m = self.world_particles, self.world_springs
         limited_types = [SPRING_TYPES.index(t) for t in LIMITED_SPRING_TYPES]
-        selected = np.flatnonzero(np.isin(kinds, limited_types))
-        # Springs with both ends pinned can never move: leave them out.
-        free_end = (self.inv_mass_host[pairs[selected, 0]] > 0) | (self.inv_mass_host[pairs[selected, 1]] > 0)
-        selected = selected[free_end]
-        colors = color_springs(pairs[selected], self.particle_count)
-        order = np.argsort(colors, kind="stable")
-        selected = selected[order]
-        counts = np.bincount(colors, minlength=int(colors.max()) + 1 if colors.size else 0)
-        self.limit_color_starts = [0, *np.cumsum(counts).tolist()]
+        limited = np.flatnonzero(np.isin(kinds, limited_types))
+        per_world = []  # (selected spring rows of this world, their colours)
+        colourings = {}
+        for w in range(self.world_count):
+            inv_mass = self.inv_mass_host[w * n:(w + 1) * n]
+            # Springs with both ends pinned can never move: leave them out.
+            free_end = (inv_mass[world_pairs[limited, 0]] > 0) | (inv_mass[world_pairs[limited, 1]] > 0)
+            selected = limited[free_end]
+            key = selected.tobytes()
+            if key not in colourings:
+                colours = color_springs(world_pairs[selected], n)
+                order = np.argsort(colours, kind="stable")
+                colourings[key] = (selected[order], colours[order])
+            rows, colours = colourings[key]
+            per_world.append((rows + w * m, colours))
+        colour_count = max((int(c.max()) + 1 for _, c in per_world if c.size), default=0)
+        ordered, starts = [], [0]
+        for colour in range(colour_count):
+            for rows, colours in per_world:
+                ordered.append(rows[colours == colour])
+            starts.append(starts[-1] + sum(len(o) for o in ordered[len(ordered) - self.world_count:]))
+        selected = np.concatenate(ordered) if ordered else np.zeros(0, dtype=np.int64)
+        pairs = self.spring_pairs_host
+        self.limit_color_starts = starts
         self.limit_count = len(selected)
         self.limit_indices = wp.array(pairs[selected], dtype=wp.vec2i, device=self.device)
         self.limit_rest_length = wp.array(rest[selected], dtype=float, device=self.device)
@@ -216,6 +278,51 @@ class Model:
         """Change particles' inverse mass [kg^-1] (0 pins them), on the device and the host copy."""
         self.inv_mass_host[indices] = inverse_mass
         self.inv_mass.assign(self.inv_mass_host)
+
+
+def _spring_topology(cloth) -> tuple:
+    """One cloth's spring pairs by type, (m, 2), and each spring's type index, (m,)."""
+    pairs = [cloth.springs[t] for t in SPRING_TYPES]
+    kinds = [np.full(len(p), k, dtype=np.int32) for k, p in enumerate(pairs)]
+    return np.concatenate(pairs).astype(np.int32), np.concatenate(kinds)
+
+
+def _spring_rest_lengths(cloth) -> np.ndarray:
+    return np.concatenate([cloth.rest_lengths(t) for t in SPRING_TYPES])
+
+
+def _spring_coefficients(cloth, which: str) -> np.ndarray:
+    coefficient = getattr(cloth.material, which)
+    return np.concatenate([np.full(len(cloth.springs[t]), coefficient(t), dtype=np.float32) for t in SPRING_TYPES])
+
+
+def _check_same_world(scenes: list) -> None:
+    """Worlds of one Model share the topology and the world's constants; say which differs."""
+    first = scenes[0]
+    pairs, _ = _spring_topology(first.cloth)
+    for w, scene in enumerate(scenes[1:], start=1):
+        what = None
+        if scene.cloth.particle_count != first.cloth.particle_count:
+            what = f"{scene.cloth.particle_count} particles, world 0 has {first.cloth.particle_count}"
+        elif not np.array_equal(_spring_topology(scene.cloth)[0], pairs):
+            what = "different springs (every world needs the same topology)"
+        elif (scene.cloth.faces is None) != (first.cloth.faces is None) or (
+                scene.cloth.faces is not None and not np.array_equal(scene.cloth.faces, first.cloth.faces)):
+            what = "different faces"
+        elif scene.gravity != first.gravity:
+            what = f"gravity {scene.gravity}, world 0 has {first.gravity}"
+        elif (scene.ground, scene.ground_height, scene.ground_friction) != (
+                first.ground, first.ground_height, first.ground_friction):
+            what = "a different ground plane"
+        elif scene.cloth.material.thickness != first.cloth.material.thickness:
+            what = "a different material thickness"
+        if what is not None:
+            raise ConfigurationError(f"scene {w} of the batch has {what}; worlds of one Simulator share "
+                                     "topology, gravity, ground and thickness")
+    for w, scene in enumerate(scenes):
+        if any(scene is other for other in scenes[:w]):
+            raise ConfigurationError(f"scene {w} of the batch is the same object as an earlier one: build one "
+                                     "Scene per world (grippers keep per-world state)")
 
 
 def matrix_to_quaternion(rotation: np.ndarray) -> np.ndarray:

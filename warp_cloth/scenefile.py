@@ -72,6 +72,25 @@ class SceneFile:
     solver: dict = field(default_factory=dict)
     run: dict = field(default_factory=dict)
     source: str = ""
+    task_table: dict = field(default_factory=dict)
+    colliders: list = field(default_factory=list)
+    cloth: object = None
+    """The cloth as the file builds it (a task lays its own copy on the table)."""
+
+    def task_factory(self):
+        """A callable building this file's task afresh with some options changed (``grasp="top_left"``),
+        for ``wc.search``; each call gives a new task with its own arms and grippers."""
+        if self.task is None:
+            raise ConfigurationError(f"scene file {self.source} has no [task]: there is nothing to search over")
+        base = Path(self.source).parent
+
+        def make(**overrides):
+            task = _task({**self.task_table, **overrides}, self.cloth)
+            for entry in self.colliders:
+                task.scene.add_collider(_collider(entry, base))
+            return task
+
+        return make
 
 
 def _check_keys(where: str, table, allowed: set) -> dict:
@@ -178,12 +197,12 @@ def load_scene_file(path, *, cloth_overrides: dict | None = None) -> SceneFile:
         task = _task(dict(document["task"]), cloth)
         for obstacle in obstacles:
             task.scene.add_collider(obstacle)
-        return SceneFile(task.scene, task, solver, run, str(path))
+        return SceneFile(task.scene, task, solver, run, str(path), dict(document["task"]), list(entries), cloth)
     pins = world.pop("pins", [])
     scene = Scene(cloth, colliders=obstacles, **world)
     if pins:
         scene.pin(pins)
-    return SceneFile(scene, None, solver, run, str(path))
+    return SceneFile(scene, None, solver, run, str(path), cloth=cloth)
 
 
 def builtin_scene_files() -> dict:

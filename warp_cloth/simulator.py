@@ -36,7 +36,8 @@ class RunResult:
     """What ``Simulator.run`` returns.
 
     ``metrics`` (a dict), ``frames`` (frames simulated), ``usd`` (the file written, if any) and,
-    with ``keep_frames=True``, ``positions``: frame k's particle positions [m], (n, 3) each, k = 0..frames.
+    with ``keep_frames=True``, ``positions``: frame k's particle positions [m], (W n, 3) each,
+    k = 0..frames. ``world_metrics``: one dict per world; ``failed``: world -> reason.
     """
 
     metrics: dict
@@ -44,21 +45,26 @@ class RunResult:
     usd: str | None = None
     positions: list = field(default_factory=list)
     cloth: object = None
+    world_metrics: list = field(default_factory=list)
+    failed: dict = field(default_factory=dict)
 
-    def export_mesh(self, path, frame: int = -1) -> None:
-        """Write frame ``frame`` (default the last) as a mesh file (.obj, .ply, .glb, ...) through trimesh."""
+    def export_mesh(self, path, frame: int = -1, world: int = 0) -> None:
+        """Write frame ``frame`` (default the last) of world ``world`` as a mesh file (.obj, .ply, .glb, ...)."""
         if not self.positions:
             raise ConfigurationError("this run kept no frames: run it with keep_frames=True")
         from .meshes import export_mesh
 
-        export_mesh(path, self.cloth, self.positions[frame])
+        n = self.cloth.particle_count
+        export_mesh(path, self.cloth, self.positions[frame][world * n:(world + 1) * n])
 
 
 class Simulator:
-    """Simulate a Scene with an Euler-family integrator and Provot strain limiting.
+    """Simulate a Scene, or a batch of scenes as independent worlds, with Provot strain limiting.
 
     Args:
-        scene: the Scene.
+        scene: the Scene, or a list of W scenes of one topology (``Model.from_scenes``): W worlds
+            advanced by the same launches, each with its own positions, material, pins, grippers
+            and colliders. ``positions(world=k)`` reads one; ``run`` reports each.
         integrator: "symplectic_euler" (the seed paper's equation 3), "explicit_euler", "rk4" or
             "implicit_euler" (backward Euler, Baraff-Witkin, solved by CG).
         dt: substep [s], or "auto": ``dt_safety`` times the integrator's stable-step estimate
@@ -83,6 +89,9 @@ class Simulator:
             spacing is larger than the thickness, or a layer slips through between particles);
             "auto" turns them on exactly then.
         self_collision_iterations: self-collision passes per substep.
+        on_divergence: "raise" (SimulationDiverged) or "freeze": a world that goes bad is recorded
+            in ``failed`` (world -> reason), stopped (its particles pinned where they started)
+            and the other worlds go on.
 
     The scene's colliders (``scene.add_collider``, ``Scene(table=...)``) act in every substep;
     ``run`` moves those with a trajectory frame by frame.
@@ -111,9 +120,17 @@ class Simulator:
         self_collision_friction: float = 0.3,
         self_collision_triangles: bool | str = "auto",
         self_collision_iterations: int = 1,
+        on_divergence: str = "raise",
     ):
-        if not isinstance(scene, Scene):
-            raise ConfigurationError(f"scene must be a warp_cloth.Scene, got {type(scene).__name__}")
+        scenes = [scene] if isinstance(scene, Scene) else list(scene) if isinstance(scene, (list, tuple)) else None
+        if not scenes or not all(isinstance(sc, Scene) for sc in scenes):
+            raise ConfigurationError(
+                f"scene must be a warp_cloth.Scene or a non-empty list of them, got {type(scene).__name__}")
+        if on_divergence not in ("raise", "freeze"):
+            raise ConfigurationError(f'on_divergence must be "raise" or "freeze", got {on_divergence!r}')
+        self.on_divergence = on_divergence
+        self.failed: dict = {}
+        """World -> why it was stopped (with on_divergence="freeze")."""
         auto_dt = isinstance(dt, str)
         if auto_dt and dt != "auto":
             raise ConfigurationError(f'dt must be a number [s] or "auto", got {dt!r}')
@@ -127,8 +144,12 @@ class Simulator:
             self.device = wp.get_device(device)
         except Exception as error:  # Warp raises plain RuntimeError/ValueError for unknown devices
             raise ConfigurationError(f"device {device!r} is not available: {error}") from None
-        self.scene = scene
-        self.model = Model.from_scene(scene, self.device)
+        self.scenes = scenes
+        self.scene = scenes[0]
+        """The first world's scene (the only one unless a batch was given)."""
+        self.model = Model.from_scenes(scenes, self.device)
+        self.world_count = self.model.world_count
+        self.world_particles = self.model.world_particles
         if integrator not in INTEGRATORS:
             raise ConfigurationError(f"integrator must be one of {list(INTEGRATORS)}, got {integrator!r}")
         self.stability = stable_step(self.model, integrator)
@@ -152,10 +173,10 @@ class Simulator:
             strain_limit_iterations=strain_limit_iterations, spring_kernel=spring_kernel,
             serial=serial, cg_tolerance=cg_tolerance, cg_max_iterations=cg_max_iterations, contacts=self.contacts,
         )
-        positions = scene.cloth.positions
+        positions = np.concatenate([sc.cloth.positions for sc in scenes])
         self._buffers = (State(positions, self.device), State(positions, self.device))
         self._states = list(self._buffers)  # [current, next], swapped every substep
-        self.control = Control(scene.wind, self.model.particle_count, self.device)
+        self.control = Control(scenes[0].wind, self.model.particle_count, self.device)
         self._extremes = wp.zeros(2, dtype=float, device=self.device)
         self._use_graph = bool(cuda_graph) and self.device.is_cuda
         self._graphs: dict = {}
@@ -169,33 +190,49 @@ class Simulator:
         """The current State (its arrays live on the device)."""
         return self._states[0]
 
-    def positions(self) -> np.ndarray:
-        """Current particle positions [m], a numpy copy (n, 3)."""
+    def _world_rows(self, world) -> slice:
+        if world is None:
+            return slice(0, self.model.particle_count)
+        if isinstance(world, bool) or not isinstance(world, (int, np.integer)) or not 0 <= world < self.world_count:
+            raise ConfigurationError(f"world must be an integer in 0..{self.world_count - 1}, got {world!r}")
+        n = self.world_particles
+        return slice(int(world) * n, (int(world) + 1) * n)
+
+    def positions(self, world: int | None = None) -> np.ndarray:
+        """Current particle positions [m], a numpy copy: world ``world``'s (n, 3), or every world's (W n, 3)."""
         # On the CPU .numpy() is a view of the live buffer: copy, or later steps would change it.
-        return self._states[0].x.numpy().copy()
+        return self._states[0].x.numpy()[self._world_rows(world)].copy()
 
-    def velocities(self) -> np.ndarray:
-        """Current particle velocities [m/s], a numpy copy (n, 3)."""
-        return self._states[0].v.numpy().copy()
+    def velocities(self, world: int | None = None) -> np.ndarray:
+        """Current particle velocities [m/s], a numpy copy, like ``positions``."""
+        return self._states[0].v.numpy()[self._world_rows(world)].copy()
 
-    def set_positions(self, positions) -> None:
-        """Set positions [m] (n, 3); pinned particles are then held at their new place."""
-        x = finite_points("positions", positions, self.model.particle_count)
-        self._states[0].x.assign(x)
+    def set_positions(self, positions, world: int | None = None) -> None:
+        """Set positions [m]: one world's (n, 3), or all (W n, 3); pinned particles are then held there."""
+        rows = self._world_rows(world)
+        x = finite_points("positions", positions, rows.stop - rows.start)
+        current = self._states[0].x.numpy().copy()
+        current[rows] = x
+        self._states[0].x.assign(current)
 
-    def set_velocities(self, velocities) -> None:
-        """Set velocities [m/s] (n, 3); pinned particles keep theirs at zero."""
-        v = finite_points("velocities", velocities, self.model.particle_count)
-        v[self.model.pinned] = 0.0
-        self._states[0].v.assign(v)
+    def set_velocities(self, velocities, world: int | None = None) -> None:
+        """Set velocities [m/s] like ``set_positions``; pinned particles keep theirs at zero."""
+        rows = self._world_rows(world)
+        v = finite_points("velocities", velocities, rows.stop - rows.start)
+        current = self._states[0].v.numpy().copy()
+        current[rows] = v
+        current[self.model.pinned] = 0.0
+        self._states[0].v.assign(current)
 
-    def set_pin_velocity(self, particles, velocity) -> None:
+    def set_pin_velocity(self, particles, velocity, world: int = 0) -> None:
         """Move pinned particles (indices or point names) with ``velocity`` [m/s] from the next step on.
 
         A gripper holding the cloth drives it this way; velocity (0, 0, 0) holds them still.
         The particles must be pinned in the scene. Takes one velocity (3,) or one per particle (k, 3).
         """
-        indices = particle_indices("particles", self.scene.cloth.indices(particles), self.model.particle_count)
+        rows = self._world_rows(world)
+        indices = rows.start + particle_indices("particles", self.scenes[world].cloth.indices(particles),
+                                                self.world_particles)
         free = indices[self.model.inv_mass_host[indices] != 0.0]
         if free.size:
             raise ConfigurationError(
@@ -244,7 +281,10 @@ class Simulator:
             self._states.reverse()
 
     def check(self) -> None:
-        """Raise SimulationDiverged if any particle is non-finite or running away (one readback)."""
+        """Raise SimulationDiverged if any particle is non-finite or running away (one readback).
+
+        With ``on_divergence="freeze"`` a bad world is stopped and recorded in ``failed`` instead.
+        """
         self._extremes.zero_()
         state = self._states[0]
         wp.launch(diagnostics.measure_state_extremes, dim=self.model.particle_count,
@@ -256,23 +296,47 @@ class Simulator:
         with np.errstate(invalid="ignore", over="ignore"):
             badness = np.linalg.norm(v, axis=1) / self.max_speed + np.linalg.norm(x, axis=1) / self.max_distance
         badness = np.where(np.isfinite(badness), badness, np.inf)
-        worst = int(np.argmax(badness))
         estimate = self.stability.dt
         suggested = min(0.5 * self.dt, 0.5 * estimate) if estimate > 0 else 0.5 * self.dt
-        with np.errstate(invalid="ignore", over="ignore"):
-            speed, distance = float(np.linalg.norm(v[worst])), float(np.linalg.norm(x[worst]))
-        what = "non-finite" if not np.all(np.isfinite(x[worst])) or not np.all(np.isfinite(v[worst])) \
-            else f"running away (|v| = {speed:.3g} m/s, |x| = {distance:.3g} m)"
-        raise SimulationDiverged(
-            f"simulation diverged at step {self.steps} (t = {self.time:.6g} s): particle {worst} is {what}. "
-            f"The step dt = {self.dt:g} s is too large or the scene is unstable; the stability estimate for "
-            f"{self.solver.integrator} on this model is {estimate:.3g} s ({self.stability.note}); "
-            f"try dt = {suggested:.3g} s.",
-            step=self.steps, time=self.time, particle=worst, suggested_dt=suggested,
-        )
+        bad_worlds = np.unique(self.model.world_of(np.flatnonzero(badness > 1.0)))
+        messages = {}
+        for world in bad_worlds.tolist():
+            rows = self._world_rows(world)
+            worst = rows.start + int(np.argmax(badness[rows]))
+            with np.errstate(invalid="ignore", over="ignore"):
+                speed, distance = float(np.linalg.norm(v[worst])), float(np.linalg.norm(x[worst]))
+            what = "non-finite" if not np.all(np.isfinite(x[worst])) or not np.all(np.isfinite(v[worst])) \
+                else f"running away (|v| = {speed:.3g} m/s, |x| = {distance:.3g} m)"
+            where = f" in world {world}" if self.world_count > 1 else ""
+            messages[world] = (worst, (
+                f"simulation diverged at step {self.steps} (t = {self.time:.6g} s): particle {worst}{where} is "
+                f"{what}. The step dt = {self.dt:g} s is too large or the scene is unstable; the stability estimate "
+                f"for {self.solver.integrator} on this model is {estimate:.3g} s ({self.stability.note}); "
+                f"try dt = {suggested:.3g} s."))
+        if self.on_divergence == "raise":
+            worst, message = messages[min(messages)]
+            raise SimulationDiverged(message, step=self.steps, time=self.time, particle=worst,
+                                     suggested_dt=suggested)
+        for world, (_, message) in messages.items():
+            self._freeze(world, message)
+
+    def _freeze(self, world: int, reason: str) -> None:
+        """Stop a failed world: its particles pinned at their starting places, still, its grippers idle."""
+        self.failed[world] = reason
+        rows = self._world_rows(world)
+        indices = np.arange(rows.start, rows.stop)
+        self.model.set_inverse_mass(indices, 0.0)
+        for buffer in self._buffers:
+            for array, values in ((buffer.x, self.scenes[world].cloth.positions), (buffer.v, 0.0)):
+                current = array.numpy().copy()
+                current[rows] = values
+                array.assign(current)
+        pin_velocity = self.control.pin_velocity.numpy().copy()
+        pin_velocity[rows] = 0.0
+        self.control.pin_velocity.assign(pin_velocity)
 
     def run(self, duration: float, fps: float = 30.0, *, usd=None, progress: bool = False,
-            keep_frames: bool = False) -> RunResult:
+            keep_frames: bool = False, usd_world: int = 0) -> RunResult:
         """Simulate ``duration`` seconds, checking the state once per frame.
 
         Frame 0 is the state at the start; frame k is the state at the substep nearest k / fps
@@ -280,7 +344,13 @@ class Simulator:
         0..round(duration * fps); ``keep_frames`` keeps them in ``result.positions`` (for mesh
         export). Returns a RunResult whose metrics hold ``max_strain``,
         ``lowest_z``, ``steps``, ``wall_time_s``, ``time_per_step_s`` and more.
+
+        With several worlds, ``result.world_metrics[k]`` holds world k's measures, ``metrics`` the
+        run's (steps, times, world-steps per second), ``positions`` every world's particles, and
+        the USD file shows world ``usd_world``.
         """
+        shown = self._world_rows(usd_world)
+        shown_scene = self.scenes[usd_world]
         duration = positive_float("duration", duration)
         fps = positive_float("fps", fps)
         frame_count = round(duration * fps)
@@ -293,14 +363,15 @@ class Simulator:
         record = usd is not None or keep_frames
         frames = [self.positions()] if record else []
         arms = {}  # distinct arms carrying grippers -> their joint frames at every video frame
-        for gripper in self.scene.grippers:
+        for gripper in shown_scene.grippers:
             arms.setdefault(id(gripper.arm), (gripper, []))
-        collider_poses = [[] for _ in self.scene.colliders] if usd is not None else []
+        collider_poses = [[] for _ in shown_scene.colliders] if usd is not None else []
         if usd is not None:
             for gripper, arm_frames in arms.values():
                 arm_frames.append(gripper.arm.frames(gripper.trajectory.q(self.time)))
-            for collider, poses in zip(self.scene.colliders, collider_poses, strict=True):
+            for collider, poses in zip(shown_scene.colliders, collider_poses, strict=True):
                 poses.append(collider.pose_at(self.time))
+        has_grippers = any(sc.grippers for sc in self.scenes)
         start_step = self.steps
         frames_iter = range(1, frame_count + 1)
         bar = None
@@ -311,7 +382,7 @@ class Simulator:
         wall_start = time.perf_counter()
         for frame in frames_iter:
             target = start_step + round(frame / (fps * self.dt))
-            if self.scene.grippers:
+            if has_grippers:
                 self._drive_grippers(target - self.steps)
             if self.model.colliders_moving and target > self.steps:
                 self.model.set_collider_motion(self.time, self.time + (target - self.steps) * self.dt)
@@ -322,7 +393,7 @@ class Simulator:
             if usd is not None:
                 for gripper, arm_frames in arms.values():
                     arm_frames.append(gripper.arm.frames(gripper.trajectory.q(self.time)))
-                for collider, poses in zip(self.scene.colliders, collider_poses, strict=True):
+                for collider, poses in zip(shown_scene.colliders, collider_poses, strict=True):
                     if collider.moving:
                         poses.append(collider.pose_at(self.time))
             if bar is not None:
@@ -332,66 +403,77 @@ class Simulator:
         if bar is not None:
             bar.close()
         steps = self.steps - start_step
-        metrics = self.metrics()
+        world_metrics = [self.metrics(world) for world in range(self.world_count)]
+        metrics = dict(world_metrics[0]) if self.world_count == 1 else {
+            "worlds": self.world_count, "particles": self.model.particle_count, "springs": self.model.spring_count,
+            "failed_worlds": len(self.failed)}
         metrics.update(
             steps=steps, frames=frame_count, wall_time_s=wall, time_per_step_s=wall / max(steps, 1),
             sim_time_s=steps * self.dt, dt=self.dt, integrator=self.solver.integrator,
             strain_limit=self.solver.strain_limit, device=str(self.device),
+            world_steps_per_s=steps * self.world_count / wall if wall > 0 else float("inf"),
         )
-        cloth = self.scene.cloth
+        cloth = shown_scene.cloth
         if usd is not None:
             from .usd import write_cloth_usd
 
             robots = {gripper.arm.name if len(arms) == 1 else f"{gripper.arm.name}_{k}": arm_frames
                       for k, (gripper, arm_frames) in enumerate(arms.values())}
-            write_cloth_usd(usd, name=cloth.name, faces=cloth.faces, frames=frames, fps=fps,
+            write_cloth_usd(usd, name=cloth.name, faces=cloth.faces, frames=[f[shown] for f in frames], fps=fps,
                             thickness=cloth.material.thickness, robots=robots,
-                            colliders=list(zip(self.scene.colliders, collider_poses, strict=True)))
+                            colliders=list(zip(shown_scene.colliders, collider_poses, strict=True)))
         return RunResult(metrics=metrics, frames=frame_count, usd=None if usd is None else str(usd),
-                         positions=frames if keep_frames else [], cloth=cloth)
+                         positions=frames if keep_frames else [], cloth=cloth, world_metrics=world_metrics,
+                         failed=dict(self.failed))
 
-    def export_mesh(self, path) -> None:
-        """Write the current frame as a mesh file (.obj, .ply, .glb, .stl, .off) through trimesh."""
+    def export_mesh(self, path, world: int = 0) -> None:
+        """Write world ``world``'s current frame as a mesh file (.obj, .ply, .glb, .stl, .off) through trimesh."""
         from .meshes import export_mesh
 
-        export_mesh(path, self.scene.cloth, self.positions())
+        export_mesh(path, self.scenes[world].cloth, self.positions(world))
 
     def _drive_grippers(self, substeps: int) -> None:
         """Close, open and move grippers for the coming frame (one readback of the positions)."""
         if substeps <= 0:
             return
         now, later = self.time, self.time + substeps * self.dt
-        x = self.positions().astype(np.float64)
+        x_all = self.positions().astype(np.float64)
         velocities = self.control.pin_velocity.numpy().copy()
-        for gripper in self.scene.grippers:
-            closed = gripper.held.size > 0
-            if closed and gripper.open_at is not None and gripper.open_at <= now + 0.5 * self.dt:
-                still_pinned = self.scene._pinned[gripper.held]
-                self.model.set_inverse_mass(gripper.held[~still_pinned],
-                                            self.model.free_inv_mass[gripper.held[~still_pinned]])
-                gripper.held = np.zeros(0, dtype=np.int64)
-                gripper.released = True
+        n = self.world_particles
+        for world, scene in enumerate(self.scenes):
+            if world in self.failed or not scene.grippers:
                 continue
-            if not closed and not gripper.released and gripper.close_at <= now + 0.5 * self.dt:
-                gripper.close(self.scene.cloth, x, now)
-                self.model.set_inverse_mass(gripper.held, 0.0)
-            if gripper.held.size:
-                velocities[gripper.held] = (gripper.targets(later) - x[gripper.held]) / (later - now)
+            offset = world * n
+            x = x_all[offset:offset + n]
+            for gripper in scene.grippers:
+                closed = gripper.held.size > 0
+                if closed and gripper.open_at is not None and gripper.open_at <= now + 0.5 * self.dt:
+                    freed = offset + gripper.held[~scene._pinned[gripper.held]]
+                    self.model.set_inverse_mass(freed, self.model.free_inv_mass[freed])
+                    gripper.held = np.zeros(0, dtype=np.int64)
+                    gripper.released = True
+                    continue
+                if not closed and not gripper.released and gripper.close_at <= now + 0.5 * self.dt:
+                    gripper.close(scene.cloth, x, now)
+                    self.model.set_inverse_mass(offset + gripper.held, 0.0)
+                if gripper.held.size:
+                    velocities[offset + gripper.held] = (gripper.targets(later) - x[gripper.held]) / (later - now)
         self.control.pin_velocity.assign(velocities.astype(np.float32))
 
-    def metrics(self) -> dict:
-        """Measures of the current state: max strain (structural and shear), lowest z [m], speeds."""
-        x = self.positions().astype(np.float64)
-        v = self.velocities().astype(np.float64)
-        strain = self.scene.cloth.strain(x)
+    def metrics(self, world: int = 0) -> dict:
+        """Measures of a world's current state: max strain (structural and shear), lowest z [m], speeds."""
+        x = self.positions(world).astype(np.float64)
+        v = self.velocities(world).astype(np.float64)
+        strain = self.scenes[world].cloth.strain(x)
         return {
             "max_strain": float(strain.max()) if strain.size else 0.0,
             "mean_strain": float(strain.mean()) if strain.size else 0.0,
             "lowest_z": float(x[:, 2].min()),
             "highest_z": float(x[:, 2].max()),
             "max_speed": float(np.linalg.norm(v, axis=1).max()),
-            "particles": self.model.particle_count,
-            "springs": self.model.spring_count,
+            "particles": self.world_particles,
+            "springs": self.model.world_springs,
+            "failed": world in self.failed,
         }
 
     def _load_kernels(self) -> None:

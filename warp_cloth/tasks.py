@@ -152,7 +152,8 @@ class Task:
         self.scene.add_gripper(gripper)
         return gripper
 
-    def metrics(self, sim: Simulator) -> dict:
+    def metrics(self, sim: Simulator, world: int = 0) -> dict:
+        """The task's measures of world ``world`` of ``sim``."""
         raise NotImplementedError
 
     def run(self, *, dt="auto", fps: float = 30.0, usd=None, device=None, duration: float | None = None,
@@ -179,8 +180,8 @@ class Hang(Task):
         self.gripper = self._gripper(grasp, (0.0, -1.0, 0.0),
                                      lambda p: [Line(tuple(p + [0.0, 0.0, height]), speed)])
 
-    def metrics(self, sim: Simulator) -> dict:
-        x = sim.positions().astype(np.float64)
+    def metrics(self, sim: Simulator, world: int = 0) -> dict:
+        x = sim.positions(world).astype(np.float64)
         horizontal = x[:, :2] - x[:, :2].mean(axis=0)
         _, _, axes = np.linalg.svd(horizontal, full_matrices=False)
         along = horizontal @ axes[0]
@@ -208,8 +209,8 @@ class Spread(Task):
         self._gripper(grasps[0], -direction, lambda p: [Line(tuple(p - pull * direction), speed)])
         self._gripper(grasps[1], direction, lambda p: [Line(tuple(p + pull * direction), speed)])
 
-    def metrics(self, sim: Simulator) -> dict:
-        return {"coverage": coverage(self.cloth, sim.positions()) / self.flat_area}
+    def metrics(self, sim: Simulator, world: int = 0) -> dict:
+        return {"coverage": coverage(self.cloth, sim.positions(world)) / self.flat_area}
 
 
 class Fold(Task):
@@ -242,9 +243,9 @@ class Fold(Task):
         """When to release: after the lift and the half circle at ``speed`` (joint limits may slow it)."""
         return 0.01 / speed + np.pi * 0.5 * float(np.linalg.norm(end - start)) / speed
 
-    def metrics(self, sim: Simulator) -> dict:
+    def metrics(self, sim: Simulator, world: int = 0) -> dict:
         nx, ny = self.cloth.lattice.nx, self.cloth.lattice.ny
-        x = sim.positions().astype(np.float64).reshape(ny, nx, 3)
+        x = sim.positions(world).astype(np.float64).reshape(ny, nx, 3)
         half = ny // 2
         moved, stayed = x[:half], x[::-1][:half]
         side = (ny - 1) * self.cloth.lattice.spacing_j

@@ -1,0 +1,167 @@
+"""Search over grasps and paths: many candidate tasks simulated together as worlds of one batch, ranked.
+
+The source paper's loop (simulate, change the grasp point, simulate again until the handling
+succeeds) as one batched run per chunk of candidates:
+
+    towel = wc.garments.towel(0.72, 0.32, 0.08, material=wc.materials.SEED_TABLE_I)
+    result = wc.search(functools.partial(wc.tasks.Hang, towel, height=0.6),
+                       [{"grasp": name} for name in ("bottom_left", "bottom_right", "top_left")],
+                       metric="hang_height")
+    print(result.format_table())
+    result.replay(usd="best.usd")
+"""
+
+from __future__ import annotations
+
+import time
+from collections.abc import Callable
+from dataclasses import dataclass, field
+
+from .errors import ConfigurationError, WarpClothError
+from .robots import KinematicsError
+from .simulator import RunResult, Simulator
+
+# Metrics whose better direction is known (True: larger is better).
+METRIC_DIRECTIONS = {"coverage": True, "fold_error": False, "hang_height": True, "hang_width": True}
+
+
+@dataclass
+class SearchResult:
+    """A ranked search: ``table`` holds one row per candidate, best first, failures last.
+
+    Each row: ``rank`` (1 = best; None for failures), ``index`` (the candidate's place in the
+    input), ``candidate`` (its keyword arguments), ``score``, ``metrics`` (the task's and the
+    simulator's), ``failed`` and ``reason``, and the ``dt`` [s] and ``duration`` [s] it ran with.
+    """
+
+    table: list
+    metric: str
+    maximize: bool
+    task: Callable
+    options: dict = field(default_factory=dict)
+    wall_time_s: float = 0.0
+
+    @property
+    def best(self) -> dict:
+        """The best row (raises if every candidate failed)."""
+        if not self.table or self.table[0]["failed"]:
+            reasons = "; ".join(f"{row['candidate']}: {row['reason']}" for row in self.table[:3])
+            raise WarpClothError(f"every candidate failed ({reasons})")
+        return self.table[0]
+
+    def replay(self, row: dict | None = None, *, usd=None, device=None, fps: float = 30.0) -> RunResult:
+        """Simulate one candidate (default the best) alone, as it ran in the batch, optionally to USD.
+
+        Returns the run's RunResult with the task's metrics added; on the CPU its score equals the
+        batch's to the bit.
+        """
+        row = row or self.best
+        task = self.task(**row["candidate"])
+        options = dict(self.options)
+        options.pop("device", None)
+        sim = Simulator(task.scene, dt=row["dt"], device=device if device is not None else self.options.get("device"),
+                        **options)
+        sim.set_positions(task.start_positions)
+        result = sim.run(row["duration"], fps=fps, usd=usd)
+        result.metrics.update(task.metrics(sim))
+        return result
+
+    def format_table(self, top: int | None = None) -> str:
+        """The ranking as text: rank, score, the candidate, or the failure's reason."""
+        lines = [f"{'rank':>4}  {self.metric:>12}  candidate"]
+        for row in self.table[:top]:
+            if row["failed"]:
+                lines.append(f"{'-':>4}  {'failed':>12}  {row['candidate']}: {row['reason']}")
+            else:
+                lines.append(f"{row['rank']:>4}  {row['score']:>12.5g}  {row['candidate']}")
+        return "\n".join(lines)
+
+
+def search(task: Callable, candidates, *, metric, maximize: bool | None = None, device=None,
+           batch_size: int = 1024, duration: float | None = None, dt="auto", fps: float = 30.0,
+           progress: bool = False, **options) -> SearchResult:
+    """Simulate every candidate task in batches of worlds and rank them by ``metric``.
+
+    Args:
+        task: a callable taking one candidate's keyword arguments and returning a task
+            (``functools.partial(wc.tasks.Hang, towel)``, or a lambda).
+        candidates: a list of dicts of keyword arguments (grasp points or names, heights, paths,
+            speeds, materials: whatever ``task`` takes).
+        metric: a key of the task's metrics (``"coverage"``, ``"fold_error"``, ``"hang_height"``...)
+            or a callable ``metrics -> float``.
+        maximize: larger is better; default known for the built-in metrics.
+        device: the Warp device the batches run on.
+        batch_size: worlds per batched run; more candidates run in chunks of this size.
+        duration: simulated time [s]; default the longest task's duration in each chunk.
+        dt, fps, options: as for Simulator and its run (``self_collision=True``...).
+        progress: show a progress bar over the chunks.
+
+    A candidate whose task cannot be built (an unreachable grasp, a bad argument) or whose world
+    diverges is reported as failed with its reason; the rest of the search goes on.
+    """
+    candidates = list(candidates)
+    if not candidates:
+        raise ConfigurationError("search needs at least one candidate")
+    if not all(isinstance(c, dict) for c in candidates):
+        raise ConfigurationError("each candidate must be a dict of the task's keyword arguments")
+    if not callable(task):
+        raise ConfigurationError("task must be a callable: candidate keyword arguments -> task")
+    if isinstance(batch_size, bool) or not isinstance(batch_size, int) or batch_size < 1:
+        raise ConfigurationError(f"batch_size must be an integer >= 1, got {batch_size!r}")
+    if callable(metric):
+        name, score_of = getattr(metric, "__name__", "score"), metric
+    else:
+        name, score_of = str(metric), lambda metrics, key=str(metric): metrics[key]
+    if maximize is None:
+        if name not in METRIC_DIRECTIONS:
+            raise ConfigurationError(f"say whether {name!r} is better large or small: pass maximize=True or False")
+        maximize = METRIC_DIRECTIONS[name]
+    options = {**options, "device": device}
+    rows = []
+    chunks = range(0, len(candidates), batch_size)
+    bar = None
+    if progress:
+        from tqdm import tqdm
+
+        bar = tqdm(total=len(candidates), unit="candidate", desc="searching")
+    start = time.perf_counter()
+    for begin in chunks:
+        chunk = list(enumerate(candidates[begin:begin + batch_size], start=begin))
+        rows += _run_chunk(task, chunk, score_of, duration, dt, fps, options)
+        if bar is not None:
+            bar.update(len(chunk))
+    if bar is not None:
+        bar.close()
+    good = sorted((r for r in rows if not r["failed"]), key=lambda r: r["score"], reverse=maximize)
+    for rank, row in enumerate(good, start=1):
+        row["rank"] = rank
+    failed = [r for r in rows if r["failed"]]
+    return SearchResult(table=good + failed, metric=name, maximize=maximize, task=task, options=options,
+                        wall_time_s=time.perf_counter() - start)
+
+
+def _run_chunk(task, chunk, score_of, duration, dt, fps, options) -> list:
+    rows, built = [], []
+    for index, candidate in chunk:
+        row = {"rank": None, "index": index, "candidate": candidate, "score": None, "metrics": {},
+               "failed": False, "reason": "", "dt": None, "duration": None}
+        rows.append(row)
+        try:
+            built.append((row, task(**candidate)))
+        except (WarpClothError, KinematicsError, ValueError, TypeError) as error:
+            row.update(failed=True, reason=f"{type(error).__name__}: {error}")
+    if not built:
+        return rows
+    sim = Simulator([t.scene for _, t in built], dt=dt, on_divergence="freeze", **options)
+    for world, (_, t) in enumerate(built):
+        sim.set_positions(t.start_positions, world=world)
+    run_time = duration if duration is not None else max(t.duration for _, t in built)
+    result = sim.run(run_time, fps=fps)
+    for world, (row, t) in enumerate(built):
+        row.update(dt=sim.dt, duration=run_time)
+        if world in result.failed:
+            row.update(failed=True, reason=result.failed[world])
+            continue
+        metrics = {**result.world_metrics[world], **t.metrics(sim, world)}
+        row.update(metrics=metrics, score=float(score_of(metrics)))
+    return rows
