@@ -141,9 +141,9 @@ class Model:
         material = cloth.material
         coefficients = [(tuple(sc.cloth.material.stiffness(t) for t in LATTICE_SPRING_TYPES),
                          tuple(sc.cloth.material.damping(t) for t in LATTICE_SPRING_TYPES)) for sc in scenes]
+        cloths = {id(sc.cloth): sc.cloth for sc in scenes}  # worlds often share one Cloth: check each once
         same = all(c == coefficients[0] for c in coefficients) and all(
-            sc.cloth.lattice is not None and sc.cloth.lattice == cloth.lattice and sc.cloth.lattice.describes(sc.cloth)
-            for sc in scenes)
+            c.lattice is not None and c.lattice == cloth.lattice and c.lattice.describes(c) for c in cloths.values())
         self.lattice = cloth.lattice if same else None
         self.lattice_stiffness = wp.vec3(*(material.stiffness(t) for t in LATTICE_SPRING_TYPES))
         self.lattice_damping = wp.vec3(*(material.damping(t) for t in LATTICE_SPRING_TYPES))
@@ -302,13 +302,17 @@ def _check_same_world(scenes: list) -> None:
     pairs, _ = _spring_topology(first.cloth)
     for w, scene in enumerate(scenes[1:], start=1):
         what = None
-        if scene.cloth.particle_count != first.cloth.particle_count:
+        if scene.cloth is first.cloth:
+            pass
+        elif scene.cloth.particle_count != first.cloth.particle_count:
             what = f"{scene.cloth.particle_count} particles, world 0 has {first.cloth.particle_count}"
         elif not np.array_equal(_spring_topology(scene.cloth)[0], pairs):
             what = "different springs (every world needs the same topology)"
         elif (scene.cloth.faces is None) != (first.cloth.faces is None) or (
                 scene.cloth.faces is not None and not np.array_equal(scene.cloth.faces, first.cloth.faces)):
             what = "different faces"
+        if what is not None:
+            pass
         elif scene.gravity != first.gravity:
             what = f"gravity {scene.gravity}, world 0 has {first.gravity}"
         elif (scene.ground, scene.ground_height, scene.ground_friction) != (
@@ -319,10 +323,12 @@ def _check_same_world(scenes: list) -> None:
         if what is not None:
             raise ConfigurationError(f"scene {w} of the batch has {what}; worlds of one Simulator share "
                                      "topology, gravity, ground and thickness")
+    seen = set()
     for w, scene in enumerate(scenes):
-        if any(scene is other for other in scenes[:w]):
+        if id(scene) in seen:
             raise ConfigurationError(f"scene {w} of the batch is the same object as an earlier one: build one "
                                      "Scene per world (grippers keep per-world state)")
+        seen.add(id(scene))
 
 
 def matrix_to_quaternion(rotation: np.ndarray) -> np.ndarray:

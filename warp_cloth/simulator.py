@@ -24,6 +24,17 @@ from .stability import auto_dt as auto_dt_for
 STEP_REFUSAL_FACTOR = 2.0
 
 
+def _device_arrays(objects, depth: int = 0):
+    """Every wp.array reachable from these objects' attributes, lists and Warp structs (a few levels deep)."""
+    for obj in objects:
+        if isinstance(obj, wp.array):
+            yield obj
+        elif depth < 3 and isinstance(obj, (list, tuple)):
+            yield from _device_arrays(obj, depth + 1)
+        elif depth < 3 and hasattr(obj, "__dict__") and not callable(obj):
+            yield from _device_arrays(list(vars(obj).values()), depth + 1)
+
+
 def stable_dt(scene: Scene, integrator: str = "symplectic_euler") -> StableStep:
     """The largest stable step [s] for ``integrator`` on ``scene``, and which particle and springs limit it."""
     if integrator not in INTEGRATORS:
@@ -245,6 +256,28 @@ class Simulator:
         current[indices] = velocity
         self.control.pin_velocity.assign(current)
 
+    def device_memory(self) -> dict:
+        """Bytes this simulator holds on its device: model, states, solver and contact scratch.
+
+        ``bytes_per_particle`` counts per-particle arrays (states, masses, scratch), ``bytes_per_spring``
+        the spring arrays (pairs, coefficients, both CSR layouts, strain-limit sets), each over its count.
+        """
+        seen, total, per_spring = set(), 0, 0
+        spring_lengths = {self.model.spring_count, 2 * self.model.spring_count, self.model.limit_count}
+        for array in _device_arrays([self.model, self.solver, self.contacts, self._buffers, self.control]):
+            if array.ptr is None or array.ptr in seen:
+                continue
+            seen.add(array.ptr)
+            size = array.size * wp.types.type_size_in_bytes(array.dtype)
+            total += size
+            if array.shape[0] in spring_lengths and array.shape[0] != self.model.particle_count:
+                per_spring += size
+        out = {"total_bytes": total, "bytes_per_particle": (total - per_spring) / self.model.particle_count,
+               "bytes_per_spring": per_spring / max(self.model.spring_count, 1)}
+        if self.device.is_cuda and wp.is_mempool_enabled(self.device):
+            out["peak_mempool_bytes"] = int(wp.get_mempool_used_mem_high(self.device))
+        return out
+
     def stable_dt(self) -> float:
         """Estimated largest stable substep [s] for this simulator's integrator (inf for implicit Euler)."""
         return self.stability.dt
@@ -413,6 +446,7 @@ class Simulator:
             strain_limit=self.solver.strain_limit, device=str(self.device),
             world_steps_per_s=steps * self.world_count / wall if wall > 0 else float("inf"),
         )
+        metrics.update({f"device_{k}": v for k, v in self.device_memory().items()})
         cloth = shown_scene.cloth
         if usd is not None:
             from .usd import write_cloth_usd

@@ -1,0 +1,212 @@
+"""Batched worlds and one large cloth: throughput against peers measured in the same run.
+
+Part 1, many worlds: the paper's 10 x 5 Table I cloth hung from one corner, W worlds in one
+Simulator, against (a) W separate Simulators on the same device and (b) Warp's own
+``benchmark_cloth_warp.WpIntegrator`` run once per world. Separate runs are timed for up to
+``--separate-max`` worlds and scaled linearly beyond (they are independent launches).
+
+Part 2, one large cloth (Warp's benchmark lattice, as ``step_throughput.py``): particle-substeps
+per second against the 48-byte floor at the copy bandwidth measured in the same run, and against
+Newton's ``SolverSemiImplicit`` on the same particles and springs (when ``newton`` imports).
+
+    python benchmarks/batch_throughput.py --device cpu --worlds 1 64 1024 --sizes 64 128
+    python benchmarks/batch_throughput.py --device cuda --worlds 1 64 1024 8192 65536 --sizes 256 512 1024 2048
+"""
+
+from __future__ import annotations
+
+import argparse
+
+import numpy as np
+import warp as wp
+from common import copy_bandwidth, describe_machine, emit, median_time, write_results
+from step_throughput import (
+    BYTES_PER_PARTICLE_SUBSTEP,
+    FPS,
+    KD,
+    SUBSTEPS,
+    K,
+    benchmark_scene,
+    import_peer,
+    peer_cloth,
+)
+
+import warp_cloth as wc
+
+PAPER_DT = 1.0e-3
+
+
+PAPER_CLOTH = wc.Cloth.grid(nx=10, ny=5, spacing=0.08, material=wc.materials.SEED_TABLE_I, origin=(0, 0, 1.0),
+                            plane="xz")
+
+
+def paper_scene() -> wc.Scene:
+    return wc.Scene(PAPER_CLOTH, ground=True).pin([0])
+
+
+def measure_worlds(worlds: int, device, substeps: int, separate_max: int, peer_module, strain_limit) -> dict:
+    n = 50
+    batch = wc.Simulator([paper_scene() for _ in range(worlds)], dt=PAPER_DT, strain_limit=strain_limit,
+                         device=device)
+    batch.step(substeps)
+    t_batch = median_time(lambda: batch.step(substeps), 7, device)
+    row = {"worlds": worlds, "strain_limit": strain_limit, "particles": n * worlds,
+           "batch_world_steps_per_s": worlds * substeps / t_batch,
+           "batch_particle_steps_per_s": n * worlds * substeps / t_batch,
+           "device_bytes": batch.device_memory()["total_bytes"]}
+    if device.is_cuda and wp.is_mempool_enabled(device):
+        row["peak_mempool_bytes"] = int(wp.get_mempool_used_mem_high(device))
+    count = min(worlds, separate_max)
+    separate = [wc.Simulator(paper_scene(), dt=PAPER_DT, strain_limit=strain_limit, device=device)
+                for _ in range(count)]
+    for sim in separate:
+        sim.step(substeps)
+
+    def run_separate():
+        for sim in separate:
+            sim.step(substeps)
+
+    t_separate = median_time(run_separate, 7, device) * worlds / count
+    row["separate_world_steps_per_s"] = worlds * substeps / t_separate
+    row["batch_over_separate"] = t_separate / t_batch
+    scene = paper_scene()
+    peers = [peer_module.WpIntegrator(_paper_peer_cloth(scene), device) for _ in range(count)]
+
+    def run_peers():
+        for peer in peers:
+            peer.simulate(PAPER_DT * substeps, substeps)
+
+    run_peers()
+    t_peer = median_time(run_peers, 7, device) * worlds / count
+    row["peer_world_steps_per_s"] = worlds * substeps / t_peer
+    row["batch_over_peer"] = t_peer / t_batch
+    row["separate_scaled_from"] = count
+    return row
+
+
+def _paper_peer_cloth(scene: wc.Scene):
+    """The paper cloth's springs in WpIntegrator's layout (its own k and kd per spring)."""
+    cloth = scene.cloth
+    material = cloth.material
+    types_ = ("structural", "shear", "bending")
+    pairs = np.concatenate([cloth.springs[t] for t in types_])
+    peer = peer_cloth(scene)
+    peer.spring_stiffness = np.concatenate(
+        [np.full(len(cloth.springs[t]), material.stiffness(t), dtype=np.float32) for t in types_])
+    peer.spring_damping = np.concatenate(
+        [np.full(len(cloth.springs[t]), material.damping(t), dtype=np.float32) for t in types_])
+    inv_masses = (1.0 / cloth.masses).astype(np.float32)
+    inv_masses[scene.pinned] = 0.0
+    peer.inv_masses = inv_masses
+    assert len(pairs) == peer.num_springs
+    return peer
+
+
+def newton_peer(scene: wc.Scene, device):
+    """Newton's SolverSemiImplicit on the same particles and springs; returns (step, positions) or a reason."""
+    try:
+        import newton
+    except Exception as error:  # newton is optional: say why it is missing
+        return f"newton not importable: {type(error).__name__}: {error}"
+    cloth = scene.cloth
+    builder = newton.ModelBuilder(gravity=-9.81, up_axis=newton.Axis.Y)
+    pinned = set(scene.pinned.tolist())
+    for p, position in enumerate(cloth.positions):
+        builder.add_particle(tuple(float(c) for c in position), (0.0, 0.0, 0.0), 0.0 if p in pinned else 0.1)
+    for spring_type in ("structural", "shear", "bending"):
+        for a, b in cloth.springs[spring_type]:
+            builder.add_spring(int(a), int(b), K, KD, 0.0)
+    model = builder.finalize(device=device)
+    model.particle_grid = None
+    solver = newton.solvers.SolverSemiImplicit(model)
+    states = [model.state(), model.state()]
+    control = model.control()
+    dt = 1.0 / FPS / SUBSTEPS
+
+    def step(frames: int):
+        for _ in range(frames * SUBSTEPS):
+            states[0].clear_forces()
+            solver.step(states[0], states[1], control, None, dt)
+            states.reverse()
+
+    return step, lambda: states[0].particle_q.numpy()
+
+
+def measure_large(dim: int, device, frames: int, floor) -> dict:
+    scene = benchmark_scene(dim)
+    n = scene.cloth.particle_count
+    ours = wc.Simulator(scene, dt=1.0 / FPS / SUBSTEPS, strain_limit=None, device=device)
+    ours.step(SUBSTEPS)
+    t_ours = median_time(lambda: [ours.step(SUBSTEPS) for _ in range(frames)], 5, device)
+    work = n * SUBSTEPS * frames
+    row = {"dim": dim, "particles": n, "ours_particle_substeps_per_s": work / t_ours}
+    if floor:
+        row["fraction_of_floor"] = row["ours_particle_substeps_per_s"] / floor
+    peer = newton_peer(scene, device)
+    if isinstance(peer, str):
+        row["newton"] = peer
+        return row
+    step, positions = peer
+    step(1)
+    fresh = wc.Simulator(scene, dt=1.0 / FPS / SUBSTEPS, strain_limit=None, device=device)
+    fresh.step(SUBSTEPS)
+    row["newton_first_frame_max_deviation_m"] = float(np.abs(positions() - fresh.positions()).max())
+    capture = device.is_cuda
+    if capture:
+        with wp.ScopedCapture(device=device) as recorded:
+            step(frames)
+        t_newton = median_time(lambda: wp.capture_launch(recorded.graph), 5, device)
+    else:
+        t_newton = median_time(lambda: step(frames), 5, device)
+    row["newton_particle_substeps_per_s"] = work / t_newton
+    row["ours_over_newton"] = t_newton / t_ours
+    return row
+
+
+def main():
+    parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser.add_argument("--device", default="cpu")
+    parser.add_argument("--worlds", type=int, nargs="+", default=[1, 64, 1024])
+    parser.add_argument("--sizes", type=int, nargs="+", default=[64, 128])
+    parser.add_argument("--substeps", type=int, default=33, help="1 ms substeps per timed batch frame")
+    parser.add_argument("--frames", type=int, default=5, help="frames per timed large-cloth repeat")
+    parser.add_argument("--separate-max", type=int, default=64)
+    parser.add_argument("--out", default="bench_out")
+    args = parser.parse_args()
+    wp.config.quiet = True
+    wp.init()
+    device = wp.get_device(args.device)
+    meta = describe_machine(device)
+    floor = None
+    if device.is_cuda:
+        bandwidth = copy_bandwidth(device)
+        floor = bandwidth / BYTES_PER_PARTICLE_SUBSTEP
+        meta["copy_bandwidth_bytes_per_s"] = bandwidth
+    print(f"machine: {meta}", flush=True)
+    peer_module = import_peer()
+    world_rows = []
+    for worlds in args.worlds:
+        for strain_limit in (None, 0.1):
+            row = measure_worlds(worlds, device, args.substeps, args.separate_max, peer_module, strain_limit)
+            world_rows.append(row)
+            emit(f"batch.{worlds}.sl{strain_limit}", "particle_steps_per_s", f"{row['batch_particle_steps_per_s']:.4g}")
+    large_rows = [measure_large(dim, device, args.frames, floor) for dim in args.sizes]
+    write_results(args.out, f"batch_worlds_{device.alias.replace(':', '')}", world_rows, meta)
+    write_results(args.out, f"batch_large_{device.alias.replace(':', '')}", large_rows, meta)
+    print(f"\n{'W':>6} {'strain':>6} {'G particle-steps/s':>19} {'M world-steps/s':>16} {'x separate':>11} "
+          f"{'x Warp peer':>12} {'MiB':>8}")
+    for row in world_rows:
+        print(f"{row['worlds']:>6} {row['strain_limit']!s:>6} {row['batch_particle_steps_per_s'] / 1e9:>19.3f} "
+              f"{row['batch_world_steps_per_s'] / 1e6:>16.3f} {row['batch_over_separate']:>11.1f} "
+              f"{row['batch_over_peer']:>12.1f} {row['device_bytes'] / 2**20:>8.1f}")
+    print(f"\n{'dim':>6} {'ours G/s':>9} {'floor':>6} {'Newton G/s':>11} {'x Newton':>9}")
+    for row in large_rows:
+        newton_rate = row.get("newton_particle_substeps_per_s")
+        print(f"{row['dim']:>6} {row['ours_particle_substeps_per_s'] / 1e9:>9.3f} "
+              f"{row.get('fraction_of_floor', float('nan')):>6.3f} "
+              + (f"{newton_rate / 1e9:>11.3f} {row['ours_over_newton']:>9.2f}" if newton_rate
+                 else f"  {row['newton']}"))
+
+
+if __name__ == "__main__":
+    main()
