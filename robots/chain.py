@@ -50,9 +50,16 @@ def translation(xyz) -> np.ndarray:
     return pose
 
 
+def cross3(a, b) -> np.ndarray:
+    """a x b for 3-vectors (np.cross costs ~30 us a call; IK calls it for every joint and iteration)."""
+    return np.array([a[1] * b[2] - a[2] * b[1], a[2] * b[0] - a[0] * b[2], a[0] * b[1] - a[1] * b[0]])
+
+
 def rotation_about(axis: np.ndarray, angle: float) -> np.ndarray:
     """4x4 rotation by ``angle`` about the unit ``axis`` (Rodrigues)."""
     x, y, z = axis
+    if x == 0.0 and y == 0.0 and z == 1.0:  # every DH joint: the cheap form
+        return rot_z(angle)
     k = np.array([[0, -z, y], [z, 0, -x], [-y, x, 0]])
     pose = np.eye(4)
     pose[:3, :3] = np.eye(3) + np.sin(angle) * k + (1 - np.cos(angle)) * (k @ k)
@@ -197,7 +204,7 @@ class KinematicChain:
             moving = pose @ joint.pre  # the frame the joint moves in
             axis = moving[:3, :3] @ np.asarray(joint.axis)
             if joint.kind == "revolute":
-                columns.append(np.concatenate([np.cross(axis, point - moving[:3, 3]), axis]))
+                columns.append(np.concatenate([cross3(axis, point - moving[:3, 3]), axis]))
             else:
                 columns.append(np.concatenate([axis, np.zeros(3)]))
             pose = pose @ joint.transform(value)
