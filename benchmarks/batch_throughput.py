@@ -163,6 +163,71 @@ def measure_large(dim: int, device, frames: int, floor) -> dict:
     return row
 
 
+@wp.kernel
+def _count_grouped(grid: wp.uint64, x: wp.array(dtype=wp.vec3), radius: float, per_world: int,
+                   count: wp.array(dtype=int)):
+    i = wp.tid()
+    query = wp.hash_grid_query(grid, x[i], radius, i / per_world)
+    j = int(0)
+    found = int(0)
+    while wp.hash_grid_query_next(query, j):
+        if wp.length(x[i] - x[j]) < radius:
+            found += 1
+    count[i] = found
+
+
+@wp.kernel
+def _count_filtered(grid: wp.uint64, x: wp.array(dtype=wp.vec3), radius: float, per_world: int,
+                    count: wp.array(dtype=int)):
+    i = wp.tid()
+    query = wp.hash_grid_query(grid, x[i], radius)
+    j = int(0)
+    found = int(0)
+    while wp.hash_grid_query_next(query, j):
+        if j / per_world == i / per_world and wp.length(x[i] - x[j]) < radius:
+            found += 1
+    count[i] = found
+
+
+def measure_grid_strategies(worlds: int, device) -> dict:
+    """Self-collision neighbour search over W co-located copies of a 64 x 64 cloth, three ways."""
+    cloth = wc.Cloth.grid(nx=64, ny=64, spacing=0.005, plane="xy")
+    n = cloth.particle_count
+    rng = np.random.default_rng(0)
+    x_host = np.concatenate([cloth.positions + rng.normal(scale=0.001, size=cloth.positions.shape)
+                             for _ in range(worlds)]).astype(np.float32)
+    x = wp.array(x_host, dtype=wp.vec3, device=device)
+    groups = wp.array((np.arange(len(x_host)) // n).astype(np.int32), dtype=wp.int32, device=device)
+    count = wp.zeros(len(x_host), dtype=int, device=device)
+    radius = 0.004
+    side = int(np.clip(np.ceil((4.0 * len(x_host)) ** (1.0 / 3.0)), 8, 128))
+    grid = wp.HashGrid(side, side, side, device=device)
+
+    def grouped():
+        grid.build(x, 2 * radius, groups)
+        wp.launch(_count_grouped, dim=len(x_host), inputs=[grid.id, x, radius, n, count], device=device)
+
+    def filtered():
+        grid.build(x, 2 * radius)
+        wp.launch(_count_filtered, dim=len(x_host), inputs=[grid.id, x, radius, n, count], device=device)
+
+    one_side = int(np.clip(np.ceil((4.0 * n) ** (1.0 / 3.0)), 8, 128))
+    grids = [wp.HashGrid(one_side, one_side, one_side, device=device) for _ in range(worlds)]
+    views = [x[w * n:(w + 1) * n] for w in range(worlds)]
+    counts = [count[w * n:(w + 1) * n] for w in range(worlds)]
+
+    def per_world():
+        for w in range(worlds):
+            grids[w].build(views[w], 2 * radius)
+            wp.launch(_count_grouped, dim=n, inputs=[grids[w].id, views[w], radius, n, counts[w]], device=device)
+
+    row = {"worlds": worlds, "particles": len(x_host)}
+    for name, function in (("grouped", grouped), ("filtered", filtered), ("grid_per_world", per_world)):
+        function()
+        row[f"{name}_ms"] = median_time(function, 5, device) * 1e3
+    return row
+
+
 def main():
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--device", default="cpu")
@@ -171,6 +236,8 @@ def main():
     parser.add_argument("--substeps", type=int, default=33, help="1 ms substeps per timed batch frame")
     parser.add_argument("--frames", type=int, default=5, help="frames per timed large-cloth repeat")
     parser.add_argument("--separate-max", type=int, default=64)
+    parser.add_argument("--grid-worlds", type=int, nargs="*", default=[1, 16, 128],
+                        help="world counts for the self-collision grid strategies (grouped, filtered, one per world)")
     parser.add_argument("--out", default="bench_out")
     args = parser.parse_args()
     wp.config.quiet = True
@@ -190,6 +257,12 @@ def main():
             row = measure_worlds(worlds, device, args.substeps, args.separate_max, peer_module, strain_limit)
             world_rows.append(row)
             emit(f"batch.{worlds}.sl{strain_limit}", "particle_steps_per_s", f"{row['batch_particle_steps_per_s']:.4g}")
+    grid_rows = [measure_grid_strategies(w, device) for w in args.grid_worlds]
+    write_results(args.out, f"batch_grid_{device.alias.replace(':', '')}", grid_rows, meta)
+    print(f"\n{'W':>6} {'particles':>10} {'grouped ms':>11} {'filtered ms':>12} {'grid per world ms':>18}")
+    for row in grid_rows:
+        print(f"{row['worlds']:>6} {row['particles']:>10} {row['grouped_ms']:>11.3f} {row['filtered_ms']:>12.3f} "
+              f"{row['grid_per_world_ms']:>18.3f}", flush=True)
     large_rows = [measure_large(dim, device, args.frames, floor) for dim in args.sizes]
     write_results(args.out, f"batch_worlds_{device.alias.replace(':', '')}", world_rows, meta)
     write_results(args.out, f"batch_large_{device.alias.replace(':', '')}", large_rows, meta)
