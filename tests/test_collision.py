@@ -334,3 +334,19 @@ def test_cuda_fold_keeps_its_layers_apart():
     result = sim.run(task.duration, fps=30, keep_frames=True)
     thickness = cloth.material.thickness
     assert top_below_bottom(task, result.positions[-1].astype(np.float64), 0.5 * thickness) == []
+
+
+@pytest.mark.parametrize("integrator", ["symplectic_euler", "explicit_euler", "rk4", "implicit_euler"])
+def test_every_integrator_keeps_contacts(integrator):
+    sphere = colliders.Sphere(center=(0.0, 0.0, 0.3), radius=0.06)
+    cloth = wc.Cloth.grid(nx=8, ny=8, spacing=0.025, origin=(-0.0875, -0.0875, 0.38), plane="xy")
+    scene = wc.Scene(cloth, ground=True, colliders=[sphere]).pin([0])
+    dt = 2e-4 if integrator == "explicit_euler" else 1e-3
+    sim = wc.Simulator(scene, integrator=integrator, dt=dt, device="cpu", self_collision=True,
+                       force=integrator == "explicit_euler")
+    result = sim.run(0.4, fps=30, keep_frames=True)
+    for frame in result.positions:
+        assert np.all(np.isfinite(frame))
+        assert sphere.signed_distance(frame).min() >= 0.5 * cloth.material.thickness - 1e-4
+    assert np.array_equal(sim.positions()[0], cloth.positions[0])
+    assert sim.positions()[:, 2].min() < 0.3  # it fell past the ball's centre around it
