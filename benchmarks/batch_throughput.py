@@ -232,7 +232,7 @@ def main():
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--device", default="cpu")
     parser.add_argument("--worlds", type=int, nargs="+", default=[1, 64, 1024])
-    parser.add_argument("--sizes", type=int, nargs="+", default=[64, 128])
+    parser.add_argument("--sizes", type=int, nargs="*", default=[64, 128])
     parser.add_argument("--substeps", type=int, default=33, help="1 ms substeps per timed batch frame")
     parser.add_argument("--frames", type=int, default=5, help="frames per timed large-cloth repeat")
     parser.add_argument("--separate-max", type=int, default=64)

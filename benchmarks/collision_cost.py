@@ -55,8 +55,12 @@ def measure(dim: int, device, substeps: int, repeats: int) -> list:
         seconds = median_time(lambda sim=sim: sim.step(substeps), repeats, device) / substeps
         if name == "bare":
             bare_seconds = seconds
+        x = sim.positions()
+        inside = min((c.signed_distance(x).min() for c in sim.scene.colliders), default=1.0)
         row = {"particles": dim * dim, "dim": dim, "configuration": name, "dt": sim.dt,
-               "us_per_substep": round(seconds * 1e6, 2), "ratio_to_bare": round(seconds / bare_seconds, 3)}
+               "us_per_substep": round(seconds * 1e6, 2), "ratio_to_bare": round(seconds / bare_seconds, 3),
+               # a check that the timed contacts worked: the deepest particle's distance to a collider
+               "min_collider_distance_m": float(inside)}
         rows.append(row)
         emit(f"collision_cost.{dim}.{name}", "us_per_substep", row["us_per_substep"])
         emit(f"collision_cost.{dim}.{name}", "ratio_to_bare", row["ratio_to_bare"])

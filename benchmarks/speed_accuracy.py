@@ -4,7 +4,9 @@ For each scene the reference is rk4 at a step 100x smaller than the symplectic s
 checked by halving it once more. Every run records frames at 30 fps; a step dt = 1 / (30 m)
 (m substeps per frame) makes frames line up exactly. Per run: wall time per simulated second,
 RMS and max position error against the reference at the end and over all frames, max strain,
-energy drift against the reference, diverged or not. Writes a CSV/JSON table, a PNG of error
+energy drift against the reference, diverged or not. Errors are taken over the reference's
+converged horizon: the frames before halving the reference step moves it by 1 mm RMS (the whole
+run when it never does); the error over the whole run is kept beside it. Writes a CSV/JSON table, a PNG of error
 against cost with the Pareto front marked, and for each error budget (1 mm, 1 cm, 5 cm RMS over
 the run) the fastest setting that meets it.
 
@@ -28,6 +30,9 @@ from warp_cloth.experiments import seed_hanging_scene
 
 FPS = 30.0
 BUDGETS_M = (0.001, 0.01, 0.05)
+# Errors count only while the reference is converged: frames where halving its step moves it by
+# less than this RMS. Past that horizon a slack cloth's buckling makes any one trajectory a guess.
+HORIZON_TOLERANCE_M = 1.0e-3
 INTEGRATORS = ("symplectic_euler", "explicit_euler", "rk4", "implicit_euler")
 
 
@@ -182,6 +187,10 @@ def main():
         ref, _, _ = simulate(make, duration, "rk4", reference_m, iterations=32, device=args.device)
         finer, _, _ = simulate(make, duration, "rk4", 2 * reference_m, iterations=32, device=args.device)
         ref_check = errors(finer["frames"], ref["frames"])["rms_run_m"]
+        drift = np.sqrt((np.linalg.norm(finer["frames"] - ref["frames"], axis=2) ** 2).mean(axis=1))
+        beyond = np.flatnonzero(drift > HORIZON_TOLERANCE_M)
+        horizon = len(drift) if beyond.size == 0 else max(int(beyond[0]), 2)  # frames [0, horizon)
+        emit(f"speed_accuracy.{scene_name}", "converged_horizon_s", f"{(horizon - 1) / FPS:.3g}")
         ref_energy = energy(ref["sim"])
         emit(f"speed_accuracy.{scene_name}", "reference_dt_s", f"{1 / (FPS * reference_m):.3g}")
         emit(f"speed_accuracy.{scene_name}", "reference_halving_rms_m", f"{ref_check:.3g}")
@@ -194,7 +203,9 @@ def main():
                     row = {"scene": scene_name, "integrator": integrator, "dt_s": 1.0 / (FPS * m),
                            "strain_iterations": iterations, "diverged": run is None, "why": why}
                     if run is not None:
-                        row.update(errors(run["frames"], ref["frames"]))
+                        whole = errors(run["frames"], ref["frames"])
+                        row.update(errors(run["frames"][:horizon], ref["frames"][:horizon]))
+                        row.update(rms_whole_run_m=whole["rms_run_m"], horizon_s=(horizon - 1) / FPS)
                         row.update(wall_per_sim_s=wall / duration, max_strain=run["metrics"]["max_strain"],
                                    energy_drift=abs(energy(run["sim"]) - ref_energy) / max(abs(ref_energy), 1e-12))
                     rows.append(row)
@@ -218,8 +229,8 @@ def main():
                 line = f"{scene_name}: no setting tried meets {1e3 * budget:g} mm RMS"
             recommendations.append(line)
             print(line)
-    keys = ["scene", "integrator", "dt_s", "strain_iterations", "diverged", "why", "wall_per_sim_s", "rms_end_m",
-            "max_end_m", "rms_run_m", "max_run_m", "max_strain", "energy_drift"]
+    keys = ["scene", "integrator", "dt_s", "strain_iterations", "diverged", "why", "wall_per_sim_s", "horizon_s",
+            "rms_end_m", "max_end_m", "rms_run_m", "max_run_m", "rms_whole_run_m", "max_strain", "energy_drift"]
     table = [{k: r.get(k, "") for k in keys} for r in all_rows]
     meta["recommendations"] = recommendations
     write_results(args.out, "speed_accuracy", table, meta)
