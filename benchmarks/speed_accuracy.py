@@ -159,7 +159,7 @@ def plot(rows_by_scene, path):
             axis.axhline(budget, color="grey", linewidth=0.5)
         axis.set_title(f"{scene}")
         axis.set_xlabel("wall time per simulated second [s]")
-        axis.set_ylabel("RMS position error over the run [m]")
+        axis.set_ylabel("RMS position error over the converged horizon [m]")
         axis.legend(fontsize=7)
     figure.tight_layout()
     with atomic_path(path) as temporary:

@@ -350,3 +350,20 @@ def test_every_integrator_keeps_contacts(integrator):
         assert sphere.signed_distance(frame).min() >= 0.5 * cloth.material.thickness - 1e-4
     assert np.array_equal(sim.positions()[0], cloth.positions[0])
     assert sim.positions()[:, 2].min() < 0.3  # it fell past the ball's centre around it
+
+
+def test_a_task_can_make_its_arms_colliders():
+    task = wc.tasks.Hang(TOWEL_FOR_ARMS, height=0.3, arm_colliders=True)
+    links = [c for c in task.scene.colliders if isinstance(c, colliders.Capsule)]
+    assert len(links) >= 3 and all(link.moving for link in links)
+    sim = wc.Simulator(task.scene, device="cpu", dt=1e-3)
+    sim.set_positions(task.start_positions)
+    result = sim.run(0.5, fps=30, keep_frames=True)
+    assert result.metrics["max_strain"] < 0.2
+    assert sim.positions()[:, 2].max() > task.table_height + 0.2  # the arm did lift it
+    for k, frame in enumerate(result.positions):
+        for link in links:
+            assert link.signed_distance(frame, k / 30).min() >= 0.5 * TOWEL_FOR_ARMS.material.thickness - 2e-4
+
+
+TOWEL_FOR_ARMS = wc.garments.towel(0.3, 0.2, 0.05, material=wc.materials.SEED_TABLE_I)

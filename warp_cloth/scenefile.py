@@ -45,10 +45,11 @@ _CLOTH_KEYS = {
     "mesh": {"path", "quads"},
 }
 _WORLD_KEYS = {"gravity", "ground", "ground_height", "ground_friction", "wind", "pins"}
+_COMMON_TASK_KEYS = {"table_height", "hold", "arm_height", "bases", "table", "arm_colliders"}
 _TASK_KEYS = {
-    "hang": {"grasp", "height", "speed", "table_height", "hold", "arm_height", "bases", "table"},
-    "spread": {"grasps", "span", "speed", "slack", "table_height", "hold", "arm_height", "bases", "table"},
-    "fold": {"grasps", "targets", "speed", "table_height", "hold", "arm_height", "bases", "table"},
+    "hang": {"grasp", "height", "speed"} | _COMMON_TASK_KEYS,
+    "spread": {"grasps", "span", "speed", "slack"} | _COMMON_TASK_KEYS,
+    "fold": {"grasps", "targets", "speed"} | _COMMON_TASK_KEYS,
 }
 _SOLVER_KEYS = {"integrator", "dt", "strain_limit", "strain_limit_iterations", "cg_tolerance", "cg_max_iterations",
                 "self_collision", "collision_thickness", "self_collision_friction", "self_collision_triangles",

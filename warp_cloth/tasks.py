@@ -1,7 +1,8 @@
 """Handling tasks with success metrics: Hang, Spread and Fold a cloth lying on a table with UR5 arms.
 
 Each task lays the cloth on a table (top at ``table_height``: an endless plane, or with
-``table="box"`` a box the cloth can hang over), stands UR5 arms beside it (or at
+``table="box"`` a box the cloth can hang over), stands UR5 arms beside it (with
+``arm_colliders=True`` their links are capsules the cloth cannot enter) (or at
 ``bases``: one 4x4 pose or [x, y, z, yaw] per gripper), points
 their grippers straight down at the grasp points, builds the gripper paths and runs the
 simulation. ``result.metrics`` then holds the simulator's metrics plus the task's own.
@@ -89,7 +90,7 @@ class Task:
     """Shared set-up: the cloth laid on the table; subclasses add grippers and a metric."""
 
     def __init__(self, cloth: Cloth, *, start_positions=None, table_height: float = 0.7, hold: float = 0.5,
-                 arm_height: float = 0.0, bases=None, table="plane"):
+                 arm_height: float = 0.0, bases=None, table="plane", arm_colliders: bool = False):
         if not isinstance(cloth, Cloth) or cloth.faces is None:
             raise ConfigurationError("a task needs a wc.Cloth with faces (a towel, a garment, a grid)")
         self.table_height = float(table_height)
@@ -109,6 +110,8 @@ class Task:
         self.start_positions = start + [0.0, 0.0, on_table - start[:, 2].min()]
         """Where the particles start [m] (the rest shape unless given, e.g. a slack cloth), on the table."""
         self.center = self.start_positions.mean(axis=0)
+        self.arm_colliders = bool(arm_colliders)
+        """Add each arm's links (all but the wrist) as moving capsule colliders."""
         self.scene = Scene(self.cloth, table=self._table(table), ground=table == "plane",
                            ground_height=self.table_height, ground_friction=0.5)
         self.duration = 0.0
@@ -150,6 +153,11 @@ class Task:
             open_at = max(open_at, trajectory.duration)  # release only once the path is done
         gripper = Gripper(arm, trajectory, particles=[int(self.cloth.indices(grasp)[0])], open_at=open_at)
         self.scene.add_gripper(gripper)
+        if self.arm_colliders:
+            from .colliders import robot_links
+
+            for link in robot_links(gripper):
+                self.scene.add_collider(link)
         return gripper
 
     def metrics(self, sim: Simulator, world: int = 0) -> dict:
