@@ -124,6 +124,23 @@ class Joint:
         if not (self.lower <= self.upper) or not self.velocity_limit > 0:
             raise KinematicsError(f"joint {self.name!r}: need lower <= upper and velocity_limit > 0")
 
+    def motions(self, values) -> np.ndarray:
+        """The joint's motion for many values, (T,) -> (T, 4, 4)."""
+        values = np.asarray(values, dtype=np.float64)
+        axis = np.asarray(self.axis)
+        out = np.broadcast_to(np.eye(4), (len(values), 4, 4)).copy()
+        if self.kind != "revolute":
+            out[:, :3, 3] = values[:, None] * axis
+            return out
+        x, y, z = axis
+        if x == 0.0 and y == 0.0 and z == 1.0:  # the same numbers rot_z gives
+            c, s = np.cos(values), np.sin(values)
+            out[:, 0, 0], out[:, 0, 1], out[:, 1, 0], out[:, 1, 1] = c, -s, s, c
+            return out
+        for row, value in enumerate(values):  # rare (URDF axes): exactly rotation_about's arithmetic
+            out[row] = rotation_about(axis, value)
+        return out
+
     def transform(self, q: float) -> np.ndarray:
         axis = np.asarray(self.axis)
         motion = rotation_about(axis, q) if self.kind == "revolute" else translation(axis * q)
@@ -184,6 +201,16 @@ class KinematicChain:
         for joint, value in zip(self.joints, q, strict=True):
             poses.append(poses[-1] @ joint.transform(value))
         return poses
+
+    def tool_poses(self, qs) -> np.ndarray:
+        """Tool poses for many joint vectors at once, (T, dof) -> (T, 4, 4): one batched product per joint."""
+        qs = _finite("qs", qs, None)
+        if qs.ndim != 2 or qs.shape[1] != self.dof:
+            raise KinematicsError(f"qs must have shape (T, {self.dof}), got {qs.shape}")
+        poses = np.broadcast_to(self.base, (len(qs), 4, 4)).copy()
+        for joint, values in zip(self.joints, qs.T, strict=True):
+            poses = poses @ ((joint.pre @ joint.motions(values)) @ joint.post)  # as transform() associates
+        return poses @ self.tool
 
     def fk(self, q) -> np.ndarray:
         """Flange pose in the world frame (4x4)."""

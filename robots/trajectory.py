@@ -93,6 +93,11 @@ class JointTrajectory:
         t = float(np.clip(t, self.times[0], self.times[-1]))
         return np.array([np.interp(t, self.times, column) for column in self.joint_values.T])
 
+    def q_many(self, times) -> np.ndarray:
+        """Joint vectors at many times [s], shape (T, dof)."""
+        t = np.clip(np.asarray(times, dtype=np.float64).reshape(-1), self.times[0], self.times[-1])
+        return np.stack([np.interp(t, self.times, column) for column in self.joint_values.T], axis=1)
+
     def joint_speeds(self) -> np.ndarray:
         """Joint speed [rad/s or m/s] on each interval, (k - 1, dof)."""
         return np.diff(self.joint_values, axis=0) / np.diff(self.times)[:, None]

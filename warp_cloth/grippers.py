@@ -52,10 +52,18 @@ class Gripper:
         """The held particles' positions in the tool frame [m], shape (k, 3)."""
         self.released = False
         """True once it has opened; a gripper closes once and opens once."""
+        self._poses = {}
+
+    def cache_poses(self, times) -> None:
+        """Compute the tool pose at these times [s] in one batched pass (a run's frame times), for ``tool_pose``."""
+        times = np.asarray(times, dtype=np.float64).reshape(-1)
+        poses = self.arm.tool_poses(self.trajectory.q_many(times))
+        self._poses = dict(zip(times.tolist(), poses, strict=True))
 
     def tool_pose(self, t: float) -> np.ndarray:
         """The gripper tip's world pose (4x4) at time t [s]."""
-        return self.arm.tool_pose(self.trajectory.q(t))
+        pose = self._poses.get(float(t))
+        return pose if pose is not None else self.arm.tool_pose(self.trajectory.q(t))
 
     def choose(self, cloth, positions: np.ndarray, t: float) -> np.ndarray:
         """The particles it closes on at time t: named, nearest, or within its radius of the tip."""
