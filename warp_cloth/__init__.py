@@ -19,7 +19,8 @@ if _os.path.isfile(_os.path.join(_checkout, "pyproject.toml")) and _os.path.isfi
 ) and not _os.path.isdir(_os.path.join(_os.path.dirname(__file__), "kernels")):
     __path__.append(_checkout)
 
-from . import colliders, collision, garments, grippers, materials, robots, tasks  # noqa: E402
+from . import camera, colliders, collision, dataset, garments, grippers, materials, robots, tasks  # noqa: E402
+from .camera import compare  # noqa: E402
 from .cloth import Cloth  # noqa: E402
 from .errors import ConfigurationError, SimulationDiverged, WarpClothError  # noqa: E402
 from .grippers import Gripper  # noqa: E402
@@ -55,8 +56,11 @@ __all__ = [
     "State",
     "UnreachableTarget",
     "WarpClothError",
+    "camera",
     "colliders",
     "collision",
+    "compare",
+    "dataset",
     "garments",
     "grippers",
     "make_solver",

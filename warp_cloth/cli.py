@@ -77,7 +77,62 @@ def _parser() -> argparse.ArgumentParser:
     search.add_argument("--device", default=None, help="Warp device: cpu, cuda, cuda:0")
     search.add_argument("--json", dest="json_path", default=None, metavar="PATH", help="also write the ranking as JSON")
     search.add_argument("--no-progress", action="store_true", help="hide the progress bar")
+    dataset = commands.add_parser(
+        "dataset", help="write a database of simulated states (grasps x materials) with depth images",
+        description="Hang a garment by every chosen grasp point with every chosen material (batched), and write "
+                    "each final state, depth image and silhouette as .npz files plus index.json.",
+        formatter_class=argparse.ArgumentDefaultsHelpFormatter,
+    )
+    dataset.add_argument("garment", nargs="?", default="towel",
+                         help="a built-in scene (towel, shirt, pants, ...) or a TOML file; its [cloth] is laid flat")
+    dataset.add_argument("--grasp", default="all-corners", help="as for 'search': all-corners, edges, grid:K, names")
+    dataset.add_argument("--materials", default="seed_table_i", help="material presets, separated by commas")
+    dataset.add_argument("--height", type=float, default=0.6, help="lift height [m]")
+    dataset.add_argument("--out", default="dataset", help="directory to write (a stopped run resumes there)")
+    dataset.add_argument("--batch-size", type=int, default=256)
+    dataset.add_argument("--dt", default=None, help="substep [s] or 'auto'")
+    dataset.add_argument("--device", default=None)
+    dataset.add_argument("--no-progress", action="store_true")
+    lookup = commands.add_parser("lookup", help="find the database states nearest to a depth or silhouette PNG",
+                                 description="Nearest-neighbour lookup in a database written by 'dataset'.")
+    lookup.add_argument("database", help="the directory 'dataset' wrote")
+    lookup.add_argument("image", help="a PNG: 16-bit depth [mm] or a silhouette")
+    lookup.add_argument("-k", type=int, default=3, help="how many nearest states to print")
     return parser
+
+
+def dataset_command(args) -> None:
+    from . import dataset
+    from .materials import PRESETS
+    from .scenefile import builtin_scene_files, load_scene_file
+
+    builtins = builtin_scene_files()
+    path = builtins.get(args.garment, Path(args.garment))
+    # A Hang task lifts the cloth off a table: lay the garment flat whatever its scene does with it.
+    cloth = load_scene_file(path, cloth_overrides={"plane": "xy", "origin": [0.0, 0.0, 0.0]}).cloth
+    names = [n.strip() for n in args.materials.split(",") if n.strip()]
+    unknown = [n for n in names if n not in PRESETS]
+    if unknown:
+        raise WarpClothError(f"unknown material(s) {unknown}; presets: {sorted(PRESETS)}")
+    grasps = grasp_candidates(cloth, args.grasp)
+    entries = dataset.generate(cloth, args.out, grasps=grasps, materials={n: PRESETS[n] for n in names},
+                               height=args.height, dt=_time_step(args.dt, default="auto"), batch_size=args.batch_size,
+                               device=args.device, progress=not args.no_progress)
+    failed = json.loads((Path(args.out) / dataset.INDEX_NAME).read_text()).get("failed", [])
+    print(f"{len(entries)} states of {cloth.name} ({len(grasps)} grasps x {len(names)} materials) in {args.out}"
+          + (f"; {len(failed)} failed (see index.json)" if failed else ""))
+
+
+def lookup_command(args) -> None:
+    from . import dataset
+    from .camera import read_png
+
+    image = read_png(args.image)
+    found = dataset.lookup(args.database, **({"silhouette": image} if image.dtype == bool else {"depth": image}),
+                           k=args.k)
+    for rank, entry in enumerate(found, start=1):
+        print(f"{rank}: grasp {entry['grasp']}, material {entry['material']}, distance {entry['distance']:.4g} "
+              f"({entry['file']})")
 
 
 DEFAULT_TASK_METRICS = {"hang": "hang_height", "spread": "coverage", "fold": "fold_error"}
@@ -273,6 +328,10 @@ def main(argv=None) -> int:
     try:
         if args.command == "search":
             search_command(args)
+        elif args.command == "dataset":
+            dataset_command(args)
+        elif args.command == "lookup":
+            lookup_command(args)
         else:
             run_command(args)
     except (WarpClothError, ValueError, OSError) as error:  # ValueError: robots.KinematicsError too

@@ -1,0 +1,159 @@
+"""A database of simulated cloth states: grasps x materials of a garment, each hung by a UR5, seen by a camera.
+
+``generate`` runs every (grasp, material) as a world of batched Hang tasks and writes, for each,
+``<index>.npz`` (final points and faces, depth image, silhouette, grasp, material) plus
+``index.json``. ``lookup`` finds the entries nearest to a new depth image or silhouette, which
+recovers the grasp that produced an observation (the paper's proposed use of such a database).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+from pathlib import Path
+
+import numpy as np
+
+from ._atomic import atomic_path, write_text
+from .camera import Camera, dissimilarity, render_depth
+from .errors import ConfigurationError
+
+INDEX_NAME = "index.json"
+
+
+def default_camera(cloth_width: float, table_height: float = 0.7, height: float = 1.0) -> Camera:
+    """A Kinect-like 320 x 240 camera 2 m in front of where a Hang task lifts the cloth, looking at it."""
+    return Camera.looking_at(eye=(0.5 * cloth_width, -2.0, table_height + 0.5 * height + 0.2),
+                             target=(0.5 * cloth_width, 0.0, table_height + 0.5 * height), width=320, height=240)
+
+
+def generate(cloth, out_dir, *, grasps, materials: dict, camera: Camera | None = None, height: float = 0.6,
+             duration: float | None = None, dt="auto", batch_size: int = 256, device=None, progress: bool = False,
+             **task_options) -> list:
+    """Simulate every grasp with every material (Hang tasks, batched) and write the database to ``out_dir``.
+
+    Args:
+        cloth: the garment (a towel, shirt, pants...), laid flat on the table by each task.
+        grasps: grasp points (indices or the cloth's point names).
+        materials: name -> Material.
+        camera: the camera whose depth image and silhouette are stored; default ``default_camera``.
+        height: lift height [m]; duration: simulated time [s] (default the task's).
+    Returns the index entries. Entries already on disk (same grasp and material) are kept, so a
+    stopped run resumes; each file is written whole or not at all. Grasps that cannot be built
+    (out of the arm's reach) or whose world diverges are listed under "failed" in the index.
+    """
+    from .simulator import Simulator
+    from .tasks import Hang
+
+    out = Path(out_dir)
+    out.mkdir(parents=True, exist_ok=True)
+    if not materials:
+        raise ConfigurationError("generate needs at least one material")
+    camera = camera or default_camera(float(np.ptp(cloth.positions[:, 0])), height=height)
+    jobs = [(g, name) for name in materials for g in grasps]
+    entries = _read_index(out)
+    done = {(e["grasp"], e["material"]) for e in entries}
+    todo = [(k, g, name) for k, (g, name) in enumerate(jobs) if (_key(g), name) not in done]
+    failed = []
+    bar = None
+    if progress:
+        from tqdm import tqdm
+
+        bar = tqdm(total=len(jobs), initial=len(jobs) - len(todo), unit="state", desc="dataset")
+    # One material per batch: worlds of a batch share the thickness, and may not share anything else.
+    batches = [[job for job in todo if job[2] == name] for name in materials]
+    batches = [batch[i:i + batch_size] for batch in batches for i in range(0, len(batch), batch_size)]
+    for batch in batches:
+        chunk, tasks = [], []
+        for k, g, name in batch:
+            try:
+                tasks.append(Hang(_with_material(cloth, materials[name]), grasp=g, height=height, **task_options))
+                chunk.append((k, g, name))
+            except ValueError as error:  # an unreachable grasp (KinematicsError) or a bad point name
+                failed.append({"grasp": _key(g), "material": name, "reason": f"{type(error).__name__}: {error}"})
+        if not tasks:
+            continue
+        sim = Simulator([t.scene for t in tasks], dt=dt, device=device, on_divergence="freeze")
+        for world, task in enumerate(tasks):
+            sim.set_positions(task.start_positions, world=world)
+        sim.run(duration if duration is not None else max(t.duration for t in tasks))
+        faces = cloth.faces
+        for world, (k, g, name) in enumerate(chunk):
+            if world in sim.failed:
+                failed.append({"grasp": _key(g), "material": name, "reason": sim.failed[world]})
+                continue
+            points = sim.positions(world)
+            depth = render_depth((points, faces), camera)
+            entry = {"file": f"{k:06d}.npz", "grasp": _key(g), "material": name,
+                     "parameters": dataclasses.asdict(materials[name])}
+            with atomic_path(out / entry["file"]) as temporary, open(temporary, "wb") as handle:
+                np.savez_compressed(handle, points=points, faces=faces, depth=depth, silhouette=depth > 0,
+                                    grasp=np.asarray(str(entry["grasp"])), material=np.asarray(name))
+            entries.append(entry)
+        _write_index(out, entries, camera, failed)
+        if bar is not None:
+            bar.update(len(batch))
+    if bar is not None:
+        bar.close()
+    _write_index(out, entries, camera, failed)
+    return entries
+
+
+def _with_material(cloth, material):
+    """The same garment with another material (masses follow the density)."""
+    from .cloth import Cloth
+
+    return Cloth(cloth.rest_positions, springs=cloth.springs, material=material, areas=cloth.areas, faces=cloth.faces,
+                 name=cloth.name, lattice=cloth.lattice, points=cloth.points)
+
+
+def _key(grasp):
+    return int(grasp) if isinstance(grasp, (int, np.integer)) else str(grasp)
+
+
+def _read_index(out: Path) -> list:
+    path = out / INDEX_NAME
+    if not path.is_file():
+        return []
+    return [e for e in json.loads(path.read_text())["entries"] if (out / e["file"]).is_file()]
+
+
+def _write_index(out: Path, entries: list, camera: Camera, failed: list) -> None:
+    cam = {"fx": camera.fx, "fy": camera.fy, "cx": camera.cx, "cy": camera.cy, "k1": camera.k1, "k2": camera.k2,
+           "width": camera.width, "height": camera.height, "pose": camera.pose.tolist()}
+    write_text(out / INDEX_NAME, json.dumps({"camera": cam, "entries": entries, "failed": failed}, indent=1) + "\n")
+
+
+def load_camera(out_dir) -> Camera:
+    """The camera a database was rendered with."""
+    data = json.loads((Path(out_dir) / INDEX_NAME).read_text())["camera"]
+    return Camera(data["fx"], data["fy"], data["cx"], data["cy"], np.asarray(data["pose"]), data["width"],
+                  data["height"], k1=data["k1"], k2=data["k2"])
+
+
+def lookup(out_dir, *, depth=None, silhouette=None, k: int = 1) -> list:
+    """The ``k`` database entries nearest to an observation, best first, each with its ``distance``.
+
+    With a silhouette the distance is the dissimilarity [%]; with a depth image it is the mean
+    absolute depth difference [m] over pixels either image sees (a missing return counts as 0 m).
+    """
+    out = Path(out_dir)
+    entries = _read_index(out)
+    if not entries:
+        raise ConfigurationError(f"no database in {out} (no {INDEX_NAME} with entries)")
+    if (depth is None) == (silhouette is None):
+        raise ConfigurationError("lookup takes one observation: depth= or silhouette=")
+    observed = np.asarray(depth if depth is not None else silhouette)
+    scored = []
+    for entry in entries:
+        with np.load(out / entry["file"]) as data:
+            stored = data["depth"] if depth is not None else data["silhouette"]
+        if stored.shape != observed.shape:
+            raise ConfigurationError(f"the observation is {observed.shape}, the database's images {stored.shape}")
+        if depth is not None:
+            seen = (stored > 0) | (observed > 0)
+            distance = float(np.abs(stored - observed)[seen].mean()) if seen.any() else 0.0
+        else:
+            distance = dissimilarity(stored, observed)
+        scored.append({**entry, "distance": distance})
+    return sorted(scored, key=lambda e: e["distance"])[:k]
