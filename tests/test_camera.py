@@ -145,3 +145,23 @@ def test_cli_dataset_and_lookup(tmp_path, capsys):
         cm.write_png(tmp_path / "query.png", data["silhouette"])
     assert cli.main(["lookup", str(out), str(tmp_path / "query.png"), "-k", "1"]) == 0
     assert "grasp bottom_right" in capsys.readouterr().out
+
+
+@pytest.mark.cuda
+def test_cuda_renders_and_fits_like_the_cpu():
+    import warp as wp
+
+    assert wp.is_cuda_available(), "no CUDA device: run the cuda tests on a GPU machine"
+    towel, camera = flat_towel_view()
+    frame = (towel.positions + np.random.default_rng(0).normal(scale=0.01, size=towel.positions.shape), towel.faces)
+    cpu = cm.render_depth(frame, camera, device="cpu")
+    gpu = cm.render_depth(frame, camera, device="cuda:0")
+    assert cm.dissimilarity(cpu > 0, gpu > 0) < 0.5  # edge pixels may round either way
+    both = (cpu > 0) & (gpu > 0)
+    assert np.abs(cpu[both] - gpu[both]).max() < 1e-4
+    truth = cm._scaled(BASE, "stiffness", 1.7)
+    sim = wc.Simulator(hung_by_two_corners(truth), dt=1e-3, device="cuda:0", strain_limit=None)
+    sim.run(3.0)
+    fit = cm.fit_material(hung_by_two_corners, BASE, sim.positions(), duration=3.0, device="cuda:0",
+                          strain_limit=None)
+    assert fit.scale == pytest.approx(1.7, rel=0.1)
