@@ -490,6 +490,23 @@ def _score(positions, faces, observed, camera) -> float:
     return chamfer(point_cloud(observed, camera), point_cloud(simulated, camera), one_sided=True)
 
 
+def _fit_batch(scales, *, make_scene, material, parameter, observed, camera, duration, dt, device,
+               sim_options) -> list:
+    """(scale, score) for each candidate scale, simulated as worlds of one batch."""
+    from .simulator import Simulator
+
+    built = [make_scene(_scaled(material, parameter, s)) for s in scales]
+    scenes = [b[0] if isinstance(b, tuple) else b for b in built]
+    sim = Simulator(scenes, dt=dt, device=device, on_divergence="freeze", **sim_options)
+    for world, b in enumerate(built):
+        if isinstance(b, tuple) and b[1] is not None:
+            sim.set_positions(b[1], world=world)
+    sim.run(duration, fps=max(1.0, 2.0 / duration))
+    faces = scenes[0].cloth.faces
+    return [(float(s), float("inf") if world in sim.failed else _score(sim.positions(world), faces, observed, camera))
+            for world, s in enumerate(scales)]
+
+
 @dataclass
 class MaterialFit:
     """What ``fit_material`` found: the fitted material, its scale on the start, the remaining score, every trial."""
@@ -503,7 +520,7 @@ class MaterialFit:
 
 def fit_material(make_scene, material, observed, *, camera: Camera | None = None, parameter: str = "stiffness",
                  duration: float = 2.0, dt: float = 1e-3, rounds: int = 3, points: int = 9, span: float = 4.0,
-                 device=None, **sim_options) -> MaterialFit:
+                 device=None, executor=None, batch_size: int | None = None, **sim_options) -> MaterialFit:
     """Fit a material parameter so a simulation matches an observation of the cloth, all candidates in one batch.
 
     Args:
@@ -518,10 +535,14 @@ def fit_material(make_scene, material, observed, *, camera: Camera | None = None
             ``span`` times either way of the best so far (first round: of 1), as worlds of one batch;
             each later round narrows the span to one step of the last; a parabola through the best
             three (log scale) gives the answer.
+        executor, batch_size: run each round's candidates in batches of ``batch_size`` (default:
+            one batch) through an executor ("ray", an address, ``warp_cloth.executors``).
     Returns a MaterialFit: ``material``, ``scale``, the remaining ``score`` (Chamfer [m] or
     dissimilarity [%]) and every trial (scale, score).
     """
-    from .simulator import Simulator
+    import functools
+
+    from .executors import RayExecutor, resolve
 
     if parameter not in FIT_PARAMETERS:
         raise ConfigurationError(f"parameter must be one of {sorted(FIT_PARAMETERS)}, got {parameter!r}")
@@ -533,19 +554,20 @@ def fit_material(make_scene, material, observed, *, camera: Camera | None = None
         raise ConfigurationError("fitting to an image needs the camera that took it: pass camera=")
     score_name = "chamfer_m" if is_points or observed.dtype != bool else "dissimilarity_percent"
     trials = []
+    runner = resolve(executor)
+    if device is None and isinstance(runner, RayExecutor):
+        device = runner.device
+    work = functools.partial(_fit_batch, make_scene=make_scene, material=material, parameter=parameter,
+                             observed=observed, camera=camera, duration=duration, dt=dt, device=device,
+                             sim_options=sim_options)
 
     def simulate(scales):
-        built = [make_scene(_scaled(material, parameter, s)) for s in scales]
-        scenes = [b[0] if isinstance(b, tuple) else b for b in built]
-        sim = Simulator(scenes, dt=dt, device=device, on_divergence="freeze", **sim_options)
-        for world, b in enumerate(built):
-            if isinstance(b, tuple) and b[1] is not None:
-                sim.set_positions(b[1], world=world)
-        sim.run(duration, fps=max(1.0, 2.0 / duration))
-        faces = scenes[0].cloth.faces
-        for world, s in enumerate(scales):
-            score = float("inf") if world in sim.failed else _score(sim.positions(world), faces, observed, camera)
-            trials.append((float(s), score))
+        size = batch_size or len(scales)
+        batches = [list(scales[i:i + size]) for i in range(0, len(scales), size)]
+        for outcome in runner.map(work, batches):
+            if outcome.error is not None:
+                raise ConfigurationError(f"material fitting: a batch failed: {outcome.error}")
+            trials.extend(outcome.value)
 
     center, step = 1.0, np.log(span)
     for _ in range(rounds):

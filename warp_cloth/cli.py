@@ -77,6 +77,8 @@ def _parser() -> argparse.ArgumentParser:
     search.add_argument("--device", default=None, help="Warp device: cpu, cuda, cuda:0")
     search.add_argument("--json", dest="json_path", default=None, metavar="PATH", help="also write the ranking as JSON")
     search.add_argument("--no-progress", action="store_true", help="hide the progress bar")
+    search.add_argument("--ray", default=None, metavar="ADDRESS",
+                        help="run the batches on a Ray cluster: 'local' starts one here, or a cluster address")
     dataset = commands.add_parser(
         "dataset", help="write a database of simulated states (grasps x materials) with depth images",
         description="Hang a garment by every chosen grasp point with every chosen material (batched), and write "
@@ -93,12 +95,22 @@ def _parser() -> argparse.ArgumentParser:
     dataset.add_argument("--dt", default=None, help="substep [s] or 'auto'")
     dataset.add_argument("--device", default=None)
     dataset.add_argument("--no-progress", action="store_true")
+    dataset.add_argument("--ray", default=None, metavar="ADDRESS",
+                         help="run the batches on a Ray cluster: 'local' starts one here, or a cluster address")
     lookup = commands.add_parser("lookup", help="find the database states nearest to a depth or silhouette PNG",
                                  description="Nearest-neighbour lookup in a database written by 'dataset'.")
     lookup.add_argument("database", help="the directory 'dataset' wrote")
     lookup.add_argument("image", help="a PNG: 16-bit depth [mm] or a silhouette")
     lookup.add_argument("-k", type=int, default=3, help="how many nearest states to print")
     return parser
+
+
+def _executor(address):
+    if address is None:
+        return None
+    from .executors import RayExecutor
+
+    return RayExecutor(address)
 
 
 def dataset_command(args) -> None:
@@ -117,7 +129,7 @@ def dataset_command(args) -> None:
     grasps = grasp_candidates(cloth, args.grasp)
     entries = dataset.generate(cloth, args.out, grasps=grasps, materials={n: PRESETS[n] for n in names},
                                height=args.height, dt=_time_step(args.dt, default="auto"), batch_size=args.batch_size,
-                               device=args.device, progress=not args.no_progress)
+                               device=args.device, progress=not args.no_progress, executor=_executor(args.ray))
     failed = json.loads((Path(args.out) / dataset.INDEX_NAME).read_text()).get("failed", [])
     print(f"{len(entries)} states of {cloth.name} ({len(grasps)} grasps x {len(names)} materials) in {args.out}"
           + (f"; {len(failed)} failed (see index.json)" if failed else ""))
@@ -210,7 +222,7 @@ def search_command(args) -> None:
         solver["self_collision"] = args.self_collision == "on"
     result = search(make, candidates, metric=metric, maximize=False if args.minimize else None,
                     device=args.device, batch_size=args.batch_size, duration=args.duration, dt=dt,
-                    progress=not args.no_progress, **solver)
+                    progress=not args.no_progress, executor=_executor(args.ray), **solver)
     worlds = len(candidates)
     print(f"scene {path.stem}: {worlds} candidates in batches of up to {args.batch_size} worlds, "
           f"{result.wall_time_s:.2f} s")

@@ -9,6 +9,7 @@ recovers the grasp that produced an observation (the paper's proposed use of suc
 from __future__ import annotations
 
 import dataclasses
+import functools
 import json
 from pathlib import Path
 
@@ -17,6 +18,7 @@ import numpy as np
 from ._atomic import atomic_path, write_text
 from .camera import Camera, dissimilarity, render_depth
 from .errors import ConfigurationError
+from .executors import RayExecutor, resolve
 
 INDEX_NAME = "index.json"
 
@@ -29,7 +31,7 @@ def default_camera(cloth_width: float, table_height: float = 0.7, height: float 
 
 def generate(cloth, out_dir, *, grasps, materials: dict, camera: Camera | None = None, height: float = 0.6,
              duration: float | None = None, dt="auto", batch_size: int = 256, device=None, progress: bool = False,
-             **task_options) -> list:
+             executor=None, **task_options) -> list:
     """Simulate every grasp with every material (Hang tasks, batched) and write the database to ``out_dir``.
 
     Args:
@@ -38,58 +40,54 @@ def generate(cloth, out_dir, *, grasps, materials: dict, camera: Camera | None =
         materials: name -> Material.
         camera: the camera whose depth image and silhouette are stored; default ``default_camera``.
         height: lift height [m]; duration: simulated time [s] (default the task's).
-    Returns the index entries. Entries already on disk (same grasp and material) are kept, so a
-    stopped run resumes; each file is written whole or not at all. Grasps that cannot be built
-    (out of the arm's reach) or whose world diverges are listed under "failed" in the index.
+        executor: None (this process), "ray", a Ray address or a ``warp_cloth.executors`` executor;
+            each batch is then a Ray task, and its files are written here as it arrives.
+    Returns the index entries. Each batch's files are written whole or not at all as soon as it
+    finishes, and the index after it; a stopped run resumes, keeping the entries already on disk
+    (same grasp and material). Grasps that cannot be built (out of the arm's reach), batches that
+    fail and worlds that diverge are listed under "failed" in the index.
     """
-    from .simulator import Simulator
-    from .tasks import Hang
-
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
     if not materials:
         raise ConfigurationError("generate needs at least one material")
+    runner = resolve(executor)
+    if device is None and isinstance(runner, RayExecutor):
+        device = runner.device
     camera = camera or default_camera(float(np.ptp(cloth.positions[:, 0])), height=height)
     jobs = [(g, name) for name in materials for g in grasps]
     entries = _read_index(out)
     done = {(e["grasp"], e["material"]) for e in entries}
     todo = [(k, g, name) for k, (g, name) in enumerate(jobs) if (_key(g), name) not in done]
     failed = []
+    # One material per batch: worlds of a batch share the thickness, and may not share anything else.
+    batches = [[job for job in todo if job[2] == name] for name in materials]
+    batches = [batch[i:i + batch_size] for batch in batches for i in range(0, len(batch), batch_size)]
     bar = None
     if progress:
         from tqdm import tqdm
 
         bar = tqdm(total=len(jobs), initial=len(jobs) - len(todo), unit="state", desc="dataset")
-    # One material per batch: worlds of a batch share the thickness, and may not share anything else.
-    batches = [[job for job in todo if job[2] == name] for name in materials]
-    batches = [batch[i:i + batch_size] for batch in batches for i in range(0, len(batch), batch_size)]
-    for batch in batches:
-        chunk, tasks = [], []
-        for k, g, name in batch:
-            try:
-                tasks.append(Hang(_with_material(cloth, materials[name]), grasp=g, height=height, **task_options))
-                chunk.append((k, g, name))
-            except ValueError as error:  # an unreachable grasp (KinematicsError) or a bad point name
-                failed.append({"grasp": _key(g), "material": name, "reason": f"{type(error).__name__}: {error}"})
-        if not tasks:
-            continue
-        sim = Simulator([t.scene for t in tasks], dt=dt, device=device, on_divergence="freeze")
-        for world, task in enumerate(tasks):
-            sim.set_positions(task.start_positions, world=world)
-        sim.run(duration if duration is not None else max(t.duration for t in tasks))
-        faces = cloth.faces
-        for world, (k, g, name) in enumerate(chunk):
-            if world in sim.failed:
-                failed.append({"grasp": _key(g), "material": name, "reason": sim.failed[world]})
-                continue
-            points = sim.positions(world)
-            depth = render_depth((points, faces), camera)
-            entry = {"file": f"{k:06d}.npz", "grasp": _key(g), "material": name,
-                     "parameters": dataclasses.asdict(materials[name])}
-            with atomic_path(out / entry["file"]) as temporary, open(temporary, "wb") as handle:
-                np.savez_compressed(handle, points=points, faces=faces, depth=depth, silhouette=depth > 0,
-                                    grasp=np.asarray(str(entry["grasp"])), material=np.asarray(name))
-            entries.append(entry)
+    work = functools.partial(_simulate_batch, cloth=cloth, materials=materials, camera=camera, height=height,
+                             duration=duration, dt=dt, device=device, task_options=task_options)
+    for outcome in runner.map(work, batches):
+        batch = batches[outcome.index]
+        if outcome.error is not None:
+            failed += [{"grasp": _key(g), "material": name, "reason": f"its batch failed: {outcome.error}"}
+                       for _, g, name in batch]
+        else:
+            for k, g, name, result in outcome.value:
+                if isinstance(result, str):
+                    failed.append({"grasp": _key(g), "material": name, "reason": result})
+                    continue
+                points, depth = result
+                entry = {"file": f"{k:06d}.npz", "grasp": _key(g), "material": name,
+                         "parameters": dataclasses.asdict(materials[name])}
+                with atomic_path(out / entry["file"]) as temporary, open(temporary, "wb") as handle:
+                    np.savez_compressed(handle, points=points, faces=cloth.faces, depth=depth, silhouette=depth > 0,
+                                        grasp=np.asarray(str(entry["grasp"])), material=np.asarray(name))
+                entries.append(entry)
+        entries.sort(key=lambda e: e["file"])
         _write_index(out, entries, camera, failed)
         if bar is not None:
             bar.update(len(batch))
@@ -97,6 +95,34 @@ def generate(cloth, out_dir, *, grasps, materials: dict, camera: Camera | None =
         bar.close()
     _write_index(out, entries, camera, failed)
     return entries
+
+
+def _simulate_batch(batch, *, cloth, materials, camera, height, duration, dt, device, task_options) -> list:
+    """One batch of (index, grasp, material name): each world's (points, depth) or the reason it failed."""
+    from .simulator import Simulator
+    from .tasks import Hang
+
+    results, built = [], []
+    for k, g, name in batch:
+        try:
+            built.append(((k, g, name), Hang(_with_material(cloth, materials[name]), grasp=g, height=height,
+                                               **task_options)))
+        except ValueError as error:  # an unreachable grasp (KinematicsError) or a bad point name
+            results.append((k, g, name, f"{type(error).__name__}: {error}"))
+    if not built:
+        return results
+    tasks = [t for _, t in built]
+    sim = Simulator([t.scene for t in tasks], dt=dt, device=device, on_divergence="freeze")
+    for world, task in enumerate(tasks):
+        sim.set_positions(task.start_positions, world=world)
+    sim.run(duration if duration is not None else max(t.duration for t in tasks))
+    for world, ((k, g, name), _) in enumerate(built):
+        if world in sim.failed:
+            results.append((k, g, name, sim.failed[world]))
+            continue
+        points = sim.positions(world)
+        results.append((k, g, name, (points, render_depth((points, cloth.faces), camera, device=device))))
+    return results
 
 
 def _with_material(cloth, material):

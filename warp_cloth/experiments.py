@@ -38,3 +38,9 @@ def garment_hanging_scene(garment: str, *, spacing: float | None = None, layers:
         raise ConfigurationError(f"garment must be one of {GARMENTS}, got {garment!r}")
     overrides = {k: v for k, v in (("spacing", spacing), ("layers", layers)) if v is not None}
     return load_scene_file(garment, cloth_overrides=overrides).scene
+
+
+def two_corner_scene(material, *, nx: int = 6, ny: int = 5, spacing: float = 0.05) -> Scene:
+    """A cloth of ``material`` hung by its two top corners, 1 m up (the material-fitting example)."""
+    cloth = Cloth.grid(nx=nx, ny=ny, spacing=spacing, material=material, origin=(0.0, 0.0, 1.0), plane="xz")
+    return Scene(cloth).pin([0, nx - 1])

@@ -13,11 +13,13 @@ succeeds) as one batched run per chunk of candidates:
 
 from __future__ import annotations
 
+import functools
 import time
 from collections.abc import Callable
 from dataclasses import dataclass, field
 
 from .errors import ConfigurationError, WarpClothError
+from .executors import RayExecutor, resolve
 from .robots import KinematicsError
 from .simulator import RunResult, Simulator
 
@@ -79,7 +81,7 @@ class SearchResult:
 
 def search(task: Callable, candidates, *, metric, maximize: bool | None = None, device=None,
            batch_size: int = 1024, duration: float | None = None, dt="auto", fps: float = 30.0,
-           progress: bool = False, **options) -> SearchResult:
+           progress: bool = False, executor=None, **options) -> SearchResult:
     """Simulate every candidate task in batches of worlds and rank them by ``metric``.
 
     Args:
@@ -95,7 +97,12 @@ def search(task: Callable, candidates, *, metric, maximize: bool | None = None, 
         duration: simulated time [s]; default the longest task's duration in each chunk.
         dt, fps, options: as for Simulator and its run (``self_collision=True``...).
         progress: show a progress bar over the chunks.
+        executor: None (this process), "ray", a Ray address ("local", "ray://head:10001") or a
+            ``warp_cloth.executors`` executor: each chunk is then a Ray task on one GPU (or CPU).
+            The chunks are the same either way, so are the scores and the ranking.
 
+    A chunk that raises as a whole (its Simulator refuses the step, a worker dies) is retried by
+    a Ray executor and then reported: each of its candidates fails with the chunk's reason.
     A candidate whose task cannot be built (an unreachable grasp, a bad argument) or whose world
     diverges is reported as failed with its reason; the rest of the search goes on.
     """
@@ -116,22 +123,31 @@ def search(task: Callable, candidates, *, metric, maximize: bool | None = None, 
         if name not in METRIC_DIRECTIONS:
             raise ConfigurationError(f"say whether {name!r} is better large or small: pass maximize=True or False")
         maximize = METRIC_DIRECTIONS[name]
+    runner = resolve(executor)
+    if device is None and isinstance(runner, RayExecutor):
+        device = runner.device
     options = {**options, "device": device}
+    chunks = [list(enumerate(candidates[begin:begin + batch_size], start=begin))
+              for begin in range(0, len(candidates), batch_size)]
     rows = []
-    chunks = range(0, len(candidates), batch_size)
     bar = None
     if progress:
         from tqdm import tqdm
 
         bar = tqdm(total=len(candidates), unit="candidate", desc="searching")
     start = time.perf_counter()
-    for begin in chunks:
-        chunk = list(enumerate(candidates[begin:begin + batch_size], start=begin))
-        rows += _run_chunk(task, chunk, score_of, duration, dt, fps, options)
+    work = functools.partial(_run_chunk, task, score_of=score_of, duration=duration, dt=dt, fps=fps, options=options)
+    for outcome in runner.map(work, chunks):
+        chunk = chunks[outcome.index]
+        if outcome.error is None:
+            rows += outcome.value
+        else:
+            rows += [_failed_row(index, candidate, f"its batch failed: {outcome.error}") for index, candidate in chunk]
         if bar is not None:
             bar.update(len(chunk))
     if bar is not None:
         bar.close()
+    rows.sort(key=lambda r: r["index"])
     good = sorted((r for r in rows if not r["failed"]), key=lambda r: r["score"], reverse=maximize)
     for rank, row in enumerate(good, start=1):
         row["rank"] = rank
@@ -140,11 +156,15 @@ def search(task: Callable, candidates, *, metric, maximize: bool | None = None, 
                         wall_time_s=time.perf_counter() - start)
 
 
-def _run_chunk(task, chunk, score_of, duration, dt, fps, options) -> list:
+def _failed_row(index: int, candidate: dict, reason: str) -> dict:
+    return {"rank": None, "index": index, "candidate": candidate, "score": None, "metrics": {},
+            "failed": bool(reason), "reason": reason, "dt": None, "duration": None}
+
+
+def _run_chunk(task, chunk, *, score_of, duration, dt, fps, options) -> list:
     rows, built = [], []
     for index, candidate in chunk:
-        row = {"rank": None, "index": index, "candidate": candidate, "score": None, "metrics": {},
-               "failed": False, "reason": "", "dt": None, "duration": None}
+        row = _failed_row(index, candidate, "")
         rows.append(row)
         try:
             built.append((row, task(**candidate)))

@@ -1,0 +1,119 @@
+"""The Ray executor on a local cluster: the same batches give the same results as in process."""
+
+import dataclasses
+import functools
+
+import numpy as np
+import pytest
+import ray
+
+import warp_cloth as wc
+from warp_cloth import dataset, executors
+from warp_cloth.experiments import two_corner_scene
+
+TOWEL = wc.garments.towel(0.3, 0.2, 0.05, material=wc.materials.SEED_TABLE_I)
+HANG = functools.partial(wc.tasks.Hang, height=0.3)  # library callables only: Ray workers must import them
+GRASPS = ["bottom_left", "bottom_right", "top_left", "top_right", 3, 17]
+
+
+@pytest.fixture(scope="module")
+def cluster():
+    ray.init(num_cpus=2, include_dashboard=False, logging_level="ERROR")
+    yield executors.RayExecutor(retries=1)
+    ray.shutdown()
+
+
+def rows_of(result):
+    return [(row["index"], row["rank"], row["score"], row["failed"]) for row in result.table]
+
+
+def test_a_search_on_ray_ranks_exactly_as_in_process(cluster):
+    candidates = [{"cloth": TOWEL, "grasp": g} for g in GRASPS]
+    options = {"metric": "hang_height", "device": "cpu", "batch_size": 2, "dt": 1e-3, "duration": 0.3}
+    here = wc.search(HANG, candidates, **options)
+    there = wc.search(HANG, candidates, executor=cluster, **options)
+    assert cluster.device == "cpu"
+    assert rows_of(there) == rows_of(here)
+    assert all(not row["failed"] for row in there.table)
+
+
+def test_a_batch_that_raises_on_a_worker_is_reported_and_the_others_finish(cluster):
+    brittle = wc.garments.towel(0.3, 0.2, 0.05, material=dataclasses.replace(wc.materials.SEED_TABLE_I,
+                                                                            k_structural=1e6))
+    # Alone in its batch, the brittle cloth makes that batch's Simulator refuse dt = 1 ms.
+    candidates = [{"cloth": TOWEL, "grasp": "bottom_left"}, {"cloth": brittle, "grasp": "bottom_left"},
+                  {"cloth": TOWEL, "grasp": "top_right"}]
+    for runner in (cluster, None):
+        result = wc.search(HANG, candidates, metric="hang_height", device="cpu", batch_size=1, dt=1e-3,
+                           duration=0.2, executor=runner)
+        failed = [row for row in result.table if row["failed"]]
+        assert [row["index"] for row in failed] == [1]
+        assert "its batch failed" in failed[0]["reason"] and "stable step" in failed[0]["reason"]
+        assert len([row for row in result.table if not row["failed"]]) == 2
+
+
+def read_database(directory):
+    out = {}
+    for entry in dataset._read_index(directory):
+        with np.load(directory / entry["file"]) as data:
+            out[entry["file"]] = (entry["grasp"], entry["material"], data["points"].copy(), data["depth"].copy())
+    return out
+
+
+def same_databases(a, b):
+    assert a.keys() == b.keys()
+    for key in a:
+        assert a[key][:2] == b[key][:2]
+        assert np.array_equal(a[key][2], b[key][2]) and np.array_equal(a[key][3], b[key][3])
+
+
+MATERIALS = {"seed": wc.materials.SEED_TABLE_I,
+             "stiffer": dataclasses.replace(wc.materials.SEED_TABLE_I, k_structural=0.6)}
+
+
+def test_a_dataset_on_ray_writes_the_same_files_as_in_process(cluster, tmp_path):
+    options = {"grasps": [0, 6, 28, 34], "materials": MATERIALS, "height": 0.3, "dt": 1e-3, "duration": 0.3,
+               "batch_size": 2, "device": "cpu"}
+    dataset.generate(TOWEL, tmp_path / "here", **options)
+    dataset.generate(TOWEL, tmp_path / "there", executor=cluster, **options)
+    same_databases(read_database(tmp_path / "here"), read_database(tmp_path / "there"))
+    assert len(read_database(tmp_path / "here")) == 8
+
+
+class StopAfter(executors.InProcessExecutor):
+    """Runs ``count`` batches, then stops as a killed job would."""
+
+    def __init__(self, count):
+        self.count = count
+
+    def map(self, function, batches):
+        for k, outcome in enumerate(super().map(function, batches)):
+            if k == self.count:
+                raise KeyboardInterrupt
+            yield outcome
+
+
+def test_a_stopped_dataset_job_resumes_to_the_same_files(tmp_path):
+    options = {"grasps": [0, 6, 28, 34], "materials": MATERIALS, "height": 0.3, "dt": 1e-3, "duration": 0.3,
+               "batch_size": 2, "device": "cpu"}
+    with pytest.raises(KeyboardInterrupt):
+        dataset.generate(TOWEL, tmp_path / "stopped", executor=StopAfter(2), **options)
+    assert len(read_database(tmp_path / "stopped")) == 4  # two whole batches were on disk
+    dataset.generate(TOWEL, tmp_path / "stopped", **options)
+    dataset.generate(TOWEL, tmp_path / "whole", **options)
+    same_databases(read_database(tmp_path / "stopped"), read_database(tmp_path / "whole"))
+
+
+def test_material_fitting_on_ray_matches_in_process(cluster):
+    base = wc.Material(density=0.2, k_structural=3.0, k_shear=0.3, k_bending=0.03, d_structural=0.02,
+                       d_shear=0.002, d_bending=0.0002, air_damping=0.5, thickness=0.002)
+    make = two_corner_scene
+    truth = wc.camera._scaled(base, "stiffness", 1.5)
+    sim = wc.Simulator(make(truth), dt=1e-3, device="cpu", strain_limit=None)
+    sim.run(2.0)
+    options = {"duration": 2.0, "device": "cpu", "strain_limit": None, "rounds": 2, "points": 5, "batch_size": 2}
+    here = wc.camera.fit_material(make, base, sim.positions(), **options)
+    there = wc.camera.fit_material(make, base, sim.positions(), executor=cluster, **options)
+    assert sorted(here.trials) == sorted(there.trials)
+    assert here.scale == there.scale
+

@@ -1,0 +1,106 @@
+"""Where batches run: in this process (the default), or as Ray tasks, one device each, across a cluster.
+
+Search, material fitting and the dataset generator cut their work into batches (each one batched
+Simulator run) and hand them to an executor. Results come back as batches finish, in whatever
+order; a batch that raises, or whose worker dies, is retried ``retries`` times and then reported
+as failed with its reason while the others go on.
+
+    wc.search(task, candidates, metric="coverage", executor="ray")            # ray.init() as configured
+    wc.search(task, candidates, metric="coverage", executor="ray://head:10001")
+    wc.dataset.generate(cloth, "db", grasps=..., materials=..., executor=wc.executors.RayExecutor("local"))
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable, Iterator
+from dataclasses import dataclass
+
+from .errors import ConfigurationError
+
+
+@dataclass
+class BatchOutcome:
+    """One batch's end: its position in the submitted list, its value, or why it failed."""
+
+    index: int
+    value: object = None
+    error: str | None = None
+
+
+class InProcessExecutor:
+    """Runs each batch here, one after another; a batch that raises is reported, not re-raised."""
+
+    retries = 0
+
+    def map(self, function: Callable, batches: list) -> Iterator[BatchOutcome]:
+        for index, batch in enumerate(batches):
+            try:
+                yield BatchOutcome(index, function(batch))
+            except Exception as error:  # a failed batch is a result, as on Ray
+                yield BatchOutcome(index, error=f"{type(error).__name__}: {error}")
+
+
+class RayExecutor:
+    """Runs each batch as a Ray task that owns one GPU (when the cluster has GPUs) or one CPU.
+
+    Args:
+        address: None (``ray.init()`` with its usual discovery: RAY_ADDRESS or a new local
+            cluster), "local" (always start a local cluster on this machine), or a cluster address
+            ("auto", "ray://head:10001"). Ignored when Ray is already initialised.
+        retries: how often a batch that raises or whose worker dies is run again before it is
+            reported as failed.
+        num_gpus: GPUs per task; None takes 1 if the cluster has any GPU, else runs on CPUs.
+        init_options: more keyword arguments for ``ray.init`` (``num_cpus=2`` for a small local cluster).
+    """
+
+    def __init__(self, address: str | None = None, *, retries: int = 2, num_gpus: float | None = None,
+                 **init_options):
+        try:
+            import ray
+        except ImportError:
+            raise ConfigurationError(
+                "executor='ray' needs Ray: pip install 'warp-cloth[ray]' (or pip install ray)") from None
+        if isinstance(retries, bool) or not isinstance(retries, int) or retries < 0:
+            raise ConfigurationError(f"retries must be an integer >= 0, got {retries!r}")
+        self.ray = ray
+        self.retries = retries
+        if not ray.is_initialized():
+            options = {"include_dashboard": False, "logging_level": "ERROR", **init_options}
+            if address not in (None, "local"):
+                options["address"] = address
+            ray.init(**options)
+        gpus = ray.cluster_resources().get("GPU", 0.0)
+        self.num_gpus = (1.0 if gpus >= 1.0 else 0.0) if num_gpus is None else float(num_gpus)
+        self.device = "cuda" if self.num_gpus > 0 else "cpu"
+        """The device each task simulates on."""
+
+    def map(self, function: Callable, batches: list) -> Iterator[BatchOutcome]:
+        ray = self.ray
+        remote = ray.remote(_call).options(num_gpus=self.num_gpus, num_cpus=0 if self.num_gpus else 1,
+                                           max_retries=self.retries, retry_exceptions=True)
+        pending = {remote.remote(function, batch): index for index, batch in enumerate(batches)}
+        while pending:
+            done, _ = ray.wait(list(pending), num_returns=1)
+            for reference in done:
+                index = pending.pop(reference)
+                try:
+                    yield BatchOutcome(index, ray.get(reference))
+                except Exception as error:  # RayTaskError (the batch raised), WorkerCrashedError...
+                    cause = getattr(error, "cause", None) or error
+                    yield BatchOutcome(index, error=f"{type(cause).__name__}: {cause} "
+                                                    f"(after {self.retries + 1} tries)")
+
+
+def _call(function, batch):
+    return function(batch)
+
+
+def resolve(executor) -> InProcessExecutor | RayExecutor:
+    """An executor from None (in process), "ray", a Ray address ("local", "auto", "ray://..."), or an executor."""
+    if executor is None:
+        return InProcessExecutor()
+    if isinstance(executor, (InProcessExecutor, RayExecutor)):
+        return executor
+    if isinstance(executor, str):
+        return RayExecutor(None if executor == "ray" else executor)
+    raise ConfigurationError(f'executor must be None, "ray", a Ray address or an executor, got {executor!r}')
