@@ -181,7 +181,8 @@ def advance_collider_poses(colliders: Colliders, dt: float):
 class SelfContact:
     """What the self-collision passes read and accumulate.
 
-    grid: wp.HashGrid id over the particle positions, built each substep, grouped by world.
+    grid: wp.HashGrid id over the particle positions, built each substep, grouped by world; or, with
+        ``per_world`` = 1, ``grids``: one grid id per world, each over that world's particles.
     mesh: wp.Mesh id of the cloth's triangles, grouped by world (0 when triangle tests are off).
     world_particles: particles per world; particles meet only particles and triangles of their world.
     thickness: particles and triangles are kept this far apart [m].
@@ -193,6 +194,8 @@ class SelfContact:
     """
 
     grid: wp.uint64
+    grids: wp.array(dtype=wp.uint64)
+    per_world: int
     mesh: wp.uint64
     world_particles: int
     thickness: float
@@ -224,6 +227,34 @@ def friction_change(v_relative: wp.vec3, n: wp.vec3, depth: float, dt: float, fr
     return change
 
 
+@wp.func
+def particle_pair(
+    contact: SelfContact,
+    inv_mass: wp.array(dtype=float),
+    x: wp.array(dtype=wp.vec3),
+    v: wp.array(dtype=wp.vec3),
+    dt: float,
+    i: int,
+    j: int,
+):
+    """Particle i's share of its contact with j: (position change, velocity change, 1) or zeros if none."""
+    offset = x[i] - x[j]
+    distance = wp.length(offset)
+    if j == i or distance >= contact.thickness:
+        return wp.vec3(0.0), wp.vec3(0.0), 0.0
+    rest_offset = contact.rest[i] - contact.rest[j]
+    if wp.length(rest_offset) < contact.exclusion:
+        return wp.vec3(0.0), wp.vec3(0.0), 0.0
+    n = wp.normalize(rest_offset)  # coincident particles part along their rest offset
+    if distance > 1.0e-9:
+        n = offset / distance
+    wi = inv_mass[i]
+    share = wi / (wi + inv_mass[j])
+    depth = contact.thickness - distance
+    change = share * friction_change(v[i] - v[j], n, depth, dt, contact.friction)
+    return share * depth * n + tangential_part(change, n) * dt, change, 1.0
+
+
 @wp.kernel
 def self_contact_particles(
     contact: SelfContact,
@@ -232,37 +263,34 @@ def self_contact_particles(
     v: wp.array(dtype=wp.vec3),
     dt: float,
 ):
-    """Particle-particle contacts from the hash grid; each particle gathers its own share."""
+    """Particle-particle contacts from the hash grid(s); each particle gathers its own share.
+
+    One grid grouped by world, or (``contact.per_world``) one grid per world built over that
+    world's slice of the positions, whose indices are then local to the world.
+    """
     i = wp.tid()
-    wi = inv_mass[i]
-    if wi == 0.0:
+    if inv_mass[i] == 0.0:
         return
-    xi = x[i]
-    rest_i = contact.rest[i]
     dx = wp.vec3(0.0)
     dv = wp.vec3(0.0)
     touching = float(0.0)
-    query = wp.hash_grid_query(contact.grid, xi, contact.thickness, i / contact.world_particles)
+    world = i / contact.world_particles
     j = int(0)
-    while wp.hash_grid_query_next(query, j):
-        if j == i:
-            continue
-        offset = xi - x[j]
-        distance = wp.length(offset)
-        if distance >= contact.thickness:
-            continue
-        rest_offset = rest_i - contact.rest[j]
-        if wp.length(rest_offset) < contact.exclusion:
-            continue
-        n = wp.normalize(rest_offset)  # coincident particles part along their rest offset
-        if distance > 1.0e-9:
-            n = offset / distance
-        share = wi / (wi + inv_mass[j])
-        depth = contact.thickness - distance
-        change = share * friction_change(v[i] - v[j], n, depth, dt, contact.friction)
-        dx += share * depth * n + tangential_part(change, n) * dt
-        dv += change
-        touching += 1.0
+    if contact.per_world == 0:
+        query = wp.hash_grid_query(contact.grid, x[i], contact.thickness, world)
+        while wp.hash_grid_query_next(query, j):
+            ddx, ddv, hit = particle_pair(contact, inv_mass, x, v, dt, i, j)
+            dx += ddx
+            dv += ddv
+            touching += hit
+    else:
+        base = world * contact.world_particles
+        local = wp.hash_grid_query(contact.grids[world], x[i], contact.thickness)
+        while wp.hash_grid_query_next(local, j):
+            ddx, ddv, hit = particle_pair(contact, inv_mass, x, v, dt, i, base + j)
+            dx += ddx
+            dv += ddv
+            touching += hit
     if touching > 0.0:
         wp.atomic_add(contact.dx, i, dx)
         wp.atomic_add(contact.dv, i, dv)

@@ -33,11 +33,16 @@ class ContactPasses:
             diameter would leave gaps a particle could pass), off otherwise.
         iterations: self-collision passes per substep (each rebuilds the hash grid).
         exclusion: rest distance [m] below which pairs never collide; default 2 x thickness.
+        grids: how several worlds keep apart in the particle search: "grouped" (one grid whose
+            groups are the worlds: one build and one launch for all) or "per_world" (a grid each,
+            W host builds per substep). In whole CPU steps grouped was faster (7.9 against 14.6 ms
+            at 64 worlds of 176 particles, 8.0 against 9.7 ms at 8 of 1734); the search alone, at
+            64 worlds of 4096, favoured per_world 1.8x. On CUDA per_world means W builds a substep.
     """
 
     def __init__(self, model: Model, *, self_collision: bool = False, thickness: float | None = None,
                  friction: float = 0.3, triangles: bool | str = "auto", iterations: int = 1,
-                 exclusion: float | None = None):
+                 exclusion: float | None = None, grids: str = "grouped"):
         self.model = model
         self.self_collision = bool(self_collision)
         self.thickness = model.thickness if thickness is None else positive_float("collision_thickness", thickness)
@@ -52,6 +57,9 @@ class ContactPasses:
         self.cell_size = 2.0 * self.thickness
         self.grid = None
         self.mesh = None
+        if grids not in ("grouped", "per_world"):
+            raise ConfigurationError(f'grids must be "grouped" or "per_world", got {grids!r}')
+        self.grid_mode = grids
         if triangles == "auto":
             triangles = model.faces is not None and self._longest_edge() > self.thickness
         elif not isinstance(triangles, bool):
@@ -66,6 +74,19 @@ class ContactPasses:
         edges = corners - np.roll(corners, 1, axis=1)
         return float(np.linalg.norm(edges, axis=2).max())
 
+    def _grid_builder(self, x: wp.array):
+        """A host call that rebuilds the hash grid(s) over positions ``x``."""
+        if self.grid_mode == "grouped":
+            return lambda: self.grid.build(x, self.cell_size, self._groups)
+        m = self.model.world_particles
+        views = [x[w * m:(w + 1) * m] for w in range(self.model.world_count)]
+
+        def build_each():
+            for grid, view in zip(self.world_grids, views, strict=True):
+                grid.build(view, self.cell_size)
+
+        return build_each
+
     @property
     def active(self) -> bool:
         return self.self_collision or self.model.colliders is not None
@@ -75,14 +96,24 @@ class ContactPasses:
         device = model.device
         n = model.particle_count
         # A hashed grid: a few cells per particle is plenty, and fewer cells are cheaper to clear per build.
-        side = grid_side(n)
-        self.grid = wp.HashGrid(side, side, side, device=device)
-        self.grid.reserve(n, with_groups=True)  # so the builds inside a captured graph do not allocate
-        # Each particle's world is its hash-grid group: worlds never see each other.
-        self._groups = wp.array((np.arange(n) // model.world_particles).astype(np.int32), dtype=wp.int32,
-                                device=device)
         contact = collision.SelfContact()
-        contact.grid = self.grid.id
+        if self.grid_mode == "grouped":
+            side = grid_side(n)
+            self.grid = wp.HashGrid(side, side, side, device=device)
+            self.grid.reserve(n, with_groups=True)  # so the builds inside a captured graph do not allocate
+            # Each particle's world is its hash-grid group: worlds never see each other.
+            self._groups = wp.array((np.arange(n) // model.world_particles).astype(np.int32), dtype=wp.int32,
+                                    device=device)
+            self.world_grids = []
+            contact.grid = self.grid.id
+        else:
+            side = grid_side(model.world_particles)  # as a lone world's: the same search, bit for bit
+            self.world_grids = [wp.HashGrid(side, side, side, device=device) for _ in range(model.world_count)]
+            for grid in self.world_grids:
+                grid.reserve(model.world_particles)
+            contact.grid = 0
+        contact.per_world = int(self.grid_mode == "per_world")
+        contact.grids = wp.array([g.id for g in self.world_grids] or [0], dtype=wp.uint64, device=device)
         contact.world_particles = model.world_particles
         contact.thickness = self.thickness
         contact.exclusion = self.exclusion
@@ -119,8 +150,7 @@ class ContactPasses:
             contact = self.contact
             inputs = [contact, model.inv_mass, state.x, state.v, dt]
             for _ in range(self.iterations):
-                build = lambda x=state.x: self.grid.build(x, self.cell_size, self._groups)  # noqa: E731
-                plan.append(_named("hash_grid_build", build))
+                plan.append(_named("hash_grid_build", self._grid_builder(state.x)))
                 plan.append(record(collision.self_contact_particles, n, inputs, [], device))
                 if self.use_triangles:
                     plan.append(record(strain_limit.copy_positions, n, [state.x], [self._mesh_points], device))

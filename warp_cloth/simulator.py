@@ -100,6 +100,8 @@ class Simulator:
             spacing is larger than the thickness, or a layer slips through between particles);
             "auto" turns them on exactly then.
         self_collision_iterations: self-collision passes per substep.
+        self_collision_grids: "grouped" (one hash grid, a group per world) or "per_world" (one grid
+            each): how several worlds' particle searches keep apart (see collision.ContactPasses).
         on_divergence: "raise" (SimulationDiverged) or "freeze": a world that goes bad is recorded
             in ``failed`` (world -> reason), stopped (its particles pinned where they started)
             and the other worlds go on.
@@ -131,6 +133,7 @@ class Simulator:
         self_collision_friction: float = 0.3,
         self_collision_triangles: bool | str = "auto",
         self_collision_iterations: int = 1,
+        self_collision_grids: str = "grouped",
         on_divergence: str = "raise",
     ):
         scenes = [scene] if isinstance(scene, Scene) else list(scene) if isinstance(scene, (list, tuple)) else None
@@ -176,7 +179,7 @@ class Simulator:
         self.contacts = ContactPasses(
             self.model, self_collision=self_collision, thickness=collision_thickness,
             friction=self_collision_friction, triangles=self_collision_triangles,
-            iterations=self_collision_iterations,
+            iterations=self_collision_iterations, grids=self_collision_grids,
         )
         """The self-collision and collider passes at the end of each substep (collision.ContactPasses)."""
         self.solver = make_solver(
