@@ -237,6 +237,25 @@ class KinematicChain:
             pose = pose @ joint.transform(value)
         return np.stack(columns, axis=1)
 
+    def _pose_and_jacobian(self, q, tool: bool) -> tuple:
+        """The tool (or flange) pose and the geometric Jacobian from one pass over the joints (IK's inner loop)."""
+        pose = self.base
+        axes, origins, prismatic = [], [], []
+        for joint, value in zip(self.joints, q, strict=True):
+            moving = pose @ joint.pre
+            axes.append(moving[:3, :3] @ np.asarray(joint.axis))
+            origins.append(moving[:3, 3])
+            prismatic.append(joint.kind != "revolute")
+            motion = rotation_about(np.asarray(joint.axis), value) if joint.kind == "revolute" \
+                else translation(np.asarray(joint.axis) * value)
+            pose = moving @ motion @ joint.post
+        end = pose @ self.tool if tool else pose
+        point = end[:3, 3]
+        columns = [np.concatenate([axis, np.zeros(3)]) if slide
+                   else np.concatenate([cross3(axis, point - origin), axis])
+                   for axis, origin, slide in zip(axes, origins, prismatic, strict=True)]
+        return end, np.stack(columns, axis=1)
+
     def ik(self, target, q0=None, *, restarts: int = 8, position_tolerance: float = 1e-4,
            rotation_tolerance: float = 1e-3, iterations: int = 200, damping: float = 0.05, seed: int = 0,
            tool: bool = True) -> np.ndarray:
@@ -261,14 +280,13 @@ class KinematicChain:
         best = (np.inf, np.inf, starts[0])
         for q in starts:
             for _ in range(iterations):
-                end = self.tool_pose(q) if tool else self.fk(q)
+                end, jac = self._pose_and_jacobian(q, tool)
                 position_error = goal - end[:3, 3]
                 if full_pose:
                     error = np.concatenate([position_error, rotation_error(end[:3, :3], target[:3, :3])])
-                    jac = self.jacobian(q, tool=tool)
                 else:
                     error = position_error
-                    jac = self.jacobian(q, tool=tool)[:3]
+                    jac = jac[:3]
                 p_err = float(np.linalg.norm(position_error))
                 r_err = float(np.linalg.norm(error[3:])) if full_pose else 0.0
                 if p_err + r_err < best[0] + best[1]:
