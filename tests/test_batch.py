@@ -141,6 +141,7 @@ def test_cli_search_prints_the_ranking_and_writes_the_best_usd(tmp_path, capsys)
     assert cli.grasp_candidates(TOWEL, "edges") == sorted(
         p for p in range(TOWEL.particle_count) if p % 7 in (0, 6) or p // 7 in (0, 4))
     assert cli.grasp_candidates(TOWEL, "grid:3") == [0, 3, 6, 21, 24, 27]
+    assert cli._values("bottom_left+bottom_right,3+4,0.5") == [("bottom_left", "bottom_right"), (3, 4), 0.5]
 
 
 @pytest.mark.cuda

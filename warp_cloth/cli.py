@@ -65,7 +65,8 @@ def _parser() -> argparse.ArgumentParser:
                         help="hang's grasp candidates: all-corners, edges, grid (every particle), grid:K (every "
                              "K-th along each side), or names/indices separated by commas")
     search.add_argument("--vary", action="append", default=[], metavar="KEY=V1,V2",
-                        help="another task option to vary (numbers or names); several multiply out")
+                        help="another task option to vary (numbers or names; A+B is a pair, as in "
+                             "grasps=bottom_left+bottom_right,top_left+top_right); several multiply out")
     search.add_argument("--metric", default=None, help="the task metric to rank by (default: the task's own)")
     search.add_argument("--minimize", action="store_true", help="smaller metric is better")
     search.add_argument("--batch-size", type=int, default=1024, help="worlds per batched run")
@@ -179,14 +180,20 @@ def grasp_candidates(cloth, spec: str) -> list:
     return [int(item) if item.strip().lstrip("-").isdigit() else item.strip() for item in spec.split(",") if item]
 
 
+def _value(item: str):
+    item = item.strip()
+    if item.lstrip("-").isdigit():
+        return int(item)
+    try:
+        return float(item)
+    except ValueError:
+        return item
+
+
 def _values(text: str) -> list:
-    values = []
-    for item in text.split(","):
-        try:
-            values.append(float(item))
-        except ValueError:
-            values.append(item.strip())
-    return values
+    """Comma-separated values; "a+b" is a tuple (a pair of grasps for spread or fold)."""
+    return [tuple(_value(part) for part in item.split("+")) if "+" in item else _value(item)
+            for item in text.split(",")]
 
 
 def search_command(args) -> None:
