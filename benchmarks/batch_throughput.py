@@ -142,12 +142,19 @@ def measure_large(dim: int, device, frames: int, floor) -> dict:
     row = {"dim": dim, "particles": n, "ours_particle_substeps_per_s": work / t_ours}
     if floor:
         row["fraction_of_floor"] = row["ours_particle_substeps_per_s"] / floor
-    peer = newton_peer(scene, device)
+    try:
+        peer = newton_peer(scene, device)
+    except Exception as error:  # Newton's API moves between releases: report, keep our numbers
+        peer = f"newton failed: {type(error).__name__}: {error}"
     if isinstance(peer, str):
         row["newton"] = peer
         return row
     step, positions = peer
-    step(1)
+    try:
+        step(1)
+    except Exception as error:
+        row["newton"] = f"newton failed: {type(error).__name__}: {error}"
+        return row
     fresh = wc.Simulator(scene, dt=1.0 / FPS / SUBSTEPS, strain_limit=None, device=device)
     fresh.step(SUBSTEPS)
     row["newton_first_frame_max_deviation_m"] = float(np.abs(positions() - fresh.positions()).max())
@@ -257,6 +264,8 @@ def main():
             row = measure_worlds(worlds, device, args.substeps, args.separate_max, peer_module, strain_limit)
             world_rows.append(row)
             emit(f"batch.{worlds}.sl{strain_limit}", "particle_steps_per_s", f"{row['batch_particle_steps_per_s']:.4g}")
+    # Written now, so the table survives if a later part fails.
+    write_results(args.out, f"batch_worlds_{device.alias.replace(':', '')}", world_rows, meta)
     grid_rows = [measure_grid_strategies(w, device) for w in args.grid_worlds]
     write_results(args.out, f"batch_grid_{device.alias.replace(':', '')}", grid_rows, meta)
     print(f"\n{'W':>6} {'particles':>10} {'grouped ms':>11} {'filtered ms':>12} {'grid per world ms':>18}")
@@ -264,7 +273,6 @@ def main():
         print(f"{row['worlds']:>6} {row['particles']:>10} {row['grouped_ms']:>11.3f} {row['filtered_ms']:>12.3f} "
               f"{row['grid_per_world_ms']:>18.3f}", flush=True)
     large_rows = [measure_large(dim, device, args.frames, floor) for dim in args.sizes]
-    write_results(args.out, f"batch_worlds_{device.alias.replace(':', '')}", world_rows, meta)
     write_results(args.out, f"batch_large_{device.alias.replace(':', '')}", large_rows, meta)
     print(f"\n{'W':>6} {'strain':>6} {'G particle-steps/s':>19} {'M world-steps/s':>16} {'x separate':>11} "
           f"{'x Warp peer':>12} {'MiB':>8}")
