@@ -109,10 +109,12 @@ def newton_peer(scene: wc.Scene, device):
     except Exception as error:  # newton is optional: say why it is missing
         return f"newton not importable: {type(error).__name__}: {error}"
     cloth = scene.cloth
-    builder = newton.ModelBuilder(gravity=-9.81, up_axis=newton.Axis.Y)
+    builder = newton.ModelBuilder(up_axis=newton.Axis.Y, gravity=(0.0, -9.81, 0.0))
     pinned = set(scene.pinned.tolist())
     for p, position in enumerate(cloth.positions):
-        builder.add_particle(tuple(float(c) for c in position), (0.0, 0.0, 0.0), 0.0 if p in pinned else 0.1)
+        # A tiny radius and no particle grid: springs, gravity and integration only, as ours and Warp's peer.
+        builder.add_particle(tuple(float(c) for c in position), (0.0, 0.0, 0.0), 0.0 if p in pinned else 0.1,
+                             radius=1e-4)
     for spring_type in ("structural", "shear", "bending"):
         for a, b in cloth.springs[spring_type]:
             builder.add_spring(int(a), int(b), K, KD, 0.0)
