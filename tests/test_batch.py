@@ -181,3 +181,22 @@ def test_grouped_and_per_world_hash_grids_find_the_same_contacts():
     np.testing.assert_allclose(results[0], results[1], atol=1e-5)
     with pytest.raises(wc.ConfigurationError, match="grids must be"):
         wc.Simulator(tasks[0][0].scene, device="cpu", self_collision=True, self_collision_grids="octree")
+
+
+def test_a_batch_writes_the_chosen_worlds_usd_and_mesh(tmp_path):
+    from pxr import Usd, UsdGeom
+
+    tasks = [hang(g) for g in ("bottom_left", "top_right")]
+    sim = wc.Simulator([t.scene for t in tasks], dt=1e-3, device="cpu")
+    for k, t in enumerate(tasks):
+        sim.set_positions(t.start_positions, world=k)
+    result = sim.run(0.2, fps=10, usd=tmp_path / "world1.usda", usd_world=1, keep_frames=True)
+    stage = Usd.Stage.Open(str(tmp_path / "world1.usda"))
+    points = np.asarray(UsdGeom.Mesh(stage.GetPrimAtPath(f"/World/{TOWEL.name}")).GetPointsAttr().Get(2))
+    np.testing.assert_array_equal(points, sim.positions(1))
+    assert result.positions[-1].shape == (2 * TOWEL.particle_count, 3)
+    result.export_mesh(tmp_path / "world1.obj", world=1)
+    import trimesh
+
+    mesh = trimesh.load(str(tmp_path / "world1.obj"), process=False)
+    np.testing.assert_allclose(mesh.vertices, sim.positions(1), atol=1e-6)
