@@ -336,7 +336,7 @@ def test_cuda_fold_keeps_its_layers_apart():
     assert top_below_bottom(task, result.positions[-1].astype(np.float64), 0.5 * thickness) == []
 
 
-@pytest.mark.parametrize("integrator", ["symplectic_euler", "explicit_euler", "rk4", "implicit_euler"])
+@pytest.mark.parametrize("integrator", ["symplectic_euler", "explicit_euler", "rk4", "implicit_euler", "xpbd"])
 def test_every_integrator_keeps_contacts(integrator):
     sphere = colliders.Sphere(center=(0.0, 0.0, 0.3), radius=0.06)
     cloth = wc.Cloth.grid(nx=8, ny=8, spacing=0.025, origin=(-0.0875, -0.0875, 0.38), plane="xy")

@@ -84,8 +84,8 @@ def test_an_edited_lattice_falls_back_to_the_csr_pass():
 
 
 @pytest.mark.cuda
-@pytest.mark.parametrize("integrator", ["rk4", "implicit_euler"])
-def test_cuda_matches_cpu_for_rk4_and_implicit_euler(integrator):
+@pytest.mark.parametrize("integrator", ["rk4", "implicit_euler", "xpbd"])
+def test_cuda_matches_cpu_for_rk4_implicit_euler_and_xpbd(integrator):
     devices = _cuda_devices()
     assert devices, "no CUDA device: run the cuda tests on a GPU machine"
     scene = _windy_hanging_scene()

@@ -30,7 +30,15 @@ from .robots import UnreachableTarget  # noqa: E402
 from .scene import Scene  # noqa: E402
 from .search import SearchResult, search  # noqa: E402
 from .simulator import RunResult, Simulator, stable_dt  # noqa: E402
-from .solver import INTEGRATORS, EulerSolver, ImplicitEulerSolver, RK4Solver, Solver, make_solver  # noqa: E402
+from .solver import (  # noqa: E402
+    INTEGRATORS,
+    EulerSolver,
+    ImplicitEulerSolver,
+    RK4Solver,
+    Solver,
+    XPBDSolver,
+    make_solver,
+)
 from .stability import StableStep  # noqa: E402
 
 __version__ = "0.1.0"
@@ -56,6 +64,7 @@ __all__ = [
     "State",
     "UnreachableTarget",
     "WarpClothError",
+    "XPBDSolver",
     "camera",
     "colliders",
     "collision",

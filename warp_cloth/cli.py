@@ -42,7 +42,7 @@ def _parser() -> argparse.ArgumentParser:
     run.add_argument("--fps", type=float, default=None, help="frames per second written to USD (default 30)")
     run.add_argument("--dt", default=None, help="substep [s] or 'auto' (half the stability estimate)")
     run.add_argument("--integrator", default=None,
-                     choices=("symplectic_euler", "explicit_euler", "rk4", "implicit_euler"),
+                     choices=("symplectic_euler", "explicit_euler", "rk4", "implicit_euler", "xpbd"),
                      help="time integration scheme")
     run.add_argument("--force", action="store_true",
                      help="run even if --dt is beyond twice the integrator's stable-step estimate")

@@ -77,7 +77,8 @@ class Simulator:
             advanced by the same launches, each with its own positions, material, pins, grippers
             and colliders. ``positions(world=k)`` reads one; ``run`` reports each.
         integrator: "symplectic_euler" (the seed paper's equation 3), "explicit_euler", "rk4" or
-            "implicit_euler" (backward Euler, Baraff-Witkin, solved by CG).
+            "implicit_euler" (backward Euler, Baraff-Witkin, solved by CG) or "xpbd" (springs as
+            compliant constraints, Macklin et al. 2016).
         dt: substep [s], or "auto": ``dt_safety`` times the integrator's stable-step estimate
             (implicit Euler: 10x the symplectic estimate, at most 1/30 s).
         dt_safety: the fraction of the estimate that ``dt="auto"`` takes (0 < dt_safety <= 1).
@@ -87,6 +88,7 @@ class Simulator:
         spring_kernel: "auto", "lattice" or "csr" (see EulerSolver).
         serial: one-thread in-order spring pass (None: on the CPU) or one thread per particle.
         cg_tolerance, cg_max_iterations: the conjugate-gradient solve of "implicit_euler".
+        xpbd_iterations: constraint sweeps per step of "xpbd".
         cuda_graph: on CUDA, capture each frame's substeps as a graph and replay it.
         force: run even when dt is more than twice the stable-step estimate of an explicit integrator
             (by default that raises before running).
@@ -124,6 +126,7 @@ class Simulator:
         serial: bool | None = None,
         cg_tolerance: float = 1.0e-5,
         cg_max_iterations: int = 100,
+        xpbd_iterations: int = 8,
         cuda_graph: bool = True,
         force: bool = False,
         max_speed: float = 500.0,
@@ -185,7 +188,8 @@ class Simulator:
         self.solver = make_solver(
             self.model, integrator=integrator, strain_limit=strain_limit,
             strain_limit_iterations=strain_limit_iterations, spring_kernel=spring_kernel,
-            serial=serial, cg_tolerance=cg_tolerance, cg_max_iterations=cg_max_iterations, contacts=self.contacts,
+            serial=serial, cg_tolerance=cg_tolerance, cg_max_iterations=cg_max_iterations,
+            xpbd_iterations=xpbd_iterations, contacts=self.contacts,
         )
         positions = np.concatenate([sc.cloth.positions for sc in scenes])
         self._buffers = (State(positions, self.device), State(positions, self.device))
@@ -527,9 +531,9 @@ class Simulator:
 
     def _load_kernels(self) -> None:
         # Compile/load once here so the first step's timing does not include it.
-        from .kernels import collision, implicit, integrate, rk4, strain_limit
+        from .kernels import collision, implicit, integrate, rk4, strain_limit, xpbd
 
-        needed = {"rk4": rk4, "implicit_euler": implicit}.get(self.solver.integrator, integrate)
+        needed = {"rk4": rk4, "implicit_euler": implicit, "xpbd": xpbd}.get(self.solver.integrator, integrate)
         modules = (needed, strain_limit, diagnostics) + ((collision,) if self.contacts.active else ())
         for module in modules:
             wp.load_module(module, device=self.device)

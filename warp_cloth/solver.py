@@ -9,15 +9,17 @@ from __future__ import annotations
 
 import itertools
 
+import numpy as np
 import warp as wp
 
+from ._coloring import color_springs
 from .errors import ConfigurationError
-from .kernels import implicit, integrate, rk4, strain_limit
+from .kernels import implicit, integrate, rk4, strain_limit, xpbd
 from .model import Control, Model, State
 
 # Euler name -> use_old_velocity flag of the integrate kernels ("forward_euler" names explicit Euler too).
 EULER_INTEGRATORS = {"symplectic_euler": 0, "explicit_euler": 1, "forward_euler": 1}
-INTEGRATORS = (*EULER_INTEGRATORS, "rk4", "implicit_euler")
+INTEGRATORS = (*EULER_INTEGRATORS, "rk4", "implicit_euler", "xpbd")
 SPRING_KERNELS = ("auto", "lattice", "csr")
 
 
@@ -313,9 +315,76 @@ class ImplicitEulerSolver(Solver):
         ]
 
 
+class XPBDSolver(Solver):
+    """XPBD: each spring a compliant distance constraint (compliance 1/k, XPBD damping), Gauss-Seidel by colour.
+
+    Args (beyond Solver's):
+        xpbd_iterations: sweeps over all springs per step. Few sweeps leave the cloth softer than
+            its springs say; the step itself never limits stability.
+        serial: all sweeps in one single-thread launch (None: on the CPU) or a launch per colour
+            and sweep (the GPU's way); the same updates in the same order.
+
+    Every spring type is a constraint (bending too). Colours come from one world and repeat in
+    every world, so a batched world is solved in the same order as alone.
+    """
+
+    integrator = "xpbd"
+
+    def __init__(self, model: Model, *, xpbd_iterations: int = 8, serial: bool | None = None, **options):
+        if isinstance(xpbd_iterations, bool) or not isinstance(xpbd_iterations, int) or xpbd_iterations < 1:
+            raise ConfigurationError(f"xpbd_iterations must be an integer >= 1, got {xpbd_iterations!r}")
+        super().__init__(model, **options)
+        self.iterations = xpbd_iterations
+        self.serial = model.device.is_cpu if serial is None else bool(serial)
+        n, m = model.world_particles, model.world_springs
+        world_pairs = model.spring_pairs_host[:m]
+        colours = color_springs(world_pairs, n)
+        order = np.argsort(colours, kind="stable")
+        counts = np.bincount(colours, minlength=int(colours.max()) + 1) if m else np.zeros(0, dtype=np.int64)
+        rows, starts = [], [0]
+        for colour, count in enumerate(counts):
+            in_colour = order[colours[order] == colour]
+            rows += [in_colour + w * m for w in range(model.world_count)]
+            starts.append(starts[-1] + int(count) * model.world_count)
+        rows = np.concatenate(rows) if rows else np.zeros(0, dtype=np.int64)
+        device = model.device
+        rest = model.spring_rest_length.numpy()
+        self._springs = wp.array(model.spring_pairs_host[rows], dtype=wp.vec2i, device=device)
+        self._rest = wp.array(rest[rows], dtype=float, device=device)
+        self._stiffness = wp.array(model.spring_stiffness_host[rows], dtype=float, device=device)
+        self._damping = wp.array(model.spring_damping_host[rows], dtype=float, device=device)
+        self._lambdas = wp.zeros(len(rows), dtype=float, device=device)
+        self._color_starts = starts
+
+    def _record(self, state_in: State, state_out: State, control: Control, dt: float) -> list:
+        model = self.model
+        n = model.particle_count
+        device = model.device
+        head = [self._springs, self._rest, self._stiffness, self._damping, model.inv_mass, dt]
+        plan = [_record(xpbd.xpbd_predict, n, [model.particles, control.inputs, state_in.x, state_in.v, dt],
+                        [state_out.x, state_out.v], device)]
+        # The step's start (state_in.x, untouched by the step) is XPBD's previous position.
+        if self.serial:
+            plan.append(_record(xpbd.xpbd_solve_serial, 1,
+                                [*head, len(self._lambdas), self.iterations, state_in.x, self._lambdas],
+                                [state_out.x], device))
+        else:
+            plan.append(self._lambdas.zero_)
+            for _iteration in range(self.iterations):
+                for begin, end in itertools.pairwise(self._color_starts):
+                    plan.append(_record(xpbd.xpbd_solve_color, end - begin,
+                                        [*head, begin, state_in.x, self._lambdas], [state_out.x], device))
+        plan.append(_record(xpbd.xpbd_finish, n, [model.particles, state_in.x, dt], [state_out.x, state_out.v],
+                            device))
+        return plan
+
+
 def make_solver(model: Model, *, integrator: str = "symplectic_euler", serial: bool | None = None,
-                cg_tolerance: float = 1.0e-5, cg_max_iterations: int = 100, **options) -> Solver:
+                cg_tolerance: float = 1.0e-5, cg_max_iterations: int = 100, xpbd_iterations: int = 8,
+                **options) -> Solver:
     """The solver for an integrator name: one of ``INTEGRATORS``."""
+    if integrator == "xpbd":
+        return XPBDSolver(model, xpbd_iterations=xpbd_iterations, serial=serial, **options)
     if integrator in EULER_INTEGRATORS:
         return EulerSolver(model, integrator=integrator, serial=serial, **options)
     if integrator == "rk4":

@@ -53,10 +53,11 @@ def stable_step(model, integrator: str = "symplectic_euler") -> StableStep:
     free = inv_mass > 0
     omega = np.sqrt(2.0 * k_sum * inv_mass)
     rate = 2.0 * d_sum * inv_mass
-    if integrator == "implicit_euler":
+    if integrator in ("implicit_euler", "xpbd"):
         worst = int(np.argmax(np.where(free, omega, -1.0)))
+        what = "backward Euler" if integrator == "implicit_euler" else "XPBD"
         return StableStep(math.inf, integrator, worst, "none", _type_shares(model, worst),
-                          "backward Euler is unconditionally stable; accuracy, not stability, limits its step")
+                          f"{what} is unconditionally stable; accuracy, not stability, limits its step")
     with np.errstate(divide="ignore", invalid="ignore"):
         if integrator in ("explicit_euler", "forward_euler"):
             by_springs = np.where(free & (k_sum > 0), d_sum / np.where(k_sum > 0, k_sum, 1.0), np.inf)
@@ -102,7 +103,7 @@ def _type_shares(model, particle: int) -> dict:
 
 def auto_dt(model, integrator: str, safety: float) -> float:
     """The step dt="auto" takes: ``safety`` x the estimate (implicit Euler: see IMPLICIT_AUTO_*)."""
-    if integrator == "implicit_euler":
+    if integrator in ("implicit_euler", "xpbd"):
         reference = stable_step(model, "symplectic_euler").dt
         return min(IMPLICIT_AUTO_MAX, IMPLICIT_AUTO_FACTOR * reference) if math.isfinite(reference) \
             else IMPLICIT_AUTO_MAX

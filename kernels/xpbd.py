@@ -1,0 +1,136 @@
+"""XPBD (Macklin, Mueller and Chentanez 2016) on the Hooke springs: compliant distance constraints.
+
+Each spring of stiffness k and damping kd is a constraint C = |x_i - x_j| - l0 with compliance
+1/k and XPBD's damping; springs are solved colour by colour (Gauss-Seidel), so a colour is one
+race-free launch. External forces (gravity, drag towards the wind) move the prediction; the
+velocity is the position change over dt. With enough iterations a spring's static extension is
+Hooke's; with few, the cloth is softer than k says (the solver's honest price, measured in tests).
+"""
+
+import warp as wp
+
+from .particles import ControlInputs, ParticleModel, apply_ground, move_pinned
+
+wp.set_module_options({"enable_backward": False})
+
+
+@wp.kernel
+def xpbd_predict(
+    particles: ParticleModel,
+    control: ControlInputs,
+    x_in: wp.array(dtype=wp.vec3),
+    v_in: wp.array(dtype=wp.vec3),
+    dt: float,
+    x_out: wp.array(dtype=wp.vec3),
+    v_out: wp.array(dtype=wp.vec3),
+):
+    """Predict positions from the external forces; pinned particles move with their pin velocity."""
+    p = wp.tid()
+    x0 = x_in[p]
+    v0 = v_in[p]
+    w = particles.inv_mass[p]
+    if w == 0.0:
+        x1, v1 = move_pinned(control, p, x0, dt)
+        x_out[p] = x1
+        v_out[p] = v1
+        return
+    a = particles.gravity
+    if particles.drag_enabled != 0:
+        a = a + particles.drag[p] * (control.wind[0] - v0) * w
+    v1 = v0 + a * dt
+    x_out[p] = x0 + v1 * dt
+    v_out[p] = v1
+
+
+@wp.func
+def solve_spring(
+    springs: wp.array(dtype=wp.vec2i),
+    rest: wp.array(dtype=float),
+    stiffness: wp.array(dtype=float),
+    damping: wp.array(dtype=float),
+    inv_mass: wp.array(dtype=float),
+    dt: float,
+    s: int,
+    x_prev: wp.array(dtype=wp.vec3),
+    lambdas: wp.array(dtype=float),
+    x: wp.array(dtype=wp.vec3),
+):
+    """One XPBD update of spring s: compliance 1/(k dt^2), damping gamma = kd / (k dt)."""
+    ij = springs[s]
+    i = ij[0]
+    j = ij[1]
+    wi = inv_mass[i]
+    wj = inv_mass[j]
+    k = stiffness[s]
+    if wi + wj == 0.0 or k <= 0.0:
+        return
+    d = x[i] - x[j]
+    length = wp.length(d)
+    if length < 1.0e-9:
+        return
+    n = d / length
+    alpha = 1.0 / (k * dt * dt)
+    gamma = damping[s] / (k * dt)
+    moved = wp.dot(n, (x[i] - x_prev[i]) - (x[j] - x_prev[j]))
+    dlambda = (-(length - rest[s]) - alpha * lambdas[s] - gamma * moved) / ((1.0 + gamma) * (wi + wj) + alpha)
+    lambdas[s] = lambdas[s] + dlambda
+    x[i] = x[i] + (wi * dlambda) * n
+    x[j] = x[j] - (wj * dlambda) * n
+
+
+@wp.kernel
+def xpbd_solve_color(
+    springs: wp.array(dtype=wp.vec2i),
+    rest: wp.array(dtype=float),
+    stiffness: wp.array(dtype=float),
+    damping: wp.array(dtype=float),
+    inv_mass: wp.array(dtype=float),
+    dt: float,
+    color_start: int,
+    x_prev: wp.array(dtype=wp.vec3),
+    lambdas: wp.array(dtype=float),
+    x: wp.array(dtype=wp.vec3),
+):
+    """One colour of springs in parallel (launch with the colour's spring count)."""
+    solve_spring(springs, rest, stiffness, damping, inv_mass, dt, color_start + wp.tid(), x_prev, lambdas, x)
+
+
+@wp.kernel
+def xpbd_solve_serial(
+    springs: wp.array(dtype=wp.vec2i),
+    rest: wp.array(dtype=float),
+    stiffness: wp.array(dtype=float),
+    damping: wp.array(dtype=float),
+    inv_mass: wp.array(dtype=float),
+    dt: float,
+    spring_count: int,
+    iterations: int,
+    x_prev: wp.array(dtype=wp.vec3),
+    lambdas: wp.array(dtype=float),
+    x: wp.array(dtype=wp.vec3),
+):
+    """Every iteration over every spring, in colour order, in one thread (launch dim 1): the CPU path."""
+    for s in range(spring_count):
+        lambdas[s] = 0.0
+    for _iteration in range(iterations):
+        for s in range(spring_count):
+            solve_spring(springs, rest, stiffness, damping, inv_mass, dt, s, x_prev, lambdas, x)
+
+
+@wp.kernel
+def xpbd_finish(
+    particles: ParticleModel,
+    x_prev: wp.array(dtype=wp.vec3),
+    dt: float,
+    x: wp.array(dtype=wp.vec3),
+    v: wp.array(dtype=wp.vec3),
+):
+    """Velocity from the step's displacement for free particles, then ground contact."""
+    p = wp.tid()
+    if particles.inv_mass[p] == 0.0:
+        return
+    x1 = x[p]
+    v1 = (x1 - x_prev[p]) / dt
+    x1, v1 = apply_ground(particles, x1, v1)
+    x[p] = x1
+    v[p] = v1
