@@ -33,7 +33,7 @@ BUDGETS_M = (0.001, 0.01, 0.05)
 # Errors count only while the reference is converged: frames where halving its step moves it by
 # less than this RMS. Past that horizon a slack cloth's buckling makes any one trajectory a guess.
 HORIZON_TOLERANCE_M = 1.0e-3
-INTEGRATORS = ("symplectic_euler", "explicit_euler", "rk4", "implicit_euler")
+INTEGRATORS = ("symplectic_euler", "explicit_euler", "rk4", "implicit_euler", "xpbd")
 
 
 def lift_scene() -> tuple[wc.Scene, dict]:
@@ -119,7 +119,8 @@ def step_lists(make, quick):
     explicit = [base * f for f in factors]
     implicit = sorted({max(1, base // f) for f in (64, 16, 4, 1)} | {base})
     return base, {"symplectic_euler": explicit, "explicit_euler": explicit,
-                  "rk4": [max(1, round(m / math.sqrt(2.0))) for m in explicit], "implicit_euler": implicit}
+                  "rk4": [max(1, round(m / math.sqrt(2.0))) for m in explicit], "implicit_euler": implicit,
+                  "xpbd": implicit}
 
 
 def pareto(rows):
@@ -145,7 +146,7 @@ def plot(rows_by_scene, path):
     from warp_cloth._atomic import atomic_path
 
     figure, axes = plt.subplots(1, len(rows_by_scene), figsize=(5 * len(rows_by_scene), 4.2), squeeze=False)
-    colors = dict(zip(INTEGRATORS, ("tab:blue", "tab:red", "tab:green", "tab:purple"), strict=True))
+    colors = dict(zip(INTEGRATORS, ("tab:blue", "tab:red", "tab:green", "tab:purple", "tab:orange"), strict=True))
     for axis, (scene, rows) in zip(axes[0], rows_by_scene.items(), strict=True):
         for integrator in INTEGRATORS:
             mine = [r for r in rows if r["integrator"] == integrator and not r["diverged"]]
