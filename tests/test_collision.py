@@ -367,3 +367,15 @@ def test_a_task_can_make_its_arms_colliders():
 
 
 TOWEL_FOR_ARMS = wc.garments.towel(0.3, 0.2, 0.05, material=wc.materials.SEED_TABLE_I)
+
+
+def test_auto_steps_keep_contact_discrete_steps_within_half_a_thickness():
+    cloth = wc.Cloth.grid(nx=6, ny=6, spacing=0.05, origin=(-0.125, -0.125, 0.5), plane="xy")
+    ball = colliders.Sphere((0.0, 0.0, 0.3), 0.1)
+    bare = wc.Simulator(wc.Scene(cloth), integrator="xpbd", dt="auto", device="cpu")
+    with_ball = wc.Simulator(wc.Scene(cloth, colliders=[ball]), integrator="xpbd", dt="auto", device="cpu")
+    assert bare.dt > 0.5 * cloth.material.thickness  # XPBD alone takes 10x the symplectic estimate
+    assert with_ball.dt == pytest.approx(0.5 * cloth.material.thickness / 1.0)
+    result = with_ball.run(1.0, keep_frames=True)
+    assert all(ball.signed_distance(frame).min() >= 0.5 * cloth.material.thickness - 1e-4
+               for frame in result.positions)

@@ -22,6 +22,8 @@ from .stability import auto_dt as auto_dt_for
 # An explicit integrator refuses a step more than this many times its stable-step estimate
 # (Gershgorin's bound is conservative: the true limit is up to ~2x the estimate).
 STEP_REFUSAL_FACTOR = 2.0
+# dt="auto" with contact passes keeps a particle at this speed [m/s] within half a thickness per substep.
+AUTO_DT_CONTACT_SPEED = 1.0
 
 
 def _device_arrays(objects, depth: int = 0):
@@ -80,7 +82,9 @@ class Simulator:
             "implicit_euler" (backward Euler, Baraff-Witkin, solved by CG) or "xpbd" (springs as
             compliant constraints, Macklin et al. 2016).
         dt: substep [s], or "auto": ``dt_safety`` times the integrator's stable-step estimate
-            (implicit Euler: 10x the symplectic estimate, at most 1/30 s).
+            (implicit Euler and XPBD: 10x the symplectic estimate, at most 1/30 s). With colliders
+            or self-collision it is also at most half the thickness per 1 m/s of motion (contact
+            is discrete: a particle must not cross a layer within one substep).
         dt_safety: the fraction of the estimate that ``dt="auto"`` takes (0 < dt_safety <= 1).
         strain_limit: Provot's tau (0.1 in his paper); None turns it off.
         strain_limit_iterations: Gauss-Seidel sweeps per substep.
@@ -169,22 +173,26 @@ class Simulator:
         self.world_particles = self.model.world_particles
         if integrator not in INTEGRATORS:
             raise ConfigurationError(f"integrator must be one of {list(INTEGRATORS)}, got {integrator!r}")
-        self.stability = stable_step(self.model, integrator)
-        """The integrator's stable-step estimate for this model (a StableStep)."""
-        if auto_dt:
-            self.dt = auto_dt_for(self.model, integrator, dt_safety)
-        elif self.dt > STEP_REFUSAL_FACTOR * self.stability.dt and not force:
-            raise ConfigurationError(
-                f"dt = {self.dt:g} s is more than {STEP_REFUSAL_FACTOR:g}x the stable step estimated for "
-                f"{integrator} ({self.stability.dt:.3g} s; {self.stability.note}); it would diverge. Use "
-                f'dt <= {self.stability.dt:.3g}, dt="auto", an implicit integrator, or force=True to try anyway'
-            )
         self.contacts = ContactPasses(
             self.model, self_collision=self_collision, thickness=collision_thickness,
             friction=self_collision_friction, triangles=self_collision_triangles,
             iterations=self_collision_iterations, grids=self_collision_grids,
         )
         """The self-collision and collider passes at the end of each substep (collision.ContactPasses)."""
+        self.stability = stable_step(self.model, integrator)
+        """The integrator's stable-step estimate for this model (a StableStep)."""
+        if auto_dt:
+            self.dt = auto_dt_for(self.model, integrator, dt_safety)
+            if self.contacts.active:
+                # Discrete contact: a particle must not cross half the thickness in one substep, or it
+                # tunnels through a layer or an obstacle. Bound the step for speeds up to 1 m/s.
+                self.dt = min(self.dt, 0.5 * self.contacts.thickness / AUTO_DT_CONTACT_SPEED)
+        elif self.dt > STEP_REFUSAL_FACTOR * self.stability.dt and not force:
+            raise ConfigurationError(
+                f"dt = {self.dt:g} s is more than {STEP_REFUSAL_FACTOR:g}x the stable step estimated for "
+                f"{integrator} ({self.stability.dt:.3g} s; {self.stability.note}); it would diverge. Use "
+                f'dt <= {self.stability.dt:.3g}, dt="auto", an implicit integrator, or force=True to try anyway'
+            )
         self.solver = make_solver(
             self.model, integrator=integrator, strain_limit=strain_limit,
             strain_limit_iterations=strain_limit_iterations, spring_kernel=spring_kernel,
