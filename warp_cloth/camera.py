@@ -23,6 +23,7 @@ from ._atomic import atomic_path
 from ._validate import positive_float
 from .errors import ConfigurationError
 from .kernels import camera as camera_kernels
+from .robots.chain import rotation_about, rotation_error
 
 # A Kinect v1: 0.5-4.5 m, depth noise about 1.4 mm * d^2 [m] (Khoshelham and Elberink 2012).
 KINECT_RANGE = (0.5, 4.5)
@@ -150,23 +151,9 @@ def _rq(matrix: np.ndarray) -> tuple:
 
 
 def _rodrigues(vector: np.ndarray) -> np.ndarray:
+    """The 3x3 rotation of an axis-angle vector [rad]."""
     angle = np.linalg.norm(vector)
-    if angle < 1e-12:
-        return np.eye(3)
-    k = vector / angle
-    cross = np.array([[0, -k[2], k[1]], [k[2], 0, -k[0]], [-k[1], k[0], 0]])
-    return np.eye(3) + np.sin(angle) * cross + (1 - np.cos(angle)) * cross @ cross
-
-
-def _rotation_vector(rotation: np.ndarray) -> np.ndarray:
-    angle = np.arccos(np.clip((np.trace(rotation) - 1.0) / 2.0, -1.0, 1.0))
-    axis = np.array([rotation[2, 1] - rotation[1, 2], rotation[0, 2] - rotation[2, 0], rotation[1, 0] - rotation[0, 1]])
-    if angle < 1e-9:
-        return 0.5 * axis
-    if np.pi - angle < 1e-6:
-        values, vectors = np.linalg.eigh(0.5 * (rotation + rotation.T))
-        return angle * vectors[:, np.argmax(values)]
-    return angle * axis / (2.0 * np.sin(angle))
+    return np.eye(3) if angle < 1e-12 else rotation_about(vector / angle, angle)[:3, :3]
 
 
 def _camera_from_parameters(p: np.ndarray, width: int, height: int) -> Camera:
@@ -217,7 +204,8 @@ def calibrate(world_points, image_points, *, width: int = 640, height: int = 480
     camera_z = world @ rotation[2] + translation[2]
     if np.median(camera_z) < 0:
         raise ConfigurationError("calibrate: the points come out behind the camera; check the correspondences")
-    parameters = np.array([k[0, 0], k[1, 1], k[0, 2], k[1, 2], 0.0, 0.0, *_rotation_vector(rotation), *translation])
+    axis_angle = rotation_error(np.eye(3), rotation)  # the rotation taking the identity to R
+    parameters = np.array([k[0, 0], k[1, 1], k[0, 2], k[1, 2], 0.0, 0.0, *axis_angle, *translation])
     free = np.ones(12, dtype=bool)
     if not distortion:
         free[4:6] = False
