@@ -12,7 +12,6 @@ the z coordinate in the camera frame [m], as a Kinect reports it; 0 marks "no re
 
 from __future__ import annotations
 
-import itertools
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -285,10 +284,10 @@ def _frame_mesh(source, include_robot: bool) -> tuple:
 
 
 def _robot_meshes(sim) -> list:
-    """Each gripper arm's links as capsule meshes at the simulator's time (4 cm radius, as in USD)."""
+    """Each gripper arm's links as capsule meshes at the simulator's time (the radius USD draws)."""
     import trimesh
 
-    from .colliders import segment_frame
+    from .colliders import ROBOT_LINK_RADIUS, link_segments, segment_frame
 
     out, seen = [], set()
     for gripper in sim.scene.grippers:
@@ -296,12 +295,10 @@ def _robot_meshes(sim) -> list:
             continue
         seen.add(id(gripper.arm))
         origins = [f[:3, 3] for f in gripper.arm.frames(gripper.trajectory.q(sim.time))]
-        for a, b in itertools.pairwise(origins):
-            length = float(np.linalg.norm(b - a))
-            if length <= 1e-3:
-                continue
-            capsule = trimesh.creation.capsule(height=length, radius=0.04, count=[8, 8])
-            capsule.apply_transform(segment_frame(a, b))
+        for a, b in link_segments(origins):
+            length = float(np.linalg.norm(origins[b] - origins[a]))
+            capsule = trimesh.creation.capsule(height=length, radius=ROBOT_LINK_RADIUS, count=[8, 8])
+            capsule.apply_transform(segment_frame(origins[a], origins[b]))
             out.append((np.asarray(capsule.vertices), np.asarray(capsule.faces)))
     return out
 

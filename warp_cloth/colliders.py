@@ -54,6 +54,15 @@ def _pose_matrix(name: str, pose) -> np.ndarray:
     return array
 
 
+ROBOT_LINK_RADIUS = 0.04  # [m] the capsule radius of a robot link, as drawn, rendered and collided
+
+
+def link_segments(origins) -> list:
+    """The links of a chain as index pairs (k, k + 1) of consecutive joint origins more than 1 mm apart."""
+    return [(k, k + 1) for k in range(len(origins) - 1)
+            if np.linalg.norm(np.asarray(origins[k + 1]) - np.asarray(origins[k])) > 1e-3]
+
+
 def segment_frame(p0, p1) -> np.ndarray:
     """The 4x4 frame centred between p0 and p1 whose z axis runs from p0 to p1."""
     p0, p1 = np.asarray(p0, dtype=np.float64), np.asarray(p1, dtype=np.float64)
@@ -264,7 +273,7 @@ def _closest_on_triangles(p, a, b, c):
     return result
 
 
-def robot_links(gripper, radius: float = 0.04, friction: float = 0.5, skip_last: int = 1) -> list:
+def robot_links(gripper, radius: float = ROBOT_LINK_RADIUS, friction: float = 0.5, skip_last: int = 1) -> list:
     """Capsules along a gripper's arm links, moving with its trajectory (add each with ``scene.add_collider``).
 
     One capsule joins each pair of consecutive joint origins more than 1 mm apart; the last
@@ -272,7 +281,7 @@ def robot_links(gripper, radius: float = 0.04, friction: float = 0.5, skip_last:
     """
     arm, trajectory = gripper.arm, gripper.trajectory
     origins = [frame[:3, 3] for frame in arm.frames(trajectory.q(0.0))]
-    pairs = [(k, k + 1) for k in range(len(origins) - 1) if np.linalg.norm(origins[k + 1] - origins[k]) > 1e-3]
+    pairs = link_segments(origins)
     if skip_last:
         pairs = pairs[:-skip_last]
     links = []

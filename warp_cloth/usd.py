@@ -8,9 +8,7 @@ from __future__ import annotations
 import numpy as np
 
 from ._atomic import atomic_path
-from .colliders import segment_frame
-
-ROBOT_LINK_RADIUS = 0.04  # [m] capsule radius drawn for robot links
+from .colliders import ROBOT_LINK_RADIUS, link_segments, segment_frame
 
 
 def _prim_name(name: str) -> str:
@@ -28,7 +26,7 @@ def link_transforms(frames: list) -> tuple[list, np.ndarray]:
     to lie between the two joint origins.
     """
     first = [np.asarray(f)[:3, 3] for f in frames[0]]
-    pairs = [(k, k + 1) for k in range(len(first) - 1) if np.linalg.norm(first[k + 1] - first[k]) > 1e-3]
+    pairs = link_segments(first)
     lengths = [float(np.linalg.norm(first[b] - first[a])) for a, b in pairs]
     transforms = np.zeros((len(frames), len(pairs), 4, 4))
     for t, joints in enumerate(frames):
