@@ -99,8 +99,7 @@ def generate(cloth, out_dir, *, grasps, materials: dict, camera: Camera | None =
 
 def _simulate_batch(batch, *, cloth, materials, camera, height, duration, dt, device, task_options) -> list:
     """One batch of (index, grasp, material name): each world's (points, depth) or the reason it failed."""
-    from .simulator import Simulator
-    from .tasks import Hang
+    from .tasks import Hang, run_batch
 
     results, built = [], []
     for k, g, name in batch:
@@ -111,11 +110,7 @@ def _simulate_batch(batch, *, cloth, materials, camera, height, duration, dt, de
             results.append((k, g, name, f"{type(error).__name__}: {error}"))
     if not built:
         return results
-    tasks = [t for _, t in built]
-    sim = Simulator([t.scene for t in tasks], dt=dt, device=device, on_divergence="freeze")
-    for world, task in enumerate(tasks):
-        sim.set_positions(task.start_positions, world=world)
-    sim.run(duration if duration is not None else max(t.duration for t in tasks))
+    sim, _, _ = run_batch([t for _, t in built], dt=dt, duration=duration, device=device)
     for world, ((k, g, name), _) in enumerate(built):
         if world in sim.failed:
             results.append((k, g, name, sim.failed[world]))

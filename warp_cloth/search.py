@@ -21,7 +21,8 @@ from dataclasses import dataclass, field
 from .errors import ConfigurationError, WarpClothError
 from .executors import RayExecutor, resolve
 from .robots import KinematicsError
-from .simulator import RunResult, Simulator
+from .simulator import RunResult
+from .tasks import run_batch
 
 # Metrics whose better direction is known (True: larger is better).
 METRIC_DIRECTIONS = {"coverage": True, "fold_error": False, "hang_height": True, "hang_width": True}
@@ -58,15 +59,10 @@ class SearchResult:
         batch's to the bit.
         """
         row = row or self.best
-        task = self.task(**row["candidate"])
         options = dict(self.options)
-        options.pop("device", None)
-        sim = Simulator(task.scene, dt=row["dt"], device=device if device is not None else self.options.get("device"),
-                        **options)
-        sim.set_positions(task.start_positions)
-        result = sim.run(row["duration"], fps=fps, usd=usd)
-        result.metrics.update(task.metrics(sim))
-        return result
+        default_device = options.pop("device", None)
+        return self.task(**row["candidate"]).run(dt=row["dt"], fps=fps, usd=usd, duration=row["duration"],
+                                                 device=device if device is not None else default_device, **options)
 
     def format_table(self, top: int | None = None) -> str:
         """The ranking as text: rank, score, the candidate, or the failure's reason."""
@@ -172,11 +168,7 @@ def _run_chunk(task, chunk, *, score_of, duration, dt, fps, options) -> list:
             row.update(failed=True, reason=f"{type(error).__name__}: {error}")
     if not built:
         return rows
-    sim = Simulator([t.scene for _, t in built], dt=dt, on_divergence="freeze", **options)
-    for world, (_, t) in enumerate(built):
-        sim.set_positions(t.start_positions, world=world)
-    run_time = duration if duration is not None else max(t.duration for _, t in built)
-    result = sim.run(run_time, fps=fps)
+    sim, result, run_time = run_batch([t for _, t in built], dt=dt, duration=duration, fps=fps, **options)
     for world, (row, t) in enumerate(built):
         row.update(dt=sim.dt, duration=run_time)
         if world in result.failed:

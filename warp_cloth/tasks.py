@@ -176,6 +176,19 @@ class Task:
         return result
 
 
+def run_batch(tasks: list, *, dt="auto", duration: float | None = None, fps: float = 30.0, **options) -> tuple:
+    """Simulate tasks as the worlds of one Simulator, each from its start positions.
+
+    A world that diverges is stopped and listed in ``result.failed`` while the others finish.
+    ``duration`` defaults to the longest task's. Returns ``(simulator, result, duration)``.
+    """
+    sim = Simulator([task.scene for task in tasks], dt=dt, on_divergence="freeze", **options)
+    for world, task in enumerate(tasks):
+        sim.set_positions(task.start_positions, world=world)
+    duration = duration if duration is not None else max(task.duration for task in tasks)
+    return sim, sim.run(duration, fps=fps), duration
+
+
 class Hang(Task):
     """One arm grasps ``grasp`` (default a corner) of a cloth on the table and lifts it by ``height``.
 
