@@ -527,7 +527,7 @@ def fit_material(make_scene, material, observed, *, camera: Camera | None = None
     """
     import functools
 
-    from .executors import RayExecutor, resolve
+    from .executors import resolve
 
     if parameter not in FIT_PARAMETERS:
         raise ConfigurationError(f"parameter must be one of {sorted(FIT_PARAMETERS)}, got {parameter!r}")
@@ -540,8 +540,7 @@ def fit_material(make_scene, material, observed, *, camera: Camera | None = None
     score_name = "chamfer_m" if is_points or observed.dtype != bool else "dissimilarity_percent"
     trials = []
     runner = resolve(executor)
-    if device is None and isinstance(runner, RayExecutor):
-        device = runner.device
+    device = runner.device_for(device)
     work = functools.partial(_fit_batch, make_scene=make_scene, material=material, parameter=parameter,
                              observed=observed, camera=camera, duration=duration, dt=dt, device=device,
                              sim_options=sim_options)

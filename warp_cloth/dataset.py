@@ -18,7 +18,7 @@ import numpy as np
 from ._atomic import atomic_path, write_text
 from .camera import Camera, dissimilarity, render_depth
 from .errors import ConfigurationError
-from .executors import RayExecutor, resolve
+from .executors import resolve
 
 INDEX_NAME = "index.json"
 
@@ -52,8 +52,7 @@ def generate(cloth, out_dir, *, grasps, materials: dict, camera: Camera | None =
     if not materials:
         raise ConfigurationError("generate needs at least one material")
     runner = resolve(executor)
-    if device is None and isinstance(runner, RayExecutor):
-        device = runner.device
+    device = runner.device_for(device)
     camera = camera or default_camera(float(np.ptp(cloth.positions[:, 0])), height=height)
     jobs = [(g, name) for name in materials for g in grasps]
     entries = _read_index(out)

@@ -32,6 +32,10 @@ class InProcessExecutor:
 
     retries = 0
 
+    def device_for(self, device):
+        """The device batches simulate on: the caller's choice (None: Warp's default)."""
+        return device
+
     def map(self, function: Callable, batches: list) -> Iterator[BatchOutcome]:
         for index, batch in enumerate(batches):
             try:
@@ -73,6 +77,10 @@ class RayExecutor:
         self.num_gpus = (1.0 if gpus >= 1.0 else 0.0) if num_gpus is None else float(num_gpus)
         self.device = "cuda" if self.num_gpus > 0 else "cpu"
         """The device each task simulates on."""
+
+    def device_for(self, device):
+        """The device batches simulate on: the caller's choice, else the one each task owns."""
+        return self.device if device is None else device
 
     def map(self, function: Callable, batches: list) -> Iterator[BatchOutcome]:
         ray = self.ray

@@ -19,7 +19,7 @@ from collections.abc import Callable
 from dataclasses import dataclass, field
 
 from .errors import ConfigurationError, WarpClothError
-from .executors import RayExecutor, resolve
+from .executors import resolve
 from .robots import KinematicsError
 from .simulator import RunResult
 from .tasks import run_batch
@@ -120,8 +120,7 @@ def search(task: Callable, candidates, *, metric, maximize: bool | None = None, 
             raise ConfigurationError(f"say whether {name!r} is better large or small: pass maximize=True or False")
         maximize = METRIC_DIRECTIONS[name]
     runner = resolve(executor)
-    if device is None and isinstance(runner, RayExecutor):
-        device = runner.device
+    device = runner.device_for(device)
     options = {**options, "device": device}
     chunks = [list(enumerate(candidates[begin:begin + batch_size], start=begin))
               for begin in range(0, len(candidates), batch_size)]
