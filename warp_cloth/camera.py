@@ -396,6 +396,12 @@ def chamfer(points_a, points_b, *, one_sided: bool = False, device=None) -> floa
     ``one_sided=True`` is the form for a partial view: every observed point (a) should lie on the
     simulated cloth (b), not the other way round.
     """
+    forward, backward = _nearest_means(points_a, points_b, both=not one_sided, device=device)
+    return forward if one_sided else 0.5 * (forward + backward)
+
+
+def _nearest_means(points_a, points_b, *, both: bool, device=None) -> tuple:
+    """Mean nearest distance [m] from a to b, and (if ``both``) from b to a, else None."""
     a = np.asarray(points_a, dtype=np.float32).reshape(-1, 3)
     b = np.asarray(points_b, dtype=np.float32).reshape(-1, 3)
     if not len(a) or not len(b):
@@ -409,8 +415,7 @@ def chamfer(points_a, points_b, *, one_sided: bool = False, device=None) -> floa
                   outputs=[out], device=device)
         return float(out.numpy().mean())
 
-    forward = mean_nearest(a, b)
-    return forward if one_sided else 0.5 * (forward + mean_nearest(b, a))
+    return mean_nearest(a, b), mean_nearest(b, a) if both else None
 
 
 def compare(frame, observed, *, camera: Camera | None = None, include_robot: bool = False) -> dict:
@@ -426,8 +431,8 @@ def compare(frame, observed, *, camera: Camera | None = None, include_robot: boo
     observed = np.asarray(observed)
     if observed.ndim == 2 and observed.shape[1] == 3 and observed.dtype != bool:
         vertices, _ = _frame_mesh(frame, include_robot=False)
-        return {"chamfer_m": chamfer(observed, vertices),
-                "chamfer_one_sided_m": chamfer(observed, vertices, one_sided=True)}
+        forward, backward = _nearest_means(observed, vertices, both=True)  # each direction once
+        return {"chamfer_m": 0.5 * (forward + backward), "chamfer_one_sided_m": forward}
     if camera is None:
         raise ConfigurationError("comparing with an image needs the camera that took it: pass camera=")
     if observed.shape != (camera.height, camera.width):
