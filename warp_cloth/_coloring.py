@@ -33,3 +33,19 @@ def color_springs(pairs: np.ndarray, particle_count: int, seed: int = 0) -> np.n
         remaining = remaining[colors[remaining] < 0]
         color += 1
     return colors
+
+
+def interleave_by_colour(per_world: list) -> tuple:
+    """Several worlds' springs ordered colour by colour and, within a colour, world by world.
+
+    ``per_world``: for each world, (global spring rows, their colours). Returns ``(rows, starts)``:
+    colour c's rows are ``rows[starts[c]:starts[c + 1]]``. A serial sweep in this order treats each
+    world's springs in the order a lone run of that world would.
+    """
+    colour_count = max((int(c.max()) + 1 for _, c in per_world if c.size), default=0)
+    ordered, starts = [], [0]
+    for colour in range(colour_count):
+        for rows, colours in per_world:
+            ordered.append(rows[colours == colour])
+        starts.append(starts[-1] + sum(len(o) for o in ordered[-len(per_world):]))
+    return (np.concatenate(ordered) if ordered else np.zeros(0, dtype=np.int64)), starts

@@ -9,7 +9,7 @@ from __future__ import annotations
 import numpy as np
 import warp as wp
 
-from ._coloring import color_springs
+from ._coloring import color_springs, interleave_by_colour
 from ._validate import finite_vector
 from .errors import ConfigurationError
 from .kernels.collision import Colliders
@@ -261,13 +261,7 @@ class Model:
                 colourings[key] = (selected[order], colours[order])
             rows, colours = colourings[key]
             per_world.append((rows + w * m, colours))
-        colour_count = max((int(c.max()) + 1 for _, c in per_world if c.size), default=0)
-        ordered, starts = [], [0]
-        for colour in range(colour_count):
-            for rows, colours in per_world:
-                ordered.append(rows[colours == colour])
-            starts.append(starts[-1] + sum(len(o) for o in ordered[len(ordered) - self.world_count:]))
-        selected = np.concatenate(ordered) if ordered else np.zeros(0, dtype=np.int64)
+        selected, starts = interleave_by_colour(per_world)
         pairs = self.spring_pairs_host
         self.limit_color_starts = starts
         self.limit_count = len(selected)

@@ -12,7 +12,7 @@ import itertools
 import numpy as np
 import warp as wp
 
-from ._coloring import color_springs
+from ._coloring import color_springs, interleave_by_colour
 from .errors import ConfigurationError
 from .kernels import implicit, integrate, rk4, strain_limit, xpbd
 from .model import Control, Model, State
@@ -339,14 +339,8 @@ class XPBDSolver(Solver):
         n, m = model.world_particles, model.world_springs
         world_pairs = model.spring_pairs_host[:m]
         colours = color_springs(world_pairs, n)
-        order = np.argsort(colours, kind="stable")
-        counts = np.bincount(colours, minlength=int(colours.max()) + 1) if m else np.zeros(0, dtype=np.int64)
-        rows, starts = [], [0]
-        for colour, count in enumerate(counts):
-            in_colour = order[colours[order] == colour]
-            rows += [in_colour + w * m for w in range(model.world_count)]
-            starts.append(starts[-1] + int(count) * model.world_count)
-        rows = np.concatenate(rows) if rows else np.zeros(0, dtype=np.int64)
+        every = np.arange(m)
+        rows, starts = interleave_by_colour([(every + w * m, colours) for w in range(model.world_count)])
         device = model.device
         rest = model.spring_rest_length.numpy()
         self._springs = wp.array(model.spring_pairs_host[rows], dtype=wp.vec2i, device=device)
