@@ -32,6 +32,7 @@ from step_throughput import (
 )
 
 import warp_cloth as wc
+from warp_cloth.collision import grid_side
 
 PAPER_DT = 1.0e-3
 
@@ -209,7 +210,7 @@ def measure_grid_strategies(worlds: int, device) -> dict:
     groups = wp.array((np.arange(len(x_host)) // n).astype(np.int32), dtype=wp.int32, device=device)
     count = wp.zeros(len(x_host), dtype=int, device=device)
     radius = 0.004
-    side = int(np.clip(np.ceil((4.0 * len(x_host)) ** (1.0 / 3.0)), 8, 128))
+    side = grid_side(len(x_host))
     grid = wp.HashGrid(side, side, side, device=device)
 
     def grouped():
@@ -220,7 +221,7 @@ def measure_grid_strategies(worlds: int, device) -> dict:
         grid.build(x, 2 * radius)
         wp.launch(_count_filtered, dim=len(x_host), inputs=[grid.id, x, radius, n, count], device=device)
 
-    one_side = int(np.clip(np.ceil((4.0 * n) ** (1.0 / 3.0)), 8, 128))
+    one_side = grid_side(n)
     grids = [wp.HashGrid(one_side, one_side, one_side, device=device) for _ in range(worlds)]
     views = [x[w * n:(w + 1) * n] for w in range(worlds)]
     counts = [count[w * n:(w + 1) * n] for w in range(worlds)]

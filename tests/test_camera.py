@@ -8,6 +8,7 @@ import pytest
 import warp_cloth as wc
 from warp_cloth import camera as cm
 from warp_cloth import cli, dataset
+from warp_cloth.experiments import two_corner_scene
 
 
 def test_calibration_recovers_a_camera_from_its_exact_projections():
@@ -93,19 +94,14 @@ BASE = wc.Material(density=0.2, k_structural=3.0, k_shear=0.3, k_bending=0.03, d
                    d_bending=0.0002, air_damping=0.5, thickness=0.002)
 
 
-def hung_by_two_corners(material):
-    cloth = wc.Cloth.grid(nx=6, ny=5, spacing=0.05, material=material, origin=(0, 0, 1.0), plane="xz")
-    return wc.Scene(cloth).pin([0, 5])
-
-
 def test_material_fitting_recovers_the_stiffness_of_a_synthetic_observation():
     truth = cm._scaled(BASE, "stiffness", 1.7)
-    sim = wc.Simulator(hung_by_two_corners(truth), dt=1e-3, device="cpu", strain_limit=None)
+    sim = wc.Simulator(two_corner_scene(truth), dt=1e-3, device="cpu", strain_limit=None)
     sim.run(3.0)
     camera = cm.Camera.looking_at(eye=(0.125, -1.0, 0.85), target=(0.125, 0, 0.85), width=160, height=120,
                                   fov_deg=30)
     for observed in (sim.positions(), cm.render_silhouette(sim, camera)):
-        fit = cm.fit_material(hung_by_two_corners, BASE, observed, camera=camera, duration=3.0, device="cpu",
+        fit = cm.fit_material(two_corner_scene, BASE, observed, camera=camera, duration=3.0, device="cpu",
                               strain_limit=None)
         assert fit.scale == pytest.approx(1.7, rel=0.1)
         assert fit.material.k_structural == pytest.approx(3.0 * fit.scale)
@@ -160,8 +156,8 @@ def test_cuda_renders_and_fits_like_the_cpu():
     both = (cpu > 0) & (gpu > 0)
     assert np.abs(cpu[both] - gpu[both]).max() < 1e-4
     truth = cm._scaled(BASE, "stiffness", 1.7)
-    sim = wc.Simulator(hung_by_two_corners(truth), dt=1e-3, device="cuda:0", strain_limit=None)
+    sim = wc.Simulator(two_corner_scene(truth), dt=1e-3, device="cuda:0", strain_limit=None)
     sim.run(3.0)
-    fit = cm.fit_material(hung_by_two_corners, BASE, sim.positions(), duration=3.0, device="cuda:0",
+    fit = cm.fit_material(two_corner_scene, BASE, sim.positions(), duration=3.0, device="cuda:0",
                           strain_limit=None)
     assert fit.scale == pytest.approx(1.7, rel=0.1)

@@ -92,7 +92,8 @@ def generate(cloth, out_dir, *, grasps, materials: dict, camera: Camera | None =
             bar.update(len(batch))
     if bar is not None:
         bar.close()
-    _write_index(out, entries, camera, failed)
+    if not batches:  # nothing left to simulate: still leave an index (each batch above wrote one)
+        _write_index(out, entries, camera, failed)
     return entries
 
 

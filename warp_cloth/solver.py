@@ -103,9 +103,8 @@ class Solver:
 
     def launch_names(self, state_in: State, state_out: State, control: Control, dt: float) -> list:
         """The names of the kernels and host calls one step runs, in order (for checking a schedule)."""
-        self.step_plan(state_in, state_out, control, dt)
         names = []
-        for launch in self._plans[(id(state_in), id(state_out), id(control), float(dt))]:
+        for launch in self.step_plan(state_in, state_out, control, dt):
             owner = getattr(launch, "__self__", None)
             names.append(owner.kernel.key if owner is not None and hasattr(owner, "kernel")
                          else getattr(launch, "launch_name", getattr(launch, "__name__", "host call")))
