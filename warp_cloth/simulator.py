@@ -420,28 +420,27 @@ class Simulator:
             for collider, poses in zip(shown_scene.colliders, collider_poses, strict=True):
                 poses.append(collider.pose_at(self.time))
         has_grippers = any(sc.grippers for sc in self.scenes)
+        start_step = self.steps
+        # The substep count at the end of each frame.
+        targets = [start_step + round(frame / (fps * self.dt)) for frame in range(1, frame_count + 1)]
         if has_grippers:
             # Every frame's time is known now: one batched FK per gripper instead of one per frame.
             # The times are summed exactly as step() advances self.time, so the lookups hit.
             frame_times, t, steps = [self.time], self.time, self.steps
-            for frame in range(1, frame_count + 1):
-                target = self.steps + round(frame / (fps * self.dt))
+            for target in targets:
                 t += (target - steps) * self.dt
                 steps = target
                 frame_times.append(t)
             for scene in self.scenes:
                 for gripper in scene.grippers:
                     gripper.cache_poses(frame_times)
-        start_step = self.steps
-        frames_iter = range(1, frame_count + 1)
         bar = None
         if progress:
             from tqdm import tqdm
 
             bar = tqdm(total=frame_count, unit="frame", desc="simulating")
         wall_start = time.perf_counter()
-        for frame in frames_iter:
-            target = start_step + round(frame / (fps * self.dt))
+        for target in targets:
             if has_grippers:
                 self._drive_grippers(target - self.steps)
             if self.model.colliders_moving and target > self.steps:
