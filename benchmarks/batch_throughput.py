@@ -45,16 +45,24 @@ def paper_scene() -> wc.Scene:
     return wc.Scene(PAPER_CLOTH, ground=True).pin([0])
 
 
-def measure_worlds(worlds: int, device, substeps: int, separate_max: int, peer_module, strain_limit) -> dict:
+def measure_worlds(worlds: int, device, substeps: int, separate_max: int, peer_module, strain_limit,
+                   rows_options=(None,)) -> dict:
     n = 50
-    batch = wc.Simulator([paper_scene() for _ in range(worlds)], dt=PAPER_DT, strain_limit=strain_limit,
-                         device=device)
-    batch.step(substeps)
-    t_batch = median_time(lambda: batch.step(substeps), 7, device)
-    row = {"worlds": worlds, "strain_limit": strain_limit, "particles": n * worlds,
+    row = {}
+    t_batch = None
+    scenes = [paper_scene() for _ in range(worlds)]
+    for rows in rows_options:  # strip heights of the parallel lattice pass; the fastest is "batch"
+        candidate = wc.Simulator(scenes, dt=PAPER_DT, strain_limit=strain_limit,
+                                 device=device, lattice_rows_per_thread=rows)
+        candidate.step(substeps)
+        seconds = median_time(lambda candidate=candidate: candidate.step(substeps), 7, device)
+        row[f"rows{rows}_particle_steps_per_s"] = n * worlds * substeps / seconds
+        if t_batch is None or seconds < t_batch:
+            t_batch, batch, row["best_rows_per_thread"] = seconds, candidate, rows
+    row.update({"worlds": worlds, "strain_limit": strain_limit, "particles": n * worlds,
            "batch_world_steps_per_s": worlds * substeps / t_batch,
            "batch_particle_steps_per_s": n * worlds * substeps / t_batch,
-           "device_bytes": batch.device_memory()["total_bytes"]}
+           "device_bytes": batch.device_memory()["total_bytes"]})
     if device.is_cuda and wp.is_mempool_enabled(device):
         row["peak_mempool_bytes"] = int(wp.get_mempool_used_mem_high(device))
     count = min(worlds, separate_max)
@@ -111,14 +119,20 @@ def newton_peer(scene: wc.Scene, device):
         return f"newton not importable: {type(error).__name__}: {error}"
     cloth = scene.cloth
     builder = newton.ModelBuilder(up_axis=newton.Axis.Y, gravity=(0.0, -9.81, 0.0))
-    pinned = set(scene.pinned.tolist())
-    for p, position in enumerate(cloth.positions):
-        # A tiny radius and no particle grid: springs, gravity and integration only, as ours and Warp's peer.
-        builder.add_particle(tuple(float(c) for c in position), (0.0, 0.0, 0.0), 0.0 if p in pinned else 0.1,
-                             radius=1e-4)
-    for spring_type in ("structural", "shear", "bending"):
-        for a, b in cloth.springs[spring_type]:
-            builder.add_spring(int(a), int(b), K, KD, 0.0)
+    n = cloth.particle_count
+    masses = np.full(n, 0.1)
+    masses[scene.pinned] = 0.0
+    # A tiny radius and no particle grid: springs, gravity and integration only, as ours and Warp's peer.
+    builder.add_particles(cloth.positions.tolist(), [(0.0, 0.0, 0.0)] * n, masses.tolist(), radius=[1e-4] * n)
+    # Springs in bulk: what ModelBuilder.add_spring appends per spring (rest length from the positions),
+    # without its Python call per spring, which takes minutes at 2048^2.
+    pairs = np.concatenate([cloth.springs[t] for t in ("structural", "shear", "bending")])
+    rest = np.linalg.norm(cloth.positions[pairs[:, 0]] - cloth.positions[pairs[:, 1]], axis=1).astype(np.float32)
+    builder.spring_indices.extend(pairs.reshape(-1).tolist())
+    builder.spring_rest_length.extend(rest.tolist())
+    builder.spring_stiffness.extend([K] * len(pairs))
+    builder.spring_damping.extend([KD] * len(pairs))
+    builder.spring_control.extend([0.0] * len(pairs))
     model = builder.finalize(device=device)
     model.particle_grid = None
     solver = newton.solvers.SolverSemiImplicit(model)
@@ -135,14 +149,21 @@ def newton_peer(scene: wc.Scene, device):
     return step, lambda: states[0].particle_q.numpy()
 
 
-def measure_large(dim: int, device, frames: int, floor) -> dict:
+def measure_large(dim: int, device, frames: int, floor, rows_options) -> dict:
     scene = benchmark_scene(dim)
     n = scene.cloth.particle_count
-    ours = wc.Simulator(scene, dt=1.0 / FPS / SUBSTEPS, strain_limit=None, device=device)
-    ours.step(SUBSTEPS)
-    t_ours = median_time(lambda: [ours.step(SUBSTEPS) for _ in range(frames)], 5, device)
     work = n * SUBSTEPS * frames
-    row = {"dim": dim, "particles": n, "ours_particle_substeps_per_s": work / t_ours}
+    row = {"dim": dim, "particles": n}
+    t_ours = None
+    for rows in rows_options:  # the parallel lattice pass with each strip height; the best is "ours"
+        ours = wc.Simulator(scene, dt=1.0 / FPS / SUBSTEPS, strain_limit=None, device=device,
+                            lattice_rows_per_thread=rows)
+        ours.step(SUBSTEPS)
+        seconds = median_time(lambda ours=ours: [ours.step(SUBSTEPS) for _ in range(frames)], 5, device)
+        row[f"rows{rows}_particle_substeps_per_s"] = work / seconds
+        if t_ours is None or seconds < t_ours:
+            t_ours, row["best_rows_per_thread"] = seconds, rows
+    row["ours_particle_substeps_per_s"] = work / t_ours
     if floor:
         row["fraction_of_floor"] = row["ours_particle_substeps_per_s"] / floor
     try:
@@ -158,7 +179,8 @@ def measure_large(dim: int, device, frames: int, floor) -> dict:
     except Exception as error:
         row["newton"] = f"newton failed: {type(error).__name__}: {error}"
         return row
-    fresh = wc.Simulator(scene, dt=1.0 / FPS / SUBSTEPS, strain_limit=None, device=device)
+    fresh = wc.Simulator(scene, dt=1.0 / FPS / SUBSTEPS, strain_limit=None, device=device,
+                         lattice_rows_per_thread=row["best_rows_per_thread"])
     fresh.step(SUBSTEPS)
     row["newton_first_frame_max_deviation_m"] = float(np.abs(positions() - fresh.positions()).max())
     capture = device.is_cuda
@@ -248,6 +270,10 @@ def main():
     parser.add_argument("--separate-max", type=int, default=64)
     parser.add_argument("--grid-worlds", type=int, nargs="*", default=[1, 16, 128],
                         help="world counts for the self-collision grid strategies (grouped, filtered, one per world)")
+    parser.add_argument("--rows", type=int, nargs="+", default=[1, 4, 16],
+                        help="rows per thread of the parallel lattice pass to time on the large cloth")
+    parser.add_argument("--world-rows", type=int, nargs="+", default=[1, 5],
+                        help="rows per thread to time on the batched paper cloth (5 rows: a whole column)")
     parser.add_argument("--out", default="bench_out")
     args = parser.parse_args()
     wp.config.quiet = True
@@ -264,7 +290,8 @@ def main():
     world_rows = []
     for worlds in args.worlds:
         for strain_limit in (None, 0.1):
-            row = measure_worlds(worlds, device, args.substeps, args.separate_max, peer_module, strain_limit)
+            row = measure_worlds(worlds, device, args.substeps, args.separate_max, peer_module, strain_limit,
+                                 args.world_rows if device.is_cuda else (None,))
             world_rows.append(row)
             emit(f"batch.{worlds}.sl{strain_limit}", "particle_steps_per_s", f"{row['batch_particle_steps_per_s']:.4g}")
     # Written now, so the table survives if a later part fails.
@@ -275,18 +302,20 @@ def main():
     for row in grid_rows:
         print(f"{row['worlds']:>6} {row['particles']:>10} {row['grouped_ms']:>11.3f} {row['filtered_ms']:>12.3f} "
               f"{row['grid_per_world_ms']:>18.3f}", flush=True)
-    large_rows = [measure_large(dim, device, args.frames, floor) for dim in args.sizes]
+    large_rows = [measure_large(dim, device, args.frames, floor, args.rows if device.is_cuda else (None,))
+                  for dim in args.sizes]
     write_results(args.out, f"batch_large_{device.alias.replace(':', '')}", large_rows, meta)
-    print(f"\n{'W':>6} {'strain':>6} {'G particle-steps/s':>19} {'M world-steps/s':>16} {'x separate':>11} "
-          f"{'x Warp peer':>12} {'MiB':>8}")
+    print(f"\n{'W':>6} {'strain':>6} {'rows':>5} {'G particle-steps/s':>19} {'M world-steps/s':>16} "
+          f"{'x separate':>11} {'x Warp peer':>12} {'MiB':>8}")
     for row in world_rows:
-        print(f"{row['worlds']:>6} {row['strain_limit']!s:>6} {row['batch_particle_steps_per_s'] / 1e9:>19.3f} "
+        print(f"{row['worlds']:>6} {row['strain_limit']!s:>6} {row['best_rows_per_thread']!s:>5} "
+              f"{row['batch_particle_steps_per_s'] / 1e9:>19.3f} "
               f"{row['batch_world_steps_per_s'] / 1e6:>16.3f} {row['batch_over_separate']:>11.1f} "
               f"{row['batch_over_peer']:>12.1f} {row['device_bytes'] / 2**20:>8.1f}")
-    print(f"\n{'dim':>6} {'ours G/s':>9} {'floor':>6} {'Newton G/s':>11} {'x Newton':>9}")
+    print(f"\n{'dim':>6} {'rows':>5} {'ours G/s':>9} {'floor':>6} {'Newton G/s':>11} {'x Newton':>9}")
     for row in large_rows:
         newton_rate = row.get("newton_particle_substeps_per_s")
-        print(f"{row['dim']:>6} {row['ours_particle_substeps_per_s'] / 1e9:>9.3f} "
+        print(f"{row['dim']:>6} {row['best_rows_per_thread']!s:>5} {row['ours_particle_substeps_per_s'] / 1e9:>9.3f} "
               f"{row.get('fraction_of_floor', float('nan')):>6.3f} "
               + (f"{newton_rate / 1e9:>11.3f} {row['ours_over_newton']:>9.2f}" if newton_rate
                  else f"  {row['newton']}"))

@@ -13,7 +13,7 @@ python3 -m pip install -q --no-deps --no-build-isolation --target /root/site --u
 nvidia-smi --query-gpu=name,memory.total,driver_version --format=csv,noheader | tee "$OUT/gpu.txt"
 for stage in $STAGES; do
   case $stage in
-    tests) python3 -m pytest -q -m cuda -p no:cacheprovider tests 2>&1 | tail -30 > "$OUT/pytest_cuda.txt" ;;
+    tests) timeout ${TESTS_TIMEOUT:-400} python3 -m pytest -q -m cuda -p no:cacheprovider tests 2>&1 | tail -30 > "$OUT/pytest_cuda.txt" ;;
     steps) python3 benchmarks/step_throughput.py --device cuda --sizes ${SIZES:-32 128 256 512 1024} \
              --frames ${FRAMES:-20} --out "$OUT" > "$OUT/step_throughput_cuda.txt" 2>&1 ;;
     collision) timeout ${COLLISION_TIMEOUT:-300} python3 benchmarks/collision_cost.py --device cuda \

@@ -21,7 +21,7 @@ from .forces import (
     particle_acceleration,
 )
 from .particles import ControlInputs, ParticleModel, apply_ground, move_pinned
-from .springs import add_forward_lattice_springs, spring_force
+from .springs import add_forward_lattice_springs, spring_force, sum_three_masked_springs
 
 # Forward simulation only: no adjoint code, which halves compile time.
 wp.set_module_options({"enable_backward": False})
@@ -109,6 +109,138 @@ def integrate_springs_lattice(
         x1, v1 = advance_particle(particles, control, p, x0, v0, total, w, dt, use_old_velocity)
     x_out[p] = x1
     v_out[p] = v1
+
+
+@wp.func
+def load_lattice_state(
+    x_in: wp.array(dtype=wp.vec3),
+    v_in: wp.array(dtype=wp.vec3),
+    base: int,
+    nx: int,
+    ny: int,
+    i: int,
+    j: int,
+):
+    """(x, v) of lattice particle (i, j) of the world starting at ``base``; zeros off the lattice (not read)."""
+    if i < 0 or i >= nx or j < 0 or j >= ny:
+        return wp.vec3(0.0), wp.vec3(0.0)
+    k = base + j * nx + i
+    return x_in[k], v_in[k]
+
+
+@wp.kernel
+def integrate_springs_lattice_strips(
+    # Model
+    springs: LatticeSprings,
+    particles: ParticleModel,
+    # Control
+    control: ControlInputs,
+    # State in
+    x_in: wp.array(dtype=wp.vec3),
+    v_in: wp.array(dtype=wp.vec3),
+    dt: float,
+    use_old_velocity: int,
+    rows_per_thread: int,
+    # State out
+    x_out: wp.array(dtype=wp.vec3),
+    v_out: wp.array(dtype=wp.vec3),
+):
+    """A regular lattice, one thread per column strip of ``rows_per_thread`` rows.
+
+    Launch with dim = worlds * ceil(ny / rows_per_thread) * nx; neighbouring threads take
+    neighbouring columns, so every row load is coalesced. Walking up its strip, a thread keeps the
+    13 particles of the spring stencil (rows j-2..j+2) in registers and loads only the 5 that
+    enter it per row, instead of the 13 a one-particle thread reads: fewer loads for the same
+    springs. Springs are summed in the order of ``gather_interior_lattice_springs``.
+    """
+    tid = wp.tid()
+    nx = springs.nx
+    ny = springs.ny
+    strips = (ny + rows_per_thread - 1) / rows_per_thread
+    i = tid % nx
+    strip = (tid / nx) % strips
+    base = (tid / (nx * strips)) * nx * ny
+    j_begin = strip * rows_per_thread
+    j_end = wp.min(j_begin + rows_per_thread, ny)
+    rest = lattice_rest(springs)
+    hi = rest[0]
+    hj = rest[1]
+    hd = rest[2]
+    ks = springs.stiffness[0]
+    kh = springs.stiffness[1]
+    kb = springs.stiffness[2]
+    ds = springs.damping[0]
+    dh = springs.damping[1]
+    db = springs.damping[2]
+    left2 = i >= 2
+    left1 = i >= 1
+    right1 = i + 1 < nx
+    right2 = i + 2 < nx
+    # The stencil around row j: m2 = (i, j-2); m1 = (i-1..i+1, j-1); r0 = (i-2..i+2, j);
+    # p1 = (i-1..i+1, j+1); p2 = (i, j+2).
+    xm2, vm2 = load_lattice_state(x_in, v_in, base, nx, ny, i, j_begin - 2)
+    xm1a, vm1a = load_lattice_state(x_in, v_in, base, nx, ny, i - 1, j_begin - 1)
+    xm1b, vm1b = load_lattice_state(x_in, v_in, base, nx, ny, i, j_begin - 1)
+    xm1c, vm1c = load_lattice_state(x_in, v_in, base, nx, ny, i + 1, j_begin - 1)
+    xr0a, vr0a = load_lattice_state(x_in, v_in, base, nx, ny, i - 2, j_begin)
+    xr0b, vr0b = load_lattice_state(x_in, v_in, base, nx, ny, i - 1, j_begin)
+    xr0c, vr0c = load_lattice_state(x_in, v_in, base, nx, ny, i, j_begin)
+    xr0d, vr0d = load_lattice_state(x_in, v_in, base, nx, ny, i + 1, j_begin)
+    xr0e, vr0e = load_lattice_state(x_in, v_in, base, nx, ny, i + 2, j_begin)
+    xp1a, vp1a = load_lattice_state(x_in, v_in, base, nx, ny, i - 1, j_begin + 1)
+    xp1b, vp1b = load_lattice_state(x_in, v_in, base, nx, ny, i, j_begin + 1)
+    xp1c, vp1c = load_lattice_state(x_in, v_in, base, nx, ny, i + 1, j_begin + 1)
+    xp2, vp2 = load_lattice_state(x_in, v_in, base, nx, ny, i, j_begin + 2)
+    for j in range(j_begin, j_end):
+        p = base + j * nx + i
+        down2 = j >= 2
+        down1 = j >= 1
+        up1 = j + 1 < ny
+        up2 = j + 2 < ny
+        x0 = xr0c
+        v0 = vr0c
+        w = particles.inv_mass[p]
+        x1 = wp.vec3(0.0)
+        v1 = wp.vec3(0.0)
+        if w == 0.0:
+            x1, v1 = move_pinned(control, p, x0, dt)
+        else:
+            f = sum_three_masked_springs(xr0d, vr0d, right1, xr0b, vr0b, left1, xp1b, vp1b, up1, x0, v0,
+                                         wp.vec3(hi, hi, hj), wp.vec3(ks, ks, ks), wp.vec3(ds, ds, ds))
+            f += sum_three_masked_springs(xm1b, vm1b, down1, xp1c, vp1c, right1 and up1, xm1a, vm1a,
+                                          left1 and down1, x0, v0,
+                                          wp.vec3(hj, hd, hd), wp.vec3(ks, kh, kh), wp.vec3(ds, dh, dh))
+            f += sum_three_masked_springs(xp1a, vp1a, left1 and up1, xm1c, vm1c, right1 and down1, xr0e, vr0e,
+                                          right2, x0, v0,
+                                          wp.vec3(hd, hd, 2.0 * hi), wp.vec3(kh, kh, kb), wp.vec3(dh, dh, db))
+            f += sum_three_masked_springs(xr0a, vr0a, left2, xp2, vp2, up2, xm2, vm2, down2, x0, v0,
+                                          wp.vec3(2.0 * hi, 2.0 * hj, 2.0 * hj), wp.vec3(kb, kb, kb),
+                                          wp.vec3(db, db, db))
+            x1, v1 = advance_particle(particles, control, p, x0, v0, f, w, dt, use_old_velocity)
+        x_out[p] = x1
+        v_out[p] = v1
+        # Slide the stencil one row up: reuse 8 of its particles, load the 5 that enter.
+        xm2 = xm1b
+        vm2 = vm1b
+        xm1a = xr0b
+        vm1a = vr0b
+        xm1b = xr0c
+        vm1b = vr0c
+        xm1c = xr0d
+        vm1c = vr0d
+        xr0a, vr0a = load_lattice_state(x_in, v_in, base, nx, ny, i - 2, j + 1)
+        xr0b = xp1a
+        vr0b = vp1a
+        xr0c = xp1b
+        vr0c = vp1b
+        xr0d = xp1c
+        vr0d = vp1c
+        xr0e, vr0e = load_lattice_state(x_in, v_in, base, nx, ny, i + 2, j + 1)
+        xp1a, vp1a = load_lattice_state(x_in, v_in, base, nx, ny, i - 1, j + 2)
+        xp1b = xp2
+        vp1b = vp2
+        xp1c, vp1c = load_lattice_state(x_in, v_in, base, nx, ny, i + 1, j + 2)
+        xp2, vp2 = load_lattice_state(x_in, v_in, base, nx, ny, i, j + 3)
 
 
 @wp.func

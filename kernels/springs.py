@@ -82,6 +82,36 @@ def guarded_length(l: wp.vec3):
 
 
 @wp.func
+def three_spring_forces_from_offsets(
+    la: wp.vec3,
+    lb: wp.vec3,
+    lc: wp.vec3,
+    dva: wp.vec3,
+    dvb: wp.vec3,
+    dvc: wp.vec3,
+    rest: wp.vec3,
+    stiffness: wp.vec3,
+    damping: wp.vec3,
+):
+    """Forces of three springs with offsets ``l = xj - xi`` and ``dv = vj - vi``, one division for all three.
+
+    ``rest``, ``stiffness`` and ``damping`` hold the three springs' coefficients in that order.
+    Division is the largest per-spring cost, so lengths are inverted together: 1/La = Lb Lc / (La Lb Lc).
+    Lengths are clamped to SPRING_MIN_LENGTH (1e-9 m), so the product of three stays a normal float
+    and the force stays finite (its direction is arbitrary at such lengths).
+    """
+    La = guarded_length(la)
+    Lb = guarded_length(lb)
+    Lc = guarded_length(lc)
+    ab = La * Lb
+    inv_abc = 1.0 / (ab * Lc)
+    fa = spring_force_from_offset(la, dva, La, inv_abc * Lb * Lc, rest[0], stiffness[0], damping[0])
+    fb = spring_force_from_offset(lb, dvb, Lb, inv_abc * La * Lc, rest[1], stiffness[1], damping[1])
+    fc = spring_force_from_offset(lc, dvc, Lc, inv_abc * ab, rest[2], stiffness[2], damping[2])
+    return fa, fb, fc
+
+
+@wp.func
 def three_spring_forces(
     x_in: wp.array(dtype=wp.vec3),
     v_in: wp.array(dtype=wp.vec3),
@@ -94,24 +124,11 @@ def three_spring_forces(
     stiffness: wp.vec3,
     damping: wp.vec3,
 ):
-    """Forces on a particle at (x0, v0) from springs to qa, qb, qc, with one division for all three.
-
-    ``rest``, ``stiffness`` and ``damping`` hold the three springs' coefficients in that order.
-    Division is the largest per-spring cost, so lengths are inverted together: 1/La = Lb Lc / (La Lb Lc).
-    Lengths are clamped to SPRING_MIN_LENGTH (1e-9 m), so the product of three stays a normal float
-    and the force stays finite (its direction is arbitrary at such lengths).
-    """
-    la = x_in[qa] - x0
-    lb = x_in[qb] - x0
-    lc = x_in[qc] - x0
-    La = guarded_length(la)
-    Lb = guarded_length(lb)
-    Lc = guarded_length(lc)
-    ab = La * Lb
-    inv_abc = 1.0 / (ab * Lc)
-    fa = spring_force_from_offset(la, v_in[qa] - v0, La, inv_abc * Lb * Lc, rest[0], stiffness[0], damping[0])
-    fb = spring_force_from_offset(lb, v_in[qb] - v0, Lb, inv_abc * La * Lc, rest[1], stiffness[1], damping[1])
-    fc = spring_force_from_offset(lc, v_in[qc] - v0, Lc, inv_abc * ab, rest[2], stiffness[2], damping[2])
+    """Forces on a particle at (x0, v0) from springs to qa, qb, qc (see three_spring_forces_from_offsets)."""
+    fa, fb, fc = three_spring_forces_from_offsets(
+        x_in[qa] - x0, x_in[qb] - x0, x_in[qc] - x0, v_in[qa] - v0, v_in[qb] - v0, v_in[qc] - v0,
+        rest, stiffness, damping,
+    )
     return fa, fb, fc
 
 
@@ -207,3 +224,36 @@ def gather_interior_lattice_springs(
     f += sum_three_springs(x_in, v_in, x0, v0, p - 2, p + 2 * nx, p - 2 * nx,
                            wp.vec3(2.0 * hi, 2.0 * hj, 2.0 * hj), wp.vec3(kb, kb, kb), wp.vec3(db, db, db))
     return f
+
+
+@wp.func
+def masked_offsets(valid: bool, xn: wp.vec3, vn: wp.vec3, x0: wp.vec3, v0: wp.vec3, rest_length: float):
+    """(xn - x0, vn - v0) for a spring that exists; for a missing one, an offset at rest that exerts exactly 0."""
+    if valid:
+        return xn - x0, vn - v0
+    return wp.vec3(rest_length, 0.0, 0.0), wp.vec3(0.0)
+
+
+@wp.func
+def sum_three_masked_springs(
+    xa: wp.vec3,
+    va: wp.vec3,
+    oka: bool,
+    xb: wp.vec3,
+    vb: wp.vec3,
+    okb: bool,
+    xc: wp.vec3,
+    vc: wp.vec3,
+    okc: bool,
+    x0: wp.vec3,
+    v0: wp.vec3,
+    rest: wp.vec3,
+    stiffness: wp.vec3,
+    damping: wp.vec3,
+):
+    """Total force on (x0, v0) of springs to a, b, c given by value; a spring whose ``ok`` is False is absent."""
+    la, dva = masked_offsets(oka, xa, va, x0, v0, rest[0])
+    lb, dvb = masked_offsets(okb, xb, vb, x0, v0, rest[1])
+    lc, dvc = masked_offsets(okc, xc, vc, x0, v0, rest[2])
+    fa, fb, fc = three_spring_forces_from_offsets(la, lb, lc, dva, dvb, dvc, rest, stiffness, damping)
+    return fa + fb + fc

@@ -32,6 +32,28 @@ def test_every_spring_pass_matches_the_serial_lattice_pass(spring_kernel, serial
     np.testing.assert_allclose(v, v_ref, atol=1e-2)
 
 
+@pytest.mark.parametrize("rows", [2, 3, 6, 16])
+def test_column_strips_match_one_thread_per_particle(rows):
+    # 7 x 6 has edge, corner and interior particles; 3 worlds with different pins check the world offsets.
+    scenes = [_windy_hanging_scene().pin([k]) for k in (0, 20, 41)]
+    reference = wc.Simulator(scenes, dt=2.0e-3, strain_limit=0.1, device="cpu", serial=False)
+    strips = wc.Simulator(scenes, dt=2.0e-3, strain_limit=0.1, device="cpu", serial=False,
+                          lattice_rows_per_thread=rows)
+    assert "integrate_springs_lattice_strips" in strips.solver.launch_names(
+        strips._states[0], strips._states[1], strips.control, strips.dt)
+    reference.step(400)
+    strips.step(400)
+    assert np.abs(reference.positions() - np.concatenate([sc.cloth.positions for sc in scenes])).max() > 0.02
+    np.testing.assert_allclose(strips.positions(), reference.positions(), atol=1e-5)
+    for k, scene in enumerate(scenes):
+        np.testing.assert_array_equal(strips.positions(world=k)[scene.pinned], scene.cloth.positions[scene.pinned])
+
+
+def test_lattice_rows_per_thread_is_checked():
+    with pytest.raises(wc.ConfigurationError, match="lattice_rows_per_thread"):
+        wc.Simulator(_windy_hanging_scene(), lattice_rows_per_thread=0)
+
+
 def test_serial_cpu_run_is_deterministic():
     scene = _windy_hanging_scene()
     a, _ = _run(scene, device="cpu")
@@ -44,14 +66,14 @@ def _cuda_devices():
 
 
 @pytest.mark.cuda
-@pytest.mark.parametrize("spring_kernel", ["lattice", "csr"])
-def test_cuda_matches_cpu(spring_kernel):
+@pytest.mark.parametrize(("spring_kernel", "rows"), [("lattice", 1), ("lattice", 4), ("csr", None)])
+def test_cuda_matches_cpu(spring_kernel, rows):
     devices = _cuda_devices()
     assert devices, "no CUDA device: run the cuda tests on a GPU machine"
     scene = _windy_hanging_scene()
     x_cpu, v_cpu = _run(scene, device="cpu", spring_kernel=spring_kernel)
     for device in devices:
-        x_gpu, v_gpu = _run(scene, device=device, spring_kernel=spring_kernel)
+        x_gpu, v_gpu = _run(scene, device=device, spring_kernel=spring_kernel, lattice_rows_per_thread=rows)
         np.testing.assert_allclose(x_gpu, x_cpu, atol=1e-4)
         np.testing.assert_allclose(v_gpu, v_cpu, atol=1e-2)
 

@@ -110,9 +110,20 @@ class Model:
         m = len(world_pairs)
         self.world_springs = m
         pairs = np.concatenate([world_pairs + w * n for w in range(self.world_count)]).astype(np.int32)
-        rest = np.concatenate([_spring_rest_lengths(sc.cloth) for sc in scenes])
-        stiffness = np.concatenate([_spring_coefficients(sc.cloth, "stiffness") for sc in scenes])
-        damping = np.concatenate([_spring_coefficients(sc.cloth, "damping") for sc in scenes])
+        # Batches often share one Cloth object between worlds: compute its per-spring arrays once.
+        per_cloth: dict = {}
+
+        def once_per_cloth(cloth, name, compute):
+            key = (id(cloth), name)
+            if key not in per_cloth:
+                per_cloth[key] = compute(cloth)
+            return per_cloth[key]
+
+        rest = np.concatenate([once_per_cloth(sc.cloth, "rest", _spring_rest_lengths) for sc in scenes])
+        stiffness = np.concatenate([once_per_cloth(sc.cloth, "k", lambda c: _spring_coefficients(c, "stiffness"))
+                                    for sc in scenes])
+        damping = np.concatenate([once_per_cloth(sc.cloth, "d", lambda c: _spring_coefficients(c, "damping"))
+                                  for sc in scenes])
         self.spring_type_counts = [int(np.count_nonzero(kinds == k)) * self.world_count
                                    for k in range(len(SPRING_TYPES))]
         self.spring_count = len(pairs)

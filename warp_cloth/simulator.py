@@ -91,6 +91,8 @@ class Simulator:
         device: Warp device ("cpu", "cuda", "cuda:0"); default: Warp's default device.
         spring_kernel: "auto", "lattice" or "csr" (see EulerSolver).
         serial: one-thread in-order spring pass (None: on the CPU) or one thread per particle.
+        lattice_rows_per_thread: rows of a lattice column one parallel Euler thread advances
+            (see EulerSolver); None picks the measured default.
         cg_tolerance, cg_max_iterations: the conjugate-gradient solve of "implicit_euler".
         xpbd_iterations: constraint sweeps per step of "xpbd".
         cuda_graph: on CUDA, capture each frame's substeps as a graph and replay it.
@@ -128,6 +130,7 @@ class Simulator:
         device=None,
         spring_kernel: str = "auto",
         serial: bool | None = None,
+        lattice_rows_per_thread: int | None = None,
         cg_tolerance: float = 1.0e-5,
         cg_max_iterations: int = 100,
         xpbd_iterations: int = 8,
@@ -196,7 +199,8 @@ class Simulator:
         self.solver = make_solver(
             self.model, integrator=integrator, strain_limit=strain_limit,
             strain_limit_iterations=strain_limit_iterations, spring_kernel=spring_kernel,
-            serial=serial, cg_tolerance=cg_tolerance, cg_max_iterations=cg_max_iterations,
+            serial=serial, lattice_rows_per_thread=lattice_rows_per_thread,
+            cg_tolerance=cg_tolerance, cg_max_iterations=cg_max_iterations,
             xpbd_iterations=xpbd_iterations, contacts=self.contacts,
         )
         positions = np.concatenate([sc.cloth.positions for sc in scenes])

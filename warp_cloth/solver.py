@@ -21,6 +21,8 @@ from .model import Control, Model, State
 EULER_INTEGRATORS = {"symplectic_euler": 0, "explicit_euler": 1, "forward_euler": 1}
 INTEGRATORS = (*EULER_INTEGRATORS, "rk4", "implicit_euler", "xpbd")
 SPRING_KERNELS = ("auto", "lattice", "csr")
+# Rows of one lattice column a parallel Euler thread advances by default (EulerSolver).
+LATTICE_ROWS_PER_THREAD = 1
 
 
 class Solver:
@@ -154,12 +156,24 @@ class EulerSolver(Solver):
             evaluated once (fastest on a CPU), or one thread per particle gathering its springs
             (the GPU's way). None picks serial on the CPU and parallel on CUDA. Both give the
             same physics; the sum order differs, so results agree to float rounding.
+        lattice_rows_per_thread: for the parallel lattice pass, how many rows of one column a
+            thread advances (1: one thread per particle). More rows reuse the spring stencil in
+            registers (5 loads per particle instead of 13) but give fewer threads; None picks
+            LATTICE_ROWS_PER_THREAD (measured in benchmarks/batch_throughput.py).
     """
 
-    def __init__(self, model: Model, *, integrator: str = "symplectic_euler", serial: bool | None = None, **options):
+    def __init__(self, model: Model, *, integrator: str = "symplectic_euler", serial: bool | None = None,
+                 lattice_rows_per_thread: int | None = None, **options):
         if integrator not in EULER_INTEGRATORS:
             raise ConfigurationError(f"integrator must be one of {list(INTEGRATORS)}, got {integrator!r}")
+        if lattice_rows_per_thread is not None and (
+                isinstance(lattice_rows_per_thread, bool) or not isinstance(lattice_rows_per_thread, int)
+                or lattice_rows_per_thread < 1):
+            raise ConfigurationError(
+                f"lattice_rows_per_thread must be an integer >= 1 or None, got {lattice_rows_per_thread!r}")
         super().__init__(model, **options)
+        self.lattice_rows_per_thread = (LATTICE_ROWS_PER_THREAD if lattice_rows_per_thread is None
+                                        else lattice_rows_per_thread)
         self.integrator = integrator
         self.serial = model.device.is_cpu if serial is None else bool(serial)
         self._force_accumulator = self._scratch() if self.serial else None
@@ -174,6 +188,12 @@ class EulerSolver(Solver):
             kernel = (integrate.integrate_springs_lattice_serial if self.use_lattice
                       else integrate.integrate_springs_csr_serial)
             return [_record(kernel, 1, [*inputs, self._force_accumulator], outputs, model.device)]
+        rows = self.lattice_rows_per_thread
+        if self.use_lattice and rows > 1:
+            lattice = model.lattice_springs
+            threads = lattice.worlds * -(-lattice.ny // rows) * lattice.nx
+            return [_record(integrate.integrate_springs_lattice_strips, threads, [*inputs, rows], outputs,
+                            model.device)]
         kernel = integrate.integrate_springs_lattice if self.use_lattice else integrate.integrate_springs_csr
         return [_record(kernel, model.particle_count, inputs, outputs, model.device)]
 
@@ -374,12 +394,13 @@ class XPBDSolver(Solver):
 
 def make_solver(model: Model, *, integrator: str = "symplectic_euler", serial: bool | None = None,
                 cg_tolerance: float = 1.0e-5, cg_max_iterations: int = 100, xpbd_iterations: int = 8,
-                **options) -> Solver:
+                lattice_rows_per_thread: int | None = None, **options) -> Solver:
     """The solver for an integrator name: one of ``INTEGRATORS``."""
     if integrator == "xpbd":
         return XPBDSolver(model, xpbd_iterations=xpbd_iterations, serial=serial, **options)
     if integrator in EULER_INTEGRATORS:
-        return EulerSolver(model, integrator=integrator, serial=serial, **options)
+        return EulerSolver(model, integrator=integrator, serial=serial,
+                           lattice_rows_per_thread=lattice_rows_per_thread, **options)
     if integrator == "rk4":
         return RK4Solver(model, **options)
     if integrator == "implicit_euler":

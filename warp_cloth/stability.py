@@ -45,9 +45,9 @@ def stable_step(model, integrator: str = "symplectic_euler") -> StableStep:
     n = model.particle_count
     pairs = model.spring_pairs_host
     k_sum, d_sum = np.zeros(n), np.zeros(n)
-    for end in (0, 1):
-        np.add.at(k_sum, pairs[:, end], model.spring_stiffness_host)
-        np.add.at(d_sum, pairs[:, end], model.spring_damping_host)
+    for end in (0, 1):  # bincount sums per particle like np.add.at, many times faster
+        k_sum += np.bincount(pairs[:, end], weights=model.spring_stiffness_host, minlength=n)
+        d_sum += np.bincount(pairs[:, end], weights=model.spring_damping_host, minlength=n)
     d_sum += model.drag.numpy()
     inv_mass = model.inv_mass_host.astype(np.float64)
     free = inv_mass > 0
