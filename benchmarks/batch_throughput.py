@@ -33,6 +33,7 @@ from step_throughput import (
 
 import warp_cloth as wc
 from warp_cloth.collision import grid_side
+from warp_cloth.solver import make_solver
 
 PAPER_DT = 1.0e-3
 
@@ -149,23 +150,58 @@ def newton_peer(scene: wc.Scene, device):
     return step, lambda: states[0].particle_q.numpy()
 
 
-def measure_large(dim: int, device, frames: int, floor, rows_options) -> dict:
+def parse_variant(text: str) -> dict:
+    """A spring-pass variant "ROWS[:fast][:lean]" as EulerSolver options (see --variants)."""
+    rows, *flags = text.split(":")
+    unknown = set(flags) - {"fast", "lean"}
+    if unknown or not rows.isdigit():
+        raise SystemExit(f"variant {text!r}: expected ROWS[:fast][:lean], e.g. 4:fast:lean")
+    return {"lattice_rows_per_thread": int(rows), "fast_math": "fast" in flags, "grid_stride": "lean" not in flags}
+
+
+def time_variant(model, scene, options: dict, frames: int, device) -> float:
+    """Seconds for ``frames`` frames of SUBSTEPS symplectic-Euler substeps with these solver options.
+
+    One Model serves every variant (building a 2048^2 model takes seconds); on CUDA the frames are
+    one captured graph, as the Simulator replays them.
+    """
+    solver = make_solver(model, strain_limit=None, **options)  # serial on the CPU, as the Simulator
+    states = [wc.State(scene.cloth.positions, device) for _ in range(2)]
+    control = wc.Control(scene.wind, model.particle_count, device)
+    dt = 1.0 / FPS / SUBSTEPS
+
+    def run():
+        for _ in range(frames * SUBSTEPS):  # an even count: the states end where they began
+            solver.step(states[0], states[1], control, dt)
+            states.reverse()
+
+    run()
+    if device.is_cuda:
+        with wp.ScopedCapture(device=device) as recorded:
+            run()
+        return median_time(lambda: wp.capture_launch(recorded.graph), 5, device)
+    return median_time(run, 5, device)
+
+
+def measure_large(dim: int, device, frames: int, floor, variants, newton_max_dim: int = 1 << 30) -> dict:
     scene = benchmark_scene(dim)
     n = scene.cloth.particle_count
     work = n * SUBSTEPS * frames
     row = {"dim": dim, "particles": n}
-    t_ours = None
-    for rows in rows_options:  # the parallel lattice pass with each strip height; the best is "ours"
-        ours = wc.Simulator(scene, dt=1.0 / FPS / SUBSTEPS, strain_limit=None, device=device,
-                            lattice_rows_per_thread=rows)
-        ours.step(SUBSTEPS)
-        seconds = median_time(lambda ours=ours: [ours.step(SUBSTEPS) for _ in range(frames)], 5, device)
-        row[f"rows{rows}_particle_substeps_per_s"] = work / seconds
-        if t_ours is None or seconds < t_ours:
-            t_ours, row["best_rows_per_thread"] = seconds, rows
+    model = wc.Model.from_scenes([scene], device)
+    best = None
+    for text in variants:  # the fastest variant is "ours"
+        seconds = time_variant(model, scene, parse_variant(text), frames, device)
+        row[f"variant_{text}_particle_substeps_per_s"] = work / seconds
+        if best is None or seconds < best[0]:
+            best = (seconds, text)
+    t_ours, row["best_variant"] = best
     row["ours_particle_substeps_per_s"] = work / t_ours
     if floor:
         row["fraction_of_floor"] = row["ours_particle_substeps_per_s"] / floor
+    if dim > newton_max_dim:
+        row["newton"] = f"not run above {newton_max_dim}^2 (--newton-max-dim)"
+        return row
     try:
         peer = newton_peer(scene, device)
     except Exception as error:  # Newton's API moves between releases: report, keep our numbers
@@ -180,7 +216,7 @@ def measure_large(dim: int, device, frames: int, floor, rows_options) -> dict:
         row["newton"] = f"newton failed: {type(error).__name__}: {error}"
         return row
     fresh = wc.Simulator(scene, dt=1.0 / FPS / SUBSTEPS, strain_limit=None, device=device,
-                         lattice_rows_per_thread=row["best_rows_per_thread"])
+                         **{k: v for k, v in parse_variant(row["best_variant"]).items() if k != "grid_stride"})
     fresh.step(SUBSTEPS)
     row["newton_first_frame_max_deviation_m"] = float(np.abs(positions() - fresh.positions()).max())
     capture = device.is_cuda
@@ -270,8 +306,11 @@ def main():
     parser.add_argument("--separate-max", type=int, default=64)
     parser.add_argument("--grid-worlds", type=int, nargs="*", default=[1, 16, 128],
                         help="world counts for the self-collision grid strategies (grouped, filtered, one per world)")
-    parser.add_argument("--rows", type=int, nargs="+", default=[1, 4, 16],
-                        help="rows per thread of the parallel lattice pass to time on the large cloth")
+    parser.add_argument("--variants", nargs="+", default=None,
+                        help="spring-pass variants for the large cloth, ROWS[:fast][:lean] (rows per thread, CUDA "
+                             "fast math, no grid-stride loop); default 1 on the CPU, a sweep on CUDA")
+    parser.add_argument("--newton-max-dim", type=int, default=1024,
+                        help="largest lattice to build for Newton (its builder takes a minute at 2048^2)")
     parser.add_argument("--world-rows", type=int, nargs="+", default=[1, 5],
                         help="rows per thread to time on the batched paper cloth (5 rows: a whole column)")
     parser.add_argument("--out", default="bench_out")
@@ -302,8 +341,9 @@ def main():
     for row in grid_rows:
         print(f"{row['worlds']:>6} {row['particles']:>10} {row['grouped_ms']:>11.3f} {row['filtered_ms']:>12.3f} "
               f"{row['grid_per_world_ms']:>18.3f}", flush=True)
-    large_rows = [measure_large(dim, device, args.frames, floor, args.rows if device.is_cuda else (None,))
-                  for dim in args.sizes]
+    variants = args.variants or (["1", "1:lean", "4:lean", "16:lean", "1:fast:lean", "4:fast:lean", "16:fast:lean"]
+                                 if device.is_cuda else ["1"])
+    large_rows = [measure_large(dim, device, args.frames, floor, variants, args.newton_max_dim) for dim in args.sizes]
     write_results(args.out, f"batch_large_{device.alias.replace(':', '')}", large_rows, meta)
     print(f"\n{'W':>6} {'strain':>6} {'rows':>5} {'G particle-steps/s':>19} {'M world-steps/s':>16} "
           f"{'x separate':>11} {'x Warp peer':>12} {'MiB':>8}")
@@ -312,10 +352,10 @@ def main():
               f"{row['batch_particle_steps_per_s'] / 1e9:>19.3f} "
               f"{row['batch_world_steps_per_s'] / 1e6:>16.3f} {row['batch_over_separate']:>11.1f} "
               f"{row['batch_over_peer']:>12.1f} {row['device_bytes'] / 2**20:>8.1f}")
-    print(f"\n{'dim':>6} {'rows':>5} {'ours G/s':>9} {'floor':>6} {'Newton G/s':>11} {'x Newton':>9}")
+    print(f"\n{'dim':>6} {'variant':>12} {'ours G/s':>9} {'floor':>6} {'Newton G/s':>11} {'x Newton':>9}")
     for row in large_rows:
         newton_rate = row.get("newton_particle_substeps_per_s")
-        print(f"{row['dim']:>6} {row['best_rows_per_thread']!s:>5} {row['ours_particle_substeps_per_s'] / 1e9:>9.3f} "
+        print(f"{row['dim']:>6} {row['best_variant']:>12} {row['ours_particle_substeps_per_s'] / 1e9:>9.3f} "
               f"{row.get('fraction_of_floor', float('nan')):>6.3f} "
               + (f"{newton_rate / 1e9:>11.3f} {row['ours_over_newton']:>9.2f}" if newton_rate
                  else f"  {row['newton']}"))

@@ -391,3 +391,23 @@ def integrate_springs_csr_serial(
             x1, v1 = advance_particle(particles, control, p, x0, v0, f, w, dt, use_old_velocity)
         x_out[p] = x1
         v_out[p] = v1
+
+
+_VARIANTS: dict = {}
+
+
+def kernel_variant(kernel: wp.Kernel, fast_math: bool = False, grid_stride: bool = True) -> wp.Kernel:
+    """``kernel`` compiled in a module of its own with CUDA fast math and/or without the grid-stride loop.
+
+    fast_math: approximate square root and division, denormals flushed to zero (CUDA only; the CPU
+        build is unchanged). grid_stride=False: one thread per launched item, no grid-stride loop
+        (less per-thread overhead). With the defaults, ``kernel`` itself is returned.
+    """
+    if not fast_math and grid_stride:
+        return kernel
+    key = (kernel.key, bool(fast_math), bool(grid_stride))
+    if key not in _VARIANTS:
+        name = kernel.key + ("_fast_math" if fast_math else "") + ("" if grid_stride else "_lean")
+        _VARIANTS[key] = wp.kernel(kernel.func, name=name, module="unique", grid_stride=grid_stride,
+                                   module_options={"fast_math": bool(fast_math), "enable_backward": False})
+    return _VARIANTS[key]

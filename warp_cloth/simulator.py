@@ -93,6 +93,8 @@ class Simulator:
         serial: one-thread in-order spring pass (None: on the CPU) or one thread per particle.
         lattice_rows_per_thread: rows of a lattice column one parallel Euler thread advances
             (see EulerSolver); None picks the measured default.
+        fast_math: Euler spring pass with CUDA fast math (approximate sqrt and division): faster
+            on a GPU, results differ at float rounding; no effect on the CPU.
         cg_tolerance, cg_max_iterations: the conjugate-gradient solve of "implicit_euler".
         xpbd_iterations: constraint sweeps per step of "xpbd".
         cuda_graph: on CUDA, capture each frame's substeps as a graph and replay it.
@@ -131,6 +133,7 @@ class Simulator:
         spring_kernel: str = "auto",
         serial: bool | None = None,
         lattice_rows_per_thread: int | None = None,
+        fast_math: bool = False,
         cg_tolerance: float = 1.0e-5,
         cg_max_iterations: int = 100,
         xpbd_iterations: int = 8,
@@ -199,7 +202,7 @@ class Simulator:
         self.solver = make_solver(
             self.model, integrator=integrator, strain_limit=strain_limit,
             strain_limit_iterations=strain_limit_iterations, spring_kernel=spring_kernel,
-            serial=serial, lattice_rows_per_thread=lattice_rows_per_thread,
+            serial=serial, lattice_rows_per_thread=lattice_rows_per_thread, fast_math=fast_math,
             cg_tolerance=cg_tolerance, cg_max_iterations=cg_max_iterations,
             xpbd_iterations=xpbd_iterations, contacts=self.contacts,
         )

@@ -160,10 +160,16 @@ class EulerSolver(Solver):
             thread advances (1: one thread per particle). More rows reuse the spring stencil in
             registers (5 loads per particle instead of 13) but give fewer threads; None picks
             LATTICE_ROWS_PER_THREAD (measured in benchmarks/batch_throughput.py).
+        fast_math: compile the parallel spring pass with CUDA fast math (approximate square root
+            and division, denormals flushed): faster on a GPU, forces differ at float rounding.
+            No effect on the CPU.
+        grid_stride: launch the parallel spring pass with Warp's grid-stride loop (True) or one
+            thread per item (False, less overhead per thread).
     """
 
     def __init__(self, model: Model, *, integrator: str = "symplectic_euler", serial: bool | None = None,
-                 lattice_rows_per_thread: int | None = None, **options):
+                 lattice_rows_per_thread: int | None = None, fast_math: bool = False, grid_stride: bool = True,
+                 **options):
         if integrator not in EULER_INTEGRATORS:
             raise ConfigurationError(f"integrator must be one of {list(INTEGRATORS)}, got {integrator!r}")
         if lattice_rows_per_thread is not None and (
@@ -174,6 +180,8 @@ class EulerSolver(Solver):
         super().__init__(model, **options)
         self.lattice_rows_per_thread = (LATTICE_ROWS_PER_THREAD if lattice_rows_per_thread is None
                                         else lattice_rows_per_thread)
+        self.fast_math = bool(fast_math)
+        self.grid_stride = bool(grid_stride)
         self.integrator = integrator
         self.serial = model.device.is_cpu if serial is None else bool(serial)
         self._force_accumulator = self._scratch() if self.serial else None
@@ -192,9 +200,11 @@ class EulerSolver(Solver):
         if self.use_lattice and rows > 1:
             lattice = model.lattice_springs
             threads = lattice.worlds * -(-lattice.ny // rows) * lattice.nx
-            return [_record(integrate.integrate_springs_lattice_strips, threads, [*inputs, rows], outputs,
-                            model.device)]
+            kernel = integrate.kernel_variant(integrate.integrate_springs_lattice_strips, self.fast_math,
+                                              self.grid_stride)
+            return [_record(kernel, threads, [*inputs, rows], outputs, model.device)]
         kernel = integrate.integrate_springs_lattice if self.use_lattice else integrate.integrate_springs_csr
+        kernel = integrate.kernel_variant(kernel, self.fast_math, self.grid_stride)
         return [_record(kernel, model.particle_count, inputs, outputs, model.device)]
 
 
@@ -394,13 +404,15 @@ class XPBDSolver(Solver):
 
 def make_solver(model: Model, *, integrator: str = "symplectic_euler", serial: bool | None = None,
                 cg_tolerance: float = 1.0e-5, cg_max_iterations: int = 100, xpbd_iterations: int = 8,
-                lattice_rows_per_thread: int | None = None, **options) -> Solver:
+                lattice_rows_per_thread: int | None = None, fast_math: bool = False, grid_stride: bool = True,
+                **options) -> Solver:
     """The solver for an integrator name: one of ``INTEGRATORS``."""
     if integrator == "xpbd":
         return XPBDSolver(model, xpbd_iterations=xpbd_iterations, serial=serial, **options)
     if integrator in EULER_INTEGRATORS:
         return EulerSolver(model, integrator=integrator, serial=serial,
-                           lattice_rows_per_thread=lattice_rows_per_thread, **options)
+                           lattice_rows_per_thread=lattice_rows_per_thread, fast_math=fast_math,
+                           grid_stride=grid_stride, **options)
     if integrator == "rk4":
         return RK4Solver(model, **options)
     if integrator == "implicit_euler":
