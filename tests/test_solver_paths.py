@@ -49,6 +49,22 @@ def test_column_strips_match_one_thread_per_particle(rows):
         np.testing.assert_array_equal(strips.positions(world=k)[scene.pinned], scene.cloth.positions[scene.pinned])
 
 
+def test_fast_math_and_lean_launch_variants_run_on_the_cpu():
+    # fast_math changes only the CUDA build; the lean (no grid-stride) launch is the same arithmetic.
+    scene = _windy_hanging_scene()
+    x_ref, _ = _run(scene, steps=100, device="cpu", serial=False, lattice_rows_per_thread=3)
+    model = wc.Model.from_scenes([scene], "cpu")
+    solver = wc.make_solver(model, strain_limit=0.1, serial=False, lattice_rows_per_thread=3, fast_math=True,
+                            grid_stride=False)
+    states = [wc.State(scene.cloth.positions, "cpu") for _ in range(2)]
+    control = wc.Control(scene.wind, model.particle_count, "cpu")
+    assert solver.launch_names(states[0], states[1], control, 2.0e-3)[0].endswith("_fast_math_lean")
+    for _ in range(100):
+        solver.step(states[0], states[1], control, 2.0e-3)
+        states.reverse()
+    np.testing.assert_array_equal(states[0].x.numpy(), x_ref)
+
+
 def test_lattice_rows_per_thread_is_checked():
     with pytest.raises(wc.ConfigurationError, match="lattice_rows_per_thread"):
         wc.Simulator(_windy_hanging_scene(), lattice_rows_per_thread=0)
@@ -66,14 +82,16 @@ def _cuda_devices():
 
 
 @pytest.mark.cuda
-@pytest.mark.parametrize(("spring_kernel", "rows"), [("lattice", 1), ("lattice", 4), ("csr", None)])
-def test_cuda_matches_cpu(spring_kernel, rows):
+@pytest.mark.parametrize(("spring_kernel", "rows", "fast_math"),
+                         [("lattice", 1, False), ("lattice", 4, False), ("lattice", 4, True), ("csr", None, False)])
+def test_cuda_matches_cpu(spring_kernel, rows, fast_math):
     devices = _cuda_devices()
     assert devices, "no CUDA device: run the cuda tests on a GPU machine"
     scene = _windy_hanging_scene()
     x_cpu, v_cpu = _run(scene, device="cpu", spring_kernel=spring_kernel)
     for device in devices:
-        x_gpu, v_gpu = _run(scene, device=device, spring_kernel=spring_kernel, lattice_rows_per_thread=rows)
+        x_gpu, v_gpu = _run(scene, device=device, spring_kernel=spring_kernel, lattice_rows_per_thread=rows,
+                            fast_math=fast_math)
         np.testing.assert_allclose(x_gpu, x_cpu, atol=1e-4)
         np.testing.assert_allclose(v_gpu, v_cpu, atol=1e-2)
 
