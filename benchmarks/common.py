@@ -56,8 +56,8 @@ def write_results(directory: str, stem: str, rows: list, meta: dict) -> None:
     from warp_cloth._atomic import write_text
 
     os.makedirs(directory, exist_ok=True)
-    keys = list(rows[0]) if rows else []
-    lines = [",".join(keys)] + [",".join(str(row[k]) for k in keys) for row in rows]
+    keys = list(dict.fromkeys(k for row in rows for k in row))  # every row's keys; a missing one is blank
+    lines = [",".join(keys)] + [",".join(str(row.get(k, "")) for k in keys) for row in rows]
     write_text(os.path.join(directory, f"{stem}.csv"), "\n".join(lines) + "\n")
     write_text(os.path.join(directory, f"{stem}.json"), json.dumps({"meta": meta, "rows": rows}, indent=2) + "\n")
 

@@ -215,6 +215,17 @@ def test_only_the_passes_a_scene_needs_are_launched():
     assert particles_only == [*bare, "hash_grid_build", "self_contact_particles", "apply_self_contact"]
 
 
+def test_the_triangle_tree_is_built_over_the_rest_shape():
+    # The BVH is refitted, never rebuilt: built over coincident points its boxes all overlap, and on
+    # an H100 a query walked most of the tree (the triangle pass cost 62x the bare step at 64^2).
+    cloth = wc.Cloth.grid(nx=6, ny=5, spacing=0.02, plane="xy", origin=(-0.3, 0.2, 1.0))
+    sim = wc.Simulator([wc.Scene(cloth), wc.Scene(cloth)], device="cpu", self_collision=True,
+                       self_collision_triangles=True)
+    built_over = sim.contacts._mesh_points.numpy()
+    np.testing.assert_array_equal(built_over, sim.model.rest_positions)
+    assert np.ptp(built_over, axis=0)[:2].min() > 0.05  # spread out, not coincident
+
+
 def sim_contacts_built(scene):
     contacts = wc.Simulator(scene, device="cpu").contacts
     return contacts.grid, contacts.mesh

@@ -131,7 +131,10 @@ class ContactPasses:
                     "self_collision_triangles=False (particle pairs only)"
                 )
             tris = triangles(model.faces).astype(np.int32)
-            self._mesh_points = wp.zeros(n, dtype=wp.vec3, device=device)
+            # The BVH's tree is built once, here, and only refitted after: build it over the rest shape,
+            # where it is spatially coherent. Built over coincident points (zeros), its boxes overlap
+            # and every GPU query walked most of the tree (13.7 ms per substep at 64^2 on an H100).
+            self._mesh_points = wp.array(model.rest_positions, dtype=wp.vec3, device=device)
             face_world = (tris[:, 0] // model.world_particles).astype(np.int32)
             self.mesh = wp.Mesh(points=self._mesh_points, indices=wp.array(tris.reshape(-1), dtype=int, device=device),
                                 groups=wp.array(face_world, dtype=wp.int32, device=device))
