@@ -90,6 +90,16 @@ def measure_worlds(worlds: int, device, substeps: int, separate_max: int, peer_m
     t_peer = median_time(run_peers, 7, device) * worlds / count
     row["peer_world_steps_per_s"] = worlds * substeps / t_peer
     row["batch_over_peer"] = t_peer / t_batch
+    if strain_limit is None:  # Newton's semi-implicit solver has no strain limiting: compare without it
+        peer_springs = _paper_peer_cloth(scene)
+        newton_batch = newton_peer(scene, device, masses=scene.cloth.masses, stiffness=peer_springs.spring_stiffness,
+                                   damping=peer_springs.spring_damping, worlds=worlds, dt=PAPER_DT)
+        if isinstance(newton_batch, str):
+            row["newton"] = newton_batch
+        else:
+            t_newton = time_newton(newton_batch[0], substeps, device)
+            row["newton_world_steps_per_s"] = worlds * substeps / t_newton
+            row["batch_over_newton"] = t_newton / t_batch
     row["separate_scaled_from"] = count
     return row
 
@@ -112,42 +122,66 @@ def _paper_peer_cloth(scene: wc.Scene):
     return peer
 
 
-def newton_peer(scene: wc.Scene, device):
-    """Newton's SolverSemiImplicit on the same particles and springs; returns (step, positions) or a reason."""
+def newton_peer(scene: wc.Scene, device, *, masses=None, stiffness=None, damping=None, worlds: int = 1,
+                dt: float = 1.0 / FPS / SUBSTEPS):
+    """Newton's SolverSemiImplicit on the scene's particles and springs, in ``worlds`` copies.
+
+    masses [kg] (per particle), stiffness [N/m] and damping [N s/m] (per spring, structural then
+    shear then bending) default to Warp's benchmark lattice (0.1 kg, K, KD). Returns (step,
+    positions) with ``step(substeps)``, or a string saying why Newton is missing. Springs, gravity
+    and integration only: no air drag, no ground, a tiny radius and no particle grid, as Warp's
+    own integrator.
+    """
     try:
         import newton
     except Exception as error:  # newton is optional: say why it is missing
         return f"newton not importable: {type(error).__name__}: {error}"
     cloth = scene.cloth
-    builder = newton.ModelBuilder(up_axis=newton.Axis.Y, gravity=(0.0, -9.81, 0.0))
+    gravity = tuple(float(g) for g in scene.gravity)
+    axis = int(np.argmax(np.abs(gravity)))
+    up_axis = (newton.Axis.X, newton.Axis.Y, newton.Axis.Z)[axis]
+    world = newton.ModelBuilder(up_axis=up_axis, gravity=gravity)
     n = cloth.particle_count
-    masses = np.full(n, 0.1)
+    masses = np.full(n, 0.1) if masses is None else np.asarray(masses, dtype=float).copy()
     masses[scene.pinned] = 0.0
-    # A tiny radius and no particle grid: springs, gravity and integration only, as ours and Warp's peer.
-    builder.add_particles(cloth.positions.tolist(), [(0.0, 0.0, 0.0)] * n, masses.tolist(), radius=[1e-4] * n)
+    world.add_particles(cloth.positions.tolist(), [(0.0, 0.0, 0.0)] * n, masses.tolist(), radius=[1e-4] * n)
     # Springs in bulk: what ModelBuilder.add_spring appends per spring (rest length from the positions),
     # without its Python call per spring, which takes minutes at 2048^2.
     pairs = np.concatenate([cloth.springs[t] for t in ("structural", "shear", "bending")])
     rest = np.linalg.norm(cloth.positions[pairs[:, 0]] - cloth.positions[pairs[:, 1]], axis=1).astype(np.float32)
-    builder.spring_indices.extend(pairs.reshape(-1).tolist())
-    builder.spring_rest_length.extend(rest.tolist())
-    builder.spring_stiffness.extend([K] * len(pairs))
-    builder.spring_damping.extend([KD] * len(pairs))
-    builder.spring_control.extend([0.0] * len(pairs))
+    world.spring_indices.extend(pairs.reshape(-1).tolist())
+    world.spring_rest_length.extend(rest.tolist())
+    world.spring_stiffness.extend(np.full(len(pairs), K).tolist() if stiffness is None else list(stiffness))
+    world.spring_damping.extend(np.full(len(pairs), KD).tolist() if damping is None else list(damping))
+    world.spring_control.extend([0.0] * len(pairs))
+    if worlds == 1:
+        builder = world
+    else:
+        builder = newton.ModelBuilder(up_axis=up_axis, gravity=gravity)
+        builder.replicate(world, worlds)
     model = builder.finalize(device=device)
     model.particle_grid = None
     solver = newton.solvers.SolverSemiImplicit(model)
     states = [model.state(), model.state()]
     control = model.control()
-    dt = 1.0 / FPS / SUBSTEPS
 
-    def step(frames: int):
-        for _ in range(frames * SUBSTEPS):
+    def step(substeps: int):
+        for _ in range(substeps):
             states[0].clear_forces()
             solver.step(states[0], states[1], control, None, dt)
             states.reverse()
 
     return step, lambda: states[0].particle_q.numpy()
+
+
+def time_newton(step, substeps: int, device) -> float:
+    """Seconds for ``step(substeps)``, replayed from a CUDA graph on a GPU (as ours)."""
+    step(substeps)
+    if device.is_cuda:
+        with wp.ScopedCapture(device=device) as recorded:
+            step(substeps)
+        return median_time(lambda: wp.capture_launch(recorded.graph), 5, device)
+    return median_time(lambda: step(substeps), 5, device)
 
 
 def parse_variant(text: str) -> dict:
@@ -211,7 +245,7 @@ def measure_large(dim: int, device, frames: int, floor, variants, newton_max_dim
         return row
     step, positions = peer
     try:
-        step(1)
+        step(SUBSTEPS)
     except Exception as error:
         row["newton"] = f"newton failed: {type(error).__name__}: {error}"
         return row
@@ -219,13 +253,7 @@ def measure_large(dim: int, device, frames: int, floor, variants, newton_max_dim
                          **{k: v for k, v in parse_variant(row["best_variant"]).items() if k != "grid_stride"})
     fresh.step(SUBSTEPS)
     row["newton_first_frame_max_deviation_m"] = float(np.abs(positions() - fresh.positions()).max())
-    capture = device.is_cuda
-    if capture:
-        with wp.ScopedCapture(device=device) as recorded:
-            step(frames)
-        t_newton = median_time(lambda: wp.capture_launch(recorded.graph), 5, device)
-    else:
-        t_newton = median_time(lambda: step(frames), 5, device)
+    t_newton = time_newton(step, frames * SUBSTEPS, device)
     row["newton_particle_substeps_per_s"] = work / t_newton
     row["ours_over_newton"] = t_newton / t_ours
     return row
@@ -346,12 +374,13 @@ def main():
     large_rows = [measure_large(dim, device, args.frames, floor, variants, args.newton_max_dim) for dim in args.sizes]
     write_results(args.out, f"batch_large_{device.alias.replace(':', '')}", large_rows, meta)
     print(f"\n{'W':>6} {'strain':>6} {'rows':>5} {'G particle-steps/s':>19} {'M world-steps/s':>16} "
-          f"{'x separate':>11} {'x Warp peer':>12} {'MiB':>8}")
+          f"{'x separate':>11} {'x Warp peer':>12} {'x Newton':>9} {'MiB':>8}")
     for row in world_rows:
         print(f"{row['worlds']:>6} {row['strain_limit']!s:>6} {row['best_rows_per_thread']!s:>5} "
               f"{row['batch_particle_steps_per_s'] / 1e9:>19.3f} "
               f"{row['batch_world_steps_per_s'] / 1e6:>16.3f} {row['batch_over_separate']:>11.1f} "
-              f"{row['batch_over_peer']:>12.1f} {row['device_bytes'] / 2**20:>8.1f}")
+              f"{row['batch_over_peer']:>12.1f} {row.get('batch_over_newton', float('nan')):>9.1f} "
+              f"{row['device_bytes'] / 2**20:>8.1f}")
     print(f"\n{'dim':>6} {'variant':>12} {'ours G/s':>9} {'floor':>6} {'Newton G/s':>11} {'x Newton':>9}")
     for row in large_rows:
         newton_rate = row.get("newton_particle_substeps_per_s")
