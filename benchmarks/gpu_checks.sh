@@ -13,7 +13,10 @@ python3 -m pip install -q --no-deps --no-build-isolation --target /root/site --u
 nvidia-smi --query-gpu=name,memory.total,driver_version --format=csv,noheader | tee "$OUT/gpu.txt"
 for stage in $STAGES; do
   case $stage in
-    tests) timeout ${TESTS_TIMEOUT:-400} python3 -m pytest -q -m cuda -p no:cacheprovider tests 2>&1 | tail -30 > "$OUT/pytest_cuda.txt" ;;
+    # usd-core has no wheel in the GPU recipe: skip the USD tests there (none is a CUDA test).
+    tests) python3 -c "import pxr" 2>/dev/null && skip_usd="" || skip_usd="--ignore=tests/test_usd.py"
+           timeout ${TESTS_TIMEOUT:-400} python3 -m pytest -q -m cuda -p no:cacheprovider $skip_usd tests 2>&1 \
+             | tail -30 > "$OUT/pytest_cuda.txt" ;;
     steps) python3 benchmarks/step_throughput.py --device cuda --sizes ${SIZES:-32 128 256 512 1024} \
              --frames ${FRAMES:-20} --out "$OUT" > "$OUT/step_throughput_cuda.txt" 2>&1 ;;
     collision) timeout ${COLLISION_TIMEOUT:-300} python3 benchmarks/collision_cost.py --device cuda \
@@ -22,7 +25,7 @@ for stage in $STAGES; do
              --worlds ${WORLDS:-1 64 1024 8192 65536} --sizes ${BATCH_SIZES:-256 512 1024 2048} \
              --out "$OUT" > "$OUT/batch_throughput_cuda.txt" 2>&1 ;;
     ray) timeout ${RAY_TIMEOUT:-400} python3 benchmarks/ray_scaling.py --device cuda --gpus ${GPUS:-1} --workers \
-             --batch-size ${RAY_BATCH:-1024} --repeat ${RAY_REPEAT:-100} --out "$OUT" > "$OUT/ray_scaling_cuda.txt" 2>&1 ;;
+             --batch-size ${RAY_BATCH:-64} --repeat ${RAY_REPEAT:-4} --out "$OUT" > "$OUT/ray_scaling_cuda.txt" 2>&1 ;;
   esac
   echo "stage $stage: rc $?"
 done
