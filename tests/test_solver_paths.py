@@ -68,6 +68,8 @@ def test_fast_math_and_lean_launch_variants_run_on_the_cpu():
 def test_lattice_rows_per_thread_is_checked():
     with pytest.raises(wc.ConfigurationError, match="lattice_rows_per_thread"):
         wc.Simulator(_windy_hanging_scene(), lattice_rows_per_thread=0)
+    with pytest.raises(wc.ConfigurationError, match="Euler spring pass only"):
+        wc.Simulator(_windy_hanging_scene(), integrator="rk4", fast_math=True)
 
 
 def test_serial_cpu_run_is_deterministic():

@@ -407,6 +407,14 @@ def make_solver(model: Model, *, integrator: str = "symplectic_euler", serial: b
                 lattice_rows_per_thread: int | None = None, fast_math: bool = False, grid_stride: bool = True,
                 **options) -> Solver:
     """The solver for an integrator name: one of ``INTEGRATORS``."""
+    euler_only = {"lattice_rows_per_thread": lattice_rows_per_thread is not None, "fast_math": bool(fast_math),
+                  "grid_stride": not grid_stride}
+    given = [name for name, set_ in euler_only.items() if set_]
+    if given and integrator not in EULER_INTEGRATORS:
+        raise ConfigurationError(
+            f"{', '.join(given)} tune the Euler spring pass only; integrator {integrator!r} does not use it. "
+            f"Leave them at their defaults or pick symplectic_euler or explicit_euler"
+        )
     if integrator == "xpbd":
         return XPBDSolver(model, xpbd_iterations=xpbd_iterations, serial=serial, **options)
     if integrator in EULER_INTEGRATORS:
