@@ -9,6 +9,7 @@ Hooke's; with few, the cloth is softer than k says (the solver's honest price, m
 
 import warp as wp
 
+from .forces import particle_acceleration
 from .particles import ControlInputs, ParticleModel, apply_ground, move_pinned
 
 wp.set_module_options({"enable_backward": False})
@@ -34,10 +35,7 @@ def xpbd_predict(
         x_out[p] = x1
         v_out[p] = v1
         return
-    a = particles.gravity
-    if particles.drag_enabled != 0:
-        a = a + particles.drag[p] * (control.wind[0] - v0) * w
-    v1 = v0 + a * dt
+    v1 = v0 + particle_acceleration(particles, control, p, v0, wp.vec3(0.0), w) * dt  # no spring force here
     x_out[p] = x0 + v1 * dt
     v_out[p] = v1
 
