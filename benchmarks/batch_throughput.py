@@ -19,7 +19,7 @@ import argparse
 
 import numpy as np
 import warp as wp
-from common import copy_bandwidth, describe_machine, emit, median_time, write_results
+from common import copy_bandwidth, describe_machine, emit, median_time, replayed_time, write_results
 from step_throughput import (
     BYTES_PER_PARTICLE_SUBSTEP,
     FPS,
@@ -97,7 +97,8 @@ def measure_worlds(worlds: int, device, substeps: int, separate_max: int, peer_m
         if isinstance(newton_batch, str):
             row["newton"] = newton_batch
         else:
-            t_newton = time_newton(newton_batch[0], substeps, device)
+            step = newton_batch[0]
+            t_newton = replayed_time(lambda: step(substeps), 5, device)  # a CUDA graph, as ours
             row["newton_world_steps_per_s"] = worlds * substeps / t_newton
             row["batch_over_newton"] = t_newton / t_batch
     row["separate_scaled_from"] = count
@@ -174,16 +175,6 @@ def newton_peer(scene: wc.Scene, device, *, masses=None, stiffness=None, damping
     return step, lambda: states[0].particle_q.numpy()
 
 
-def time_newton(step, substeps: int, device) -> float:
-    """Seconds for ``step(substeps)``, replayed from a CUDA graph on a GPU (as ours)."""
-    step(substeps)
-    if device.is_cuda:
-        with wp.ScopedCapture(device=device) as recorded:
-            step(substeps)
-        return median_time(lambda: wp.capture_launch(recorded.graph), 5, device)
-    return median_time(lambda: step(substeps), 5, device)
-
-
 def parse_variant(text: str) -> dict:
     """A spring-pass variant "ROWS[:fast][:lean]" as EulerSolver options (see --variants)."""
     rows, *flags = text.split(":")
@@ -209,12 +200,7 @@ def time_variant(model, scene, options: dict, frames: int, device) -> float:
             solver.step(states[0], states[1], control, dt)
             states.reverse()
 
-    run()
-    if device.is_cuda:
-        with wp.ScopedCapture(device=device) as recorded:
-            run()
-        return median_time(lambda: wp.capture_launch(recorded.graph), 5, device)
-    return median_time(run, 5, device)
+    return replayed_time(run, 5, device)
 
 
 def measure_large(dim: int, device, frames: int, floor, variants, newton_max_dim: int = 1 << 30) -> dict:
@@ -253,7 +239,7 @@ def measure_large(dim: int, device, frames: int, floor, variants, newton_max_dim
                          **{k: v for k, v in parse_variant(row["best_variant"]).items() if k != "grid_stride"})
     fresh.step(SUBSTEPS)
     row["newton_first_frame_max_deviation_m"] = float(np.abs(positions() - fresh.positions()).max())
-    t_newton = time_newton(step, frames * SUBSTEPS, device)
+    t_newton = replayed_time(lambda: step(frames * SUBSTEPS), 5, device)  # a CUDA graph, as ours
     row["newton_particle_substeps_per_s"] = work / t_newton
     row["ours_over_newton"] = t_newton / t_ours
     return row

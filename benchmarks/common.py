@@ -41,6 +41,16 @@ def median_time(function, repeats: int, device) -> float:
     return statistics.median(times)
 
 
+def replayed_time(run, repeats: int, device) -> float:
+    """Median seconds of ``run()`` after one warm-up call; on CUDA ``run`` is captured once and replayed as a graph."""
+    run()
+    if wp.get_device(device).is_cuda:
+        with wp.ScopedCapture(device=device) as recorded:
+            run()
+        return median_time(lambda: wp.capture_launch(recorded.graph), repeats, device)
+    return median_time(run, repeats, device)
+
+
 def copy_bandwidth(device, megabytes: int = 512, repeats: int = 20) -> float:
     """Device-to-device copy bandwidth [bytes/s], counting bytes read plus bytes written."""
     count = megabytes * 2**20 // 4
