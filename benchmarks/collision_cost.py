@@ -40,7 +40,30 @@ def scene(dim: int, with_colliders: bool) -> wc.Scene:
     return wc.Scene(cloth, table=table, colliders=[ball] if with_colliders else [])
 
 
-def measure(dim: int, device, substeps: int, repeats: int) -> list:
+def profile_launches(sim: wc.Simulator, substeps: int) -> None:
+    """Print each kernel's and copy's total GPU time over one frame run without a graph (CUDA only)."""
+    import warp as wp
+
+    graph_setting = sim._use_graph
+    sim._use_graph = False  # launch one by one so each is timed under its name
+    sim.step(substeps)  # warm: first plain launches load modules
+    wp.timing_begin(synchronize=True)
+    start = time.perf_counter()
+    sim.step(substeps)
+    wp.synchronize_device(sim.device)
+    wall = time.perf_counter() - start
+    results = wp.timing_end()
+    sim._use_graph = graph_setting
+    totals = {}
+    for result in results:
+        totals[result.name] = totals.get(result.name, 0.0) + result.elapsed
+    print(f"    profile, one frame of {substeps} substeps without a graph: wall {wall * 1e3:.2f} ms, "
+          f"timed GPU activity {sum(totals.values()):.2f} ms", file=sys.stderr, flush=True)
+    for name, ms in sorted(totals.items(), key=lambda item: -item[1])[:8]:
+        print(f"      {ms / substeps * 1e3:10.1f} us/substep  {name}", file=sys.stderr, flush=True)
+
+
+def measure(dim: int, device, substeps: int, repeats: int, profile: bool = False) -> list:
     rows = []
     bare_seconds = None
     for name, (options, with_colliders) in CONFIGURATIONS.items():
@@ -55,6 +78,8 @@ def measure(dim: int, device, substeps: int, repeats: int) -> list:
         seconds = median_time(lambda sim=sim: sim.step(substeps), repeats, device) / substeps
         if name == "bare":
             bare_seconds = seconds
+        if profile and sim.device.is_cuda:
+            profile_launches(sim, substeps)
         x = sim.positions()
         inside = min((c.signed_distance(x).min() for c in sim.scene.colliders), default=1.0)
         row = {"particles": dim * dim, "dim": dim, "configuration": name, "dt": sim.dt,
@@ -74,18 +99,20 @@ def main():
     parser.add_argument("--substeps", type=int, default=10, help="substeps per timed frame")
     parser.add_argument("--repeats", type=int, default=7)
     parser.add_argument("--out", default="bench_out")
+    parser.add_argument("--profile", action="store_true",
+                        help="on CUDA, also print each launch's GPU time per substep (one frame without a graph)")
     args = parser.parse_args()
     machine = describe_machine(args.device)
     print(f"machine: {machine}")
     rows = []
+    device_tag = "cuda" if "cuda" in args.device else "cpu"
     for dim in args.sizes:
-        rows += measure(dim, args.device, args.substeps, args.repeats)
+        rows += measure(dim, args.device, args.substeps, args.repeats, args.profile)
+        write_results(args.out, f"collision_cost_{device_tag}", rows, machine)  # each size kept if a later one is cut
     print(f"{'N':>6} {'configuration':>15} {'us/substep':>11} {'x bare':>7}")
     for row in rows:
         print(f"{row['dim']:>5}² {row['configuration']:>15} {row['us_per_substep']:>11.1f} "
               f"{row['ratio_to_bare']:>7.2f}")
-    device_tag = "cuda" if "cuda" in args.device else "cpu"
-    write_results(args.out, f"collision_cost_{device_tag}", rows, machine)
 
 
 if __name__ == "__main__":

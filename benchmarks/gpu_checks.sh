@@ -19,10 +19,10 @@ for stage in $STAGES; do
              | tail -30 > "$OUT/pytest_cuda.txt" ;;
     steps) python3 benchmarks/step_throughput.py --device cuda --sizes ${SIZES:-32 128 256 512 1024} \
              --frames ${FRAMES:-20} --out "$OUT" > "$OUT/step_throughput_cuda.txt" 2>&1 ;;
-    collision) timeout ${COLLISION_TIMEOUT:-300} python3 benchmarks/collision_cost.py --device cuda \
+    collision) timeout ${COLLISION_TIMEOUT:-300} python3 benchmarks/collision_cost.py --device cuda ${COLLISION_FLAGS:-} \
              --sizes ${COLLISION_SIZES:-64 128 256 512} --out "$OUT" > "$OUT/collision_cost_cuda.txt" 2>&1 ;;
     batch) timeout ${BATCH_TIMEOUT:-300} python3 benchmarks/batch_throughput.py --device cuda \
-             --worlds ${WORLDS:-1 64 1024 8192 65536} --sizes ${BATCH_SIZES:-256 512 1024 2048} \
+             --worlds ${WORLDS:-1 64 1024 8192 65536} --sizes ${BATCH_SIZES-256 512 1024 2048} \
              --out "$OUT" > "$OUT/batch_throughput_cuda.txt" 2>&1 ;;
     ray) timeout ${RAY_TIMEOUT:-400} python3 benchmarks/ray_scaling.py --device cuda --gpus ${GPUS:-1} --workers \
              --batch-size ${RAY_BATCH:-64} --repeat ${RAY_REPEAT:-4} --out "$OUT" > "$OUT/ray_scaling_cuda.txt" 2>&1 ;;
