@@ -12,6 +12,9 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
+import warp as wp
+
+from ..kernels import kinematics
 
 JOINT_KINDS = ("revolute", "prismatic")
 
@@ -237,25 +240,6 @@ class KinematicChain:
             pose = pose @ joint.transform(value)
         return np.stack(columns, axis=1)
 
-    def _pose_and_jacobian(self, q, tool: bool) -> tuple:
-        """The tool (or flange) pose and the geometric Jacobian from one pass over the joints (IK's inner loop)."""
-        pose = self.base
-        axes, origins, prismatic = [], [], []
-        for joint, value in zip(self.joints, q, strict=True):
-            moving = pose @ joint.pre
-            axes.append(moving[:3, :3] @ np.asarray(joint.axis))
-            origins.append(moving[:3, 3])
-            prismatic.append(joint.kind != "revolute")
-            motion = rotation_about(np.asarray(joint.axis), value) if joint.kind == "revolute" \
-                else translation(np.asarray(joint.axis) * value)
-            pose = moving @ motion @ joint.post
-        end = pose @ self.tool if tool else pose
-        point = end[:3, 3]
-        columns = [np.concatenate([axis, np.zeros(3)]) if slide
-                   else np.concatenate([cross3(axis, point - origin), axis])
-                   for axis, origin, slide in zip(axes, origins, prismatic, strict=True)]
-        return end, np.stack(columns, axis=1)
-
     def ik(self, target, q0=None, *, restarts: int = 8, position_tolerance: float = 1e-4,
            rotation_tolerance: float = 1e-3, iterations: int = 200, damping: float = 0.05, seed: int = 0,
            tool: bool = True) -> np.ndarray:
@@ -272,39 +256,82 @@ class KinematicChain:
         _finite("target", target, None)
         full_pose = target.shape == (4, 4)
         goal = target[:3, 3] if full_pose else target
+        return self.follow(goal[None], target[:3, :3] if full_pose else None, q0, restarts=restarts,
+                           position_tolerance=position_tolerance, rotation_tolerance=rotation_tolerance,
+                           iterations=iterations, damping=damping, seed=seed, tool=tool)[0]
+
+    def follow(self, positions, rotation=None, q0=None, *, restarts: int = 0, position_tolerance: float = 1e-4,
+               rotation_tolerance: float = 1e-3, iterations: int = 200, damping: float = 0.05, seed: int = 0,
+               tool: bool = True) -> np.ndarray:
+        """IK for a sequence of tool positions (S, 3) [m], each solve from the previous solution: (S, dof).
+
+        ``rotation`` (3x3) is the tool orientation held at every target (None: position only). The
+        first solve starts from ``q0`` (default mid-range); each target then also tries ``restarts``
+        random starts within the limits (seeded by ``seed``) if that fails. One Warp kernel launch on
+        the CPU walks all targets (the solves are sequential). Raises UnreachableTarget for the first
+        target no start reaches, with the best solution's distance.
+        """
+        positions = _finite("positions", positions, None)
+        if positions.ndim != 2 or positions.shape[1] != 3 or len(positions) == 0:
+            raise KinematicsError(f"positions must have shape (S, 3) with S >= 1, got {positions.shape}")
+        full_pose = rotation is not None
+        rotation = np.eye(3) if rotation is None else _finite("rotation", rotation, (3, 3))
+        if self.dof > kinematics.MAX_DOF:
+            raise KinematicsError(f"{self.name}: IK handles chains of up to {kinematics.MAX_DOF} joints, "
+                                  f"this one has {self.dof}")
         rng = np.random.default_rng(seed)
         low = np.where(np.isfinite(self.lower), self.lower, -np.pi)
         high = np.where(np.isfinite(self.upper), self.upper, np.pi)
-        starts = [np.clip(self._check_q(q0) if q0 is not None else 0.5 * (low + high), self.lower, self.upper)]
-        starts += [rng.uniform(low, high) for _ in range(restarts)]
-        best = (np.inf, np.inf, starts[0])
-        for q in starts:
-            for _ in range(iterations):
-                end, jac = self._pose_and_jacobian(q, tool)
-                position_error = goal - end[:3, 3]
-                if full_pose:
-                    error = np.concatenate([position_error, rotation_error(end[:3, :3], target[:3, :3])])
-                else:
-                    error = position_error
-                    jac = jac[:3]
-                p_err = float(np.linalg.norm(position_error))
-                r_err = float(np.linalg.norm(error[3:])) if full_pose else 0.0
-                if p_err + r_err < best[0] + best[1]:
-                    best = (p_err, r_err, q.copy())
-                if p_err <= position_tolerance and r_err <= rotation_tolerance:
-                    return q
-                # damping shrinks with the error (Gauss-Newton near the solution, fast final convergence);
-                # steps are capped so a near-singular Jacobian cannot throw the arm across its range
-                lam = damping * min(1.0, 10.0 * float(np.linalg.norm(error))) + 1e-6
-                step = jac.T @ np.linalg.solve(jac @ jac.T + lam * lam * np.eye(len(error)), error)
-                size = float(np.linalg.norm(step))
-                if size > 0.5:
-                    step *= 0.5 / size
-                q = np.clip(q + step, self.lower, self.upper)
-        p_err, r_err, q_best = best
+        q_start = self._check_q(q0) if q0 is not None else 0.5 * (low + high)
+        starts = np.array([rng.uniform(low, high) for _ in range(restarts)]).reshape(restarts, self.dof)
+        settings = kinematics.Settings()
+        settings.position_tolerance = float(position_tolerance)
+        settings.rotation_tolerance = float(rotation_tolerance)
+        settings.iterations = int(iterations)
+        settings.damping = float(damping)
+        settings.full_pose = int(full_pose)
+        device = "cpu"  # a few hundred sequential 6x6 solves: host planning, not worth a GPU launch
+        q_out = wp.zeros((len(positions), self.dof), dtype=wp.float64, device=device)
+        failed_at = wp.zeros(1, dtype=wp.int32, device=device)
+        best_errors = wp.zeros(2, dtype=wp.float64, device=device)
+        best_q = wp.zeros(self.dof, dtype=wp.float64, device=device)
+        wp.launch(kinematics.follow_targets, dim=1,
+                  inputs=[self._kernel_chain(tool), settings, wp.array(q_start, dtype=wp.float64, device=device),
+                          wp.array(starts, dtype=wp.float64, device=device),
+                          wp.array(positions, dtype=wp.vec3d, device=device), wp.mat33d(*rotation.reshape(-1))],
+                  outputs=[q_out, failed_at, best_errors, best_q], device=device)
+        failed = int(failed_at.numpy()[0])
+        if failed < 0:
+            return q_out.numpy()
+        p_err, r_err = (float(e) for e in best_errors.numpy())
         what = f"{p_err:.4g} m" + (f" and {r_err:.4g} rad" if full_pose else "")
+        where = f"target {failed} of {len(positions)}: " if len(positions) > 1 else ""
         raise UnreachableTarget(
-            f"{self.name}: no joint vector within its limits reaches the target; the best found is {what} away "
-            f"(tolerances {position_tolerance} m, {rotation_tolerance} rad)",
-            position_error=p_err, rotation_error=r_err, best_q=q_best,
+            f"{self.name}: {where}no joint vector within its limits reaches the target; the best found is {what} "
+            f"away (tolerances {position_tolerance} m, {rotation_tolerance} rad)",
+            position_error=p_err, rotation_error=r_err if full_pose else 0.0, best_q=best_q.numpy(),
         )
+
+    def _kernel_chain(self, tool: bool):
+        """This chain as the IK kernel's struct (on the CPU); joints are fixed, base and tool read now."""
+        joints = getattr(self, "_kernel_joints", None)
+        if joints is None or joints[0] is not self.joints:
+            def array(values, dtype):
+                return wp.array(np.asarray(values), dtype=dtype, device="cpu")
+
+            joints = (self.joints, {
+                "pre": array([j.pre for j in self.joints], wp.mat44d),
+                "post": array([j.post for j in self.joints], wp.mat44d),
+                "axis": array([j.axis for j in self.joints], wp.vec3d),
+                "revolute": array([int(j.kind == "revolute") for j in self.joints], wp.int32),
+                "lower": array(self.lower, wp.float64),
+                "upper": array(self.upper, wp.float64),
+            })
+            self._kernel_joints = joints
+        chain = kinematics.Chain()
+        chain.dof = self.dof
+        for name, value in joints[1].items():
+            setattr(chain, name, value)
+        chain.base = wp.mat44d(*np.asarray(self.base, dtype=np.float64).reshape(-1))
+        chain.tool = wp.mat44d(*(np.asarray(self.tool if tool else np.eye(4), dtype=np.float64).reshape(-1)))
+        return chain

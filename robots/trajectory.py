@@ -115,20 +115,18 @@ class JointTrajectory:
         keep_orientation = orientation and arm.dof >= 6
         start_pose = arm.tool_pose(q)
         position = start_pose[:3, 3]
-        times, values = [0.0], [q.copy()]
+        points, nominal = [], []
         for segment in segments:
             if not segment.speed > 0:
                 raise KinematicsError(f"segment speed must be > 0 m/s, got {segment.speed}")
             length = segment.length(position)
             count = max(1, int(np.ceil(length / sample_length)))
-            for point in segment.points(position, count):
-                target = start_pose.copy() if keep_orientation else point
-                if keep_orientation:
-                    target[:3, 3] = point
-                q_next = arm.ik(target, q0=values[-1], restarts=0)
-                nominal = (length / count) / segment.speed
-                needed = np.max(np.abs(q_next - values[-1]) / arm.velocity_limits)
-                times.append(times[-1] + max(nominal, needed, 1e-9))
-                values.append(q_next)
+            points.append(segment.points(position, count))
+            nominal += [(length / count) / segment.speed] * count
             position = np.asarray(segment.points(position, 1)[-1])
+        # One kernel launch solves every sample in order, each from the previous solution.
+        solved = arm.follow(np.concatenate(points), start_pose[:3, :3] if keep_orientation else None, q0=q)
+        values = np.concatenate([q[None], solved])
+        needed = np.max(np.abs(np.diff(values, axis=0)) / arm.velocity_limits, axis=1)
+        times = np.concatenate([[0.0], np.cumsum(np.maximum(np.maximum(nominal, needed), 1e-9))])
         return cls(times, values, arm)

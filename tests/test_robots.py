@@ -200,3 +200,76 @@ def test_a_bad_urdf_says_what_is_wrong(text, message):
 
     with pytest.raises(KinematicsError, match=message):
         load_urdf(text)
+
+
+def _reference_dls(arm, goal, rotation, q, iterations=200, damping=0.05, tolerances=(1e-4, 1e-3)):
+    """Damped least squares written out in numpy on the chain's own Jacobian (the kernel's algorithm)."""
+    from warp_cloth.robots.chain import rotation_error
+
+    for _ in range(iterations):
+        end = arm.tool_pose(q)
+        jac = arm.jacobian(q)
+        error = goal - end[:3, 3]
+        if rotation is not None:
+            error = np.concatenate([error, rotation_error(end[:3, :3], rotation)])
+        else:
+            jac = jac[:3]
+        if np.linalg.norm(error[:3]) <= tolerances[0] and np.linalg.norm(error[3:]) <= tolerances[1]:
+            return q
+        lam = damping * min(1.0, 10.0 * np.linalg.norm(error)) + 1e-6
+        step = jac.T @ np.linalg.solve(jac @ jac.T + lam * lam * np.eye(len(error)), error)
+        step *= min(1.0, 0.5 / max(np.linalg.norm(step), 1e-300))
+        q = np.clip(q + step, arm.lower, arm.upper)
+    raise AssertionError("the reference did not converge")
+
+
+@pytest.mark.parametrize("make", [wc.robots.UR5, wc.robots.RVM1])
+def test_the_ik_kernel_follows_a_path_as_numpy_damped_least_squares_does(make):
+    arm = make()
+    full_pose = arm.dof >= 6
+    q0 = np.array([0.0, -1.5, 1.5, -1.57, -1.57, 0.0])[:arm.dof] if full_pose else 0.5 * (arm.lower + arm.upper)
+    start = arm.tool_pose(q0)
+    step = np.array([0.05, -0.04, 0.1]) if full_pose else np.array([0.0, 0.02, 0.03])  # within the RV-M1's reach
+    points = start[:3, 3] + np.linspace(0.0, 1.0, 12)[1:, None] * step
+    rotation = start[:3, :3] if full_pose else None
+    solved = arm.follow(points, rotation, q0=q0)
+    q = q0
+    for point, q_kernel in zip(points, solved, strict=True):
+        q = _reference_dls(arm, point, rotation, q)
+        np.testing.assert_allclose(q_kernel, q, atol=1e-9)
+        assert np.linalg.norm(arm.tool_pose(q_kernel)[:3, 3] - point) <= 1e-4
+
+
+def test_ik_with_a_prismatic_joint_and_a_half_turn_of_the_tool():
+    joints = [
+        Joint("revolute", (0, 0, 1), rpy_pose((0, 0, 0.5), (0, 0, 0)), np.eye(4), -np.pi, np.pi, 1.0, "yaw"),
+        Joint("prismatic", (1, 0, 0), rpy_pose((0.3, 0, 0), (0, 0, 0)), np.eye(4), 0.0, 0.2, 0.5, "slide"),
+    ]
+    chain = KinematicChain(joints)
+    q = chain.ik(np.array([0.0, -0.45, 0.5]), q0=np.array([0.0, 0.0]))  # a quarter turn back, 0.15 m out
+    np.testing.assert_allclose(q, [-np.pi / 2, 0.15], atol=1e-3)
+    # a UR5 turning its tool half a turn about the vertical: the rotation error's 180-degree branch
+    arm = wc.robots.UR5()
+    q_true = np.array([0.4, -1.2, 1.4, -1.8, -1.57, 0.3])
+    q_start = q_true + np.array([0.0, 0.0, 0.0, 0.0, 0.0, np.pi])
+    target = arm.tool_pose(q_true)
+    q = arm.ik(target, q0=q_start, restarts=0)
+    reached = arm.tool_pose(q)
+    assert np.linalg.norm(reached[:3, 3] - target[:3, 3]) <= 1e-4
+    assert np.arccos(np.clip((np.trace(reached[:3, :3].T @ target[:3, :3]) - 1) / 2, -1, 1)) <= 1e-3
+
+
+def test_a_path_ik_failure_names_the_target_and_long_chains_are_refused():
+    arm = wc.robots.UR5()
+    q0 = np.array([0.0, -1.5, 1.5, -1.57, -1.57, 0.0])
+    start = arm.tool_pose(q0)[:3, 3]
+    points = start + np.array([[0.0, 0.0, 0.05], [0.0, 0.0, 0.1], [3.0, 0.0, 0.0]])
+    with pytest.raises(wc.UnreachableTarget, match="target 2 of 3") as info:
+        arm.follow(points, q0=q0)
+    assert info.value.position_error > 1.0
+    with pytest.raises(KinematicsError, match=r"shape \(S, 3\)"):
+        arm.follow(np.zeros((0, 3)))
+    joints = [Joint("revolute", (0, 0, 1), np.eye(4), rpy_pose((0.1, 0, 0), (0, 0, 0)), -3, 3, 1, f"j{k}")
+              for k in range(13)]
+    with pytest.raises(KinematicsError, match="up to 12 joints"):
+        KinematicChain(joints).ik(np.array([0.5, 0.0, 0.0]))
