@@ -70,10 +70,9 @@ def main():
     parser.add_argument("--device", default="cpu", help="device of the in-process reference run")
     parser.add_argument("--out", default="bench_out")
     args = parser.parse_args()
-    import ray
-
     candidates = [{"grasp": p} for p in range(SEED_NX * SEED_NY)] * args.repeat
     search_batches = -(-len(candidates) // args.batch_size)
+    search_job(candidates[:args.batch_size], args.batch_size, args.duration, None, args.device)  # warm up, as Ray's
     wall, reference, work = search_job(candidates, args.batch_size, args.duration, None, args.device)
     d_wall, d_reference, d_work = dataset_job(args.batch_size, args.duration, None, args.device)
     rows = [{"executor": f"in_process_{args.device}", "workers": 1, "search_wall_s": wall,
@@ -83,6 +82,8 @@ def main():
     trials = [("ray_gpu", g, {"num_gpus": g, "num_cpus": g + 1}) for g in args.gpus] \
         + [("ray_cpu", w, {"num_cpus": w, "num_gpus": 0}) for w in args.workers]
     for name, count, init in trials:
+        import ray  # only where a Ray run is asked for: --workers with no counts times the in-process run alone
+
         ray.init(include_dashboard=False, logging_level="ERROR", **init)
         runner = executors.RayExecutor()
         search_job(candidates[:args.batch_size * count], args.batch_size, args.duration, runner, None)  # warm up
