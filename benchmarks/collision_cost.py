@@ -16,7 +16,7 @@ import dataclasses
 import sys
 import time
 
-from common import describe_machine, emit, median_time, write_results
+from common import describe_machine, emit, median_time, replayed_time, write_results
 
 import warp_cloth as wc
 from warp_cloth import colliders
@@ -63,8 +63,65 @@ def profile_launches(sim: wc.Simulator, substeps: int) -> None:
         print(f"      {ms / substeps * 1e3:10.1f} us/substep  {name}", file=sys.stderr, flush=True)
 
 
-def measure(dim: int, device, substeps: int, repeats: int, profile: bool = False) -> list:
+def tree_variants(sim: wc.Simulator, dim: int, variants: list, repeats: int) -> list:
+    """The triangle pass alone (boxes, refit, queries) on sim's current positions, per BVH variant.
+
+    Each variant "CONSTRUCTOR:LEAF" (constructor "default", "sah", "median", "lbvh" or "cubql")
+    gets its own wp.Bvh built over the rest shape, as the Simulator builds its tree, then refitted.
+    On CUDA 20 passes are one captured graph. Returns rows of microseconds per pass.
+    """
+    import numpy as np
+    import warp as wp
+
+    from warp_cloth.kernels import collision as kernels
+
+    contacts = sim.contacts
+    device = sim.device
+    model = sim.model
+    tris = contacts.contact.triangles.numpy()
+    corners = model.rest_positions[tris]
+    groups = wp.array((tris[:, 0] // model.world_particles).astype(np.int32), dtype=wp.int32, device=device)
+    x, v = sim._states[0].x, sim._states[0].v
     rows = []
+    for variant in variants:
+        constructor, leaf = variant.split(":")
+        lowers = wp.array(corners.min(axis=1), dtype=wp.vec3, device=device)
+        uppers = wp.array(corners.max(axis=1), dtype=wp.vec3, device=device)
+        try:
+            bvh = wp.Bvh(lowers, uppers, constructor=None if constructor == "default" else constructor,
+                         groups=groups, leaf_size=int(leaf))
+        except Exception as error:  # e.g. a builder without group support: say so, time the others
+            print(f"    tree {variant:>10}: not built ({type(error).__name__}: {error})", file=sys.stderr, flush=True)
+            continue
+        contact = kernels.SelfContact()
+        for name in kernels.SelfContact.vars:
+            setattr(contact, name, getattr(contacts.contact, name))
+        contact.bvh = bvh.id
+
+        def one_pass(contact=contact, bvh=bvh, lowers=lowers, uppers=uppers):
+            wp.launch(kernels.triangle_bounds, len(tris), [x, contacts.contact.triangles], [lowers, uppers],
+                      device=device)
+            bvh.refit()
+            wp.launch(kernels.self_contact_triangles, model.particle_count, [contact, model.inv_mass, x, v, sim.dt],
+                      device=device)
+
+        def passes(one_pass=one_pass):
+            for _ in range(20):
+                one_pass()
+
+        seconds = replayed_time(passes, repeats, device) / 20
+        contacts.contact.dx.zero_()  # the passes summed corrections that no apply consumed
+        contacts.contact.dv.zero_()
+        contacts.contact.count.zero_()
+        rows.append({"dim": dim, "tree": variant,
+                     "us_per_triangle_pass": round(seconds * 1e6, 2)})
+        print(f"    tree {variant:>10}: {seconds * 1e6:8.1f} us per triangle pass", file=sys.stderr, flush=True)
+    return rows
+
+
+def measure(dim: int, device, substeps: int, repeats: int, profile: bool = False, trees=()) -> tuple:
+    rows = []
+    tree_rows = []
     bare_seconds = None
     for name, (options, with_colliders) in CONFIGURATIONS.items():
         sim = wc.Simulator(scene(dim, with_colliders), dt="auto", device=device, **options)
@@ -80,6 +137,8 @@ def measure(dim: int, device, substeps: int, repeats: int, profile: bool = False
             bare_seconds = seconds
         if profile and sim.device.is_cuda:
             profile_launches(sim, substeps)
+        if trees and name == "self_triangles":
+            tree_rows = tree_variants(sim, dim, trees, repeats)
         x = sim.positions()
         inside = min((c.signed_distance(x).min() for c in sim.scene.colliders), default=1.0)
         row = {"particles": dim * dim, "dim": dim, "configuration": name, "dt": sim.dt,
@@ -89,7 +148,7 @@ def measure(dim: int, device, substeps: int, repeats: int, profile: bool = False
         rows.append(row)
         emit(f"collision_cost.{dim}.{name}", "us_per_substep", row["us_per_substep"])
         emit(f"collision_cost.{dim}.{name}", "ratio_to_bare", row["ratio_to_bare"])
-    return rows
+    return rows, tree_rows
 
 
 def main():
@@ -101,14 +160,21 @@ def main():
     parser.add_argument("--out", default="bench_out")
     parser.add_argument("--profile", action="store_true",
                         help="on CUDA, also print each launch's GPU time per substep (one frame without a graph)")
+    parser.add_argument("--trees", nargs="*", default=[],
+                        help="also time the triangle pass alone per BVH variant CONSTRUCTOR:LEAF, e.g. default:1 sah:1 "
+                             "lbvh:4 cubql:1")
     args = parser.parse_args()
     machine = describe_machine(args.device)
     print(f"machine: {machine}")
-    rows = []
+    rows, tree_rows = [], []
     device_tag = "cuda" if "cuda" in args.device else "cpu"
     for dim in args.sizes:
-        rows += measure(dim, args.device, args.substeps, args.repeats, args.profile)
+        size_rows, size_tree_rows = measure(dim, args.device, args.substeps, args.repeats, args.profile, args.trees)
+        rows += size_rows
+        tree_rows += size_tree_rows
         write_results(args.out, f"collision_cost_{device_tag}", rows, machine)  # each size kept if a later one is cut
+        if tree_rows:
+            write_results(args.out, f"collision_trees_{device_tag}", tree_rows, machine)
     print(f"{'N':>6} {'configuration':>15} {'us/substep':>11} {'x bare':>7}")
     for row in rows:
         print(f"{row['dim']:>5}² {row['configuration']:>15} {row['us_per_substep']:>11.1f} "

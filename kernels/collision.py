@@ -183,7 +183,7 @@ class SelfContact:
 
     grid: wp.HashGrid id over the particle positions, built each substep, grouped by world; or, with
         ``per_world`` = 1, ``grids``: one grid id per world, each over that world's particles.
-    mesh: wp.Mesh id of the cloth's triangles, grouped by world (0 when triangle tests are off).
+    bvh: wp.Bvh id over the cloth's triangle boxes, grouped by world (0 when triangle tests are off).
     world_particles: particles per world; particles meet only particles and triangles of their world.
     thickness: particles and triangles are kept this far apart [m].
     exclusion: pairs closer than this in the rest shape never collide [m].
@@ -196,7 +196,7 @@ class SelfContact:
     grid: wp.uint64
     grids: wp.array(dtype=wp.uint64)
     per_world: int
-    mesh: wp.uint64
+    bvh: wp.uint64
     world_particles: int
     thickness: float
     exclusion: float
@@ -338,6 +338,23 @@ def closest_on_triangle(p: wp.vec3, a: wp.vec3, b: wp.vec3, c: wp.vec3):
 
 
 @wp.kernel
+def triangle_bounds(
+    x: wp.array(dtype=wp.vec3),
+    triangles: wp.array(dtype=wp.vec3i),
+    lowers: wp.array(dtype=wp.vec3),
+    uppers: wp.array(dtype=wp.vec3),
+):
+    """Each triangle's axis-aligned box [m] at positions x, for the BVH's refit."""
+    t = wp.tid()
+    tri = triangles[t]
+    a = x[tri[0]]
+    b = x[tri[1]]
+    c = x[tri[2]]
+    lowers[t] = wp.min(a, wp.min(b, c))
+    uppers[t] = wp.max(a, wp.max(b, c))
+
+
+@wp.kernel
 def self_contact_triangles(
     contact: SelfContact,
     inv_mass: wp.array(dtype=float),
@@ -345,14 +362,14 @@ def self_contact_triangles(
     v: wp.array(dtype=wp.vec3),
     dt: float,
 ):
-    """Particle-triangle contacts from the cloth mesh's BVH; the triangle's corners take their shares."""
+    """Particle-triangle contacts from the triangle BVH; the triangle's corners take their shares."""
     p = wp.tid()
     xp = x[p]
     w_p = inv_mass[p]
     rest_p = contact.rest[p]
     h = contact.thickness
-    root = wp.mesh_get_group_root(contact.mesh, p / contact.world_particles)
-    query = wp.bvh_query_aabb(wp.mesh_get_bvh(contact.mesh), xp - wp.vec3(h), xp + wp.vec3(h), root)
+    root = wp.bvh_get_group_root(contact.bvh, p / contact.world_particles)
+    query = wp.bvh_query_aabb(contact.bvh, xp - wp.vec3(h), xp + wp.vec3(h), root)
     face = int(0)
     while wp.bvh_query_next(query, face):
         tri = contact.triangles[face]

@@ -4,9 +4,11 @@ import dataclasses
 
 import numpy as np
 import pytest
+import warp as wp
 
 import warp_cloth as wc
 from warp_cloth import colliders, collision
+from warp_cloth.kernels import collision as collision_kernels
 from warp_cloth.meshes import triangles
 from warp_cloth.model import rotation_vector
 
@@ -221,14 +223,75 @@ def test_the_triangle_tree_is_built_over_the_rest_shape():
     cloth = wc.Cloth.grid(nx=6, ny=5, spacing=0.02, plane="xy", origin=(-0.3, 0.2, 1.0))
     sim = wc.Simulator([wc.Scene(cloth), wc.Scene(cloth)], device="cpu", self_collision=True,
                        self_collision_triangles=True)
-    built_over = sim.contacts._mesh_points.numpy()
-    np.testing.assert_array_equal(built_over, sim.model.rest_positions)
-    assert np.ptp(built_over, axis=0)[:2].min() > 0.05  # spread out, not coincident
+    corners = sim.model.rest_positions[sim.contacts.contact.triangles.numpy()]
+    np.testing.assert_array_equal(sim.contacts._triangle_lowers.numpy(), corners.min(axis=1))
+    np.testing.assert_array_equal(sim.contacts._triangle_uppers.numpy(), corners.max(axis=1))
+    assert np.ptp(corners.reshape(-1, 3), axis=0)[:2].min() > 0.05  # spread out, not coincident
+    sim.step(3)  # the boxes follow the cloth: refitted to each substep's positions
+    corners = sim.positions()[sim.contacts.contact.triangles.numpy() % sim.world_particles]
+    np.testing.assert_allclose(sim.contacts._triangle_lowers.numpy()[:len(corners) // 2],
+                               corners[:len(corners) // 2].min(axis=1), atol=1e-6)
+
+
+def _point_triangle_distance(p, a, b, c):
+    """Distance from p to triangle abc: inside its plane's projection, else to the nearest edge."""
+    normal = np.cross(b - a, c - a)
+    normal /= np.linalg.norm(normal)
+    projected = p - np.dot(p - a, normal) * normal
+    weights = np.linalg.solve(np.array([b - a, c - a]) @ np.array([b - a, c - a]).T,
+                              np.array([b - a, c - a]) @ (projected - a))
+    if weights.min() >= 0.0 and weights.sum() <= 1.0:
+        return abs(np.dot(p - a, normal))
+    best = np.inf
+    for u, v in ((a, b), (b, c), (c, a)):
+        t = np.clip(np.dot(p - u, v - u) / np.dot(v - u, v - u), 0.0, 1.0)
+        best = min(best, np.linalg.norm(p - (u + t * (v - u))))
+    return best
+
+
+def test_particle_triangle_contacts_equal_brute_force_on_a_folded_sheet():
+    # A 10 x 8 sheet folded over itself, the top layer 0.6 thickness above the bottom one, jittered.
+    thickness = 0.01
+    cloth = wc.Cloth.grid(nx=10, ny=8, spacing=0.03, plane="xy",
+                          material=dataclasses.replace(wc.materials.SEED_TABLE_I, thickness=thickness))
+    sim = wc.Simulator(wc.Scene(cloth), device="cpu", self_collision=True, self_collision_triangles=True)
+    contacts = sim.contacts
+    rest = cloth.positions
+    rng = np.random.default_rng(4)
+    folded = rest.copy()
+    top = rest[:, 1] > 0.5 * rest[:, 1].max()
+    folded[top, 1] = rest[:, 1].max() - rest[top, 1]  # mirrored onto the bottom half
+    folded[top, 2] = 0.6 * thickness
+    folded += rng.normal(scale=0.1 * thickness, size=folded.shape)
+    x = wp.array(folded, dtype=wp.vec3, device="cpu")
+    v = wp.zeros_like(x)
+    contact = contacts.contact
+    tris = contact.triangles.numpy()
+    wp.launch(collision_kernels.triangle_bounds, len(tris), [x, contact.triangles],
+              [contacts._triangle_lowers, contacts._triangle_uppers], device="cpu")
+    contacts.bvh.refit()
+    wp.launch(collision_kernels.self_contact_triangles, len(folded), [contact, sim.model.inv_mass, x, v, 1e-3],
+              device="cpu")
+    counts = contact.count.numpy()
+    expected = np.zeros(len(folded))
+    borderline = np.zeros(len(folded), dtype=bool)
+    points = x.numpy().astype(np.float64)
+    for p in range(len(points)):
+        for tri in tris:
+            if p in tri or np.linalg.norm(rest[tri] - rest[p], axis=1).min() < contacts.exclusion:
+                continue
+            distance = _point_triangle_distance(points[p], *points[tri])
+            if abs(distance - thickness) < 1e-5:
+                borderline[[p, *tri]] = True
+            elif distance < thickness:
+                expected[[p, *tri]] += 1
+    assert expected.sum() > 100  # the layers do touch
+    np.testing.assert_array_equal(counts[~borderline], expected[~borderline])
 
 
 def sim_contacts_built(scene):
     contacts = wc.Simulator(scene, device="cpu").contacts
-    return contacts.grid, contacts.mesh
+    return contacts.grid, contacts.bvh
 
 
 @pytest.mark.parametrize(("make", "message"), [

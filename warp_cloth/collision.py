@@ -1,6 +1,6 @@
 """The contact passes that end every substep: self-collision, then the scene's colliders.
 
-Only what the scene needs is built and launched: no hash grid, mesh or scratch array exists
+Only what the scene needs is built and launched: no hash grid, BVH or scratch array exists
 without self-collision, and no collider pass runs without colliders.
 """
 
@@ -11,12 +11,15 @@ import warp as wp
 
 from ._validate import positive_float
 from .errors import ConfigurationError
-from .kernels import collision, strain_limit
+from .kernels import collision
 from .meshes import triangles
 from .model import Model, State
 
 # Pairs closer than this many thicknesses in the rest shape never collide, so the lattice does not fight itself.
 REST_EXCLUSION_THICKNESSES = 2.0
+# The triangle BVH: Warp's builder (None: SAH on the CPU, LBVH on CUDA) and triangles per leaf.
+TRIANGLE_BVH_CONSTRUCTOR = None
+TRIANGLE_BVH_LEAF_SIZE = 1
 
 
 class ContactPasses:
@@ -27,7 +30,7 @@ class ContactPasses:
         self_collision: keep the cloth from passing through itself.
         thickness: the distance [m] kept between layers; default the material's thickness.
         friction: Coulomb coefficient between layers.
-        triangles: also test particles against the cloth's triangles (BVH of a ``wp.Mesh``),
+        triangles: also test particles against the cloth's triangles (a ``wp.Bvh`` of their boxes),
             which stops a layer slipping through a lattice coarser than the thickness; needs faces.
             "auto": on when some face edge is longer than the thickness (particles of that
             diameter would leave gaps a particle could pass), off otherwise.
@@ -56,7 +59,7 @@ class ContactPasses:
         # Cells twice the query radius: a query visits 2 x 2 x 2 cells instead of 3 x 3 x 3.
         self.cell_size = 2.0 * self.thickness
         self.grid = None
-        self.mesh = None
+        self.bvh = None
         if grids not in ("grouped", "per_world"):
             raise ConfigurationError(f'grids must be "grouped" or "per_world", got {grids!r}')
         self.grid_mode = grids
@@ -122,7 +125,7 @@ class ContactPasses:
         contact.dx = wp.zeros(n, dtype=wp.vec3, device=device)
         contact.dv = wp.zeros(n, dtype=wp.vec3, device=device)
         contact.count = wp.zeros(n, dtype=float, device=device)
-        contact.mesh = 0
+        contact.bvh = 0
         tris = np.zeros((0, 3), dtype=np.int32)
         if use_triangles:
             if model.faces is None:
@@ -131,14 +134,17 @@ class ContactPasses:
                     "self_collision_triangles=False (particle pairs only)"
                 )
             tris = triangles(model.faces).astype(np.int32)
-            # The BVH's tree is built once, here, and only refitted after: build it over the rest shape,
+            # The tree is built once, here, and only refitted after: build it over the rest shape,
             # where it is spatially coherent. Built over coincident points (zeros), its boxes overlap
             # and every GPU query walked most of the tree (13.7 ms per substep at 64^2 on an H100).
-            self._mesh_points = wp.array(model.rest_positions, dtype=wp.vec3, device=device)
+            corners = model.rest_positions[tris]
+            self._triangle_lowers = wp.array(corners.min(axis=1), dtype=wp.vec3, device=device)
+            self._triangle_uppers = wp.array(corners.max(axis=1), dtype=wp.vec3, device=device)
             face_world = (tris[:, 0] // model.world_particles).astype(np.int32)
-            self.mesh = wp.Mesh(points=self._mesh_points, indices=wp.array(tris.reshape(-1), dtype=int, device=device),
-                                groups=wp.array(face_world, dtype=wp.int32, device=device))
-            contact.mesh = self.mesh.id
+            self.bvh = wp.Bvh(self._triangle_lowers, self._triangle_uppers, constructor=TRIANGLE_BVH_CONSTRUCTOR,
+                              groups=wp.array(face_world, dtype=wp.int32, device=device),
+                              leaf_size=TRIANGLE_BVH_LEAF_SIZE)
+            contact.bvh = self.bvh.id
             self.use_triangles = True
         contact.triangles = wp.array(tris, dtype=wp.vec3i, device=device)
         self.contact = contact
@@ -156,8 +162,9 @@ class ContactPasses:
                 plan.append(_named("hash_grid_build", self._grid_builder(state.x)))
                 plan.append(record(collision.self_contact_particles, n, inputs, [], device))
                 if self.use_triangles:
-                    plan.append(record(strain_limit.copy_positions, n, [state.x], [self._mesh_points], device))
-                    plan.append(_named("mesh_refit", self.mesh.refit))
+                    plan.append(record(collision.triangle_bounds, len(contact.triangles), [state.x, contact.triangles],
+                                       [self._triangle_lowers, self._triangle_uppers], device))
+                    plan.append(_named("bvh_refit", self.bvh.refit))
                     plan.append(record(collision.self_contact_triangles, n, inputs, [], device))
                 plan.append(record(collision.apply_self_contact, n, [contact], [state.x, state.v], device))
         if model.colliders is not None:
