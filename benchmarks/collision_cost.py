@@ -19,7 +19,7 @@ import time
 from common import describe_machine, emit, median_time, replayed_time, write_results
 
 import warp_cloth as wc
-from warp_cloth import colliders
+from warp_cloth import colliders, collision
 
 CONFIGURATIONS = {
     "bare": ({}, False),
@@ -119,11 +119,22 @@ def tree_variants(sim: wc.Simulator, dim: int, variants: list, repeats: int) -> 
     return rows
 
 
-def measure(dim: int, device, substeps: int, repeats: int, profile: bool = False, trees=()) -> tuple:
+def configurations(triangle_searches: list):
+    """(name, Simulator options, with colliders, triangle search) to time; the triangle ones once per search."""
+    for name, (options, with_colliders) in CONFIGURATIONS.items():
+        uses_triangles = options.get("self_collision") and options.get("self_collision_triangles", True)
+        for search in (triangle_searches if uses_triangles else [None]):
+            label = name if search is None or len(triangle_searches) == 1 else f"{name}_{search}"
+            yield label, options, with_colliders, search
+
+
+def measure(dim: int, device, substeps: int, repeats: int, profile: bool = False, trees=(),
+            triangle_searches=(collision.TRIANGLE_SEARCH,)) -> tuple:
     rows = []
     tree_rows = []
     bare_seconds = None
-    for name, (options, with_colliders) in CONFIGURATIONS.items():
+    for name, options, with_colliders, search in configurations(list(triangle_searches)):
+        collision.TRIANGLE_SEARCH = search or collision.TRIANGLE_SEARCH  # read when the Simulator is built
         sim = wc.Simulator(scene(dim, with_colliders), dt="auto", device=device, **options)
         start = time.perf_counter()
         settle = min(300, max(1, round(0.03 / sim.dt / substeps)))  # fall the 3 mm onto the ball first
@@ -137,11 +148,12 @@ def measure(dim: int, device, substeps: int, repeats: int, profile: bool = False
             bare_seconds = seconds
         if profile and sim.device.is_cuda:
             profile_launches(sim, substeps)
-        if trees and name == "self_triangles":
+        if trees and name.startswith("self_triangles") and not tree_rows:
             tree_rows = tree_variants(sim, dim, trees, repeats)
         x = sim.positions()
         inside = min((c.signed_distance(x).min() for c in sim.scene.colliders), default=1.0)
-        row = {"particles": dim * dim, "dim": dim, "configuration": name, "dt": sim.dt,
+        row = {"particles": dim * dim, "dim": dim, "configuration": name, "triangle_search": search or "",
+               "dt": sim.dt,
                "us_per_substep": round(seconds * 1e6, 2), "ratio_to_bare": round(seconds / bare_seconds, 3),
                # a check that the timed contacts worked: the deepest particle's distance to a collider
                "min_collider_distance_m": float(inside)}
@@ -160,6 +172,8 @@ def main():
     parser.add_argument("--out", default="bench_out")
     parser.add_argument("--profile", action="store_true",
                         help="on CUDA, also print each launch's GPU time per substep (one frame without a graph)")
+    parser.add_argument("--triangle-search", nargs="+", default=[collision.TRIANGLE_SEARCH], choices=["grid", "bvh"],
+                        help="how particles find nearby triangles; several: time each (rows get a suffix)")
     parser.add_argument("--trees", nargs="*", default=[],
                         help="also time the triangle pass alone per BVH variant CONSTRUCTOR:LEAF, e.g. default:1 sah:1 "
                              "lbvh:4 cubql:1")
@@ -169,15 +183,16 @@ def main():
     rows, tree_rows = [], []
     device_tag = "cuda" if "cuda" in args.device else "cpu"
     for dim in args.sizes:
-        size_rows, size_tree_rows = measure(dim, args.device, args.substeps, args.repeats, args.profile, args.trees)
+        size_rows, size_tree_rows = measure(dim, args.device, args.substeps, args.repeats, args.profile, args.trees,
+                                            args.triangle_search)
         rows += size_rows
         tree_rows += size_tree_rows
         write_results(args.out, f"collision_cost_{device_tag}", rows, machine)  # each size kept if a later one is cut
         if tree_rows:
             write_results(args.out, f"collision_trees_{device_tag}", tree_rows, machine)
-    print(f"{'N':>6} {'configuration':>15} {'us/substep':>11} {'x bare':>7}")
+    print(f"{'N':>6} {'configuration':>20} {'us/substep':>11} {'x bare':>7}")
     for row in rows:
-        print(f"{row['dim']:>5}² {row['configuration']:>15} {row['us_per_substep']:>11.1f} "
+        print(f"{row['dim']:>5}² {row['configuration']:>20} {row['us_per_substep']:>11.1f} "
               f"{row['ratio_to_bare']:>7.2f}")
 
 

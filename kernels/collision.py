@@ -190,6 +190,9 @@ class SelfContact:
     friction: Coulomb coefficient between layers.
     rest: rest positions [m], shape [particle_count].
     triangles: vertex indices, shape [triangle_count, 3].
+    corner_offsets, corner_triangles: the triangles at each particle (CSR: particle k's are
+        corner_triangles[corner_offsets[k]:corner_offsets[k + 1]]), for the grid triangle search.
+    reach: [1], the largest distance [m] from a point of a triangle to its nearest corner, this substep.
     dx, dv, count: per-particle correction sums and contact counts (zeroed after each apply).
     """
 
@@ -203,6 +206,9 @@ class SelfContact:
     friction: float
     rest: wp.array(dtype=wp.vec3)
     triangles: wp.array(dtype=wp.vec3i)
+    corner_offsets: wp.array(dtype=int)
+    corner_triangles: wp.array(dtype=int)
+    reach: wp.array(dtype=float)
     dx: wp.array(dtype=wp.vec3)
     dv: wp.array(dtype=wp.vec3)
     count: wp.array(dtype=float)
@@ -354,6 +360,62 @@ def triangle_bounds(
     uppers[t] = wp.max(a, wp.max(b, c))
 
 
+@wp.func
+def particle_triangle(
+    contact: SelfContact,
+    inv_mass: wp.array(dtype=float),
+    x: wp.array(dtype=wp.vec3),
+    v: wp.array(dtype=wp.vec3),
+    dt: float,
+    p: int,
+    face: int,
+):
+    """Particle p against triangle ``face``: if closer than the thickness (and neither p's own nor
+    near it at rest), add p's and the corners' shares of the separation to the contact sums."""
+    tri = contact.triangles[face]
+    a = tri[0]
+    b = tri[1]
+    c = tri[2]
+    if a == p or b == p or c == p:
+        return
+    rest_p = contact.rest[p]
+    near = wp.min(wp.length(rest_p - contact.rest[a]),
+                  wp.min(wp.length(rest_p - contact.rest[b]), wp.length(rest_p - contact.rest[c])))
+    if near < contact.exclusion:
+        return
+    xp = x[p]
+    h = contact.thickness
+    weights = closest_on_triangle(xp, x[a], x[b], x[c])
+    closest = weights[0] * x[a] + weights[1] * x[b] + weights[2] * x[c]
+    offset = xp - closest
+    distance = wp.length(offset)
+    if distance >= h:
+        return
+    n = wp.vec3(0.0)
+    if distance > 1.0e-9:
+        n = offset / distance
+    else:
+        n = wp.normalize(wp.cross(x[b] - x[a], x[c] - x[a]))
+    w_p = inv_mass[p]
+    total = (w_p + weights[0] * weights[0] * inv_mass[a] + weights[1] * weights[1] * inv_mass[b]
+             + weights[2] * weights[2] * inv_mass[c])
+    if total == 0.0:
+        return
+    depth = h - distance
+    v_triangle = weights[0] * v[a] + weights[1] * v[b] + weights[2] * v[c]
+    change = friction_change(v[p] - v_triangle, n, depth, dt, contact.friction) / total
+    push = (depth / total) * n + tangential_part(change, n) * dt
+    wp.atomic_add(contact.dx, p, w_p * push)
+    wp.atomic_add(contact.dv, p, w_p * change)
+    wp.atomic_add(contact.count, p, 1.0)
+    for k in range(3):
+        corner = tri[k]
+        share = inv_mass[corner] * weights[k]
+        wp.atomic_sub(contact.dx, corner, share * push)
+        wp.atomic_sub(contact.dv, corner, share * change)
+        wp.atomic_add(contact.count, corner, 1.0)
+
+
 @wp.kernel
 def self_contact_triangles(
     contact: SelfContact,
@@ -365,53 +427,108 @@ def self_contact_triangles(
     """Particle-triangle contacts from the triangle BVH; the triangle's corners take their shares."""
     p = wp.tid()
     xp = x[p]
-    w_p = inv_mass[p]
-    rest_p = contact.rest[p]
     h = contact.thickness
     root = wp.bvh_get_group_root(contact.bvh, p / contact.world_particles)
     query = wp.bvh_query_aabb(contact.bvh, xp - wp.vec3(h), xp + wp.vec3(h), root)
     face = int(0)
     while wp.bvh_query_next(query, face):
+        particle_triangle(contact, inv_mass, x, v, dt, p, face)
+
+
+@wp.kernel
+def triangle_reach(
+    x: wp.array(dtype=wp.vec3),
+    triangles: wp.array(dtype=wp.vec3i),
+    reach: wp.array(dtype=float),
+):
+    """reach[0] = max over triangles of (longest edge / sqrt 3) [m]: every point of a triangle lies
+    that close to one of its corners (the equilateral triangle's centre is the worst case). Zero it first."""
+    t = wp.tid()
+    tri = triangles[t]
+    a = x[tri[0]]
+    b = x[tri[1]]
+    c = x[tri[2]]
+    longest = wp.max(wp.length(b - a), wp.max(wp.length(c - b), wp.length(a - c)))
+    wp.atomic_max(reach, 0, longest * 0.5773503 * 1.0001)  # a hair over, for rounding
+
+
+@wp.func
+def triangles_through(
+    contact: SelfContact,
+    inv_mass: wp.array(dtype=float),
+    x: wp.array(dtype=wp.vec3),
+    v: wp.array(dtype=wp.vec3),
+    dt: float,
+    p: int,
+    j: int,
+    radius: float,
+):
+    """Test p against the triangles at corner j that j is the first corner of within ``radius`` of p
+    (so each triangle near p is tested once, from one corner)."""
+    if wp.length(contact.rest[p] - contact.rest[j]) < contact.exclusion:
+        return  # every triangle at j is excluded for p
+    xp = x[p]
+    for k in range(contact.corner_offsets[j], contact.corner_offsets[j + 1]):
+        face = contact.corner_triangles[k]
         tri = contact.triangles[face]
-        a = tri[0]
-        b = tri[1]
-        c = tri[2]
-        if a == p or b == p or c == p:
-            continue
-        near = wp.min(wp.length(rest_p - contact.rest[a]),
-                      wp.min(wp.length(rest_p - contact.rest[b]), wp.length(rest_p - contact.rest[c])))
-        if near < contact.exclusion:
-            continue
-        wa = inv_mass[a]
-        wb = inv_mass[b]
-        wc = inv_mass[c]
-        weights = closest_on_triangle(xp, x[a], x[b], x[c])
-        closest = weights[0] * x[a] + weights[1] * x[b] + weights[2] * x[c]
-        offset = xp - closest
-        distance = wp.length(offset)
-        if distance >= h:
-            continue
-        n = wp.vec3(0.0)
-        if distance > 1.0e-9:
-            n = offset / distance
-        else:
-            n = wp.normalize(wp.cross(x[b] - x[a], x[c] - x[a]))
-        total = w_p + weights[0] * weights[0] * wa + weights[1] * weights[1] * wb + weights[2] * weights[2] * wc
-        if total == 0.0:
-            continue
-        depth = h - distance
-        v_triangle = weights[0] * v[a] + weights[1] * v[b] + weights[2] * v[c]
-        change = friction_change(v[p] - v_triangle, n, depth, dt, contact.friction) / total
-        push = (depth / total) * n + tangential_part(change, n) * dt
-        wp.atomic_add(contact.dx, p, w_p * push)
-        wp.atomic_add(contact.dv, p, w_p * change)
-        wp.atomic_add(contact.count, p, 1.0)
-        for k in range(3):
-            corner = tri[k]
-            share = inv_mass[corner] * weights[k]
-            wp.atomic_sub(contact.dx, corner, share * push)
-            wp.atomic_sub(contact.dv, corner, share * change)
-            wp.atomic_add(contact.count, corner, 1.0)
+        first = tri[2]
+        if wp.length(x[tri[0]] - xp) < radius:
+            first = tri[0]
+        elif wp.length(x[tri[1]] - xp) < radius:
+            first = tri[1]
+        if first == j:
+            particle_triangle(contact, inv_mass, x, v, dt, p, face)
+
+
+@wp.kernel
+def self_contact_nearby(
+    contact: SelfContact,
+    inv_mass: wp.array(dtype=float),
+    x: wp.array(dtype=wp.vec3),
+    v: wp.array(dtype=wp.vec3),
+    dt: float,
+):
+    """Particle pairs and particle-triangle contacts from one hash-grid search.
+
+    A triangle closer than the thickness h to p has a corner within h + reach of p (see
+    ``triangle_reach``), so one query of that radius finds both: pairs closer than h, and, through
+    each corner found, the triangles at that corner (``corner_triangles``). No BVH is built or refitted.
+    """
+    i = wp.tid()
+    wi = inv_mass[i]
+    dx = wp.vec3(0.0)
+    dv = wp.vec3(0.0)
+    touching = float(0.0)
+    world = i / contact.world_particles
+    radius = contact.thickness + contact.reach[0]
+    xi = x[i]
+    j = int(0)
+    if contact.per_world == 0:
+        query = wp.hash_grid_query(contact.grid, xi, radius, world)
+        while wp.hash_grid_query_next(query, j):
+            if j != i and wp.length(x[j] - xi) < radius:
+                if wi > 0.0:
+                    ddx, ddv, hit = particle_pair(contact, inv_mass, x, v, dt, i, j)
+                    dx += ddx
+                    dv += ddv
+                    touching += hit
+                triangles_through(contact, inv_mass, x, v, dt, i, j, radius)
+    else:
+        base = world * contact.world_particles
+        local = wp.hash_grid_query(contact.grids[world], xi, radius)
+        while wp.hash_grid_query_next(local, j):
+            other = base + j
+            if other != i and wp.length(x[other] - xi) < radius:
+                if wi > 0.0:
+                    ddx, ddv, hit = particle_pair(contact, inv_mass, x, v, dt, i, other)
+                    dx += ddx
+                    dv += ddv
+                    touching += hit
+                triangles_through(contact, inv_mass, x, v, dt, i, other, radius)
+    if touching > 0.0:
+        wp.atomic_add(contact.dx, i, dx)
+        wp.atomic_add(contact.dv, i, dv)
+        wp.atomic_add(contact.count, i, touching)
 
 
 @wp.kernel

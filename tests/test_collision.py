@@ -8,7 +8,6 @@ import warp as wp
 
 import warp_cloth as wc
 from warp_cloth import colliders, collision
-from warp_cloth.kernels import collision as collision_kernels
 from warp_cloth.meshes import triangles
 from warp_cloth.model import rotation_vector
 
@@ -217,9 +216,10 @@ def test_only_the_passes_a_scene_needs_are_launched():
     assert particles_only == [*bare, "hash_grid_build", "self_contact_particles", "apply_self_contact"]
 
 
-def test_the_triangle_tree_is_built_over_the_rest_shape():
+def test_the_triangle_tree_is_built_over_the_rest_shape(monkeypatch):
     # The BVH is refitted, never rebuilt: built over coincident points its boxes all overlap, and on
     # an H100 a query walked most of the tree (the triangle pass cost 62x the bare step at 64^2).
+    monkeypatch.setattr(collision, "TRIANGLE_SEARCH", "bvh")
     cloth = wc.Cloth.grid(nx=6, ny=5, spacing=0.02, plane="xy", origin=(-0.3, 0.2, 1.0))
     sim = wc.Simulator([wc.Scene(cloth), wc.Scene(cloth)], device="cpu", self_collision=True,
                        self_collision_triangles=True)
@@ -249,13 +249,18 @@ def _point_triangle_distance(p, a, b, c):
     return best
 
 
-def test_particle_triangle_contacts_equal_brute_force_on_a_folded_sheet():
-    # A 10 x 8 sheet folded over itself, the top layer 0.6 thickness above the bottom one, jittered.
+@pytest.mark.parametrize("search", ["grid", "bvh"])
+def test_self_contacts_equal_brute_force_on_a_folded_sheet(monkeypatch, search):
+    # A 10 x 8 sheet folded over itself, the top layer 0.6 thickness above the bottom one, jittered;
+    # one pinned particle still pushes the triangles it meets.
+    monkeypatch.setattr(collision, "TRIANGLE_SEARCH", search)
     thickness = 0.01
     cloth = wc.Cloth.grid(nx=10, ny=8, spacing=0.03, plane="xy",
                           material=dataclasses.replace(wc.materials.SEED_TABLE_I, thickness=thickness))
-    sim = wc.Simulator(wc.Scene(cloth), device="cpu", self_collision=True, self_collision_triangles=True)
+    sim = wc.Simulator(wc.Scene(cloth).pin([75]), device="cpu", self_collision=True,
+                       self_collision_triangles=True)
     contacts = sim.contacts
+    assert contacts.triangle_search == search
     rest = cloth.positions
     rng = np.random.default_rng(4)
     folded = rest.copy()
@@ -263,20 +268,34 @@ def test_particle_triangle_contacts_equal_brute_force_on_a_folded_sheet():
     folded[top, 1] = rest[:, 1].max() - rest[top, 1]  # mirrored onto the bottom half
     folded[top, 2] = 0.6 * thickness
     folded += rng.normal(scale=0.1 * thickness, size=folded.shape)
-    x = wp.array(folded, dtype=wp.vec3, device="cpu")
-    v = wp.zeros_like(x)
-    contact = contacts.contact
-    tris = contact.triangles.numpy()
-    wp.launch(collision_kernels.triangle_bounds, len(tris), [x, contact.triangles],
-              [contacts._triangle_lowers, contacts._triangle_uppers], device="cpu")
-    contacts.bvh.refit()
-    wp.launch(collision_kernels.self_contact_triangles, len(folded), [contact, sim.model.inv_mass, x, v, 1e-3],
-              device="cpu")
-    counts = contact.count.numpy()
+    state = wc.State(folded, "cpu")
+
+    def record(kernel, dim, inputs, outputs, device):
+        def launch():
+            wp.launch(kernel, dim, inputs, outputs, device=device)
+
+        launch.launch_name = kernel.key
+        return launch
+
+    for call in contacts.record(state, 1e-3, record):
+        if call.launch_name == "apply_self_contact":
+            break
+        call()
+    counts = contacts.contact.count.numpy()
     expected = np.zeros(len(folded))
     borderline = np.zeros(len(folded), dtype=bool)
-    points = x.numpy().astype(np.float64)
+    points = state.x.numpy().astype(np.float64)
+    inv_mass = sim.model.inv_mass.numpy()
+    tris = contacts.contact.triangles.numpy()
     for p in range(len(points)):
+        for q in range(len(points)):  # particle pairs: each free particle counts its own
+            distance = np.linalg.norm(points[p] - points[q])
+            if q == p or inv_mass[p] == 0 or np.linalg.norm(rest[p] - rest[q]) < contacts.exclusion:
+                continue
+            if abs(distance - thickness) < 1e-5:
+                borderline[p] = True
+            elif distance < thickness:
+                expected[p] += 1
         for tri in tris:
             if p in tri or np.linalg.norm(rest[tri] - rest[p], axis=1).min() < contacts.exclusion:
                 continue
@@ -285,7 +304,7 @@ def test_particle_triangle_contacts_equal_brute_force_on_a_folded_sheet():
                 borderline[[p, *tri]] = True
             elif distance < thickness:
                 expected[[p, *tri]] += 1
-    assert expected.sum() > 100  # the layers do touch
+    assert expected.sum() > 100 and expected[75] > 0  # the layers touch, the pinned particle too
     np.testing.assert_array_equal(counts[~borderline], expected[~borderline])
 
 

@@ -17,6 +17,9 @@ from .model import Model, State
 
 # Pairs closer than this many thicknesses in the rest shape never collide, so the lattice does not fight itself.
 REST_EXCLUSION_THICKNESSES = 2.0
+# How particles find the triangles near them: "grid" (the particle hash grid, through the triangles'
+# corners) or "bvh" (a wp.Bvh of the triangles' boxes, refitted each substep).
+TRIANGLE_SEARCH = "grid"
 # The triangle BVH: Warp's builder (None: SAH on the CPU, LBVH on CUDA) and triangles per leaf.
 TRIANGLE_BVH_CONSTRUCTOR = None
 TRIANGLE_BVH_LEAF_SIZE = 1
@@ -56,6 +59,7 @@ class ContactPasses:
         self.exclusion = (REST_EXCLUSION_THICKNESSES * self.thickness if exclusion is None
                           else positive_float("self_collision_exclusion", exclusion, allow_zero=True))
         self.use_triangles = False
+        self.triangle_search = None
         # Cells twice the query radius: a query visits 2 x 2 x 2 cells instead of 3 x 3 x 3.
         self.cell_size = 2.0 * self.thickness
         self.grid = None
@@ -126,6 +130,10 @@ class ContactPasses:
         contact.dv = wp.zeros(n, dtype=wp.vec3, device=device)
         contact.count = wp.zeros(n, dtype=float, device=device)
         contact.bvh = 0
+        contact.corner_offsets = wp.zeros(n + 1, dtype=int, device=device)
+        contact.corner_triangles = wp.zeros(1, dtype=int, device=device)
+        contact.reach = wp.zeros(1, dtype=float, device=device)
+        self.contact = contact
         tris = np.zeros((0, 3), dtype=np.int32)
         if use_triangles:
             if model.faces is None:
@@ -134,20 +142,44 @@ class ContactPasses:
                     "self_collision_triangles=False (particle pairs only)"
                 )
             tris = triangles(model.faces).astype(np.int32)
-            # The tree is built once, here, and only refitted after: build it over the rest shape,
-            # where it is spatially coherent. Built over coincident points (zeros), its boxes overlap
-            # and every GPU query walked most of the tree (13.7 ms per substep at 64^2 on an H100).
-            corners = model.rest_positions[tris]
-            self._triangle_lowers = wp.array(corners.min(axis=1), dtype=wp.vec3, device=device)
-            self._triangle_uppers = wp.array(corners.max(axis=1), dtype=wp.vec3, device=device)
-            face_world = (tris[:, 0] // model.world_particles).astype(np.int32)
-            self.bvh = wp.Bvh(self._triangle_lowers, self._triangle_uppers, constructor=TRIANGLE_BVH_CONSTRUCTOR,
-                              groups=wp.array(face_world, dtype=wp.int32, device=device),
-                              leaf_size=TRIANGLE_BVH_LEAF_SIZE)
-            contact.bvh = self.bvh.id
+            self.triangle_search = TRIANGLE_SEARCH
+            if self.triangle_search == "bvh":
+                self._build_triangle_bvh(tris)
+            else:
+                self._build_corner_lists(tris)
             self.use_triangles = True
         contact.triangles = wp.array(tris, dtype=wp.vec3i, device=device)
-        self.contact = contact
+
+    def _build_triangle_bvh(self, tris: np.ndarray) -> None:
+        model = self.model
+        device = model.device
+        # The tree is built once, here, and only refitted after: build it over the rest shape,
+        # where it is spatially coherent. Built over coincident points (zeros), its boxes overlap
+        # and every GPU query walked most of the tree (13.7 ms per substep at 64^2 on an H100).
+        corners = model.rest_positions[tris]
+        self._triangle_lowers = wp.array(corners.min(axis=1), dtype=wp.vec3, device=device)
+        self._triangle_uppers = wp.array(corners.max(axis=1), dtype=wp.vec3, device=device)
+        face_world = (tris[:, 0] // model.world_particles).astype(np.int32)
+        self.bvh = wp.Bvh(self._triangle_lowers, self._triangle_uppers, constructor=TRIANGLE_BVH_CONSTRUCTOR,
+                          groups=wp.array(face_world, dtype=wp.int32, device=device),
+                          leaf_size=TRIANGLE_BVH_LEAF_SIZE)
+        self.contact.bvh = self.bvh.id
+
+    def _build_corner_lists(self, tris: np.ndarray) -> None:
+        """Each particle's triangles (CSR), and hash-grid cells sized for the wider triangle search."""
+        model = self.model
+        device = model.device
+        corners = tris.reshape(-1)
+        order = np.argsort(corners, kind="stable")
+        offsets = np.zeros(model.particle_count + 1, dtype=np.int32)
+        np.cumsum(np.bincount(corners, minlength=model.particle_count), out=offsets[1:])
+        self.contact.corner_offsets = wp.array(offsets, dtype=int, device=device)
+        self.contact.corner_triangles = wp.array((order // 3).astype(np.int32), dtype=int, device=device)
+        # Queries reach thickness + (longest edge / sqrt 3); cells twice that at rest (10 % stretch
+        # allowed for) keep a query to 2 x 2 x 2 cells. The reach itself is measured every substep.
+        edges = model.rest_positions[tris] - model.rest_positions[np.roll(tris, 1, axis=1)]
+        rest_reach = float(np.linalg.norm(edges, axis=2).max()) / np.sqrt(3.0)
+        self.cell_size = 2.0 * (self.thickness + 1.1 * rest_reach)
 
     def record(self, state: State, dt: float, record) -> list:
         """The launches that end a substep on ``state``, as zero-argument callables."""
@@ -158,10 +190,18 @@ class ContactPasses:
         if self.self_collision:
             contact = self.contact
             inputs = [contact, model.inv_mass, state.x, state.v, dt]
+            grid_triangles = self.use_triangles and self.triangle_search == "grid"
             for _ in range(self.iterations):
+                if grid_triangles:
+                    plan.append(_named("reach_zero", contact.reach.zero_))
+                    plan.append(record(collision.triangle_reach, len(contact.triangles), [state.x, contact.triangles],
+                                       [contact.reach], device))
                 plan.append(_named("hash_grid_build", self._grid_builder(state.x)))
-                plan.append(record(collision.self_contact_particles, n, inputs, [], device))
-                if self.use_triangles:
+                if grid_triangles:
+                    plan.append(record(collision.self_contact_nearby, n, inputs, [], device))
+                else:
+                    plan.append(record(collision.self_contact_particles, n, inputs, [], device))
+                if self.use_triangles and not grid_triangles:
                     plan.append(record(collision.triangle_bounds, len(contact.triangles), [state.x, contact.triangles],
                                        [self._triangle_lowers, self._triangle_uppers], device))
                     plan.append(_named("bvh_refit", self.bvh.refit))
