@@ -177,6 +177,26 @@ def advance_collider_poses(colliders: Colliders, dt: float):
     colliders.pose[c] = wp.transform(position, rotation)
 
 
+# Hash grids wrap cell coordinates modulo their size, so a sheet lying in an axis plane (flat on a
+# table, hanging straight) fills only a side x side slice of the buckets: at 256^2 a query met 16x
+# the points it should. Hashing positions turned by this fixed, generic rotation spreads such
+# sheets over all the buckets. Distances are measured on the unturned positions.
+HASH_ROTATION = wp.constant(wp.mat33(
+    0.509501378, 0.133584158, 0.850037422,
+    0.642052349, 0.598669445, -0.478919281,
+    -0.572867460, 0.789778557, 0.219254885,
+))
+# Queries in the turned frame reach this much further, for the rotation's float rounding.
+HASH_QUERY_SLACK = wp.constant(1.0e-6)
+
+
+@wp.kernel
+def turn_for_hashing(x: wp.array(dtype=wp.vec3), turned: wp.array(dtype=wp.vec3)):
+    """turned = HASH_ROTATION x: the positions a hash grid is built over."""
+    i = wp.tid()
+    turned[i] = HASH_ROTATION * x[i]
+
+
 @wp.struct
 class SelfContact:
     """What the self-collision passes read and accumulate.
@@ -283,7 +303,7 @@ def self_contact_particles(
     world = i / contact.world_particles
     j = int(0)
     if contact.per_world == 0:
-        query = wp.hash_grid_query(contact.grid, x[i], contact.thickness, world)
+        query = wp.hash_grid_query(contact.grid, HASH_ROTATION * x[i], contact.thickness + HASH_QUERY_SLACK, world)
         while wp.hash_grid_query_next(query, j):
             ddx, ddv, hit = particle_pair(contact, inv_mass, x, v, dt, i, j)
             dx += ddx
@@ -291,7 +311,7 @@ def self_contact_particles(
             touching += hit
     else:
         base = world * contact.world_particles
-        local = wp.hash_grid_query(contact.grids[world], x[i], contact.thickness)
+        local = wp.hash_grid_query(contact.grids[world], HASH_ROTATION * x[i], contact.thickness + HASH_QUERY_SLACK)
         while wp.hash_grid_query_next(local, j):
             ddx, ddv, hit = particle_pair(contact, inv_mass, x, v, dt, i, base + j)
             dx += ddx
@@ -504,7 +524,7 @@ def self_contact_nearby(
     xi = x[i]
     j = int(0)
     if contact.per_world == 0:
-        query = wp.hash_grid_query(contact.grid, xi, radius, world)
+        query = wp.hash_grid_query(contact.grid, HASH_ROTATION * xi, radius + HASH_QUERY_SLACK, world)
         while wp.hash_grid_query_next(query, j):
             if j != i and wp.length(x[j] - xi) < radius:
                 if wi > 0.0:
@@ -515,7 +535,7 @@ def self_contact_nearby(
                 triangles_through(contact, inv_mass, x, v, dt, i, j, radius)
     else:
         base = world * contact.world_particles
-        local = wp.hash_grid_query(contact.grids[world], xi, radius)
+        local = wp.hash_grid_query(contact.grids[world], HASH_ROTATION * xi, radius + HASH_QUERY_SLACK)
         while wp.hash_grid_query_next(local, j):
             other = base + j
             if other != i and wp.length(x[other] - xi) < radius:
@@ -558,10 +578,11 @@ def list_hashed_pairs(
     pairs: wp.array(dtype=wp.vec2i),
     count: wp.array(dtype=int),
 ):
-    """Every pair i < j closer than ``radius``, found through the hash grid (up to ``capacity`` written)."""
+    """Every pair i < j closer than ``radius``, found through the hash grid over the turned positions
+    (``turn_for_hashing``), up to ``capacity`` written."""
     i = wp.tid()
     xi = x[i]
-    query = wp.hash_grid_query(grid, xi, radius)
+    query = wp.hash_grid_query(grid, HASH_ROTATION * xi, radius + HASH_QUERY_SLACK)
     j = int(0)
     while wp.hash_grid_query_next(query, j):
         if j > i and wp.length(xi - x[j]) < radius:

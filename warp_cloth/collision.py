@@ -66,7 +66,9 @@ class ContactPasses:
         self.bvh = None
         if grids not in ("grouped", "per_world"):
             raise ConfigurationError(f'grids must be "grouped" or "per_world", got {grids!r}')
-        self.grid_mode = grids
+        # One world needs no groups: an ungrouped grid sorts narrower keys and its queries skip the
+        # per-cell group searches.
+        self.grid_mode = "per_world" if model.world_count == 1 else grids
         if triangles == "auto":
             triangles = model.faces is not None and self._longest_edge() > self.thickness
         elif not isinstance(triangles, bool):
@@ -82,13 +84,24 @@ class ContactPasses:
         return float(np.linalg.norm(edges, axis=2).max())
 
     def _grid_builder(self, x: wp.array):
-        """A host call that rebuilds the hash grid(s) over positions ``x``."""
+        """A host call that rebuilds the hash grid(s) over positions ``x``, turned (see HASH_ROTATION)."""
+        turned = self._turned
+        device = self.model.device
+
+        def turn():
+            wp.launch(collision.turn_for_hashing, len(x), [x], [turned], device=device)
+
         if self.grid_mode == "grouped":
-            return lambda: self.grid.build(x, self.cell_size, self._groups)
+            def build_grouped():
+                turn()
+                self.grid.build(turned, self.cell_size, self._groups)
+
+            return build_grouped
         m = self.model.world_particles
-        views = [x[w * m:(w + 1) * m] for w in range(self.model.world_count)]
+        views = [turned[w * m:(w + 1) * m] for w in range(self.model.world_count)]
 
         def build_each():
+            turn()
             for grid, view in zip(self.world_grids, views, strict=True):
                 grid.build(view, self.cell_size)
 
@@ -104,6 +117,7 @@ class ContactPasses:
         n = model.particle_count
         # A hashed grid: a few cells per particle is plenty, and fewer cells are cheaper to clear per build.
         contact = collision.SelfContact()
+        self._turned = wp.zeros(n, dtype=wp.vec3, device=device)  # the positions the grid hashes
         if self.grid_mode == "grouped":
             side = grid_side(n)
             self.grid = wp.HashGrid(side, side, side, device=device)
@@ -245,7 +259,9 @@ def hashed_pairs(points, radius: float, device="cpu") -> np.ndarray:
     n = len(x)
     positions = wp.array(x, dtype=wp.vec3, device=device)
     grid = wp.HashGrid(*(grid_side(n),) * 3, device=device)
-    grid.build(positions, 2.0 * radius)
+    turned = wp.empty_like(positions)
+    wp.launch(collision.turn_for_hashing, n, [positions], [turned], device=device)
+    grid.build(turned, 2.0 * radius)
     capacity = max(16 * n, 64)
     while True:
         pairs = wp.zeros(capacity, dtype=wp.vec2i, device=device)
