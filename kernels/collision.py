@@ -459,17 +459,28 @@ def self_contact_triangles(
 def triangle_reach(
     x: wp.array(dtype=wp.vec3),
     triangles: wp.array(dtype=wp.vec3i),
+    threads: int,
     reach: wp.array(dtype=float),
 ):
     """reach[0] = max over triangles of (longest edge / sqrt 3) [m]: every point of a triangle lies
-    that close to one of its corners (the equilateral triangle's centre is the worst case). Zero it first."""
-    t = wp.tid()
-    tri = triangles[t]
-    a = x[tri[0]]
-    b = x[tri[1]]
-    c = x[tri[2]]
-    longest = wp.max(wp.length(b - a), wp.max(wp.length(c - b), wp.length(a - c)))
+    that close to one of its corners (the equilateral triangle's centre is the worst case). Zero it first.
+
+    Launch ``threads`` threads, fewer than triangles (REACH_THREADS): each takes every threads-th
+    triangle and writes one atomic max, since a hundred thousand atomics on one address queue up for tens of us.
+    """
+    tid = wp.tid()
+    longest = float(0.0)
+    for t in range(tid, triangles.shape[0], threads):
+        tri = triangles[t]
+        a = x[tri[0]]
+        b = x[tri[1]]
+        c = x[tri[2]]
+        longest = wp.max(longest, wp.max(wp.length(b - a), wp.max(wp.length(c - b), wp.length(a - c))))
     wp.atomic_max(reach, 0, longest * 0.5773503 * 1.0001)  # a hair over, for rounding
+
+
+# Threads of a triangle_reach launch (at most): enough to read the triangles at full bandwidth.
+REACH_THREADS = 8192
 
 
 @wp.func

@@ -472,3 +472,17 @@ def test_auto_steps_keep_contact_discrete_steps_within_half_a_thickness():
     result = with_ball.run(1.0, keep_frames=True)
     assert all(ball.signed_distance(frame).min() >= 0.5 * cloth.material.thickness - 1e-4
                for frame in result.positions)
+
+
+def test_triangle_reach_is_the_longest_edge_over_root_3_with_few_threads():
+    from warp_cloth.kernels import collision as kernels
+
+    rng = np.random.default_rng(5)
+    points = rng.normal(size=(40, 3))
+    tris = rng.integers(0, 40, size=(57, 3)).astype(np.int32)
+    x = wp.array(points, dtype=wp.vec3, device="cpu")
+    reach = wp.zeros(1, dtype=float, device="cpu")
+    wp.launch(kernels.triangle_reach, 7, [x, wp.array(tris, dtype=wp.vec3i, device="cpu"), 7], [reach], device="cpu")
+    edges = points[tris] - points[np.roll(tris, 1, axis=1)]
+    expected = np.linalg.norm(edges, axis=2).max() / np.sqrt(3.0)
+    assert expected <= reach.numpy()[0] <= expected * 1.0002

@@ -208,7 +208,8 @@ class ContactPasses:
             for _ in range(self.iterations):
                 if grid_triangles:
                     plan.append(_named("reach_zero", contact.reach.zero_))
-                    plan.append(record(collision.triangle_reach, len(contact.triangles), [state.x, contact.triangles],
+                    threads = min(len(contact.triangles), collision.REACH_THREADS)
+                    plan.append(record(collision.triangle_reach, threads, [state.x, contact.triangles, threads],
                                        [contact.reach], device))
                 plan.append(_named("hash_grid_build", self._grid_builder(state.x)))
                 if grid_triangles:
