@@ -55,10 +55,15 @@ def lattice_spring_force(
     """
     ni = i + di
     nj = j + dj
+    # Load first, from an index clamped onto the lattice, and test after: unconditional loads of the
+    # twelve neighbours can all be in flight at once, where loads behind the bounds test waited on
+    # each other (a small batch of small cloths is bound by that latency).
+    k = base + wp.clamp(nj, 0, ny - 1) * nx + wp.clamp(ni, 0, nx - 1)
+    xn = x_in[k]
+    vn = v_in[k]
     if ni < 0 or ni >= nx or nj < 0 or nj >= ny:
         return wp.vec3(0.0)
-    k = base + nj * nx + ni
-    return spring_force(xi, x_in[k], vi, v_in[k], rest_length, stiffness, damping)
+    return spring_force(xi, xn, vi, vn, rest_length, stiffness, damping)
 
 
 @wp.func
