@@ -129,12 +129,13 @@ def configurations(triangle_searches: list):
 
 
 def measure(dim: int, device, substeps: int, repeats: int, profile: bool = False, trees=(),
-            triangle_searches=(collision.TRIANGLE_SEARCH,)) -> tuple:
+            triangle_searches=("auto",)) -> tuple:
     rows = []
     tree_rows = []
     bare_seconds = None
     for name, options, with_colliders, search in configurations(list(triangle_searches)):
-        collision.TRIANGLE_SEARCH = search or collision.TRIANGLE_SEARCH  # read when the Simulator is built
+        if search is not None:
+            options = {**options, "self_collision_triangle_search": search}
         sim = wc.Simulator(scene(dim, with_colliders), dt="auto", device=device, **options)
         start = time.perf_counter()
         settle = min(300, max(1, round(0.03 / sim.dt / substeps)))  # fall the 3 mm onto the ball first
@@ -152,7 +153,8 @@ def measure(dim: int, device, substeps: int, repeats: int, profile: bool = False
             tree_rows = tree_variants(sim, dim, trees, repeats)
         x = sim.positions()
         inside = min((c.signed_distance(x).min() for c in sim.scene.colliders), default=1.0)
-        row = {"particles": dim * dim, "dim": dim, "configuration": name, "triangle_search": search or "",
+        row = {"particles": dim * dim, "dim": dim, "configuration": name,
+               "triangle_search": sim.contacts.triangle_search if sim.contacts.use_triangles else "",
                "dt": sim.dt,
                "us_per_substep": round(seconds * 1e6, 2), "ratio_to_bare": round(seconds / bare_seconds, 3),
                # a check that the timed contacts worked: the deepest particle's distance to a collider
@@ -172,7 +174,7 @@ def main():
     parser.add_argument("--out", default="bench_out")
     parser.add_argument("--profile", action="store_true",
                         help="on CUDA, also print each launch's GPU time per substep (one frame without a graph)")
-    parser.add_argument("--triangle-search", nargs="+", default=[collision.TRIANGLE_SEARCH], choices=["grid", "bvh"],
+    parser.add_argument("--triangle-search", nargs="+", default=["auto"], choices=list(collision.TRIANGLE_SEARCHES),
                         help="how particles find nearby triangles; several: time each (rows get a suffix)")
     parser.add_argument("--trees", nargs="*", default=[],
                         help="also time the triangle pass alone per BVH variant CONSTRUCTOR:LEAF, e.g. default:1 sah:1 "

@@ -13,9 +13,10 @@ python3 -m pip install -q --no-deps --no-build-isolation --target /root/site --u
 nvidia-smi --query-gpu=name,memory.total,driver_version --format=csv,noheader | tee "$OUT/gpu.txt"
 for stage in $STAGES; do
   case $stage in
-    # usd-core has no wheel in the GPU recipe: skip the USD tests there (none is a CUDA test).
-    tests) python3 -c "import pxr" 2>/dev/null && skip_usd="" || skip_usd="--ignore=tests/test_usd.py"
-           timeout ${TESTS_TIMEOUT:-400} python3 -m pytest -q -m cuda -p no:cacheprovider $skip_usd tests 2>&1 \
+    # usd-core has no wheel in the GPU recipe, nor Ray unless packed: skip those tests there (none is a CUDA test).
+    tests) python3 -c "import pxr" 2>/dev/null && skip="" || skip="--ignore=tests/test_usd.py"
+           python3 -c "import ray" 2>/dev/null || skip="$skip --ignore=tests/test_ray.py"
+           timeout ${TESTS_TIMEOUT:-400} python3 -m pytest -q -m cuda -p no:cacheprovider $skip tests 2>&1 \
              | tail -30 > "$OUT/pytest_cuda.txt" ;;
     steps) python3 benchmarks/step_throughput.py --device cuda --sizes ${SIZES:-32 128 256 512 1024} \
              --frames ${FRAMES:-20} --out "$OUT" > "$OUT/step_throughput_cuda.txt" 2>&1 ;;

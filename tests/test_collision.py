@@ -216,13 +216,12 @@ def test_only_the_passes_a_scene_needs_are_launched():
     assert particles_only == [*bare, "hash_grid_build", "self_contact_particles", "apply_self_contact"]
 
 
-def test_the_triangle_tree_is_built_over_the_rest_shape(monkeypatch):
+def test_the_triangle_tree_is_built_over_the_rest_shape():
     # The BVH is refitted, never rebuilt: built over coincident points its boxes all overlap, and on
     # an H100 a query walked most of the tree (the triangle pass cost 62x the bare step at 64^2).
-    monkeypatch.setattr(collision, "TRIANGLE_SEARCH", "bvh")
     cloth = wc.Cloth.grid(nx=6, ny=5, spacing=0.02, plane="xy", origin=(-0.3, 0.2, 1.0))
     sim = wc.Simulator([wc.Scene(cloth), wc.Scene(cloth)], device="cpu", self_collision=True,
-                       self_collision_triangles=True)
+                       self_collision_triangles=True, self_collision_triangle_search="bvh")
     corners = sim.model.rest_positions[sim.contacts.contact.triangles.numpy()]
     np.testing.assert_array_equal(sim.contacts._triangle_lowers.numpy(), corners.min(axis=1))
     np.testing.assert_array_equal(sim.contacts._triangle_uppers.numpy(), corners.max(axis=1))
@@ -250,15 +249,14 @@ def _point_triangle_distance(p, a, b, c):
 
 
 @pytest.mark.parametrize("search", ["grid", "bvh"])
-def test_self_contacts_equal_brute_force_on_a_folded_sheet(monkeypatch, search):
+def test_self_contacts_equal_brute_force_on_a_folded_sheet(search):
     # A 10 x 8 sheet folded over itself, the top layer 0.6 thickness above the bottom one, jittered;
     # one pinned particle still pushes the triangles it meets.
-    monkeypatch.setattr(collision, "TRIANGLE_SEARCH", search)
     thickness = 0.01
     cloth = wc.Cloth.grid(nx=10, ny=8, spacing=0.03, plane="xy",
                           material=dataclasses.replace(wc.materials.SEED_TABLE_I, thickness=thickness))
     sim = wc.Simulator(wc.Scene(cloth).pin([75]), device="cpu", self_collision=True,
-                       self_collision_triangles=True)
+                       self_collision_triangles=True, self_collision_triangle_search=search)
     contacts = sim.contacts
     assert contacts.triangle_search == search
     rest = cloth.positions
@@ -417,12 +415,14 @@ def test_cuda_collisions_match_the_cpu_and_graphs_match_plain_launches():
 
 
 @pytest.mark.cuda
-def test_cuda_fold_keeps_its_layers_apart():
+@pytest.mark.parametrize("search", ["grid", "bvh"])
+def test_cuda_fold_keeps_its_layers_apart(search):
     devices = _cuda_devices()
     assert devices, "no CUDA device: run the cuda tests on a GPU machine"
     cloth = wc.Cloth.grid(nx=10, ny=5, spacing=0.08, plane="xy", material=wc.materials.SEED_TABLE_I, name="towel")
     task = wc.tasks.Fold(cloth, speed=0.4)
-    sim = wc.Simulator(task.scene, dt=1.0e-3, device=devices[0], self_collision=True)
+    sim = wc.Simulator(task.scene, dt=1.0e-3, device=devices[0], self_collision=True,
+                       self_collision_triangle_search=search)
     sim.set_positions(task.start_positions)
     result = sim.run(task.duration, fps=30, keep_frames=True)
     thickness = cloth.material.thickness
@@ -486,3 +486,11 @@ def test_triangle_reach_is_the_longest_edge_over_root_3_with_few_threads():
     edges = points[tris] - points[np.roll(tris, 1, axis=1)]
     expected = np.linalg.norm(edges, axis=2).max() / np.sqrt(3.0)
     assert expected <= reach.numpy()[0] <= expected * 1.0002
+
+
+def test_the_triangle_search_is_chosen_by_device_and_size_and_checked():
+    cloth = wc.Cloth.grid(nx=5, ny=4, spacing=0.02, plane="xy")
+    sim = wc.Simulator(wc.Scene(cloth), device="cpu", self_collision=True, self_collision_triangles=True)
+    assert sim.contacts.triangle_search == "grid"  # "auto" on the CPU
+    with pytest.raises(wc.ConfigurationError, match="self_collision_triangle_search"):
+        wc.Simulator(wc.Scene(cloth), device="cpu", self_collision=True, self_collision_triangle_search="octree")

@@ -17,9 +17,11 @@ from .model import Model, State
 
 # Pairs closer than this many thicknesses in the rest shape never collide, so the lattice does not fight itself.
 REST_EXCLUSION_THICKNESSES = 2.0
-# How particles find the triangles near them: "grid" (the particle hash grid, through the triangles'
-# corners) or "bvh" (a wp.Bvh of the triangles' boxes, refitted each substep).
-TRIANGLE_SEARCH = "grid"
+# "auto" triangle search: the grid up to this many particles on CUDA (and always on the CPU), the BVH
+# beyond. Measured per substep on an H200 (collision_cost.py): grid 1.28/1.81/1.79x the bare step
+# at 64^2/128^2/256^2 against the BVH's 1.69/1.96/2.02x; at 512^2 the grid's 2.86x lost to 2.51x.
+GRID_TRIANGLE_SEARCH_MAX_PARTICLES = 1 << 17
+TRIANGLE_SEARCHES = ("auto", "grid", "bvh")
 # The triangle BVH: Warp's builder (None: SAH on the CPU, LBVH on CUDA) and triangles per leaf.
 TRIANGLE_BVH_CONSTRUCTOR = None
 TRIANGLE_BVH_LEAF_SIZE = 1
@@ -37,6 +39,10 @@ class ContactPasses:
             which stops a layer slipping through a lattice coarser than the thickness; needs faces.
             "auto": on when some face edge is longer than the thickness (particles of that
             diameter would leave gaps a particle could pass), off otherwise.
+        triangle_search: how particles find the triangles near them: "grid" (the particle hash
+            grid's query, widened by the triangles' reach, then each found corner's triangles),
+            "bvh" (a ``wp.Bvh`` of the triangles' boxes, refitted each substep), or "auto" (the
+            grid on the CPU and up to GRID_TRIANGLE_SEARCH_MAX_PARTICLES on CUDA, else the BVH).
         iterations: self-collision passes per substep (each rebuilds the hash grid).
         exclusion: rest distance [m] below which pairs never collide; default 2 x thickness.
         grids: how several worlds keep apart in the particle search: "grouped" (one grid whose
@@ -47,7 +53,8 @@ class ContactPasses:
     """
 
     def __init__(self, model: Model, *, self_collision: bool = False, thickness: float | None = None,
-                 friction: float = 0.3, triangles: bool | str = "auto", iterations: int = 1,
+                 friction: float = 0.3, triangles: bool | str = "auto", triangle_search: str = "auto",
+                 iterations: int = 1,
                  exclusion: float | None = None, grids: str = "grouped"):
         self.model = model
         self.self_collision = bool(self_collision)
@@ -59,7 +66,13 @@ class ContactPasses:
         self.exclusion = (REST_EXCLUSION_THICKNESSES * self.thickness if exclusion is None
                           else positive_float("self_collision_exclusion", exclusion, allow_zero=True))
         self.use_triangles = False
-        self.triangle_search = None
+        if triangle_search not in TRIANGLE_SEARCHES:
+            raise ConfigurationError(f"self_collision_triangle_search must be one of {list(TRIANGLE_SEARCHES)}, "
+                                     f"got {triangle_search!r}")
+        if triangle_search == "auto":
+            small = model.particle_count <= GRID_TRIANGLE_SEARCH_MAX_PARTICLES
+            triangle_search = "grid" if small or not wp.get_device(model.device).is_cuda else "bvh"
+        self.triangle_search = triangle_search
         # Cells twice the query radius: a query visits 2 x 2 x 2 cells instead of 3 x 3 x 3.
         self.cell_size = 2.0 * self.thickness
         self.grid = None
@@ -156,7 +169,6 @@ class ContactPasses:
                     "self_collision_triangles=False (particle pairs only)"
                 )
             tris = triangles(model.faces).astype(np.int32)
-            self.triangle_search = TRIANGLE_SEARCH
             if self.triangle_search == "bvh":
                 self._build_triangle_bvh(tris)
             else:

@@ -7,7 +7,7 @@
               grasp points, or at bases = [[x, y, z, yaw], ...] (one per gripper)
     [solver]  integrator, dt, strain_limit, strain_limit_iterations, cg_tolerance, cg_max_iterations,
               self_collision, collision_thickness, self_collision_friction, self_collision_triangles,
-              self_collision_iterations
+              self_collision_triangle_search, self_collision_iterations
     [[colliders]]  kind = "sphere" | "box" | "capsule" | "mesh", that shape's fields (center, radius,
               half_extents, rotation, p0, p1, path) and friction, static_friction, name; one table each
     [run]     duration, fps
@@ -53,7 +53,7 @@ _TASK_KEYS = {
 }
 _SOLVER_KEYS = {"integrator", "dt", "strain_limit", "strain_limit_iterations", "cg_tolerance", "cg_max_iterations",
                 "self_collision", "collision_thickness", "self_collision_friction", "self_collision_triangles",
-                "self_collision_iterations"}
+                "self_collision_triangle_search", "self_collision_iterations"}
 _COMMON_COLLIDER_KEYS = {"friction", "static_friction", "name"}
 _COLLIDER_KEYS = {
     "sphere": (colliders.Sphere, {"center", "radius"}),

@@ -109,6 +109,8 @@ class Simulator:
         self_collision_triangles: also test particles against triangles (needed when the lattice
             spacing is larger than the thickness, or a layer slips through between particles);
             "auto" turns them on exactly then.
+        self_collision_triangle_search: "auto" (default), "grid" or "bvh": how particles find the
+            triangles near them (see collision.ContactPasses; "auto" picks by device and size, as measured).
         self_collision_iterations: self-collision passes per substep.
         self_collision_grids: "grouped" (one hash grid, a group per world) or "per_world" (one grid
             each): how several worlds' particle searches keep apart (see collision.ContactPasses).
@@ -145,6 +147,7 @@ class Simulator:
         collision_thickness: float | None = None,
         self_collision_friction: float = 0.3,
         self_collision_triangles: bool | str = "auto",
+        self_collision_triangle_search: str = "auto",
         self_collision_iterations: int = 1,
         self_collision_grids: str = "grouped",
         on_divergence: str = "raise",
@@ -182,6 +185,7 @@ class Simulator:
         self.contacts = ContactPasses(
             self.model, self_collision=self_collision, thickness=collision_thickness,
             friction=self_collision_friction, triangles=self_collision_triangles,
+            triangle_search=self_collision_triangle_search,
             iterations=self_collision_iterations, grids=self_collision_grids,
         )
         """The self-collision and collider passes at the end of each substep (collision.ContactPasses)."""
