@@ -82,3 +82,13 @@ def test_a_scene_file_can_place_the_robots(tmp_path):
     path.write_text(source.replace("arm_height = 0.4", "bases = [[0.0, 0.0]]"))
     with pytest.raises(ValueError, match="arm base must be"):
         load_scene_file(path)
+
+
+def test_a_scene_file_picks_the_triangle_search(tmp_path):
+    path = tmp_path / "scene.toml"
+    path.write_text("[cloth]\nkind = 'grid'\nnx = 4\nny = 3\nspacing = 0.05\n"
+                    "[solver]\ndt = 'auto'\nself_collision = true\nself_collision_triangles = true\n"
+                    "self_collision_triangle_search = 'bvh'\n")
+    loaded = load_scene_file(path)
+    sim = wc.Simulator(loaded.scene, device="cpu", **loaded.solver)
+    assert sim.contacts.triangle_search == "bvh" and sim.contacts.bvh is not None
