@@ -103,32 +103,33 @@ def rotation_error(current: wp.mat33d, target: wp.mat33d):
 
 
 @wp.func
-def tool_pose(chain: Chain, q: vecn):
-    """The tool's world pose (4x4) for joint vector q."""
+def pose_and_jacobian(chain: Chain, q: vecn):
+    """The tool's world pose (4x4) for joint vector q, and the geometric Jacobian of the tool point
+    (rows 0-2 linear, 3-5 angular velocity), from one pass over the joints."""
+    axes = mat3xn()
+    origins = mat3xn()
     pose = chain.base
     for k in range(chain.dof):
-        pose = pose * chain.pre[k] * joint_motion(chain.axis[k], chain.revolute[k], q[k]) * chain.post[k]
-    return pose * chain.tool
-
-
-@wp.func
-def jacobian(chain: Chain, q: vecn, point: wp.vec3d):
-    """Geometric Jacobian (rows 0-2 linear, 3-5 angular velocity) of a point fixed to the last link."""
-    jac = mat6xn()
-    pose = chain.base
-    for k in range(chain.dof):
-        moving = pose * chain.pre[k]
+        moving = pose * chain.pre[k]  # the frame joint k moves in
         axis = rotation_part(moving) * chain.axis[k]
+        for i in range(3):
+            axes[i, k] = axis[i]
+            origins[i, k] = moving[i, 3]
+        pose = moving * joint_motion(chain.axis[k], chain.revolute[k], q[k]) * chain.post[k]
+    end = pose * chain.tool
+    point = wp.vec3d(end[0, 3], end[1, 3], end[2, 3])
+    jac = mat6xn()
+    for k in range(chain.dof):
+        axis = wp.vec3d(axes[0, k], axes[1, k], axes[2, k])
         if chain.revolute[k] != 0:
-            linear = wp.cross(axis, point - wp.vec3d(moving[0, 3], moving[1, 3], moving[2, 3]))
+            linear = wp.cross(axis, point - wp.vec3d(origins[0, k], origins[1, k], origins[2, k]))
             for i in range(3):
                 jac[i, k] = linear[i]
                 jac[3 + i, k] = axis[i]
         else:
             for i in range(3):
                 jac[i, k] = axis[i]
-        pose = moving * joint_motion(chain.axis[k], chain.revolute[k], q[k]) * chain.post[k]
-    return jac
+    return end, jac
 
 
 @wp.func
@@ -212,7 +213,7 @@ def follow_targets(
                 for k in range(dof):
                     q[k] = restarts[start - 1, k]
             for _iteration in range(settings.iterations):
-                end = tool_pose(chain, q)
+                end, jac = pose_and_jacobian(chain, q)
                 point = wp.vec3d(end[0, 3], end[1, 3], end[2, 3])
                 position_error = goal - point
                 error = vec6()
@@ -235,7 +236,7 @@ def follow_targets(
                 # damping shrinks with the error (Gauss-Newton near the solution); steps are capped so a
                 # near-singular Jacobian cannot throw the arm across its range
                 lam = settings.damping * wp.min(wp.float64(1.0), wp.float64(10.0) * wp.length(error))
-                step = damped_step(jacobian(chain, q, point), error, rows, dof, lam + wp.float64(1.0e-6))
+                step = damped_step(jac, error, rows, dof, lam + wp.float64(1.0e-6))
                 size = wp.length(step)
                 if size > wp.float64(0.5):
                     step = step * (wp.float64(0.5) / size)
