@@ -511,6 +511,27 @@ def triangles_through(
             particle_triangle(contact, inv_mass, x, v, dt, p, face)
 
 
+@wp.func
+def nearby_contacts(
+    contact: SelfContact,
+    inv_mass: wp.array(dtype=float),
+    x: wp.array(dtype=wp.vec3),
+    v: wp.array(dtype=wp.vec3),
+    dt: float,
+    i: int,
+    j: int,
+    radius: float,
+):
+    """A candidate j of particle i's widened query: if within ``radius``, i's share of their pair
+    contact (returned, as ``particle_pair``; none for a pinned i) and i against j's triangles (summed)."""
+    if j == i or wp.length(x[j] - x[i]) >= radius:
+        return wp.vec3(0.0), wp.vec3(0.0), 0.0
+    triangles_through(contact, inv_mass, x, v, dt, i, j, radius)
+    if inv_mass[i] == 0.0:
+        return wp.vec3(0.0), wp.vec3(0.0), 0.0
+    return particle_pair(contact, inv_mass, x, v, dt, i, j)
+
+
 @wp.kernel
 def self_contact_nearby(
     contact: SelfContact,
@@ -526,7 +547,6 @@ def self_contact_nearby(
     each corner found, the triangles at that corner (``corner_triangles``). No BVH is built or refitted.
     """
     i = wp.tid()
-    wi = inv_mass[i]
     dx = wp.vec3(0.0)
     dv = wp.vec3(0.0)
     touching = float(0.0)
@@ -537,25 +557,18 @@ def self_contact_nearby(
     if contact.per_world == 0:
         query = wp.hash_grid_query(contact.grid, HASH_ROTATION * xi, radius + HASH_QUERY_SLACK, world)
         while wp.hash_grid_query_next(query, j):
-            if j != i and wp.length(x[j] - xi) < radius:
-                if wi > 0.0:
-                    ddx, ddv, hit = particle_pair(contact, inv_mass, x, v, dt, i, j)
-                    dx += ddx
-                    dv += ddv
-                    touching += hit
-                triangles_through(contact, inv_mass, x, v, dt, i, j, radius)
+            ddx, ddv, hit = nearby_contacts(contact, inv_mass, x, v, dt, i, j, radius)
+            dx += ddx
+            dv += ddv
+            touching += hit
     else:
         base = world * contact.world_particles
         local = wp.hash_grid_query(contact.grids[world], HASH_ROTATION * xi, radius + HASH_QUERY_SLACK)
         while wp.hash_grid_query_next(local, j):
-            other = base + j
-            if other != i and wp.length(x[other] - xi) < radius:
-                if wi > 0.0:
-                    ddx, ddv, hit = particle_pair(contact, inv_mass, x, v, dt, i, other)
-                    dx += ddx
-                    dv += ddv
-                    touching += hit
-                triangles_through(contact, inv_mass, x, v, dt, i, other, radius)
+            ddx, ddv, hit = nearby_contacts(contact, inv_mass, x, v, dt, i, base + j, radius)
+            dx += ddx
+            dv += ddv
+            touching += hit
     if touching > 0.0:
         wp.atomic_add(contact.dx, i, dx)
         wp.atomic_add(contact.dv, i, dv)
