@@ -70,7 +70,6 @@ def tree_variants(sim: wc.Simulator, dim: int, variants: list, repeats: int) -> 
     gets its own wp.Bvh built over the rest shape, as the Simulator builds its tree, then refitted.
     On CUDA 20 passes are one captured graph. Returns rows of microseconds per pass.
     """
-    import numpy as np
     import warp as wp
 
     from warp_cloth.kernels import collision as kernels
@@ -79,17 +78,13 @@ def tree_variants(sim: wc.Simulator, dim: int, variants: list, repeats: int) -> 
     device = sim.device
     model = sim.model
     tris = contacts.contact.triangles.numpy()
-    corners = model.rest_positions[tris]
-    groups = wp.array((tris[:, 0] // model.world_particles).astype(np.int32), dtype=wp.int32, device=device)
     x, v = sim._states[0].x, sim._states[0].v
     rows = []
     for variant in variants:
         constructor, leaf = variant.split(":")
-        lowers = wp.array(corners.min(axis=1), dtype=wp.vec3, device=device)
-        uppers = wp.array(corners.max(axis=1), dtype=wp.vec3, device=device)
         try:
-            bvh = wp.Bvh(lowers, uppers, constructor=None if constructor == "default" else constructor,
-                         groups=groups, leaf_size=int(leaf))
+            bvh, lowers, uppers = collision.triangle_bvh(model, tris, None if constructor == "default" else constructor,
+                                                         int(leaf))
         except Exception as error:  # e.g. a builder without group support: say so, time the others
             print(f"    tree {variant:>10}: not built ({type(error).__name__}: {error})", file=sys.stderr, flush=True)
             continue

@@ -83,18 +83,12 @@ class ContactPasses:
         # per-cell group searches.
         self.grid_mode = "per_world" if model.world_count == 1 else grids
         if triangles == "auto":
-            triangles = model.faces is not None and self._longest_edge() > self.thickness
+            triangles = (model.faces is not None
+                         and longest_edge(model.rest_positions, model.world_faces) > self.thickness)
         elif not isinstance(triangles, bool):
             raise ConfigurationError(f'self_collision_triangles must be True, False or "auto", got {triangles!r}')
         if self.self_collision:
             self._build_self_contact(triangles)
-
-    def _longest_edge(self) -> float:
-        faces = self.model.world_faces
-        rest = self.model.rest_positions
-        corners = rest[faces]
-        edges = corners - np.roll(corners, 1, axis=1)
-        return float(np.linalg.norm(edges, axis=2).max())
 
     def _grid_builder(self, x: wp.array):
         """A host call that rebuilds the hash grid(s) over positions ``x``, turned (see HASH_ROTATION)."""
@@ -178,17 +172,11 @@ class ContactPasses:
 
     def _build_triangle_bvh(self, tris: np.ndarray) -> None:
         model = self.model
-        device = model.device
         # The tree is built once, here, and only refitted after: build it over the rest shape,
         # where it is spatially coherent. Built over coincident points (zeros), its boxes overlap
         # and every GPU query walked most of the tree (13.7 ms per substep at 64^2 on an H100).
-        corners = model.rest_positions[tris]
-        self._triangle_lowers = wp.array(corners.min(axis=1), dtype=wp.vec3, device=device)
-        self._triangle_uppers = wp.array(corners.max(axis=1), dtype=wp.vec3, device=device)
-        face_world = (tris[:, 0] // model.world_particles).astype(np.int32)
-        self.bvh = wp.Bvh(self._triangle_lowers, self._triangle_uppers, constructor=TRIANGLE_BVH_CONSTRUCTOR,
-                          groups=wp.array(face_world, dtype=wp.int32, device=device),
-                          leaf_size=TRIANGLE_BVH_LEAF_SIZE)
+        self.bvh, self._triangle_lowers, self._triangle_uppers = triangle_bvh(
+            model, tris, TRIANGLE_BVH_CONSTRUCTOR, TRIANGLE_BVH_LEAF_SIZE)
         self.contact.bvh = self.bvh.id
 
     def _build_corner_lists(self, tris: np.ndarray) -> None:
@@ -203,8 +191,7 @@ class ContactPasses:
         self.contact.corner_triangles = wp.array((order // 3).astype(np.int32), dtype=int, device=device)
         # Queries reach thickness + (longest edge / sqrt 3); cells twice that at rest (10 % stretch
         # allowed for) keep a query to 2 x 2 x 2 cells. The reach itself is measured every substep.
-        edges = model.rest_positions[tris] - model.rest_positions[np.roll(tris, 1, axis=1)]
-        rest_reach = float(np.linalg.norm(edges, axis=2).max()) / np.sqrt(3.0)
+        rest_reach = longest_edge(model.rest_positions, tris) / np.sqrt(3.0)
         self.cell_size = 2.0 * (self.thickness + 1.1 * rest_reach)
 
     def record(self, state: State, dt: float, record) -> list:
@@ -252,6 +239,24 @@ def _named(name: str, call):
 
     named.launch_name = name
     return named
+
+
+def longest_edge(points: np.ndarray, faces: np.ndarray) -> float:
+    """The longest edge [m] of the polygons ``faces`` (k, corners) over ``points`` (n, 3)."""
+    corners = points[faces]
+    return float(np.linalg.norm(corners - np.roll(corners, 1, axis=1), axis=2).max())
+
+
+def triangle_bvh(model: Model, tris: np.ndarray, constructor=None, leaf_size: int = 1) -> tuple:
+    """A ``wp.Bvh`` of the triangles' boxes over the rest shape, grouped by world: (bvh, lowers, uppers).
+
+    Refit it after writing the current boxes into lowers and uppers (``triangle_bounds``).
+    """
+    corners = model.rest_positions[tris]
+    lowers = wp.array(corners.min(axis=1), dtype=wp.vec3, device=model.device)
+    uppers = wp.array(corners.max(axis=1), dtype=wp.vec3, device=model.device)
+    groups = wp.array((tris[:, 0] // model.world_particles).astype(np.int32), dtype=wp.int32, device=model.device)
+    return wp.Bvh(lowers, uppers, constructor=constructor, groups=groups, leaf_size=leaf_size), lowers, uppers
 
 
 def grid_side(point_count: int) -> int:
