@@ -34,10 +34,13 @@ class ControlInputs:
     wind: air velocity [m s^-1], shape [1].
     pin_velocity: velocity [m s^-1] of each pinned particle (a gripper moving it), shape
         [particle_count]; ignored for free particles.
+    inv_mass: inverse masses this step [kg^-1], shape [particle_count]; 0 = held (pinned,
+        grasped or frozen). The run's, not the Model's: grasping changes it.
     """
 
     wind: wp.array(dtype=wp.vec3)
     pin_velocity: wp.array(dtype=wp.vec3)
+    inv_mass: wp.array(dtype=float)
 
 
 @wp.func

@@ -78,6 +78,8 @@ class Model:
         self.thickness = first.cloth.material.thickness
         self.contact_radius = 0.5 * self.thickness
         self.rest_positions = np.concatenate([sc.cloth.rest_positions for sc in scenes]).astype(np.float32)
+        self.initial_positions = np.concatenate([sc.cloth.positions for sc in scenes]).astype(np.float32)
+        """Where each world's particles start [m], shape (W n, 3), numpy."""
         self.world_faces = first.cloth.faces
         """One world's faces (its own particle indices), or None."""
         self.faces = None if first.cloth.faces is None else np.concatenate(
@@ -140,6 +142,17 @@ class Model:
         self._build_lattice(scenes)
         self._build_colliders([(w, c) for w, sc in enumerate(scenes) for c in sc.colliders])
         return self
+
+    def state(self, positions=None) -> State:
+        """A new State on this model's device: ``positions`` [m] (W n, 3) or the scenes' start, at rest."""
+        x = self.initial_positions if positions is None else positions
+        poses = [pose_to_transform(c.pose_at(0.0)) for c in self.collider_list]
+        return State(x, self.device, collider_poses=poses)
+
+    def control(self, wind=(0.0, 0.0, 0.0)) -> Control:
+        """A new Control on this model's device: ``wind`` [m s^-1], the Model's inverse masses, colliders still."""
+        return Control(wind, self.particle_count, self.device, inv_mass=self.inv_mass_host,
+                       collider_count=self.collider_count)
 
     def world_of(self, particles) -> np.ndarray:
         """The world of each global particle index."""
@@ -382,27 +395,51 @@ def _csr(offsets, neighbor, rest_length, stiffness, damping) -> CsrSprings:
 
 
 class State:
-    """Particle positions [m] and velocities [m s^-1], each shape [particle_count], vec3."""
+    """What a step changes: particle positions and velocities, and the colliders' poses.
 
-    def __init__(self, positions: np.ndarray, device):
+    Build with ``model.state()`` (or ``State(positions, device)`` for a scene without colliders).
+    Two States are swapped every substep: a step reads one and writes the other.
+    """
+
+    def __init__(self, positions: np.ndarray, device, collider_poses=None):
         self.x = wp.array(positions, dtype=wp.vec3, device=device)
         """Particle positions [m], shape [particle_count], vec3."""
         self.v = wp.zeros(len(positions), dtype=wp.vec3, device=device)
         """Particle velocities [m s^-1], shape [particle_count], vec3."""
+        self.collider_pose = None
+        """Each collider's pose (world from body), shape [collider_count], transform; None without colliders."""
+        if collider_poses is not None and len(collider_poses):
+            self.collider_pose = wp.array(collider_poses, dtype=wp.transform, device=device)
 
 
 class Control:
-    """Per-step inputs from the world, kept in device arrays so a captured graph sees updates."""
+    """What the outside world imposes this step, kept in device arrays so a captured graph sees updates.
 
-    def __init__(self, wind, particle_count: int, device):
+    Build with ``model.control()`` (or ``Control(wind, particle_count, device)`` for a scene
+    without colliders, every particle's inverse mass 1 unless ``inv_mass`` is given).
+    """
+
+    def __init__(self, wind, particle_count: int, device, *, inv_mass=None, collider_count: int = 0):
         self.wind = wp.array([wind], dtype=wp.vec3, device=device)
         """Air velocity [m s^-1], shape [1], vec3."""
         self.pin_velocity = wp.zeros(particle_count, dtype=wp.vec3, device=device)
         """Velocity [m s^-1] of each pinned particle (grippers moving them), shape [particle_count], vec3."""
+        inv_mass = np.ones(particle_count, dtype=np.float32) if inv_mass is None else inv_mass
+        self.inv_mass = wp.array(np.asarray(inv_mass, dtype=np.float32), dtype=float, device=device)
+        """Inverse masses this step [kg^-1], shape [particle_count], float: the Model's, with 0 for particles
+        a gripper holds or a frozen world's; the solver reads these, never the Model's."""
+        self.collider_linear_velocity = None
+        """Each collider's linear velocity this frame [m s^-1], shape [collider_count], vec3; None without colliders."""
+        self.collider_angular_velocity = None
+        """Each collider's angular velocity this frame [rad s^-1], shape [collider_count], vec3."""
+        if collider_count:
+            self.collider_linear_velocity = wp.zeros(collider_count, dtype=wp.vec3, device=device)
+            self.collider_angular_velocity = wp.zeros(collider_count, dtype=wp.vec3, device=device)
         self.inputs = ControlInputs()
         """The same arrays as the struct the kernels take."""
         self.inputs.wind = self.wind
         self.inputs.pin_velocity = self.pin_velocity
+        self.inputs.inv_mass = self.inv_mass
 
     def set_wind(self, wind) -> None:
         """Change the air velocity [m s^-1] from the next step on (captured graphs see it too)."""

@@ -13,7 +13,7 @@ from ._validate import finite_points, particle_indices, positive_float
 from .collision import ContactPasses
 from .errors import ConfigurationError, SimulationDiverged
 from .kernels import diagnostics
-from .model import Control, Model, State
+from .model import Model, State
 from .scene import Scene
 from .solver import INTEGRATORS, make_solver
 from .stability import StableStep, stable_step
@@ -210,10 +210,9 @@ class Simulator:
             cg_tolerance=cg_tolerance, cg_max_iterations=cg_max_iterations,
             xpbd_iterations=xpbd_iterations, contacts=self.contacts,
         )
-        positions = np.concatenate([sc.cloth.positions for sc in scenes])
-        self._buffers = (State(positions, self.device), State(positions, self.device))
+        self._buffers = (self.model.state(), self.model.state())
         self._states = list(self._buffers)  # [current, next], swapped every substep
-        self.control = Control(scenes[0].wind, self.model.particle_count, self.device)
+        self.control = self.model.control(scenes[0].wind)
         self._extremes = wp.zeros(2, dtype=float, device=self.device)
         self._use_graph = bool(cuda_graph) and self.device.is_cuda
         self._graphs: dict = {}
