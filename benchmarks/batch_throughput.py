@@ -191,8 +191,8 @@ def time_variant(model, scene, options: dict, frames: int, device) -> float:
     one captured graph, as the Simulator replays them.
     """
     solver = make_solver(model, strain_limit=None, **options)  # serial on the CPU, as the Simulator
-    states = [wc.State(scene.cloth.positions, device) for _ in range(2)]
-    control = wc.Control(scene.wind, model.particle_count, device)
+    states = [model.state() for _ in range(2)]
+    control = model.control(scene.wind)
     dt = 1.0 / FPS / SUBSTEPS
 
     def run():

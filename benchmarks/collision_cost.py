@@ -97,7 +97,8 @@ def tree_variants(sim: wc.Simulator, dim: int, variants: list, repeats: int) -> 
             wp.launch(kernels.triangle_bounds, len(tris), [x, contacts.contact.triangles], [lowers, uppers],
                       device=device)
             bvh.refit()
-            wp.launch(kernels.self_contact_triangles, model.particle_count, [contact, model.inv_mass, x, v, sim.dt],
+            wp.launch(kernels.self_contact_triangles, model.particle_count,
+                      [contact, sim.control.inv_mass, x, v, sim.dt],
                       device=device)
 
         def passes(one_pass=one_pass):

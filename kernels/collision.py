@@ -9,7 +9,7 @@ the explicit integrators by orders of magnitude.
 
 import warp as wp
 
-from .particles import ParticleModel
+from .particles import ControlInputs, ParticleModel
 
 COLLIDER_SPHERE = wp.constant(0)
 COLLIDER_BOX = wp.constant(1)
@@ -128,6 +128,7 @@ def tangential_part(u: wp.vec3, n: wp.vec3):
 @wp.kernel
 def collide_with_colliders(
     model: ParticleModel,
+    control: ControlInputs,
     colliders: Colliders,
     dt: float,
     x: wp.array(dtype=wp.vec3),
@@ -139,7 +140,7 @@ def collide_with_colliders(
     step's displacement, so a particle that sticks does not creep downhill by g sin(theta) dt^2 a step.
     """
     p = wp.tid()
-    if model.inv_mass[p] == 0.0:
+    if control.inv_mass[p] == 0.0:
         return
     xp = x[p]
     vp = v[p]

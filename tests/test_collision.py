@@ -275,7 +275,7 @@ def test_self_contacts_equal_brute_force_on_a_folded_sheet(search):
         launch.launch_name = kernel.key
         return launch
 
-    for call in contacts.record(state, 1e-3, record):
+    for call in contacts.record(state, state, sim.control, 1e-3, record):
         if call.launch_name == "apply_self_contact":
             break
         call()
@@ -283,7 +283,7 @@ def test_self_contacts_equal_brute_force_on_a_folded_sheet(search):
     expected = np.zeros(len(folded))
     borderline = np.zeros(len(folded), dtype=bool)
     points = state.x.numpy().astype(np.float64)
-    inv_mass = sim.model.inv_mass.numpy()
+    inv_mass = sim.control.inv_mass.numpy()
     tris = contacts.contact.triangles.numpy()
     for p in range(len(points)):
         for q in range(len(points)):  # particle pairs: each free particle counts its own

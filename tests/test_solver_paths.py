@@ -56,8 +56,8 @@ def test_fast_math_and_lean_launch_variants_run_on_the_cpu():
     model = wc.Model.from_scenes([scene], "cpu")
     solver = wc.make_solver(model, strain_limit=0.1, serial=False, lattice_rows_per_thread=3, fast_math=True,
                             grid_stride=False)
-    states = [wc.State(scene.cloth.positions, "cpu") for _ in range(2)]
-    control = wc.Control(scene.wind, model.particle_count, "cpu")
+    states = [model.state() for _ in range(2)]
+    control = model.control(scene.wind)
     assert solver.launch_names(states[0], states[1], control, 2.0e-3)[0].endswith("_fast_math_lean")
     for _ in range(100):
         solver.step(states[0], states[1], control, 2.0e-3)

@@ -13,7 +13,7 @@ from ._validate import positive_float
 from .errors import ConfigurationError
 from .kernels import collision
 from .meshes import triangles
-from .model import Model, State
+from .model import Control, Model, State
 
 # Pairs closer than this many thicknesses in the rest shape never collide, so the lattice does not fight itself.
 REST_EXCLUSION_THICKNESSES = 2.0
@@ -194,15 +194,15 @@ class ContactPasses:
         rest_reach = longest_edge(model.rest_positions, tris) / np.sqrt(3.0)
         self.cell_size = 2.0 * (self.thickness + 1.1 * rest_reach)
 
-    def record(self, state: State, dt: float, record) -> list:
-        """The launches that end a substep on ``state``, as zero-argument callables."""
+    def record(self, state_in: State, state: State, control: Control, dt: float, record) -> list:
+        """The launches that end a substep, from ``state_in`` into ``state``, as zero-argument callables."""
         model = self.model
         device = model.device
         n = model.particle_count
         plan = []
         if self.self_collision:
             contact = self.contact
-            inputs = [contact, model.inv_mass, state.x, state.v, dt]
+            inputs = [contact, control.inv_mass, state.x, state.v, dt]
             grid_triangles = self.use_triangles and self.triangle_search == "grid"
             for _ in range(self.iterations):
                 if grid_triangles:
@@ -225,7 +225,8 @@ class ContactPasses:
             if model.colliders_moving:
                 plan.append(record(collision.advance_collider_poses, model.collider_count, [model.colliders, dt], [],
                                    device))
-            plan.append(record(collision.collide_with_colliders, n, [model.particles, model.colliders, dt],
+            plan.append(record(collision.collide_with_colliders, n,
+                               [model.particles, control.inputs, model.colliders, dt],
                                [state.x, state.v], device))
         return plan
 

@@ -292,11 +292,6 @@ class Model:
         self.limit_indices = wp.array(pairs[selected], dtype=wp.vec2i, device=self.device)
         self.limit_rest_length = wp.array(rest[selected], dtype=float, device=self.device)
 
-    def set_inverse_mass(self, indices: np.ndarray, inverse_mass: np.ndarray) -> None:
-        """Change particles' inverse mass [kg^-1] (0 pins them), on the device and the host copy."""
-        self.inv_mass_host[indices] = inverse_mass
-        self.inv_mass.assign(self.inv_mass_host)
-
 
 def _spring_topology(cloth) -> tuple:
     """One cloth's spring pairs by type, (m, 2), and each spring's type index, (m,)."""
@@ -397,7 +392,7 @@ def _csr(offsets, neighbor, rest_length, stiffness, damping) -> CsrSprings:
 class State:
     """What a step changes: particle positions and velocities, and the colliders' poses.
 
-    Build with ``model.state()`` (or ``State(positions, device)`` for a scene without colliders).
+    Build with ``model.state()``, which places the colliders too.
     Two States are swapped every substep: a step reads one and writes the other.
     """
 
@@ -415,16 +410,17 @@ class State:
 class Control:
     """What the outside world imposes this step, kept in device arrays so a captured graph sees updates.
 
-    Build with ``model.control()`` (or ``Control(wind, particle_count, device)`` for a scene
-    without colliders, every particle's inverse mass 1 unless ``inv_mass`` is given).
+    Build with ``model.control(wind)``, which starts from the Model's inverse masses and colliders.
     """
 
-    def __init__(self, wind, particle_count: int, device, *, inv_mass=None, collider_count: int = 0):
+    def __init__(self, wind, particle_count: int, device, *, inv_mass, collider_count: int = 0):
         self.wind = wp.array([wind], dtype=wp.vec3, device=device)
         """Air velocity [m s^-1], shape [1], vec3."""
         self.pin_velocity = wp.zeros(particle_count, dtype=wp.vec3, device=device)
         """Velocity [m s^-1] of each pinned particle (grippers moving them), shape [particle_count], vec3."""
-        inv_mass = np.ones(particle_count, dtype=np.float32) if inv_mass is None else inv_mass
+        inv_mass = np.asarray(inv_mass, dtype=np.float32)
+        if inv_mass.shape != (particle_count,):
+            raise ConfigurationError(f"inv_mass must have shape ({particle_count},), got {inv_mass.shape}")
         self.inv_mass = wp.array(np.asarray(inv_mass, dtype=np.float32), dtype=float, device=device)
         """Inverse masses this step [kg^-1], shape [particle_count], float: the Model's, with 0 for particles
         a gripper holds or a frozen world's; the solver reads these, never the Model's."""

@@ -213,6 +213,7 @@ class Simulator:
         self._buffers = (self.model.state(), self.model.state())
         self._states = list(self._buffers)  # [current, next], swapped every substep
         self.control = self.model.control(scenes[0].wind)
+        self._inv_mass_host = self.model.inv_mass_host.copy()  # host copy of control.inv_mass
         self._extremes = wp.zeros(2, dtype=float, device=self.device)
         self._use_graph = bool(cuda_graph) and self.device.is_cuda
         self._graphs: dict = {}
@@ -269,7 +270,7 @@ class Simulator:
         rows = self._world_rows(world)
         indices = rows.start + particle_indices("particles", self.scenes[world].cloth.indices(particles),
                                                 self.world_particles)
-        free = indices[self.model.inv_mass_host[indices] != 0.0]
+        free = indices[self._inv_mass_host[indices] != 0.0]
         if free.size:
             raise ConfigurationError(
                 f"particles {free[:5].tolist()} are not pinned: pin them in the scene (scene.pin) to drive them"
@@ -378,12 +379,17 @@ class Simulator:
         for world, (_, message) in messages.items():
             self._freeze(world, message)
 
+    def _set_inverse_mass(self, indices: np.ndarray, inverse_mass) -> None:
+        """Change particles' inverse mass [kg^-1] for the rest of the run (0 holds them), in the Control."""
+        self._inv_mass_host[indices] = inverse_mass
+        self.control.inv_mass.assign(self._inv_mass_host)
+
     def _freeze(self, world: int, reason: str) -> None:
         """Stop a failed world: its particles pinned at their starting places, still, its grippers idle."""
         self.failed[world] = reason
         rows = self._world_rows(world)
         indices = np.arange(rows.start, rows.stop)
-        self.model.set_inverse_mass(indices, 0.0)
+        self._set_inverse_mass(indices, 0.0)
         for buffer in self._buffers:
             for array, values in ((buffer.x, self.scenes[world].cloth.positions), (buffer.v, 0.0)):
                 current = array.numpy().copy()
@@ -519,13 +525,13 @@ class Simulator:
                 closed = gripper.held.size > 0
                 if closed and gripper.open_at is not None and gripper.open_at <= now + 0.5 * self.dt:
                     freed = offset + gripper.held[~scene._pinned[gripper.held]]
-                    self.model.set_inverse_mass(freed, self.model.free_inv_mass[freed])
+                    self._set_inverse_mass(freed, self.model.free_inv_mass[freed])
                     gripper.held = np.zeros(0, dtype=np.int64)
                     gripper.released = True
                     continue
                 if not closed and not gripper.released and gripper.close_at <= now + 0.5 * self.dt:
                     gripper.close(scene.cloth, x, now)
-                    self.model.set_inverse_mass(offset + gripper.held, 0.0)
+                    self._set_inverse_mass(offset + gripper.held, 0.0)
                 if gripper.held.size:
                     velocities[offset + gripper.held] = (gripper.targets(later) - x[gripper.held]) / (later - now)
         self.control.pin_velocity.assign(velocities.astype(np.float32))

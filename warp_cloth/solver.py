@@ -75,6 +75,20 @@ class Solver:
         self.contacts = contacts if contacts is not None and contacts.active else None
         self._limiting = self.strain_limit is not None and model.limit_count > 0
         self._x_predicted = self._scratch() if self._limiting else None
+        self._particle_views: dict = {}  # Control -> its ParticleModel view (the Control itself is the key)
+
+    def _particles(self, control: Control):
+        """The Model's particle struct with the run's inverse masses (``control.inv_mass``) in place of its own."""
+        view = self._particle_views.get(control)
+        if view is None:
+            base = self.model.particles
+            view = type(base)()
+            for name in ("drag", "drag_enabled", "gravity", "ground_enabled", "ground_height", "contact_radius",
+                         "ground_friction"):
+                setattr(view, name, getattr(base, name))
+            view.inv_mass = control.inv_mass
+            self._particle_views[control] = view
+        return view
 
     def _scratch(self) -> wp.array:
         return wp.zeros(self.model.particle_count, dtype=wp.vec3, device=self.model.device)
@@ -97,9 +111,9 @@ class Solver:
                 self._plans.clear()
             plan = self._record(state_in, state_out, control, float(dt))
             if self._limiting:
-                plan += self._record_strain_limit(state_out, float(dt))
+                plan += self._record_strain_limit(state_out, control, float(dt))
             if self.contacts is not None:
-                plan += self.contacts.record(state_out, float(dt), _record)
+                plan += self.contacts.record(state_in, state_out, control, float(dt), _record)
             self._plans[key] = plan
         return plan
 
@@ -116,15 +130,16 @@ class Solver:
         """The integrator's part of a step as a list of zero-argument callables."""
         raise NotImplementedError
 
-    def _record_strain_limit(self, state: State, dt: float) -> list:
+    def _record_strain_limit(self, state: State, control: Control, dt: float) -> list:
         model = self.model
+        particles = self._particles(control)
         device = model.device
         max_stretch = 1.0 + self.strain_limit
         if device.is_cpu:
             return [_record(
                 strain_limit.limit_strain_serial, 1,
-                [model.limit_indices, model.limit_rest_length, model.inv_mass, max_stretch, model.limit_count,
-                 self.strain_limit_iterations, model.particles, 1.0 / dt, self._x_predicted],
+                [model.limit_indices, model.limit_rest_length, control.inv_mass, max_stretch, model.limit_count,
+                 self.strain_limit_iterations, particles, 1.0 / dt, self._x_predicted],
                 [state.x, state.v], device,
             )]
         plan = [_record(strain_limit.copy_positions, model.particle_count, [state.x], [self._x_predicted], device)]
@@ -133,12 +148,12 @@ class Solver:
             for begin, end in itertools.pairwise(starts):
                 plan.append(_record(
                     strain_limit.limit_strain, end - begin,
-                    [model.limit_indices, model.limit_rest_length, model.inv_mass, max_stretch, begin],
+                    [model.limit_indices, model.limit_rest_length, control.inv_mass, max_stretch, begin],
                     [state.x], device,
                 ))
         plan.append(_record(
             strain_limit.apply_position_correction, model.particle_count,
-            [model.particles, self._x_predicted, 1.0 / dt], [state.x, state.v], device,
+            [particles, self._x_predicted, 1.0 / dt], [state.x, state.v], device,
         ))
         return plan
 
@@ -190,7 +205,7 @@ class EulerSolver(Solver):
     def _record(self, state_in: State, state_out: State, control: Control, dt: float) -> list:
         model = self.model
         springs = model.lattice_springs if self.use_lattice else (model.forward if self.serial else model.adjacency)
-        inputs = [springs, model.particles, control.inputs, state_in.x, state_in.v, dt, self._use_old_velocity]
+        inputs = [springs, self._particles(control), control.inputs, state_in.x, state_in.v, dt, self._use_old_velocity]
         outputs = [state_out.x, state_out.v]
         if self.serial:
             kernel = (integrate.integrate_springs_lattice_serial if self.use_lattice
@@ -226,14 +241,15 @@ class RK4Solver(Solver):
         n = model.particle_count
         device = model.device
         kernel = rk4.eval_acceleration_lattice if self.use_lattice else rk4.eval_acceleration_csr
-        head = [self._springs(), model.particles, control.inputs]
+        particles = self._particles(control)
+        head = [self._springs(), particles, control.inputs]
         plan = []
         stage_x, stage_v = state_in.x, state_in.v
         for weight, first, h in ((1.0, 1, 0.5 * dt), (2.0, 0, 0.5 * dt), (2.0, 0, dt)):
             plan.append(_record(kernel, n, [*head, stage_x, stage_v], [self._acceleration], device))
             plan.append(_record(
                 rk4.rk4_stage, n,
-                [model.particles, control.inputs, state_in.x, state_in.v, stage_v, self._acceleration, weight,
+                [particles, control.inputs, state_in.x, state_in.v, stage_v, self._acceleration, weight,
                  first, h],
                 [self._sum_v, self._sum_a, self._stage_x, self._stage_v], device,
             ))
@@ -241,7 +257,7 @@ class RK4Solver(Solver):
         plan.append(_record(kernel, n, [*head, stage_x, stage_v], [self._acceleration], device))
         plan.append(_record(
             rk4.rk4_finish, n,
-            [model.particles, control.inputs, state_in.x, state_in.v, self._sum_v, self._sum_a, self._stage_v,
+            [particles, control.inputs, state_in.x, state_in.v, self._sum_v, self._sum_a, self._stage_v,
              self._acceleration, dt],
             [state_out.x, state_out.v], device,
         ))
@@ -297,7 +313,7 @@ class ImplicitEulerSolver(Solver):
     def _matvec(self, u, y, z, alpha, beta):
         model = self.model
         wp.launch(implicit.implicit_matvec, dim=model.particle_count,
-                  inputs=[model.adjacency, model.particles, self._x_linear, self._dt, u, y, float(alpha),
+                  inputs=[model.adjacency, self._matvec_particles, self._x_linear, self._dt, u, y, float(alpha),
                           float(beta)],
                   outputs=[z], device=model.device)
 
@@ -321,12 +337,14 @@ class ImplicitEulerSolver(Solver):
         model = self.model
         n = model.particle_count
         device = model.device
+        particles = self._particles(control)
         self._dt = dt  # one dt per solver: the matvec reads it
+        self._matvec_particles = particles
 
         if self._cg is None:
             solve = _record(
                 implicit.implicit_cg_serial, 1,
-                [model.adjacency, model.particles, state_in.x, dt, self._rhs, self._inv_diagonal,
+                [model.adjacency, particles, state_in.x, dt, self._rhs, self._inv_diagonal,
                  self.cg_tolerance, self.cg_max_iterations, *self._cg_scratch],
                 [self._dv, self._iterations], device,
             )
@@ -335,11 +353,11 @@ class ImplicitEulerSolver(Solver):
         return [
             _record(strain_limit.copy_positions, n, [state_in.x], [self._x_linear], device),
             _record(implicit.implicit_rhs, n,
-                    [model.adjacency, model.particles, control.inputs, state_in.x, state_in.v, dt],
+                    [model.adjacency, particles, control.inputs, state_in.x, state_in.v, dt],
                     [self._rhs, self._inv_diagonal], device),
             solve,
             _record(implicit.implicit_finish, n,
-                    [model.particles, control.inputs, state_in.x, state_in.v, self._dv, dt],
+                    [particles, control.inputs, state_in.x, state_in.v, self._dv, dt],
                     [state_out.x, state_out.v], device),
         ]
 
@@ -383,8 +401,9 @@ class XPBDSolver(Solver):
         model = self.model
         n = model.particle_count
         device = model.device
-        head = [self._springs, self._rest, self._stiffness, self._damping, model.inv_mass, dt]
-        plan = [_record(xpbd.xpbd_predict, n, [model.particles, control.inputs, state_in.x, state_in.v, dt],
+        particles = self._particles(control)
+        head = [self._springs, self._rest, self._stiffness, self._damping, control.inv_mass, dt]
+        plan = [_record(xpbd.xpbd_predict, n, [particles, control.inputs, state_in.x, state_in.v, dt],
                         [state_out.x, state_out.v], device)]
         # The step's start (state_in.x, untouched by the step) is XPBD's previous position.
         if self.serial:
@@ -397,7 +416,7 @@ class XPBDSolver(Solver):
                 for begin, end in itertools.pairwise(self._color_starts):
                     plan.append(_record(xpbd.xpbd_solve_color, end - begin,
                                         [*head, begin, state_in.x, self._lambdas], [state_out.x], device))
-        plan.append(_record(xpbd.xpbd_finish, n, [model.particles, state_in.x, dt], [state_out.x, state_out.v],
+        plan.append(_record(xpbd.xpbd_finish, n, [particles, state_in.x, dt], [state_out.x, state_out.v],
                             device))
         return plan
 
