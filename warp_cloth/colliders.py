@@ -20,38 +20,11 @@ import numpy as np
 
 from ._validate import finite_vector, positive_float
 from .errors import ConfigurationError
+from .poses import pose_matrix as _pose_matrix
+from .poses import rotation_matrix as _rotation_matrix
+from .poses import segment_frame
 
 SPHERE, BOX, CAPSULE, MESH = 0, 1, 2, 3  # must match kernels/collision.py COLLIDER_*
-
-
-def _rotation_matrix(rotation) -> np.ndarray:
-    """A 3x3 rotation from a 3x3 matrix or a quaternion (x, y, z, w); None is the identity."""
-    if rotation is None:
-        return np.eye(3)
-    array = np.asarray(rotation, dtype=np.float64)
-    if array.shape == (4,):
-        norm = np.linalg.norm(array)
-        if not np.isfinite(norm) or norm == 0.0:
-            raise ConfigurationError(f"rotation quaternion must be finite and non-zero, got {tuple(array)}")
-        x, y, z, w = array / norm
-        return np.array([
-            [1 - 2 * (y * y + z * z), 2 * (x * y - z * w), 2 * (x * z + y * w)],
-            [2 * (x * y + z * w), 1 - 2 * (x * x + z * z), 2 * (y * z - x * w)],
-            [2 * (x * z - y * w), 2 * (y * z + x * w), 1 - 2 * (x * x + y * y)],
-        ])
-    if array.shape != (3, 3) or not np.all(np.isfinite(array)):
-        raise ConfigurationError(f"rotation must be a 3x3 matrix or a quaternion (x, y, z, w), got shape {array.shape}")
-    if not np.allclose(array @ array.T, np.eye(3), atol=1e-6) or np.linalg.det(array) < 0.0:
-        raise ConfigurationError("rotation must be a proper rotation matrix (orthonormal, determinant +1)")
-    return array
-
-
-def _pose_matrix(name: str, pose) -> np.ndarray:
-    array = np.asarray(pose, dtype=np.float64)
-    if array.shape != (4, 4) or not np.all(np.isfinite(array)):
-        raise ConfigurationError(f"{name} must be a finite 4x4 homogeneous transform, got shape {array.shape}")
-    _rotation_matrix(array[:3, :3])
-    return array
 
 
 ROBOT_LINK_RADIUS = 0.04  # [m] the capsule radius of a robot link, as drawn, rendered and collided
@@ -61,19 +34,6 @@ def link_segments(origins) -> list:
     """The links of a chain as index pairs (k, k + 1) of consecutive joint origins more than 1 mm apart."""
     return [(k, k + 1) for k in range(len(origins) - 1)
             if np.linalg.norm(np.asarray(origins[k + 1]) - np.asarray(origins[k])) > 1e-3]
-
-
-def segment_frame(p0, p1) -> np.ndarray:
-    """The 4x4 frame centred between p0 and p1 whose z axis runs from p0 to p1."""
-    p0, p1 = np.asarray(p0, dtype=np.float64), np.asarray(p1, dtype=np.float64)
-    z = (p1 - p0) / np.linalg.norm(p1 - p0)
-    helper = np.array([1.0, 0.0, 0.0]) if abs(z[0]) < 0.9 else np.array([0.0, 1.0, 0.0])
-    x = np.cross(helper, z)
-    x /= np.linalg.norm(x)
-    frame = np.eye(4)
-    frame[:3, :3] = np.stack([x, np.cross(z, x), z], axis=1)
-    frame[:3, 3] = 0.5 * (p0 + p1)
-    return frame
 
 
 class Collider:

@@ -16,6 +16,7 @@ from .kernels.collision import Colliders
 from .kernels.forces import CsrSprings, LatticeSprings
 from .kernels.particles import ControlInputs, ParticleModel
 from .materials import LATTICE_SPRING_TYPES, SPRING_TYPES
+from .poses import pose_to_transform, rotation_vector
 from .scene import Scene
 
 # Springs that strain limiting keeps from over-stretching (bending springs bend, so they stay free).
@@ -342,41 +343,6 @@ def _check_same_world(scenes: list) -> None:
             raise ConfigurationError(f"scene {w} of the batch is the same object as an earlier one: build one "
                                      "Scene per world (grippers keep per-world state)")
         seen.add(id(scene))
-
-
-def matrix_to_quaternion(rotation: np.ndarray) -> np.ndarray:
-    """Unit quaternion (x, y, z, w) of a 3x3 rotation matrix (Shepperd's method)."""
-    m = np.asarray(rotation, dtype=np.float64)
-    trace = np.trace(m)
-    if trace > 0.0:
-        s = 2.0 * np.sqrt(trace + 1.0)
-        q = [(m[2, 1] - m[1, 2]) / s, (m[0, 2] - m[2, 0]) / s, (m[1, 0] - m[0, 1]) / s, 0.25 * s]
-    else:
-        k = int(np.argmax(np.diag(m)))
-        i, j = (k + 1) % 3, (k + 2) % 3
-        s = 2.0 * np.sqrt(1.0 + m[k, k] - m[i, i] - m[j, j])
-        q = [0.0, 0.0, 0.0, (m[j, i] - m[i, j]) / s]
-        q[k] = 0.25 * s
-        q[i] = (m[i, k] + m[k, i]) / s
-        q[j] = (m[j, k] + m[k, j]) / s
-    q = np.asarray(q)
-    return q / np.linalg.norm(q)
-
-
-def pose_to_transform(pose: np.ndarray) -> wp.transform:
-    """A 4x4 homogeneous transform as a wp.transform (translation, quaternion)."""
-    return wp.transform(wp.vec3(*pose[:3, 3]), wp.quat(*matrix_to_quaternion(pose[:3, :3])))
-
-
-def rotation_vector(rotation: np.ndarray) -> np.ndarray:
-    """Axis times angle [rad] of a 3x3 rotation matrix, shape (3,)."""
-    q = matrix_to_quaternion(rotation)
-    if q[3] < 0.0:
-        q = -q
-    sine = np.linalg.norm(q[:3])
-    if sine < 1e-12:
-        return 2.0 * q[:3]
-    return q[:3] / sine * 2.0 * np.arctan2(sine, q[3])
 
 
 def _csr(offsets, neighbor, rest_length, stiffness, damping) -> CsrSprings:

@@ -16,6 +16,7 @@ from .cloth import Cloth
 from .colliders import Box, Collider
 from .errors import ConfigurationError
 from .grippers import Gripper
+from .poses import down_pose
 from .robots import UR5, Arc, JointTrajectory, Line
 from .scene import Scene
 from .simulator import RunResult, Simulator
@@ -25,13 +26,6 @@ ARM_CLEARANCE = 0.35  # [m] from the cloth's edge to an arm's base
 TABLE_MARGIN = 0.1  # [m] a table="box" reaches this far beyond the cloth laid on it
 # A UR5 with its tool pointing down, elbow up: a start for IK near the table.
 _DOWN_GUESS = np.array([0.0, -1.2, 1.6, -2.0, -1.57, 0.0])
-
-
-def down_pose(position) -> np.ndarray:
-    """A tool pose pointing straight down (tool z along world -z) at ``position`` (3,) [m]."""
-    pose = np.diag([1.0, -1.0, -1.0, 1.0])
-    pose[:3, 3] = position
-    return pose
 
 
 def _arm_beside(point: np.ndarray, side: np.ndarray, base_height: float) -> object:

@@ -8,7 +8,8 @@ from __future__ import annotations
 import numpy as np
 
 from ._atomic import atomic_path
-from .colliders import ROBOT_LINK_RADIUS, link_segments, segment_frame
+from .colliders import ROBOT_LINK_RADIUS, link_segments
+from .poses import segment_frame
 
 
 def _prim_name(name: str) -> str:
