@@ -6,9 +6,10 @@ import numpy as np
 import pytest
 
 import warp_cloth as wc
-from warp_cloth import camera as cm
 from warp_cloth import cli, dataset
+from warp_cloth import vision as cm
 from warp_cloth.experiments import two_corner_scene
+from warp_cloth.vision.fitting import _scaled
 
 
 def test_calibration_recovers_a_camera_from_its_exact_projections():
@@ -82,7 +83,7 @@ def test_dissimilarity_is_0_for_a_frame_with_itself_and_100_for_disjoint_ones(tm
     cm.write_png(tmp_path / "depth.png", depth)
     read = cm.read_png(tmp_path / "depth.png")
     assert np.abs(read - depth).max() <= 0.0005 + 1e-7  # millimetre PNG
-    result = wc.compare(frame, read, camera=camera)
+    result = wc.vision.compare(frame, read, camera=camera)
     assert result["dissimilarity_percent"] == 0.0 and result["depth_rmse_m"] < 1e-3
     assert cm.compare(frame, towel.positions)["chamfer_m"] == pytest.approx(0.0, abs=1e-7)
     shifted = towel.positions + [0.0, 0.0, 0.01]
@@ -95,7 +96,7 @@ BASE = wc.Material(density=0.2, k_structural=3.0, k_shear=0.3, k_bending=0.03, d
 
 
 def test_material_fitting_recovers_the_stiffness_of_a_synthetic_observation():
-    truth = cm._scaled(BASE, "stiffness", 1.7)
+    truth = _scaled(BASE, "stiffness", 1.7)
     sim = wc.Simulator(two_corner_scene(truth), dt=1e-3, device="cpu", strain_limit=None)
     sim.run(3.0)
     camera = cm.Camera.looking_at(eye=(0.125, -1.0, 0.85), target=(0.125, 0, 0.85), width=160, height=120,
@@ -155,7 +156,7 @@ def test_cuda_renders_and_fits_like_the_cpu():
     assert cm.dissimilarity(cpu > 0, gpu > 0) < 0.5  # edge pixels may round either way
     both = (cpu > 0) & (gpu > 0)
     assert np.abs(cpu[both] - gpu[both]).max() < 1e-4
-    truth = cm._scaled(BASE, "stiffness", 1.7)
+    truth = _scaled(BASE, "stiffness", 1.7)
     sim = wc.Simulator(two_corner_scene(truth), dt=1e-3, device="cuda:0", strain_limit=None)
     sim.run(3.0)
     fit = cm.fit_material(two_corner_scene, BASE, sim.positions(), duration=3.0, device="cuda:0",

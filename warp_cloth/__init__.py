@@ -19,8 +19,7 @@ if _os.path.isfile(_os.path.join(_checkout, "pyproject.toml")) and _os.path.isfi
 ) and not _os.path.isdir(_os.path.join(_os.path.dirname(__file__), "kernels")):
     __path__.append(_checkout)
 
-from . import camera, colliders, collision, dataset, garments, grippers, materials, robots, tasks  # noqa: E402
-from .camera import compare  # noqa: E402
+from . import colliders, collision, dataset, garments, grippers, materials, robots, tasks, vision  # noqa: E402
 from .cloth import Cloth  # noqa: E402
 from .errors import ConfigurationError, SimulationDiverged, WarpClothError  # noqa: E402
 from .grippers import Gripper  # noqa: E402
@@ -65,10 +64,8 @@ __all__ = [
     "UnreachableTarget",
     "WarpClothError",
     "XPBDSolver",
-    "camera",
     "colliders",
     "collision",
-    "compare",
     "dataset",
     "garments",
     "grippers",
@@ -78,4 +75,5 @@ __all__ = [
     "search",
     "stable_dt",
     "tasks",
+    "vision",
 ]

@@ -138,7 +138,7 @@ def dataset_command(args) -> None:
 
 def lookup_command(args) -> None:
     from . import dataset
-    from .camera import read_png
+    from .vision import read_png
 
     image = read_png(args.image)
     found = dataset.lookup(args.database, **({"silhouette": image} if image.dtype == bool else {"depth": image}),

@@ -16,9 +16,9 @@ from pathlib import Path
 import numpy as np
 
 from ._atomic import atomic_path, write_text
-from .camera import Camera, dissimilarity, render_depth
 from .errors import ConfigurationError
 from .executors import resolve
+from .vision import Camera, dissimilarity, render_depth
 
 INDEX_NAME = "index.json"
 

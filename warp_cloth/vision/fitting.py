@@ -1,0 +1,149 @@
+"""Material fitting: scale a material's coefficients until a simulation matches an observation of the cloth.
+
+Each round simulates candidate scales as worlds of one batched run (through an executor, so a
+round can spread over a Ray cluster) and scores each against the observation; a parabola
+through the best three gives the answer.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from ..errors import ConfigurationError
+from .camera import Camera, point_cloud
+from .comparison import _is_point_cloud, chamfer, dissimilarity
+from .images import read_png
+from .rendering import render_depth
+
+__all__ = ["FIT_PARAMETERS", "MaterialFit", "fit_material"]
+
+
+FIT_PARAMETERS = {
+    "stiffness": ("k_structural", "k_shear", "k_bending"),
+    "structural": ("k_structural",),
+    "shear": ("k_shear",),
+    "bending": ("k_bending",),
+    "density": ("density",),
+}
+
+
+def _scaled(material, parameter: str, scale: float):
+    return dataclasses.replace(material, **{name: getattr(material, name) * scale
+                                            for name in FIT_PARAMETERS[parameter]})
+
+
+def _score(positions, faces, observed, camera) -> float:
+    """The number to minimise: Chamfer [m] for points, one-sided Chamfer for depth, dissimilarity [%] otherwise."""
+    observed = np.asarray(observed)
+    if _is_point_cloud(observed):
+        return chamfer(observed, positions)
+    simulated = render_depth((positions, faces), camera)
+    if observed.dtype == bool:
+        return dissimilarity(simulated > 0, observed)
+    if not (simulated > 0).any():
+        return float("inf")
+    return chamfer(point_cloud(observed, camera), point_cloud(simulated, camera), one_sided=True)
+
+
+def _fit_batch(scales, *, make_scene, material, parameter, observed, camera, duration, dt, device,
+               sim_options) -> list:
+    """(scale, score) for each candidate scale, simulated as worlds of one batch."""
+    from ..simulator import Simulator
+
+    built = [make_scene(_scaled(material, parameter, s)) for s in scales]
+    scenes = [b[0] if isinstance(b, tuple) else b for b in built]
+    sim = Simulator(scenes, dt=dt, device=device, on_divergence="freeze", **sim_options)
+    for world, b in enumerate(built):
+        if isinstance(b, tuple) and b[1] is not None:
+            sim.set_positions(b[1], world=world)
+    sim.run(duration, fps=max(1.0, 2.0 / duration))
+    faces = scenes[0].cloth.faces
+    return [(float(s), float("inf") if world in sim.failed else _score(sim.positions(world), faces, observed, camera))
+            for world, s in enumerate(scales)]
+
+
+@dataclass
+class MaterialFit:
+    """What ``fit_material`` found: the fitted material, its scale on the start, the remaining score, every trial."""
+
+    material: object
+    scale: float
+    score: float
+    score_name: str
+    trials: list
+
+
+def fit_material(make_scene, material, observed, *, camera: Camera | None = None, parameter: str = "stiffness",
+                 duration: float = 2.0, dt: float = 1e-3, rounds: int = 3, points: int = 9, span: float = 4.0,
+                 device=None, executor=None, batch_size: int | None = None, **sim_options) -> MaterialFit:
+    """Fit a material parameter so a simulation matches an observation of the cloth, all candidates in one batch.
+
+    Args:
+        make_scene: ``material -> Scene`` (or ``(Scene, start_positions)``) building the observed set-up
+            (cloth, grasp or pins) with a candidate material.
+        material: the starting guess.
+        observed: points (n, 3) [m], a depth image [m] or a silhouette (bool image or PNG path).
+        camera: the camera of an image observation.
+        parameter: which coefficients scale together: "stiffness" (all three spring types),
+            "structural", "shear", "bending" or "density".
+        rounds, points, span: each round simulates ``points`` scales, spaced geometrically over
+            ``span`` times either way of the best so far (first round: of 1), as worlds of one batch;
+            each later round narrows the span to one step of the last; a parabola through the best
+            three (log scale) gives the answer.
+        executor, batch_size: run each round's candidates in batches of ``batch_size`` (default:
+            one batch) through an executor ("ray", an address, ``warp_cloth.executors``).
+    Returns a MaterialFit: ``material``, ``scale``, the remaining ``score`` (Chamfer [m] or
+    dissimilarity [%]) and every trial (scale, score).
+    """
+    import functools
+
+    from ..executors import resolve
+
+    if parameter not in FIT_PARAMETERS:
+        raise ConfigurationError(f"parameter must be one of {sorted(FIT_PARAMETERS)}, got {parameter!r}")
+    if isinstance(observed, (str, Path)):
+        observed = read_png(observed)
+    observed = np.asarray(observed)
+    is_points = _is_point_cloud(observed)
+    if not is_points and camera is None:
+        raise ConfigurationError("fitting to an image needs the camera that took it: pass camera=")
+    score_name = "chamfer_m" if is_points or observed.dtype != bool else "dissimilarity_percent"
+    trials = []
+    runner = resolve(executor)
+    device = runner.device_for(device)
+    work = functools.partial(_fit_batch, make_scene=make_scene, material=material, parameter=parameter,
+                             observed=observed, camera=camera, duration=duration, dt=dt, device=device,
+                             sim_options=sim_options)
+
+    def simulate(scales):
+        size = batch_size or len(scales)
+        batches = [list(scales[i:i + size]) for i in range(0, len(scales), size)]
+        for outcome in runner.map(work, batches):
+            if outcome.error is not None:
+                raise ConfigurationError(f"material fitting: a batch failed: {outcome.error}")
+            trials.extend(outcome.value)
+
+    center, step = 1.0, np.log(span)
+    for _ in range(rounds):
+        logs = np.log(center) + np.linspace(-step, step, points)
+        simulate(np.exp(logs))
+        best = min(trials, key=lambda t: t[1])
+        center, step = best[0], 2.0 * step / (points - 1)
+    ordered = sorted(dict(trials).items())  # each round re-runs the last best: one entry per scale
+    scales = np.array([t[0] for t in ordered])
+    scores = np.array([t[1] for t in ordered])
+    k = int(np.argmin(scores))
+    estimate = scales[k]
+    if 0 < k < len(scales) - 1 and np.all(np.isfinite(scores[k - 1:k + 2])):
+        x, y = np.log(scales[k - 1:k + 2]) - np.log(scales[k]), scores[k - 1:k + 2]  # centred: well conditioned
+        a, b, _ = np.polyfit(x, y, 2)
+        if a > 0:
+            estimate = float(scales[k] * np.exp(np.clip(-b / (2 * a), x[0], x[2])))
+    simulate([estimate])
+    fitted = _scaled(material, parameter, estimate)
+    return MaterialFit(material=fitted, scale=float(estimate), score=trials[-1][1], score_name=score_name,
+                       trials=trials)
