@@ -17,7 +17,7 @@ import numpy as np
 
 from ._atomic import atomic_path, write_text
 from .errors import ConfigurationError
-from .executors import resolve
+from .executors import BatchDriver
 from .vision import Camera, dissimilarity, render_depth
 
 INDEX_NAME = "index.json"
@@ -51,8 +51,7 @@ def generate(cloth, out_dir, *, grasps, materials: dict, camera: Camera | None =
     out.mkdir(parents=True, exist_ok=True)
     if not materials:
         raise ConfigurationError("generate needs at least one material")
-    runner = resolve(executor)
-    device = runner.device_for(device)
+    driver = BatchDriver(executor, device)
     camera = camera or default_camera(float(np.ptp(cloth.positions[:, 0])), height=height)
     jobs = [(g, name) for name in materials for g in grasps]
     entries = _read_index(out)
@@ -60,38 +59,24 @@ def generate(cloth, out_dir, *, grasps, materials: dict, camera: Camera | None =
     todo = [(k, g, name) for k, (g, name) in enumerate(jobs) if (_key(g), name) not in done]
     failed = []
     # One material per batch: worlds of a batch share the thickness, and may not share anything else.
-    batches = [[job for job in todo if job[2] == name] for name in materials]
-    batches = [batch[i:i + batch_size] for batch in batches for i in range(0, len(batch), batch_size)]
-    bar = None
-    if progress:
-        from tqdm import tqdm
-
-        bar = tqdm(total=len(jobs), initial=len(jobs) - len(todo), unit="state", desc="dataset")
+    batches = driver.chunk(todo, batch_size, key=lambda job: job[2])
     work = functools.partial(_simulate_batch, cloth=cloth, materials=materials, camera=camera, height=height,
-                             duration=duration, dt=dt, device=device, task_options=task_options)
-    for outcome in runner.map(work, batches):
-        batch = batches[outcome.index]
-        if outcome.error is not None:
-            failed += [{"grasp": _key(g), "material": name, "reason": f"its batch failed: {outcome.error}"}
-                       for _, g, name in batch]
-        else:
-            for k, g, name, result in outcome.value:
-                if isinstance(result, str):
-                    failed.append({"grasp": _key(g), "material": name, "reason": result})
-                    continue
-                points, depth = result
-                entry = {"file": f"{k:06d}.npz", "grasp": _key(g), "material": name,
-                         "parameters": dataclasses.asdict(materials[name])}
-                with atomic_path(out / entry["file"]) as temporary, open(temporary, "wb") as handle:
-                    np.savez_compressed(handle, points=points, faces=cloth.faces, depth=depth, silhouette=depth > 0,
-                                        grasp=np.asarray(str(entry["grasp"])), material=np.asarray(name))
-                entries.append(entry)
+                             duration=duration, dt=dt, device=driver.device, task_options=task_options)
+    for _, results in driver.run(work, batches, failed=lambda job, reason: (*job, reason),
+                                 progress=("dataset", "state") if progress else None, done=len(jobs) - len(todo)):
+        for k, g, name, result in results:
+            if isinstance(result, str):
+                failed.append({"grasp": _key(g), "material": name, "reason": result})
+                continue
+            points, depth = result
+            entry = {"file": f"{k:06d}.npz", "grasp": _key(g), "material": name,
+                     "parameters": dataclasses.asdict(materials[name])}
+            with atomic_path(out / entry["file"]) as temporary, open(temporary, "wb") as handle:
+                np.savez_compressed(handle, points=points, faces=cloth.faces, depth=depth, silhouette=depth > 0,
+                                    grasp=np.asarray(str(entry["grasp"])), material=np.asarray(name))
+            entries.append(entry)
         entries.sort(key=lambda e: e["file"])
         _write_index(out, entries, camera, failed)
-        if bar is not None:
-            bar.update(len(batch))
-    if bar is not None:
-        bar.close()
     if not batches:  # nothing left to simulate: still leave an index (each batch above wrote one)
         _write_index(out, entries, camera, failed)
     return entries

@@ -1,9 +1,11 @@
 """Where batches run: in this process (the default), or as Ray tasks, one device each, across a cluster.
 
 Search, material fitting and the dataset generator cut their work into batches (each one batched
-Simulator run) and hand them to an executor. Results come back as batches finish, in whatever
-order; a batch that raises, or whose worker dies, is retried ``retries`` times and then reported
-as failed with its reason while the others go on.
+Simulator run) and hand them to an executor through one ``BatchDriver``: it chunks the jobs,
+picks the executor and the device, shows progress, and turns a failed batch into one failure row
+per job. Results come back as batches finish, in whatever order; a batch that raises, or whose
+worker dies, is retried ``retries`` times and then reported as failed with its reason while the
+others go on.
 
     wc.search(task, candidates, metric="coverage", executor="ray")            # ray.init() as configured
     wc.search(task, candidates, metric="coverage", executor="ray://head:10001")
@@ -16,6 +18,8 @@ from collections.abc import Callable, Iterator
 from dataclasses import dataclass
 
 from .errors import ConfigurationError
+
+__all__ = ["BatchDriver", "BatchOutcome", "InProcessExecutor", "RayExecutor", "resolve"]
 
 
 @dataclass
@@ -112,3 +116,62 @@ def resolve(executor) -> InProcessExecutor | RayExecutor:
     if isinstance(executor, str):
         return RayExecutor(None if executor == "ray" else executor)
     raise ConfigurationError(f'executor must be None, "ray", a Ray address or an executor, got {executor!r}')
+
+
+class BatchDriver:
+    """The one batch loop of search, material fitting and the dataset: chunk, run, report failures, show progress.
+
+    Args:
+        executor: as for ``resolve`` (None: this process).
+        device: the caller's device; ``self.device`` is the one batches simulate on (a Ray
+            executor's task device when None).
+    """
+
+    def __init__(self, executor=None, device=None):
+        self.executor = resolve(executor)
+        self.device = self.executor.device_for(device)
+
+    @staticmethod
+    def chunk(jobs, size: int | None, key: Callable | None = None) -> list:
+        """Consecutive batches of at most ``size`` jobs (None: one batch); with ``key``, jobs of one key only.
+
+        Keyed groups come in the order their first job appears; an empty job list gives no batch.
+        """
+        jobs = list(jobs)
+        groups = [jobs]
+        if key is not None:
+            keys = list(dict.fromkeys(key(job) for job in jobs))
+            groups = [[job for job in jobs if key(job) == k] for k in keys]
+        out = []
+        for group in groups:
+            step = size or len(group)
+            out += [group[i:i + step] for i in range(0, len(group), step)]
+        return out
+
+    def run(self, work: Callable, batches: list, *, failed: Callable, progress: tuple | None = None,
+            done: int = 0) -> Iterator[tuple]:
+        """Run ``work(batch)`` for every batch; yield ``(batch, results)`` as each finishes.
+
+        ``results`` is what ``work`` returned, or, for a batch that failed as a whole,
+        ``[failed(job, reason) for job in batch]`` with reason "its batch failed: <why>".
+        ``progress``: None, or ``(description, unit)`` for a bar over the jobs; ``done`` jobs
+        count as finished before the first batch (a resumed run).
+        """
+        bar = None
+        if progress is not None:
+            from tqdm import tqdm
+
+            description, unit = progress
+            bar = tqdm(total=done + sum(len(b) for b in batches), initial=done, unit=unit, desc=description)
+        try:
+            for outcome in self.executor.map(work, batches):
+                batch = batches[outcome.index]
+                if outcome.error is None:
+                    yield batch, outcome.value
+                else:
+                    yield batch, [failed(job, f"its batch failed: {outcome.error}") for job in batch]
+                if bar is not None:
+                    bar.update(len(batch))
+        finally:
+            if bar is not None:
+                bar.close()

@@ -19,7 +19,7 @@ from collections.abc import Callable
 from dataclasses import dataclass, field
 
 from .errors import ConfigurationError, WarpClothError
-from .executors import resolve
+from .executors import BatchDriver
 from .robots import KinematicsError
 from .simulator import RunResult
 from .tasks import run_batch
@@ -119,29 +119,15 @@ def search(task: Callable, candidates, *, metric, maximize: bool | None = None, 
         if name not in METRIC_DIRECTIONS:
             raise ConfigurationError(f"say whether {name!r} is better large or small: pass maximize=True or False")
         maximize = METRIC_DIRECTIONS[name]
-    runner = resolve(executor)
-    device = runner.device_for(device)
-    options = {**options, "device": device}
-    chunks = [list(enumerate(candidates[begin:begin + batch_size], start=begin))
-              for begin in range(0, len(candidates), batch_size)]
+    driver = BatchDriver(executor, device)
+    options = {**options, "device": driver.device}
+    chunks = driver.chunk(enumerate(candidates), batch_size)
     rows = []
-    bar = None
-    if progress:
-        from tqdm import tqdm
-
-        bar = tqdm(total=len(candidates), unit="candidate", desc="searching")
     start = time.perf_counter()
     work = functools.partial(_run_chunk, task, score_of=score_of, duration=duration, dt=dt, fps=fps, options=options)
-    for outcome in runner.map(work, chunks):
-        chunk = chunks[outcome.index]
-        if outcome.error is None:
-            rows += outcome.value
-        else:
-            rows += [_failed_row(index, candidate, f"its batch failed: {outcome.error}") for index, candidate in chunk]
-        if bar is not None:
-            bar.update(len(chunk))
-    if bar is not None:
-        bar.close()
+    for _, chunk_rows in driver.run(work, chunks, failed=lambda job, reason: _failed_row(*job, reason),
+                                    progress=("searching", "candidate") if progress else None):
+        rows += chunk_rows
     rows.sort(key=lambda r: r["index"])
     good = sorted((r for r in rows if not r["failed"]), key=lambda r: r["score"], reverse=maximize)
     for rank, row in enumerate(good, start=1):

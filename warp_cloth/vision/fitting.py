@@ -66,6 +66,11 @@ def _fit_batch(scales, *, make_scene, material, parameter, observed, camera, dur
             for world, s in enumerate(scales)]
 
 
+def _refuse(scale, reason: str):
+    """A fit needs every candidate's score: a failed batch stops it."""
+    raise ConfigurationError(f"material fitting: {reason}")
+
+
 @dataclass
 class MaterialFit:
     """What ``fit_material`` found: the fitted material, its scale on the start, the remaining score, every trial."""
@@ -101,7 +106,7 @@ def fit_material(make_scene, material, observed, *, camera: Camera | None = None
     """
     import functools
 
-    from ..executors import resolve
+    from ..executors import BatchDriver
 
     if parameter not in FIT_PARAMETERS:
         raise ConfigurationError(f"parameter must be one of {sorted(FIT_PARAMETERS)}, got {parameter!r}")
@@ -113,19 +118,14 @@ def fit_material(make_scene, material, observed, *, camera: Camera | None = None
         raise ConfigurationError("fitting to an image needs the camera that took it: pass camera=")
     score_name = "chamfer_m" if is_points or observed.dtype != bool else "dissimilarity_percent"
     trials = []
-    runner = resolve(executor)
-    device = runner.device_for(device)
+    driver = BatchDriver(executor, device)
     work = functools.partial(_fit_batch, make_scene=make_scene, material=material, parameter=parameter,
-                             observed=observed, camera=camera, duration=duration, dt=dt, device=device,
+                             observed=observed, camera=camera, duration=duration, dt=dt, device=driver.device,
                              sim_options=sim_options)
 
     def simulate(scales):
-        size = batch_size or len(scales)
-        batches = [list(scales[i:i + size]) for i in range(0, len(scales), size)]
-        for outcome in runner.map(work, batches):
-            if outcome.error is not None:
-                raise ConfigurationError(f"material fitting: a batch failed: {outcome.error}")
-            trials.extend(outcome.value)
+        for _, results in driver.run(work, driver.chunk(scales, batch_size), failed=_refuse):
+            trials.extend(results)
 
     center, step = 1.0, np.log(span)
     for _ in range(rounds):
