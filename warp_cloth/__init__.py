@@ -22,12 +22,12 @@ if _os.path.isfile(_os.path.join(_checkout, "pyproject.toml")) and _os.path.isfi
 from . import colliders, collision, dataset, garments, grippers, materials, robots, tasks, vision  # noqa: E402
 from .cloth import Cloth  # noqa: E402
 from .errors import ConfigurationError, SimulationDiverged, WarpClothError  # noqa: E402
+from .grasp_search import SearchResult, search  # noqa: E402
 from .grippers import Gripper  # noqa: E402
 from .materials import Material  # noqa: E402
 from .model import Control, Model, State  # noqa: E402
 from .robots import UnreachableTarget  # noqa: E402
 from .scene import Scene  # noqa: E402
-from .search import SearchResult, search  # noqa: E402
 from .simulator import RunResult, Simulator, stable_dt  # noqa: E402
 from .solver import (  # noqa: E402
     INTEGRATORS,

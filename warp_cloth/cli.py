@@ -200,8 +200,8 @@ def search_command(args) -> None:
     import itertools
 
     from ._atomic import write_text
+    from .grasp_search import search
     from .scenefile import builtin_scene_files, load_scene_file
-    from .search import search
 
     builtins = builtin_scene_files()
     path = Path(args.scene) if args.scene not in builtins else builtins[args.scene]

@@ -1,4 +1,4 @@
-"""Search over grasps and paths: many candidate tasks simulated together as worlds of one batch, ranked.
+"""Search over grasps and paths (the module behind `wc.search`): candidate tasks simulated as worlds of batches, ranked.
 
 The source paper's loop (simulate, change the grasp point, simulate again until the handling
 succeeds) as one batched run per chunk of candidates:
