@@ -16,6 +16,11 @@ import warp as wp
 
 from ..kernels import kinematics
 
+__all__ = [
+    "JOINT_KINDS", "Joint", "KinematicChain", "KinematicsError", "UnreachableTarget", "cross3", "rot_x", "rot_z",
+    "rotation_about", "rotation_error", "rpy_pose", "translation",
+]
+
 JOINT_KINDS = ("revolute", "prismatic")
 
 

@@ -6,6 +6,8 @@ import numpy as np
 
 from .chain import KinematicChain
 
+__all__ = ["RVM1", "UR5"]
+
 # UR5 CB3, standard DH: Universal Robots, "Parameters for calculations of kinematics and dynamics"
 # (support article, UR5 CB-series). a [m], alpha [rad], d [m], theta offset [rad].
 UR5_DH = np.array([

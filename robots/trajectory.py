@@ -16,6 +16,8 @@ import numpy as np
 
 from .chain import KinematicChain, KinematicsError, _finite
 
+__all__ = ["Arc", "JointTrajectory", "Line"]
+
 
 @dataclass(frozen=True)
 class Line:

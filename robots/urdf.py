@@ -9,6 +9,8 @@ import numpy as np
 
 from .chain import Joint, KinematicChain, KinematicsError, rpy_pose
 
+__all__ = ["load_urdf"]
+
 _MOVING = {"revolute": "revolute", "continuous": "revolute", "prismatic": "prismatic"}
 
 

@@ -7,6 +7,32 @@
     scene.pin([0])
     sim = wc.Simulator(scene, integrator="symplectic_euler", dt=1e-3, strain_limit=0.1)
     result = sim.run(duration=2.0, fps=30, usd="hang.usd")
+
+Each public name has one home. ``wc.__all__`` holds the core classes and functions (``wc.Cloth``,
+``wc.Simulator``, ``wc.search``...); everything else is ``wc.<module>.<name>`` of one of these
+public modules (each lists its names in ``__all__``):
+
+| module | what lives there |
+|---|---|
+| ``materials`` | material presets (``SEED_TABLE_I``, ``COTTON``, ``DENIM``, ``SILK``, ``PRESETS``) |
+| ``garments`` | towel, shirt and pants patterns (``towel``, ``shirt``, ``pants``, outlines) |
+| ``meshes`` | cloth from a triangle mesh file, mesh export |
+| ``colliders`` | rigid obstacles: ``Sphere``, ``Box``, ``Capsule``, ``Mesh``, robot links |
+| ``collision`` | the contact passes and ``hashed_pairs`` |
+| ``robots`` | kinematic chains, ``UR5``, ``RVM1``, URDF, trajectories |
+| ``poses`` | rotation and pose helpers (quaternions, rotation vectors, ``down_pose``) |
+| ``tasks`` | ``Hang``, ``Spread``, ``Fold``, ``coverage``, ``run_batch`` |
+| ``vision`` | camera, calibration, rendering, PNG images, comparison, material fitting |
+| ``dataset`` | the database of simulated states: ``generate``, ``lookup`` |
+| ``executors`` | where batches run (in process, Ray) and the shared ``BatchDriver`` |
+| ``scenefile`` | TOML scene files |
+| ``experiments`` | built-in scenes (the seed paper's hanging experiment) |
+| ``usd`` | USD export |
+
+The other modules (``cloth``, ``errors``, ``grippers``, ``grasp_search``, ``model``, ``scene``,
+``simulator``, ``solver``, ``stability``) hold the names of ``wc.__all__``: use those as ``wc.<name>``.
+One deliberate second path: ``wc.UnreachableTarget`` is ``wc.robots.UnreachableTarget`` (the robots
+package stands alone and raises it; users catch it from ``wc`` with the other errors).
 """
 
 import os as _os
@@ -19,7 +45,22 @@ if _os.path.isfile(_os.path.join(_checkout, "pyproject.toml")) and _os.path.isfi
 ) and not _os.path.isdir(_os.path.join(_os.path.dirname(__file__), "kernels")):
     __path__.append(_checkout)
 
-from . import colliders, collision, dataset, garments, grippers, materials, robots, tasks, vision  # noqa: E402
+from . import (  # noqa: E402
+    colliders,
+    collision,
+    dataset,
+    executors,
+    experiments,
+    garments,
+    materials,
+    meshes,
+    poses,
+    robots,
+    scenefile,
+    tasks,
+    usd,
+    vision,
+)
 from .cloth import Cloth  # noqa: E402
 from .errors import ConfigurationError, SimulationDiverged, WarpClothError  # noqa: E402
 from .grasp_search import SearchResult, search  # noqa: E402
@@ -41,6 +82,11 @@ from .solver import (  # noqa: E402
 from .stability import StableStep  # noqa: E402
 
 __version__ = "0.1.0"
+
+# The public modules of the table above, reachable as attributes (wc.vision.Camera, wc.tasks.Hang ...);
+# tests/test_public_api.py checks their __all__.
+_PUBLIC_MODULES = (colliders, collision, dataset, executors, experiments, garments, materials, meshes, poses, robots,
+                   scenefile, tasks, usd, vision)
 
 __all__ = [
     "INTEGRATORS",
@@ -64,16 +110,7 @@ __all__ = [
     "UnreachableTarget",
     "WarpClothError",
     "XPBDSolver",
-    "colliders",
-    "collision",
-    "dataset",
-    "garments",
-    "grippers",
     "make_solver",
-    "materials",
-    "robots",
     "search",
     "stable_dt",
-    "tasks",
-    "vision",
 ]

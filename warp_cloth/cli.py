@@ -11,6 +11,8 @@ import numpy as np
 
 from .errors import WarpClothError
 
+__all__ = ["main"]
+
 
 def _parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(

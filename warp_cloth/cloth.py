@@ -10,6 +10,8 @@ from ._validate import finite_points, finite_vector, positive_float
 from .errors import ConfigurationError
 from .materials import LATTICE_SPRING_TYPES, SEED_TABLE_I, SPRING_TYPES, Material
 
+__all__ = ["Cloth", "Lattice", "lattice_springs"]
+
 # In-plane axes (i direction, j direction) for each lattice plane. For "xz" rows go down (-z) from
 # the origin, so the lattice hangs from its first row like a curtain from a rod.
 _PLANE_AXES = {

@@ -24,6 +24,8 @@ from .poses import pose_matrix as _pose_matrix
 from .poses import rotation_matrix as _rotation_matrix
 from .poses import segment_frame
 
+__all__ = ["ROBOT_LINK_RADIUS", "Box", "Capsule", "Collider", "Mesh", "Sphere", "link_segments", "robot_links"]
+
 SPHERE, BOX, CAPSULE, MESH = 0, 1, 2, 3  # must match kernels/collision.py COLLIDER_*
 
 

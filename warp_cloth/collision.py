@@ -15,6 +15,8 @@ from .kernels import collision
 from .meshes import triangles
 from .model import Control, Model, State
 
+__all__ = ["ContactPasses", "grid_side", "hashed_pairs", "longest_edge", "triangle_bvh"]
+
 # Pairs closer than this many thicknesses in the rest shape never collide, so the lattice does not fight itself.
 REST_EXCLUSION_THICKNESSES = 2.0
 # "auto" triangle search: the grid up to this many particles on CUDA (and always on the CPU), the BVH

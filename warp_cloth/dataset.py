@@ -20,6 +20,8 @@ from .errors import ConfigurationError
 from .executors import BatchDriver
 from .vision import Camera, dissimilarity, render_depth
 
+__all__ = ["INDEX_NAME", "default_camera", "generate", "load_camera", "lookup"]
+
 INDEX_NAME = "index.json"
 
 

@@ -1,5 +1,7 @@
 """All warp-cloth exceptions."""
 
+__all__ = ["ConfigurationError", "SimulationDiverged", "WarpClothError"]
+
 
 class WarpClothError(Exception):
     """Base class of every error warp-cloth raises on purpose."""

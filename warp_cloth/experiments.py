@@ -5,6 +5,11 @@ from .errors import ConfigurationError
 from .materials import SEED_TABLE_I
 from .scene import Scene
 
+__all__ = [
+    "GARMENTS", "SEED_HANG_HEIGHT", "SEED_NX", "SEED_NY", "SEED_SPACING", "garment_hanging_scene",
+    "seed_hanging_scene", "two_corner_scene",
+]
+
 SEED_NX, SEED_NY, SEED_SPACING = 10, 5, 0.08  # the paper's 10 x 5 cloth, points 80 mm apart
 SEED_HANG_HEIGHT = 1.0  # [m] the held corner's height above the table
 

@@ -22,6 +22,11 @@ from .cloth import Cloth
 from .errors import ConfigurationError
 from .materials import COTTON, DENIM, Material
 
+__all__ = [
+    "Outline", "boundary_vertices", "fill_outline", "pants", "pants_outline", "pattern_cloth", "shirt",
+    "shirt_outline", "towel",
+]
+
 # Placement axes (u, v) for each plane.
 _PLANE_AXES = {
     "xy": ((1.0, 0.0, 0.0), (0.0, 1.0, 0.0)),

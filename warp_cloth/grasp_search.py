@@ -24,6 +24,8 @@ from .robots import KinematicsError
 from .simulator import RunResult
 from .tasks import run_batch
 
+__all__ = ["METRIC_DIRECTIONS", "SearchResult", "search"]
+
 # Metrics whose better direction is known (True: larger is better).
 METRIC_DIRECTIONS = {"coverage": True, "fold_error": False, "hang_height": True, "hang_width": True}
 

@@ -14,6 +14,8 @@ from ._validate import positive_float
 from .errors import ConfigurationError
 from .robots import JointTrajectory, KinematicChain
 
+__all__ = ["Gripper"]
+
 
 class Gripper:
     """A gripper at ``arm``'s tool frame, moving along ``trajectory`` (a JointTrajectory).

@@ -4,6 +4,8 @@ from dataclasses import dataclass, fields
 
 from ._validate import positive_float
 
+__all__ = ["COTTON", "DENIM", "LATTICE_SPRING_TYPES", "PRESETS", "SEED_TABLE_I", "SILK", "SPRING_TYPES"]
+
 
 @dataclass(frozen=True)
 class Material:

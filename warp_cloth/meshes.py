@@ -11,6 +11,8 @@ from .cloth import Cloth
 from .errors import ConfigurationError
 from .materials import COTTON, Material
 
+__all__ = ["EXPORT_SUFFIXES", "MESH_SUFFIXES", "cloth_from_mesh", "export_mesh", "triangles"]
+
 MESH_SUFFIXES = (".obj", ".ply", ".stl", ".glb", ".gltf", ".off")
 EXPORT_SUFFIXES = (".obj", ".ply", ".glb", ".stl", ".off")
 # A triangle pair is read as a split quad when the angles facing the shared edge are this close to 90 deg.

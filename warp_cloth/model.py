@@ -19,6 +19,8 @@ from .materials import LATTICE_SPRING_TYPES, SPRING_TYPES
 from .poses import pose_to_transform, rotation_vector
 from .scene import Scene
 
+__all__ = ["LIMITED_SPRING_TYPES", "Control", "Model", "State"]
+
 # Springs that strain limiting keeps from over-stretching (bending springs bend, so they stay free).
 LIMITED_SPRING_TYPES = ("structural", "shear", "stitch")
 

@@ -8,6 +8,8 @@ from ._validate import finite_vector, particle_indices, positive_float
 from .cloth import Cloth
 from .errors import ConfigurationError
 
+__all__ = ["Scene"]
+
 
 class Scene:
     """What is simulated: a cloth, gravity [m s^-2], an optional ground plane, wind, pinned particles.

@@ -30,6 +30,8 @@ from .errors import ConfigurationError
 from .materials import PRESETS, Material
 from .scene import Scene
 
+__all__ = ["BUILTIN_DIRECTORY", "SceneFile", "builtin_scene_files", "describe", "load_scene_file"]
+
 if sys.version_info >= (3, 11):
     import tomllib
 else:  # pragma: no cover - Python 3.10

@@ -17,6 +17,11 @@ from .errors import ConfigurationError
 from .kernels import implicit, integrate, rk4, strain_limit, xpbd
 from .model import Control, Model, State
 
+__all__ = [
+    "EULER_INTEGRATORS", "INTEGRATORS", "LATTICE_ROWS_PER_THREAD", "SPRING_KERNELS", "EulerSolver",
+    "ImplicitEulerSolver", "RK4Solver", "Solver", "XPBDSolver", "make_solver",
+]
+
 # Euler name -> use_old_velocity flag of the integrate kernels ("forward_euler" names explicit Euler too).
 EULER_INTEGRATORS = {"symplectic_euler": 0, "explicit_euler": 1, "forward_euler": 1}
 INTEGRATORS = (*EULER_INTEGRATORS, "rk4", "implicit_euler", "xpbd")

@@ -10,6 +10,8 @@ import numpy as np
 from .errors import ConfigurationError
 from .materials import SPRING_TYPES
 
+__all__ = ["IMPLICIT_AUTO_FACTOR", "IMPLICIT_AUTO_MAX", "StableStep", "auto_dt", "stable_step"]
+
 # Where each scheme's stability region meets the imaginary axis (|omega dt| up to this) and the
 # negative real axis (|c dt| up to this). Forward Euler never contains the imaginary axis.
 _IMAGINARY_REACH = {"symplectic_euler": 2.0, "rk4": 2.0 * math.sqrt(2.0)}

@@ -21,6 +21,8 @@ from .robots import UR5, Arc, JointTrajectory, Line
 from .scene import Scene
 from .simulator import RunResult, Simulator
 
+__all__ = ["ARM_CLEARANCE", "GRIPPER_LENGTH", "TABLE_MARGIN", "Fold", "Hang", "Spread", "Task", "coverage", "run_batch"]
+
 GRIPPER_LENGTH = 0.1  # [m] from the UR5 flange to the gripper tip
 ARM_CLEARANCE = 0.35  # [m] from the cloth's edge to an arm's base
 TABLE_MARGIN = 0.1  # [m] a table="box" reaches this far beyond the cloth laid on it

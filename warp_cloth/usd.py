@@ -11,6 +11,8 @@ from ._atomic import atomic_path
 from .colliders import ROBOT_LINK_RADIUS, link_segments
 from .poses import segment_frame
 
+__all__ = ["link_transforms", "write_cloth_usd"]
+
 
 def _prim_name(name: str) -> str:
     """A valid USD prim name from an arm's name ("RV-M1" -> "RV_M1")."""
