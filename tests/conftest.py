@@ -1,3 +1,5 @@
+"""Shared test helpers: the cuda marker, one-spring scenes and the seed hanging scene."""
+
 import numpy as np
 import pytest
 import warp as wp

@@ -1,3 +1,5 @@
+"""Cloth lattices: indexing, spring counts, masses from density, spring colouring and the strain measure."""
+
 import numpy as np
 import pytest
 

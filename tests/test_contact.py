@@ -1,3 +1,4 @@
+"""Ground contact: a towel dropped flat comes to rest on the table."""
 
 import warp_cloth as wc
 

@@ -1,3 +1,5 @@
+"""USD export: frames and points as the simulator left them, whole-or-nothing writes, file permissions."""
+
 import os
 
 import numpy as np
