@@ -92,7 +92,11 @@ def pose_to_transform(pose: np.ndarray) -> wp.transform:
 
 
 def rotation_vector(rotation: np.ndarray) -> np.ndarray:
-    """Axis times angle [rad] of a 3x3 rotation matrix, shape (3,)."""
+    """Axis times angle [rad] of a 3x3 rotation matrix, shape (3,).
+
+    Through the quaternion, so it keeps full precision for the small turns of one video frame
+    (the robots' ``rotation_error`` takes an arccos of the trace, which loses them; IK can afford that).
+    """
     q = matrix_to_quaternion(rotation)
     if q[3] < 0.0:
         q = -q
