@@ -8,12 +8,14 @@ through the best three gives the answer.
 from __future__ import annotations
 
 import dataclasses
+import functools
 from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
 
 from ..errors import ConfigurationError
+from ..executors import BatchDriver
 from .camera import Camera, point_cloud
 from .comparison import _is_point_cloud, chamfer, dissimilarity
 from .images import read_png
@@ -104,10 +106,6 @@ def fit_material(make_scene, material, observed, *, camera: Camera | None = None
     Returns a MaterialFit: ``material``, ``scale``, the remaining ``score`` (Chamfer [m] or
     dissimilarity [%]) and every trial (scale, score).
     """
-    import functools
-
-    from ..executors import BatchDriver
-
     if parameter not in FIT_PARAMETERS:
         raise ConfigurationError(f"parameter must be one of {sorted(FIT_PARAMETERS)}, got {parameter!r}")
     if isinstance(observed, (str, Path)):
