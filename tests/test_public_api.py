@@ -90,3 +90,16 @@ LIBRARY_FILES = sorted(p.relative_to(ROOT).as_posix() for folder in ("warp_cloth
 def test_every_module_starts_with_a_docstring(path):
     tree = ast.parse((ROOT / path).read_text())
     assert (ast.get_docstring(tree) or "").strip(), f"{path} has no module docstring"
+
+
+def test_every_subpackage_is_installed():
+    try:
+        import tomllib
+    except ModuleNotFoundError:  # Python 3.10
+        import tomli as tomllib
+    listed = set(tomllib.loads((ROOT / "pyproject.toml").read_text())["tool"]["setuptools"]["packages"])
+    package = ROOT / "warp_cloth"
+    found = {"warp_cloth", "warp_cloth.kernels", "warp_cloth.robots"}
+    found |= {".".join(("warp_cloth", *init.parent.relative_to(package).parts)) for init in package.rglob("__init__.py")
+              if init.parent != package}
+    assert found <= listed, f"pyproject.toml's [tool.setuptools] packages lacks {sorted(found - listed)}"
