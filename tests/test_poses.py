@@ -61,3 +61,12 @@ def test_down_pose_and_segment_frame():
     np.testing.assert_allclose(frame[:3, 2], [0, 1, 0])
     np.testing.assert_allclose(frame[:3, 3], [0, 1, 0])
     np.testing.assert_allclose(frame[:3, :3] @ frame[:3, :3].T, np.eye(3), atol=1e-15)
+
+
+def test_base_pose_from_a_position_and_a_yaw():
+    pose = poses.base_pose([0.5, -0.2, 0.7, np.pi / 2])
+    np.testing.assert_allclose(pose[:3, :3], turn_z(np.pi / 2), atol=1e-15)
+    np.testing.assert_array_equal(pose[:3, 3], [0.5, -0.2, 0.7])
+    np.testing.assert_array_equal(poses.base_pose(np.eye(4)), np.eye(4))
+    with pytest.raises(wc.ConfigurationError, match="arm base must be"):
+        poses.base_pose([1.0, 2.0])

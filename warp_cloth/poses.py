@@ -18,6 +18,7 @@ from .errors import ConfigurationError
 from .robots.chain import rotation_about
 
 __all__ = [
+    "base_pose",
     "down_pose",
     "matrix_to_quaternion",
     "pose_matrix",
@@ -111,6 +112,20 @@ def rotation_from_vector(vector) -> np.ndarray:
     vector = np.asarray(vector, dtype=np.float64)
     angle = np.linalg.norm(vector)
     return np.eye(3) if angle < 1e-12 else rotation_about(vector / angle, angle)[:3, :3]
+
+
+def base_pose(value) -> np.ndarray:
+    """An arm base pose (4x4) from a 4x4 pose or (x, y, z, yaw) [m, m, m, rad]: a turn by yaw about z."""
+    array = np.asarray(value, dtype=np.float64)
+    if array.shape == (4, 4) and np.all(np.isfinite(array)):
+        return array
+    if array.shape == (4,) and np.all(np.isfinite(array)):
+        x, y, z, yaw = array
+        pose = np.eye(4)
+        pose[:2, :2] = [[np.cos(yaw), -np.sin(yaw)], [np.sin(yaw), np.cos(yaw)]]
+        pose[:3, 3] = [x, y, z]
+        return pose
+    raise ConfigurationError(f"an arm base must be a 4x4 pose or [x, y, z, yaw], got {value!r}")
 
 
 def down_pose(position) -> np.ndarray:

@@ -16,6 +16,7 @@ from .cloth import Cloth
 from .colliders import Box, Collider
 from .errors import ConfigurationError
 from .grippers import Gripper
+from .poses import base_pose as _base_pose
 from .poses import down_pose
 from .robots import UR5, Arc, JointTrajectory, Line
 from .scene import Scene
@@ -42,20 +43,6 @@ def _arm_beside(point: np.ndarray, side: np.ndarray, base_height: float) -> obje
 def _cross2(u: np.ndarray, v: np.ndarray) -> np.ndarray:
     """z component of the cross product of 2D vectors (broadcasting)."""
     return u[..., 0] * v[..., 1] - u[..., 1] * v[..., 0]
-
-
-def _base_pose(value) -> np.ndarray:
-    """An arm base from a 4x4 pose or (x, y, z, yaw) [m, m, m, rad]."""
-    array = np.asarray(value, dtype=np.float64)
-    if array.shape == (4, 4) and np.all(np.isfinite(array)):
-        return array
-    if array.shape == (4,) and np.all(np.isfinite(array)):
-        x, y, z, yaw = array
-        pose = np.eye(4)
-        pose[:2, :2] = [[np.cos(yaw), -np.sin(yaw)], [np.sin(yaw), np.cos(yaw)]]
-        pose[:3, 3] = [x, y, z]
-        return pose
-    raise ConfigurationError(f"an arm base must be a 4x4 pose or [x, y, z, yaw], got {value!r}")
 
 
 def coverage(cloth: Cloth, positions: np.ndarray, cell: float | None = None) -> float:
