@@ -11,6 +11,8 @@ import numpy as np
 
 from .errors import WarpClothError
 
+__all__ = ["main"]
+
 
 def _parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(
@@ -138,7 +140,7 @@ def dataset_command(args) -> None:
 
 def lookup_command(args) -> None:
     from . import dataset
-    from .camera import read_png
+    from .vision import read_png
 
     image = read_png(args.image)
     found = dataset.lookup(args.database, **({"silhouette": image} if image.dtype == bool else {"depth": image}),
@@ -200,8 +202,8 @@ def search_command(args) -> None:
     import itertools
 
     from ._atomic import write_text
+    from .grasp_search import search
     from .scenefile import builtin_scene_files, load_scene_file
-    from .search import search
 
     builtins = builtin_scene_files()
     path = Path(args.scene) if args.scene not in builtins else builtins[args.scene]

@@ -16,22 +16,19 @@ from .cloth import Cloth
 from .colliders import Box, Collider
 from .errors import ConfigurationError
 from .grippers import Gripper
+from .poses import base_pose as _base_pose
+from .poses import down_pose
 from .robots import UR5, Arc, JointTrajectory, Line
 from .scene import Scene
 from .simulator import RunResult, Simulator
+
+__all__ = ["ARM_CLEARANCE", "GRIPPER_LENGTH", "TABLE_MARGIN", "Fold", "Hang", "Spread", "Task", "coverage", "run_batch"]
 
 GRIPPER_LENGTH = 0.1  # [m] from the UR5 flange to the gripper tip
 ARM_CLEARANCE = 0.35  # [m] from the cloth's edge to an arm's base
 TABLE_MARGIN = 0.1  # [m] a table="box" reaches this far beyond the cloth laid on it
 # A UR5 with its tool pointing down, elbow up: a start for IK near the table.
 _DOWN_GUESS = np.array([0.0, -1.2, 1.6, -2.0, -1.57, 0.0])
-
-
-def down_pose(position) -> np.ndarray:
-    """A tool pose pointing straight down (tool z along world -z) at ``position`` (3,) [m]."""
-    pose = np.diag([1.0, -1.0, -1.0, 1.0])
-    pose[:3, 3] = position
-    return pose
 
 
 def _arm_beside(point: np.ndarray, side: np.ndarray, base_height: float) -> object:
@@ -46,20 +43,6 @@ def _arm_beside(point: np.ndarray, side: np.ndarray, base_height: float) -> obje
 def _cross2(u: np.ndarray, v: np.ndarray) -> np.ndarray:
     """z component of the cross product of 2D vectors (broadcasting)."""
     return u[..., 0] * v[..., 1] - u[..., 1] * v[..., 0]
-
-
-def _base_pose(value) -> np.ndarray:
-    """An arm base from a 4x4 pose or (x, y, z, yaw) [m, m, m, rad]."""
-    array = np.asarray(value, dtype=np.float64)
-    if array.shape == (4, 4) and np.all(np.isfinite(array)):
-        return array
-    if array.shape == (4,) and np.all(np.isfinite(array)):
-        x, y, z, yaw = array
-        pose = np.eye(4)
-        pose[:2, :2] = [[np.cos(yaw), -np.sin(yaw)], [np.sin(yaw), np.cos(yaw)]]
-        pose[:3, 3] = [x, y, z]
-        return pose
-    raise ConfigurationError(f"an arm base must be a 4x4 pose or [x, y, z, yaw], got {value!r}")
 
 
 def coverage(cloth: Cloth, positions: np.ndarray, cell: float | None = None) -> float:

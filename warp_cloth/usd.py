@@ -8,7 +8,10 @@ from __future__ import annotations
 import numpy as np
 
 from ._atomic import atomic_path
-from .colliders import ROBOT_LINK_RADIUS, link_segments, segment_frame
+from .colliders import ROBOT_LINK_RADIUS, link_segments
+from .poses import segment_frame
+
+__all__ = ["link_transforms", "write_cloth_usd"]
 
 
 def _prim_name(name: str) -> str:
