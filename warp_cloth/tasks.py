@@ -165,13 +165,13 @@ class Task:
         raise NotImplementedError
 
     def run(self, *, dt="auto", fps: float = 30.0, usd=None, device=None, duration: float | None = None,
-            progress: bool = False, **options) -> RunResult:
+            progress: bool = False, keep_frames: bool = False, **options) -> RunResult:
         """Simulate the task (to its end: paths plus ``hold``, unless ``duration`` [s] is given) and add
-        its metrics to ``result.metrics``."""
+        its metrics to ``result.metrics``; ``keep_frames`` keeps every frame's positions (Simulator.run)."""
         sim = Simulator(self.scene, dt=dt, device=device, **options)
         sim.set_positions(self.start_positions)
         result = sim.run(duration=self.duration if duration is None else duration, fps=fps, usd=usd,
-                         progress=progress)
+                         progress=progress, keep_frames=keep_frames)
         result.metrics.update(self.metrics(sim))
         return result
 
