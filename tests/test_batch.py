@@ -78,8 +78,6 @@ def test_worlds_must_share_topology_and_world_constants():
         wc.Simulator([a, wc.Scene(wc.Cloth.grid(nx=4, ny=4, spacing=0.1))], device="cpu")
     with pytest.raises(wc.ConfigurationError, match="gravity"):
         wc.Simulator([a, wc.Scene(wc.Cloth.grid(nx=3, ny=3, spacing=0.1), gravity=(0, 0, -1))], device="cpu")
-    with pytest.raises(wc.ConfigurationError, match="same object"):
-        wc.Simulator([a, a], device="cpu")
     sim = wc.Simulator([a, wc.Scene(wc.Cloth.grid(nx=3, ny=3, spacing=0.1))], device="cpu")
     with pytest.raises(wc.ConfigurationError, match=r"world must be an integer in 0\.\.1"):
         sim.positions(world=2)

@@ -49,12 +49,12 @@ def test_held_particles_follow_the_tool_and_released_ones_fall():
     drop = lifted[corner, 2] - result.positions[-1][corner, 2]
     falling_time = 1.6 - held_times[-1] - 1 / fps
     assert drop == pytest.approx(0.5 * 9.81 * falling_time**2, rel=0.3)
-    assert gripper.held.size == 0 and gripper.released and np.all(sim.control.inv_mass.numpy() > 0)
+    state = sim.gripper_states[0][0]
+    assert state.held.size == 0 and state.released and np.all(sim.control.inv_mass.numpy() > 0)
 
 
 def test_a_gripper_that_closes_on_nothing_says_how_far_the_cloth_is():
     scene, gripper, _ = _lifting_scene()
-    gripper.offsets = np.zeros((0, 3))
     gripper.radius = 1e-4
     gripper.trajectory = JointTrajectory(gripper.trajectory.times, gripper.trajectory.joint_values)
     scene.cloth.positions[scene.cloth.points["bottom_right"]] += np.float32(0.01)  # move the corner away

@@ -1,5 +1,9 @@
 """Grippers on robot arms: close on cloth particles, carry them with the tool, release them.
 
+A Gripper is a description; what a run changes (the particles it holds, their offsets, whether it
+has opened) is a ``GripperState`` per world kept by the Simulator (warp_cloth.gripper_state), so one
+Gripper may be run any number of times.
+
 A closed gripper holds particles kinematically (inverse mass 0). Between two frames each held
 particle moves at constant velocity, so at every frame it sits exactly at its grasp offset in the
 tool frame (``tool_pose(q(t)) @ offset``); within a frame it follows the chord. Opening restores
@@ -16,7 +20,7 @@ from .robots import JointTrajectory, KinematicChain
 
 
 class Gripper:
-    """A gripper at ``arm``'s tool frame, moving along ``trajectory`` (a JointTrajectory).
+    """A gripper at ``arm``'s tool frame, moving along ``trajectory`` (a JointTrajectory): a description.
 
     Args:
         arm: the KinematicChain carrying it (its ``tool`` transform is the gripper's length).
@@ -46,28 +50,22 @@ class Gripper:
             raise ConfigurationError(f"nearest must be a positive integer, got {nearest!r}")
         self.nearest = nearest
         self.name = name
-        self.held = np.zeros(0, dtype=np.int64)
-        """Particles it holds now, shape (k,)."""
-        self.offsets = np.zeros((0, 3))
-        """The held particles' positions in the tool frame [m], shape (k, 3)."""
-        self.released = False
-        """True once it has opened; a gripper closes once and opens once."""
-        self._poses = {}
-
-    def cache_poses(self, times) -> None:
-        """Compute the tool pose at these times [s] in one batched pass (a run's frame times), for ``tool_pose``."""
-        times = np.asarray(times, dtype=np.float64).reshape(-1)
-        poses = self.arm.tool_poses(self.trajectory.q_many(times))
-        self._poses = dict(zip(times.tolist(), poses, strict=True))
 
     def tool_pose(self, t: float) -> np.ndarray:
         """The gripper tip's world pose (4x4) at time t [s]."""
-        pose = self._poses.get(float(t))
-        return pose if pose is not None else self.arm.tool_pose(self.trajectory.q(t))
+        return self.arm.tool_pose(self.trajectory.q(t))
 
-    def choose(self, cloth, positions: np.ndarray, t: float) -> np.ndarray:
-        """The particles it closes on at time t: named, nearest, or within its radius of the tip."""
-        tip = self.tool_pose(t)[:3, 3]
+    def tool_poses(self, times) -> np.ndarray:
+        """The tip's world poses at many times [s] in one batched pass, shape (T, 4, 4)."""
+        times = np.asarray(times, dtype=np.float64).reshape(-1)
+        return self.arm.tool_poses(self.trajectory.q_many(times))
+
+    def choose(self, cloth, positions: np.ndarray, t: float, pose: np.ndarray | None = None) -> np.ndarray:
+        """The particles it closes on at time t: named, nearest, or within its radius of the tip.
+
+        ``positions``: the cloth's particles [m], (n, 3); ``pose``: its tool pose at t (default ``tool_pose(t)``).
+        """
+        tip = (self.tool_pose(t) if pose is None else pose)[:3, 3]
         if self.particles is not None:
             chosen = cloth.indices(self.particles)
             if chosen.size == 0 or chosen.min() < 0 or chosen.max() >= cloth.particle_count:
@@ -83,13 +81,3 @@ class Gripper:
                 f"(radius {self.radius} m); move the arm, raise the radius, or name the particles"
             )
         return chosen
-
-    def close(self, cloth, positions: np.ndarray, t: float) -> None:
-        self.held = self.choose(cloth, positions, t)
-        pose = self.tool_pose(t)
-        self.offsets = (positions[self.held] - pose[:3, 3]) @ pose[:3, :3]  # R^T (x - p), row form
-
-    def targets(self, t: float) -> np.ndarray:
-        """World positions [m] of the held particles at time t, shape (k, 3)."""
-        pose = self.tool_pose(t)
-        return self.offsets @ pose[:3, :3].T + pose[:3, 3]

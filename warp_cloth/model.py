@@ -336,12 +336,6 @@ def _check_same_world(scenes: list) -> None:
         if what is not None:
             raise ConfigurationError(f"scene {w} of the batch has {what}; worlds of one Simulator share "
                                      "topology, gravity, ground and thickness")
-    seen = set()
-    for w, scene in enumerate(scenes):
-        if id(scene) in seen:
-            raise ConfigurationError(f"scene {w} of the batch is the same object as an earlier one: build one "
-                                     "Scene per world (grippers keep per-world state)")
-        seen.add(id(scene))
 
 
 def matrix_to_quaternion(rotation: np.ndarray) -> np.ndarray:

@@ -12,6 +12,7 @@ import warp as wp
 from ._validate import finite_points, particle_indices, positive_float
 from .collision import ContactPasses
 from .errors import ConfigurationError, SimulationDiverged
+from .gripper_state import GripperDriver
 from .kernels import diagnostics
 from .model import Model, State
 from .scene import Scene
@@ -220,12 +221,20 @@ class Simulator:
         self.steps = 0
         self.time = 0.0
         self._load_kernels()
+        self._grippers = GripperDriver(self.scenes, self.model)
+        """The grippers' run state (which particles each holds, per world) and driving."""
 
     # --- state access -------------------------------------------------------------------------
     @property
     def state(self) -> State:
         """The current State (its arrays live on the device)."""
         return self._states[0]
+
+    @property
+    def gripper_states(self) -> list:
+        """The grippers' run state: ``gripper_states[w][k]`` is gripper k of ``scenes[w]`` in world w (a
+        gripper_state.GripperState: the particles it holds, their offsets in the tool frame, released)."""
+        return self._grippers.states
 
     def _world_rows(self, world) -> slice:
         if world is None:
@@ -435,7 +444,7 @@ class Simulator:
                 arm_frames.append(gripper.arm.frames(gripper.trajectory.q(self.time)))
             for collider, poses in zip(shown_scene.colliders, collider_poses, strict=True):
                 poses.append(collider.pose_at(self.time))
-        has_grippers = any(sc.grippers for sc in self.scenes)
+        has_grippers = self._grippers.active
         start_step = self.steps
         # The substep count at the end of each frame.
         targets = [start_step + round(frame / (fps * self.dt)) for frame in range(1, frame_count + 1)]
@@ -447,9 +456,7 @@ class Simulator:
                 t += (target - steps) * self.dt
                 steps = target
                 frame_times.append(t)
-            for scene in self.scenes:
-                for gripper in scene.grippers:
-                    gripper.cache_poses(frame_times)
+            self._grippers.cache_poses(frame_times)
         bar = None
         if progress:
             from tqdm import tqdm
@@ -510,31 +517,7 @@ class Simulator:
 
     def _drive_grippers(self, substeps: int) -> None:
         """Close, open and move grippers for the coming frame (one readback of the positions)."""
-        if substeps <= 0:
-            return
-        now, later = self.time, self.time + substeps * self.dt
-        x_all = self.positions().astype(np.float64)
-        velocities = self.control.pin_velocity.numpy().copy()
-        n = self.world_particles
-        for world, scene in enumerate(self.scenes):
-            if world in self.failed or not scene.grippers:
-                continue
-            offset = world * n
-            x = x_all[offset:offset + n]
-            for gripper in scene.grippers:
-                closed = gripper.held.size > 0
-                if closed and gripper.open_at is not None and gripper.open_at <= now + 0.5 * self.dt:
-                    freed = offset + gripper.held[~scene._pinned[gripper.held]]
-                    self._set_inverse_mass(freed, self.model.free_inv_mass[freed])
-                    gripper.held = np.zeros(0, dtype=np.int64)
-                    gripper.released = True
-                    continue
-                if not closed and not gripper.released and gripper.close_at <= now + 0.5 * self.dt:
-                    gripper.close(scene.cloth, x, now)
-                    self._set_inverse_mass(offset + gripper.held, 0.0)
-                if gripper.held.size:
-                    velocities[offset + gripper.held] = (gripper.targets(later) - x[gripper.held]) / (later - now)
-        self.control.pin_velocity.assign(velocities.astype(np.float32))
+        self._grippers.drive(self, substeps)
 
     def metrics(self, world: int = 0) -> dict:
         """Measures of a world's current state: max strain (structural and shear), lowest z [m], speeds."""
