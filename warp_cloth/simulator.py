@@ -1,24 +1,31 @@
-"""The Simulator: a scene on a device, stepped in substeps and run in frames."""
+"""The Simulator: a scene on a device, stepped in substeps and run in frames.
+
+It owns the run's state: two States swapped every substep, the Control, the grippers' run state
+(gripper_state.py), and the worlds that failed (divergence.py); ``run`` records frames through
+recording.py. The Model and the Scene it was built from are only read.
+"""
 
 from __future__ import annotations
 
 import time
-from dataclasses import dataclass, field
-from pathlib import Path
 
 import numpy as np
 import warp as wp
 
 from ._validate import finite_points, particle_indices, positive_float
 from .collision import ContactPasses
-from .errors import ConfigurationError, SimulationDiverged
+from .divergence import check_divergence, freeze_world
+from .errors import ConfigurationError
 from .gripper_state import GripperDriver
 from .kernels import diagnostics
 from .model import Model, State
+from .recording import FrameRecorder, RunResult, device_memory, world_metrics
 from .scene import Scene
 from .solver import INTEGRATORS, make_solver
 from .stability import StableStep, stable_step
 from .stability import auto_dt as auto_dt_for
+
+__all__ = ["RunResult", "Simulator", "stable_dt"]
 
 # An explicit integrator refuses a step more than this many times its stable-step estimate
 # (Gershgorin's bound is conservative: the true limit is up to ~2x the estimate).
@@ -27,49 +34,11 @@ STEP_REFUSAL_FACTOR = 2.0
 AUTO_DT_CONTACT_SPEED = 1.0
 
 
-def _device_arrays(objects, depth: int = 0):
-    """Every wp.array reachable from these objects' attributes, lists and Warp structs (a few levels deep)."""
-    for obj in objects:
-        if isinstance(obj, wp.array):
-            yield obj
-        elif depth < 3 and isinstance(obj, (list, tuple)):
-            yield from _device_arrays(obj, depth + 1)
-        elif depth < 3 and hasattr(obj, "__dict__") and not callable(obj):
-            yield from _device_arrays(list(vars(obj).values()), depth + 1)
-
-
 def stable_dt(scene: Scene, integrator: str = "symplectic_euler") -> StableStep:
     """The largest stable step [s] for ``integrator`` on ``scene``, and which particle and springs limit it."""
     if integrator not in INTEGRATORS:
         raise ConfigurationError(f"integrator must be one of {list(INTEGRATORS)}, got {integrator!r}")
     return stable_step(Model.from_scene(scene, "cpu"), integrator)
-
-
-@dataclass
-class RunResult:
-    """What ``Simulator.run`` returns.
-
-    ``metrics`` (a dict), ``frames`` (frames simulated), ``usd`` (the file written, if any) and,
-    with ``keep_frames=True``, ``positions``: frame k's particle positions [m], (W n, 3) each,
-    k = 0..frames. ``world_metrics``: one dict per world; ``failed``: world -> reason.
-    """
-
-    metrics: dict
-    frames: int
-    usd: str | None = None
-    positions: list = field(default_factory=list)
-    cloth: object = None
-    world_metrics: list = field(default_factory=list)
-    failed: dict = field(default_factory=dict)
-
-    def export_mesh(self, path, frame: int = -1, world: int = 0) -> None:
-        """Write frame ``frame`` (default the last) of world ``world`` as a mesh file (.obj, .ply, .glb, ...)."""
-        if not self.positions:
-            raise ConfigurationError("this run kept no frames: run it with keep_frames=True")
-        from .meshes import export_mesh
-
-        n = self.cloth.particle_count
-        export_mesh(path, self.cloth, self.positions[frame][world * n:(world + 1) * n])
 
 
 class Simulator:
@@ -297,21 +266,7 @@ class Simulator:
         ``bytes_per_particle`` counts per-particle arrays (states, masses, scratch), ``bytes_per_spring``
         the spring arrays (pairs, coefficients, both CSR layouts, strain-limit sets), each over its count.
         """
-        seen, total, per_spring = set(), 0, 0
-        spring_lengths = {self.model.spring_count, 2 * self.model.spring_count, self.model.limit_count}
-        for array in _device_arrays([self.model, self.solver, self.contacts, self._buffers, self.control]):
-            if array.ptr is None or array.ptr in seen:
-                continue
-            seen.add(array.ptr)
-            size = array.size * wp.types.type_size_in_bytes(array.dtype)
-            total += size
-            if array.shape[0] in spring_lengths and array.shape[0] != self.model.particle_count:
-                per_spring += size
-        out = {"total_bytes": total, "bytes_per_particle": (total - per_spring) / self.model.particle_count,
-               "bytes_per_spring": per_spring / max(self.model.spring_count, 1)}
-        if self.device.is_cuda and wp.is_mempool_enabled(self.device):
-            out["peak_mempool_bytes"] = int(wp.get_mempool_used_mem_high(self.device))
-        return out
+        return device_memory(self)
 
     def stable_dt(self) -> float:
         """Estimated largest stable substep [s] for this simulator's integrator (inf for implicit Euler)."""
@@ -353,40 +308,7 @@ class Simulator:
 
         With ``on_divergence="freeze"`` a bad world is stopped and recorded in ``failed`` instead.
         """
-        self._extremes.zero_()
-        state = self._states[0]
-        wp.launch(diagnostics.measure_state_extremes, dim=self.model.particle_count,
-                  inputs=[state.x, state.v], outputs=[self._extremes], device=self.device)
-        distance, speed = self._extremes.numpy()
-        if distance <= self.max_distance and speed <= self.max_speed:
-            return
-        x, v = self.positions(), self.velocities()
-        with np.errstate(invalid="ignore", over="ignore"):
-            badness = np.linalg.norm(v, axis=1) / self.max_speed + np.linalg.norm(x, axis=1) / self.max_distance
-        badness = np.where(np.isfinite(badness), badness, np.inf)
-        estimate = self.stability.dt
-        suggested = min(0.5 * self.dt, 0.5 * estimate) if estimate > 0 else 0.5 * self.dt
-        bad_worlds = np.unique(self.model.world_of(np.flatnonzero(badness > 1.0)))
-        messages = {}
-        for world in bad_worlds.tolist():
-            rows = self._world_rows(world)
-            worst = rows.start + int(np.argmax(badness[rows]))
-            with np.errstate(invalid="ignore", over="ignore"):
-                speed, distance = float(np.linalg.norm(v[worst])), float(np.linalg.norm(x[worst]))
-            what = "non-finite" if not np.all(np.isfinite(x[worst])) or not np.all(np.isfinite(v[worst])) \
-                else f"running away (|v| = {speed:.3g} m/s, |x| = {distance:.3g} m)"
-            where = f" in world {world}" if self.world_count > 1 else ""
-            messages[world] = (worst, (
-                f"simulation diverged at step {self.steps} (t = {self.time:.6g} s): particle {worst}{where} is "
-                f"{what}. The step dt = {self.dt:g} s is too large or the scene is unstable; the stability estimate "
-                f"for {self.solver.integrator} on this model is {estimate:.3g} s ({self.stability.note}); "
-                f"try dt = {suggested:.3g} s."))
-        if self.on_divergence == "raise":
-            worst, message = messages[min(messages)]
-            raise SimulationDiverged(message, step=self.steps, time=self.time, particle=worst,
-                                     suggested_dt=suggested)
-        for world, (_, message) in messages.items():
-            self._freeze(world, message)
+        check_divergence(self)
 
     def _set_inverse_mass(self, indices: np.ndarray, inverse_mass) -> None:
         """Change particles' inverse mass [kg^-1] for the rest of the run (0 holds them), in the Control."""
@@ -394,19 +316,8 @@ class Simulator:
         self.control.inv_mass.assign(self._inv_mass_host)
 
     def _freeze(self, world: int, reason: str) -> None:
-        """Stop a failed world: its particles pinned at their starting places, still, its grippers idle."""
-        self.failed[world] = reason
-        rows = self._world_rows(world)
-        indices = np.arange(rows.start, rows.stop)
-        self._set_inverse_mass(indices, 0.0)
-        for buffer in self._buffers:
-            for array, values in ((buffer.x, self.scenes[world].cloth.positions), (buffer.v, 0.0)):
-                current = array.numpy().copy()
-                current[rows] = values
-                array.assign(current)
-        pin_velocity = self.control.pin_velocity.numpy().copy()
-        pin_velocity[rows] = 0.0
-        self.control.pin_velocity.assign(pin_velocity)
+        """Stop a failed world (divergence.freeze_world)."""
+        freeze_world(self, world, reason)
 
     def run(self, duration: float, fps: float = 30.0, *, usd=None, progress: bool = False,
             keep_frames: bool = False, usd_world: int = 0) -> RunResult:
@@ -422,46 +333,17 @@ class Simulator:
         run's (steps, times, world-steps per second), ``positions`` every world's particles, and
         the USD file shows world ``usd_world``.
         """
-        shown = self._world_rows(usd_world)
-        shown_scene = self.scenes[usd_world]
-        duration = positive_float("duration", duration)
-        fps = positive_float("fps", fps)
-        frame_count = round(duration * fps)
-        if frame_count < 1:
-            raise ConfigurationError(
-                f"duration * fps must give at least one frame, got {duration} s at {fps} fps"
-            )
-        if usd is not None and not Path(usd).parent.is_dir():
-            raise ConfigurationError(f"usd: directory {Path(usd).parent} does not exist")
-        record = usd is not None or keep_frames
-        frames = [self.positions()] if record else []
-        arms = {}  # distinct arms carrying grippers -> their joint frames at every video frame
-        for gripper in shown_scene.grippers:
-            arms.setdefault(id(gripper.arm), (gripper, []))
-        collider_poses = [[] for _ in shown_scene.colliders] if usd is not None else []
-        if usd is not None:
-            for gripper, arm_frames in arms.values():
-                arm_frames.append(gripper.arm.frames(gripper.trajectory.q(self.time)))
-            for collider, poses in zip(shown_scene.colliders, collider_poses, strict=True):
-                poses.append(collider.pose_at(self.time))
+        recorder = FrameRecorder(self, duration, fps, usd, keep_frames, usd_world)
+        targets = recorder.targets
         has_grippers = self._grippers.active
-        start_step = self.steps
-        # The substep count at the end of each frame.
-        targets = [start_step + round(frame / (fps * self.dt)) for frame in range(1, frame_count + 1)]
         if has_grippers:
             # Every frame's time is known now: one batched FK per gripper instead of one per frame.
-            # The times are summed exactly as step() advances self.time, so the lookups hit.
-            frame_times, t, steps = [self.time], self.time, self.steps
-            for target in targets:
-                t += (target - steps) * self.dt
-                steps = target
-                frame_times.append(t)
-            self._grippers.cache_poses(frame_times)
+            self._grippers.cache_poses(recorder.frame_times)
         bar = None
         if progress:
             from tqdm import tqdm
 
-            bar = tqdm(total=frame_count, unit="frame", desc="simulating")
+            bar = tqdm(total=recorder.frame_count, unit="frame", desc="simulating")
         wall_start = time.perf_counter()
         for target in targets:
             if has_grippers:
@@ -470,44 +352,14 @@ class Simulator:
                 self.model.set_collider_motion(self.time, self.time + (target - self.steps) * self.dt)
             self.step(target - self.steps)
             self.check()
-            if record:
-                frames.append(self.positions())
-            if usd is not None:
-                for gripper, arm_frames in arms.values():
-                    arm_frames.append(gripper.arm.frames(gripper.trajectory.q(self.time)))
-                for collider, poses in zip(shown_scene.colliders, collider_poses, strict=True):
-                    if collider.moving:
-                        poses.append(collider.pose_at(self.time))
+            recorder.frame_done()
             if bar is not None:
                 bar.update(1)
         wp.synchronize_device(self.device)
         wall = time.perf_counter() - wall_start
         if bar is not None:
             bar.close()
-        steps = self.steps - start_step
-        world_metrics = [self.metrics(world) for world in range(self.world_count)]
-        metrics = dict(world_metrics[0]) if self.world_count == 1 else {
-            "worlds": self.world_count, "particles": self.model.particle_count, "springs": self.model.spring_count,
-            "failed_worlds": len(self.failed)}
-        metrics.update(
-            steps=steps, frames=frame_count, wall_time_s=wall, time_per_step_s=wall / max(steps, 1),
-            sim_time_s=steps * self.dt, dt=self.dt, integrator=self.solver.integrator,
-            strain_limit=self.solver.strain_limit, device=str(self.device),
-            world_steps_per_s=steps * self.world_count / wall if wall > 0 else float("inf"),
-        )
-        metrics.update({f"device_{k}": v for k, v in self.device_memory().items()})
-        cloth = shown_scene.cloth
-        if usd is not None:
-            from .usd import write_cloth_usd
-
-            robots = {gripper.arm.name if len(arms) == 1 else f"{gripper.arm.name}_{k}": arm_frames
-                      for k, (gripper, arm_frames) in enumerate(arms.values())}
-            write_cloth_usd(usd, name=cloth.name, faces=cloth.faces, frames=[f[shown] for f in frames], fps=fps,
-                            thickness=cloth.material.thickness, robots=robots,
-                            colliders=list(zip(shown_scene.colliders, collider_poses, strict=True)))
-        return RunResult(metrics=metrics, frames=frame_count, usd=None if usd is None else str(usd),
-                         positions=frames if keep_frames else [], cloth=cloth, world_metrics=world_metrics,
-                         failed=dict(self.failed))
+        return recorder.result(wall)
 
     def export_mesh(self, path, world: int = 0) -> None:
         """Write world ``world``'s current frame as a mesh file (.obj, .ply, .glb, .stl, .off) through trimesh."""
@@ -521,19 +373,7 @@ class Simulator:
 
     def metrics(self, world: int = 0) -> dict:
         """Measures of a world's current state: max strain (structural and shear), lowest z [m], speeds."""
-        x = self.positions(world).astype(np.float64)
-        v = self.velocities(world).astype(np.float64)
-        strain = self.scenes[world].cloth.strain(x)
-        return {
-            "max_strain": float(strain.max()) if strain.size else 0.0,
-            "mean_strain": float(strain.mean()) if strain.size else 0.0,
-            "lowest_z": float(x[:, 2].min()),
-            "highest_z": float(x[:, 2].max()),
-            "max_speed": float(np.linalg.norm(v, axis=1).max()),
-            "particles": self.world_particles,
-            "springs": self.model.world_springs,
-            "failed": world in self.failed,
-        }
+        return world_metrics(self, world)
 
     def _load_kernels(self) -> None:
         # Compile/load once here so the first step's timing does not include it.
