@@ -1,7 +1,8 @@
-"""Model (what does not change in a run), State (what does) and Control (what the world imposes).
+"""Model (what does not change in a run), built from scenes; State and Control (state.py, re-exported here).
 
-The split follows Newton and MuJoCo Warp: a Model is finalized once onto a device; two States are
-swapped each step; a Control carries per-step inputs such as wind.
+The split follows Newton and MuJoCo Warp: a Model is finalized once onto a device and never written
+during a run; two States are swapped each step; a Control carries per-step inputs such as wind and the
+run's inverse masses.
 """
 
 from __future__ import annotations
@@ -10,13 +11,13 @@ import numpy as np
 import warp as wp
 
 from ._coloring import color_springs, interleave_by_colour
-from ._validate import finite_vector
 from .errors import ConfigurationError
 from .kernels.collision import Colliders
 from .kernels.forces import CsrSprings, LatticeSprings
-from .kernels.particles import ControlInputs, ParticleModel
+from .kernels.particles import ParticleModel
 from .materials import LATTICE_SPRING_TYPES, SPRING_TYPES
 from .scene import Scene
+from .state import Control, State
 
 # Springs that strain limiting keeps from over-stretching (bending springs bend, so they stay free).
 LIMITED_SPRING_TYPES = ("structural", "shear", "stitch")
@@ -26,7 +27,8 @@ class Model:
     """Static arrays of one scene on one device. Build with ``Model.from_scene``.
 
     Array fields (all Warp arrays on ``device``):
-        inv_mass: inverse particle masses [kg^-1], shape [particle_count], float; 0 = pinned.
+        inv_mass: inverse particle masses [kg^-1], shape [particle_count], float; 0 = pinned by the
+            scene. A run starts its ``Control.inv_mass`` from these and changes only that copy.
         drag: air drag coefficient per particle [kg s^-1], shape [particle_count], float.
         spring_indices: particle pairs of every spring, shape [spring_count], vec2i.
         spring_rest_length: [m], shape [spring_count], float.
@@ -381,56 +383,3 @@ def _csr(offsets, neighbor, rest_length, stiffness, damping) -> CsrSprings:
     springs.stiffness = stiffness
     springs.damping = damping
     return springs
-
-
-class State:
-    """What a step changes: particle positions and velocities, and the colliders' poses.
-
-    Build with ``model.state()``, which places the colliders too.
-    Two States are swapped every substep: a step reads one and writes the other.
-    """
-
-    def __init__(self, positions: np.ndarray, device, collider_poses=None):
-        self.x = wp.array(positions, dtype=wp.vec3, device=device)
-        """Particle positions [m], shape [particle_count], vec3."""
-        self.v = wp.zeros(len(positions), dtype=wp.vec3, device=device)
-        """Particle velocities [m s^-1], shape [particle_count], vec3."""
-        self.collider_pose = None
-        """Each collider's pose (world from body), shape [collider_count], transform; None without colliders."""
-        if collider_poses is not None and len(collider_poses):
-            self.collider_pose = wp.array(collider_poses, dtype=wp.transform, device=device)
-
-
-class Control:
-    """What the outside world imposes this step, kept in device arrays so a captured graph sees updates.
-
-    Build with ``model.control(wind)``, which starts from the Model's inverse masses and colliders.
-    """
-
-    def __init__(self, wind, particle_count: int, device, *, inv_mass, collider_count: int = 0):
-        self.wind = wp.array([wind], dtype=wp.vec3, device=device)
-        """Air velocity [m s^-1], shape [1], vec3."""
-        self.pin_velocity = wp.zeros(particle_count, dtype=wp.vec3, device=device)
-        """Velocity [m s^-1] of each pinned particle (grippers moving them), shape [particle_count], vec3."""
-        inv_mass = np.asarray(inv_mass, dtype=np.float32)
-        if inv_mass.shape != (particle_count,):
-            raise ConfigurationError(f"inv_mass must have shape ({particle_count},), got {inv_mass.shape}")
-        self.inv_mass = wp.array(np.asarray(inv_mass, dtype=np.float32), dtype=float, device=device)
-        """Inverse masses this step [kg^-1], shape [particle_count], float: the Model's, with 0 for particles
-        a gripper holds or a frozen world's; the solver reads these, never the Model's."""
-        self.collider_linear_velocity = None
-        """Each collider's linear velocity this frame [m s^-1], shape [collider_count], vec3; None without colliders."""
-        self.collider_angular_velocity = None
-        """Each collider's angular velocity this frame [rad s^-1], shape [collider_count], vec3."""
-        if collider_count:
-            self.collider_linear_velocity = wp.zeros(collider_count, dtype=wp.vec3, device=device)
-            self.collider_angular_velocity = wp.zeros(collider_count, dtype=wp.vec3, device=device)
-        self.inputs = ControlInputs()
-        """The same arrays as the struct the kernels take."""
-        self.inputs.wind = self.wind
-        self.inputs.pin_velocity = self.pin_velocity
-        self.inputs.inv_mass = self.inv_mass
-
-    def set_wind(self, wind) -> None:
-        """Change the air velocity [m s^-1] from the next step on (captured graphs see it too)."""
-        self.wind.assign(np.asarray([finite_vector("wind", wind)], dtype=np.float32))
