@@ -92,9 +92,11 @@ def test_a_run_with_moving_colliders_grippers_and_a_frozen_world_writes_no_model
 
 
 def test_a_run_leaves_the_task_its_scene_and_grippers_as_they_were():
-    task = wc.tasks.Fold(_towel())
+    task = wc.tasks.Fold(_towel(), table="box", arm_colliders=True)  # a box table and the arms' moving links
     before = fingerprint(task, "task")
-    assert any(".grippers[1]." in k for k in before) and any(".colliders" in k for k in before)
+    assert any(".grippers[1].trajectory" in k for k in before)
+    assert any(".colliders[0].half_extents" in k for k in before)
+    assert any(".colliders[3]._placement" in k for k in before)
     task.run(dt=1e-3, device="cpu", duration=0.2)
     written = changed(before, fingerprint(task, "task"))
     assert not written, f"the run wrote these fields of the task's description: {written}"
