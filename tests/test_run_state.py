@@ -6,6 +6,7 @@ import dataclasses
 import hashlib
 
 import numpy as np
+import pytest
 import warp as wp
 
 import warp_cloth as wc
@@ -89,6 +90,23 @@ def test_a_run_with_grippers_and_a_frozen_world_writes_no_model_array():
 
 def test_a_run_with_moving_colliders_grippers_and_a_frozen_world_writes_no_model_array():
     _run_and_check_the_model_is_unchanged(arm_colliders=True)
+
+
+@pytest.mark.parametrize("spring_kernel", ["auto", "csr"])
+@pytest.mark.parametrize("integrator", ["symplectic_euler", "explicit_euler", "rk4", "implicit_euler", "xpbd"])
+def test_no_integrator_nor_contact_pass_writes_the_model(integrator, spring_kernel):
+    """Each solver, on the lattice and the CSR spring passes, with self-collision and a box table, in a batch."""
+    tasks = [wc.tasks.Hang(_towel(), grasp=g, height=0.3, table="box") for g in ("top_left", "bottom_right")]
+    sim = wc.Simulator([t.scene for t in tasks], integrator=integrator, dt=1e-3, device="cpu", self_collision=True,
+                       spring_kernel=spring_kernel)
+    assert sim.model.colliders is not None and sim.contacts.self_collision
+    for k, t in enumerate(tasks):
+        sim.set_positions(t.start_positions, world=k)
+    before = fingerprint(sim.model, "model")
+    sim.run(0.1, fps=30)
+    assert np.abs(sim.positions() - np.concatenate([t.start_positions for t in tasks])).max() > 1e-3  # it ran
+    written = changed(before, fingerprint(sim.model, "model"))
+    assert not written, f"the run wrote these Model fields: {written}"
 
 
 def test_a_run_leaves_the_task_its_scene_and_grippers_as_they_were():
