@@ -13,6 +13,8 @@ import warp as wp
 from .errors import SimulationDiverged
 from .kernels import diagnostics
 
+__all__ = ["check_divergence", "freeze_world"]
+
 
 def check_divergence(sim) -> None:
     """Raise SimulationDiverged if any particle of ``sim`` is non-finite or running away (one readback).

@@ -13,6 +13,8 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+__all__ = ["GripperDriver", "GripperState"]
+
 
 def _no_particles() -> np.ndarray:
     return np.zeros(0, dtype=np.int64)

@@ -12,6 +12,8 @@ import warp as wp
 from ._validate import positive_float
 from .errors import ConfigurationError
 
+__all__ = ["FrameRecorder", "RunResult", "device_memory", "world_metrics"]
+
 
 @dataclass
 class RunResult:

@@ -25,7 +25,7 @@ from .solver import INTEGRATORS, make_solver
 from .stability import StableStep, stable_step
 from .stability import auto_dt as auto_dt_for
 
-__all__ = ["RunResult", "Simulator", "stable_dt"]
+__all__ = ["AUTO_DT_CONTACT_SPEED", "STEP_REFUSAL_FACTOR", "RunResult", "Simulator", "stable_dt"]
 
 # An explicit integrator refuses a step more than this many times its stable-step estimate
 # (Gershgorin's bound is conservative: the true limit is up to ~2x the estimate).

@@ -10,6 +10,8 @@ from ._validate import finite_vector
 from .errors import ConfigurationError
 from .kernels.particles import ControlInputs
 
+__all__ = ["Control", "State"]
+
 
 class State:
     """What a step changes: particle positions and velocities, and the colliders' poses.
