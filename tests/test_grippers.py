@@ -51,6 +51,8 @@ def test_held_particles_follow_the_tool_and_released_ones_fall():
     assert drop == pytest.approx(0.5 * 9.81 * falling_time**2, rel=0.3)
     state = sim.gripper_states[0][0]
     assert state.held.size == 0 and state.released and np.all(sim.control.inv_mass.numpy() > 0)
+    with pytest.raises(AttributeError, match=r"sim\.gripper_states\[world\]\[k\]"):
+        gripper.held  # noqa: B018  (the run state is the Simulator's, not the description's)
 
 
 def test_a_gripper_that_closes_on_nothing_says_how_far_the_cloth_is():

@@ -51,6 +51,13 @@ class Gripper:
         self.nearest = nearest
         self.name = name
 
+    def __getattr__(self, name: str):
+        # Only reached for attributes it does not have: point the old run-state names at their new home.
+        if name in ("held", "offsets", "released"):
+            raise AttributeError(f"a Gripper is a description and has no {name!r}: its run state is in the "
+                                 "Simulator, sim.gripper_states[world][k] (gripper k of that world's scene)")
+        raise AttributeError(f"{type(self).__name__!r} object has no attribute {name!r}")
+
     def tool_pose(self, t: float) -> np.ndarray:
         """The gripper tip's world pose (4x4) at time t [s]."""
         return self.arm.tool_pose(self.trajectory.q(t))
