@@ -1,6 +1,13 @@
-"""Boundary checks that turn bad input into a ConfigurationError naming the argument."""
+"""Boundary checks that turn bad input into a ConfigurationError naming the argument.
 
+``Spec`` is one typed value (kind, unit, range or choices, help) checked the same way from Python, a
+scene file and the command line; warp_cloth.options builds every solver option from it.
+"""
+
+import difflib
 import math
+import re
+from dataclasses import dataclass
 
 import numpy as np
 
@@ -62,3 +69,132 @@ def particle_indices(name: str, value, particle_count: int) -> np.ndarray:
             f"{particle_count} particles (valid indices 0..{particle_count - 1})"
         )
     return array
+
+
+# --- typed values: one check for Python, scene files and the command line -----------------------------------
+NONE_WORD = "none"
+"""How TOML (which has no null) and the command line write Python's None."""
+
+
+@dataclass(frozen=True)
+class Spec:
+    """A typed value: its kind, unit, range or choices and one line of help.
+
+    ``check(name, value)`` takes a Python or TOML value and returns it normalised (ints as float for a
+    float kind) or raises ConfigurationError naming ``name`` as the user wrote it; ``parse(name, text)``
+    reads command-line text the same way. A boolean is only True or False (``true``/``false`` as text),
+    never a string or 0/1; an integer only an int, never a bool or a float; every number is finite and
+    inside [low, high] (``low_open``/``high_open`` exclude the bound); a string one of ``choices``.
+    ``words`` are strings allowed besides the kind (``"auto"``); ``nullable`` allows None, which TOML
+    and the command line write ``"none"``.
+    """
+
+    kind: type
+    help: str = ""
+    unit: str = ""
+    low: float | None = None
+    high: float | None = None
+    low_open: bool = False
+    high_open: bool = False
+    choices: tuple = ()
+    words: tuple = ()
+    nullable: bool = False
+
+    def bounds(self) -> str:
+        """The range as text: "> 0", ">= 1", "in (0, 1]", "" when unbounded."""
+        low = None if self.low is None else f"{self.low:g}"
+        high = None if self.high is None else f"{self.high:g}"
+        if low is not None and high is not None:
+            return f"in {'(' if self.low_open else '['}{low}, {high}{')' if self.high_open else ']'}"
+        if low is not None:
+            return f"{'>' if self.low_open else '>='} {low}"
+        if high is not None:
+            return f"{'<' if self.high_open else '<='} {high}"
+        return ""
+
+    def describe(self) -> str:
+        """What a valid value is, in words: 'a number > 0 [s], or "auto"'."""
+        unit = f" [{self.unit}]" if self.unit else ""
+        if self.kind is bool:
+            text = "true or false"
+        elif self.kind is str:
+            text = "one of " + ", ".join(repr(c) for c in self.choices)
+        else:
+            bounds = self.bounds()
+            text = ("an integer" if self.kind is int else "a number") + (f" {bounds}" if bounds else "") + unit
+        extras = [repr(w) for w in self.words] + ([repr(NONE_WORD)] if self.nullable else [])
+        return text + "".join(f", or {extra}" for extra in extras)
+
+    def _wrong(self, name: str, value) -> ConfigurationError:
+        return ConfigurationError(f"{name} must be {self.describe()}, got {value!r} ({type(value).__name__})")
+
+    def check(self, name: str, value):
+        """``value`` if valid for this spec (numbers as int or float), else ConfigurationError naming ``name``."""
+        if value is None or (self.nullable and isinstance(value, str) and value == NONE_WORD):
+            if self.nullable:
+                return None
+            raise self._wrong(name, value)
+        if isinstance(value, str) and value in self.words:
+            return value
+        is_bool = isinstance(value, (bool, np.bool_))
+        if self.kind is bool:
+            if is_bool:
+                return bool(value)
+            raise self._wrong(name, value)
+        if self.kind is str:
+            if not isinstance(value, str):
+                raise self._wrong(name, value)
+            if value not in self.choices:
+                raise ConfigurationError(f"{name} must be {self.describe()}, got {value!r}"
+                                         + did_you_mean(value, self.choices))
+            return value
+        numeric = (int, np.integer) if self.kind is int else (int, float, np.integer, np.floating)
+        if is_bool or not isinstance(value, numeric):
+            raise self._wrong(name, value)
+        number = int(value) if self.kind is int else float(value)
+        if not math.isfinite(number):
+            raise ConfigurationError(f"{name} must be finite ({self.describe()}), got {number}")
+        too_low = self.low is not None and (number <= self.low if self.low_open else number < self.low)
+        too_high = self.high is not None and (number >= self.high if self.high_open else number > self.high)
+        if too_low or too_high:
+            unit = f" [{self.unit}]" if self.unit else ""
+            raise ConfigurationError(f"{name} must be {self.bounds()}{unit}, got {number:g}")
+        return number
+
+    def parse(self, name: str, text: str):
+        """Command-line ``text`` read as this spec's kind (``true``/``false``, ``none``, ...), then checked."""
+        text = text.strip()
+        if self.nullable and text == NONE_WORD:
+            return None
+        if text in self.words:
+            return text
+        if self.kind is bool:
+            if text in ("true", "false"):
+                return text == "true"
+        elif self.kind is int:
+            if re.fullmatch(r"[+-]?[0-9]+", text):
+                return self.check(name, int(text))
+        elif self.kind is float:
+            try:
+                number = float(text)
+            except ValueError:
+                pass
+            else:
+                return self.check(name, number)
+        else:
+            return self.check(name, text)
+        raise ConfigurationError(f"{name} must be {self.describe()}, got {text!r}")
+
+    def format(self, value) -> str:
+        """``value`` written as the command line and TOML write it (true, none, 0.001, auto)."""
+        if value is None:
+            return NONE_WORD
+        if isinstance(value, bool):
+            return "true" if value else "false"
+        return f"{value:g}" if isinstance(value, float) else str(value)
+
+
+def did_you_mean(value: str, choices) -> str:
+    """"; did you mean 'x'?" with the closest of ``choices`` to ``value``, or "" when none is close."""
+    close = difflib.get_close_matches(value, [str(c) for c in choices], n=1, cutoff=0.6)
+    return f"; did you mean {close[0]!r}?" if close else ""

@@ -14,6 +14,8 @@ from .collision import ContactPasses
 from .errors import ConfigurationError, SimulationDiverged
 from .kernels import diagnostics
 from .model import Model, State
+from .options import resolve as resolve_options
+from .options import with_option_keywords
 from .scene import Scene
 from .solver import INTEGRATORS, make_solver
 from .stability import StableStep, stable_step
@@ -78,98 +80,41 @@ class Simulator:
         scene: the Scene, or a list of W scenes of one topology (``Model.from_scenes``): W worlds
             advanced by the same launches, each with its own positions, material, pins, grippers
             and colliders. ``positions(world=k)`` reads one; ``run`` reports each.
-        integrator: "symplectic_euler" (the seed paper's equation 3), "explicit_euler", "rk4" or
-            "implicit_euler" (backward Euler, Baraff-Witkin, solved by CG) or "xpbd" (springs as
-            compliant constraints, Macklin et al. 2016).
-        dt: substep [s], or "auto": ``dt_safety`` times the integrator's stable-step estimate
-            (implicit Euler and XPBD: 10x the symplectic estimate, at most 1/30 s). With colliders
-            or self-collision it is also at most half the thickness per 1 m/s of motion (contact
-            is discrete: a particle must not cross a layer within one substep).
-        dt_safety: the fraction of the estimate that ``dt="auto"`` takes (0 < dt_safety <= 1).
-        strain_limit: Provot's tau (0.1 in his paper); None turns it off.
-        strain_limit_iterations: Gauss-Seidel sweeps per substep.
+        options: a ``SimOptions``, one option group (``wc.options.SelfContactOptions(enabled=True)``),
+            a list of groups, or a dict of flat or dotted names ({"self_contact.friction": 0.5}).
         device: Warp device ("cpu", "cuda", "cuda:0"); default: Warp's default device.
-        spring_kernel: "auto", "lattice" or "csr" (see EulerSolver).
-        serial: one-thread in-order spring pass (None: on the CPU) or one thread per particle.
-        lattice_rows_per_thread: rows of a lattice column one parallel Euler thread advances
-            (see EulerSolver); None picks the measured default.
-        fast_math: Euler spring pass with CUDA fast math (approximate sqrt and division): faster
-            on a GPU, results differ at float rounding; no effect on the CPU.
-        cg_tolerance, cg_max_iterations: the conjugate-gradient solve of "implicit_euler".
-        xpbd_iterations: constraint sweeps per step of "xpbd".
-        cuda_graph: on CUDA, capture each frame's substeps as a graph and replay it.
-        force: run even when dt is more than twice the stable-step estimate of an explicit integrator
-            (by default that raises before running).
-        max_speed: a particle faster than this [m/s] counts as a runaway state.
-        max_distance: a particle farther than this from the origin [m] counts as runaway.
-        self_collision: keep the cloth from passing through itself (hash grid of particles, plus
-            the cloth's triangles unless ``self_collision_triangles=False``).
-        collision_thickness: distance [m] kept between layers; default the material's thickness.
-        self_collision_friction: Coulomb coefficient between layers.
-        self_collision_triangles: also test particles against triangles (needed when the lattice
-            spacing is larger than the thickness, or a layer slips through between particles);
-            "auto" turns them on exactly then.
-        self_collision_triangle_search: "auto" (default), "grid" or "bvh": how particles find the
-            triangles near them (see collision.ContactPasses; "auto" picks by device and size, as measured).
-        self_collision_iterations: self-collision passes per substep.
-        self_collision_grids: "grouped" (one hash grid, a group per world) or "per_world" (one grid
-            each): how several worlds' particle searches keep apart (see collision.ContactPasses).
-        on_divergence: "raise" (SimulationDiverged) or "freeze": a world that goes bad is recorded
-            in ``failed`` (world -> reason), stopped (its particles pinned where they started)
-            and the other worlds go on.
+        **keywords: any option by its flat name, over ``options``: ``integrator``, ``dt`` (or "auto"),
+            ``strain_limit`` (None: off), ``self_collision``, ... Each is a field of a group in
+            warp_cloth.options, which gives its type, unit, range and meaning; ``help(Simulator)``
+            lists them with their defaults and ``warp-cloth run --help`` explains each. An unknown
+            name or a bad value raises ConfigurationError. ``sim.options`` holds what the run uses.
+
+    With ``on_divergence="freeze"`` a world that goes bad is recorded in ``failed`` (world -> reason),
+    stopped (its particles pinned where they started) and the other worlds go on.
 
     The scene's colliders (``scene.add_collider``, ``Scene(table=...)``) act in every substep;
     ``run`` moves those with a trajectory frame by frame.
     """
 
-    def __init__(
-        self,
-        scene: Scene,
-        *,
-        integrator: str = "symplectic_euler",
-        dt: float | str = 1.0e-3,
-        dt_safety: float = 0.5,
-        strain_limit: float | None = 0.1,
-        strain_limit_iterations: int = 8,
-        device=None,
-        spring_kernel: str = "auto",
-        serial: bool | None = None,
-        lattice_rows_per_thread: int | None = None,
-        fast_math: bool = False,
-        cg_tolerance: float = 1.0e-5,
-        cg_max_iterations: int = 100,
-        xpbd_iterations: int = 8,
-        cuda_graph: bool = True,
-        force: bool = False,
-        max_speed: float = 500.0,
-        max_distance: float = 1.0e4,
-        self_collision: bool = False,
-        collision_thickness: float | None = None,
-        self_collision_friction: float = 0.3,
-        self_collision_triangles: bool | str = "auto",
-        self_collision_triangle_search: str = "auto",
-        self_collision_iterations: int = 1,
-        self_collision_grids: str = "grouped",
-        on_divergence: str = "raise",
-    ):
+    @with_option_keywords
+    def __init__(self, scene: Scene, *, options=None, device=None, **keywords):
+        options = resolve_options(options, keywords)
+        self.options = options
+        """The options this simulator runs with (a warp_cloth.options.SimOptions)."""
+        stepping, contact = options.time, options.self_contact
+        integrator, dt_safety, force, cuda_graph = (stepping.integrator, stepping.dt_safety, stepping.force,
+                                                    stepping.cuda_graph)
         scenes = [scene] if isinstance(scene, Scene) else list(scene) if isinstance(scene, (list, tuple)) else None
         if not scenes or not all(isinstance(sc, Scene) for sc in scenes):
             raise ConfigurationError(
                 f"scene must be a warp_cloth.Scene or a non-empty list of them, got {type(scene).__name__}")
-        if on_divergence not in ("raise", "freeze"):
-            raise ConfigurationError(f'on_divergence must be "raise" or "freeze", got {on_divergence!r}')
-        self.on_divergence = on_divergence
+        self.on_divergence = options.divergence.policy
         self.failed: dict = {}
         """World -> why it was stopped (with on_divergence="freeze")."""
-        auto_dt = isinstance(dt, str)
-        if auto_dt and dt != "auto":
-            raise ConfigurationError(f'dt must be a number [s] or "auto", got {dt!r}')
-        self.dt = 1.0 if auto_dt else positive_float("dt", dt)
-        dt_safety = positive_float("dt_safety", dt_safety)
-        if dt_safety > 1.0:
-            raise ConfigurationError(f"dt_safety must be <= 1 (a fraction of the stable step), got {dt_safety}")
-        self.max_speed = positive_float("max_speed", max_speed)
-        self.max_distance = positive_float("max_distance", max_distance)
+        auto_dt = stepping.dt == "auto"
+        self.dt = 1.0 if auto_dt else stepping.dt
+        self.max_speed = options.divergence.max_speed
+        self.max_distance = options.divergence.max_distance
         try:
             self.device = wp.get_device(device)
         except Exception as error:  # Warp raises plain RuntimeError/ValueError for unknown devices
@@ -180,13 +125,10 @@ class Simulator:
         self.model = Model.from_scenes(scenes, self.device)
         self.world_count = self.model.world_count
         self.world_particles = self.model.world_particles
-        if integrator not in INTEGRATORS:
-            raise ConfigurationError(f"integrator must be one of {list(INTEGRATORS)}, got {integrator!r}")
         self.contacts = ContactPasses(
-            self.model, self_collision=self_collision, thickness=collision_thickness,
-            friction=self_collision_friction, triangles=self_collision_triangles,
-            triangle_search=self_collision_triangle_search,
-            iterations=self_collision_iterations, grids=self_collision_grids,
+            self.model, self_collision=contact.enabled, thickness=contact.thickness, friction=contact.friction,
+            triangles=contact.triangles, triangle_search=contact.triangle_search,
+            iterations=contact.iterations, grids=contact.grids,
         )
         """The self-collision and collider passes at the end of each substep (collision.ContactPasses)."""
         self.stability = stable_step(self.model, integrator)
@@ -203,12 +145,12 @@ class Simulator:
                 f"{integrator} ({self.stability.dt:.3g} s; {self.stability.note}); it would diverge. Use "
                 f'dt <= {self.stability.dt:.3g}, dt="auto", an implicit integrator, or force=True to try anyway'
             )
+        springs, strain = options.springs, options.strain_limiting
         self.solver = make_solver(
-            self.model, integrator=integrator, strain_limit=strain_limit,
-            strain_limit_iterations=strain_limit_iterations, spring_kernel=spring_kernel,
-            serial=serial, lattice_rows_per_thread=lattice_rows_per_thread, fast_math=fast_math,
-            cg_tolerance=cg_tolerance, cg_max_iterations=cg_max_iterations,
-            xpbd_iterations=xpbd_iterations, contacts=self.contacts,
+            self.model, integrator=integrator, strain_limit=strain.tau, strain_limit_iterations=strain.iterations,
+            spring_kernel=springs.kernel, serial=springs.serial, fast_math=springs.fast_math,
+            cg_tolerance=options.implicit.cg_tolerance, cg_max_iterations=options.implicit.cg_max_iterations,
+            xpbd_iterations=options.xpbd.iterations, contacts=self.contacts,
         )
         self._buffers = (self.model.state(), self.model.state())
         self._states = list(self._buffers)  # [current, next], swapped every substep
