@@ -241,8 +241,13 @@ def lookup(name: str, where: str = "") -> OptionField:
     found = _BY_NAME.get(name) if isinstance(name, str) else None
     if found is not None:
         return found
-    known = list(FIELDS) if isinstance(name, str) and "." in name else [f.flat for f in FIELDS.values()]
-    hint = did_you_mean(str(name), known) or f"; the options are {', '.join(known)}"
+    name = str(name)
+    known = list(FIELDS) if "." in name else [f.flat for f in FIELDS.values()]
+    same_field = [key for key, f in FIELDS.items() if f.name == name.rpartition(".")[2]]
+    if same_field and name not in same_field:
+        hint = f"; did you mean {' or '.join(repr(key) for key in same_field)}?"
+    else:
+        hint = did_you_mean(name, known) or did_you_mean(name, _BY_NAME) or f"; the options are {', '.join(known)}"
     raise ConfigurationError(f"unknown option {name!r}{where}{hint}")
 
 

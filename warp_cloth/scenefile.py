@@ -5,9 +5,9 @@
     [world]   gravity, ground, ground_height, ground_friction, wind, pins (indices or point names)
     [task]    kind = "hang" | "spread" | "fold", and that task's options; the UR5 arms stand beside the
               grasp points, or at bases = [[x, y, z, yaw], ...] (one per gripper)
-    [solver]  integrator, dt, strain_limit, strain_limit_iterations, cg_tolerance, cg_max_iterations,
-              self_collision, collision_thickness, self_collision_friction, self_collision_triangles,
-              self_collision_triangle_search, self_collision_iterations
+    [solver]  any Simulator option (warp_cloth.options), by its flat name (strain_limit = 0.05) or its
+              group and field (strain_limiting.tau = 0.05, or a [solver.strain_limiting] table);
+              "none" stands for Python's None (strain_limit = "none" turns strain limiting off)
     [[colliders]]  kind = "sphere" | "box" | "capsule" | "mesh", that shape's fields (center, radius,
               half_extents, rotation, p0, p1, path) and friction, static_friction, name; one table each
     [run]     duration, fps
@@ -28,6 +28,7 @@ from . import colliders, garments, tasks
 from .cloth import Cloth
 from .errors import ConfigurationError
 from .materials import PRESETS, Material
+from .options import GROUPS, SimOptions, lookup
 from .scene import Scene
 
 if sys.version_info >= (3, 11):
@@ -51,9 +52,6 @@ _TASK_KEYS = {
     "spread": {"grasps", "span", "speed", "slack"} | _COMMON_TASK_KEYS,
     "fold": {"grasps", "targets", "speed"} | _COMMON_TASK_KEYS,
 }
-_SOLVER_KEYS = {"integrator", "dt", "strain_limit", "strain_limit_iterations", "cg_tolerance", "cg_max_iterations",
-                "self_collision", "collision_thickness", "self_collision_friction", "self_collision_triangles",
-                "self_collision_triangle_search", "self_collision_iterations"}
 _COMMON_COLLIDER_KEYS = {"friction", "static_friction", "name"}
 _COLLIDER_KEYS = {
     "sphere": (colliders.Sphere, {"center", "radius"}),
@@ -66,7 +64,11 @@ _RUN_KEYS = {"duration", "fps"}
 
 @dataclass
 class SceneFile:
-    """What a scene file describes: ``scene`` (or ``task``), solver options and run options."""
+    """What a scene file describes: ``scene`` (or ``task``), solver options and run options.
+
+    ``solver`` maps the [solver] table's options, checked, to their flat names (``Simulator(scene,
+    **solver)``); ``options`` is the same as a SimOptions.
+    """
 
     scene: Scene
     task: object | None = None
@@ -77,6 +79,11 @@ class SceneFile:
     colliders: list = field(default_factory=list)
     cloth: object = None
     """The cloth as the file builds it (a task lays its own copy on the table)."""
+
+    @property
+    def options(self) -> SimOptions:
+        """The [solver] table as a SimOptions (the defaults where the file is silent)."""
+        return SimOptions.from_values(self.solver)
 
     def task_factory(self):
         """A callable building this file's task afresh with some options changed (``grasp="top_left"``),
@@ -101,6 +108,31 @@ def _check_keys(where: str, table, allowed: set) -> dict:
     if unknown:
         raise ConfigurationError(f"scene file: unknown key(s) {unknown} in [{where}]; allowed: {sorted(allowed)}")
     return dict(table)
+
+
+def _solver(table) -> dict:
+    """The [solver] table checked by the options' own Specs, as flat name -> value.
+
+    Keys are flat names or GROUP.FIELD (TOML's dotted keys and [solver.GROUP] tables both arrive as a
+    nested table); each error names the key as the file writes it.
+    """
+    if not isinstance(table, dict):
+        raise ConfigurationError("scene file: [solver] must be a table")
+    entries = []
+    for key, value in table.items():
+        if key in GROUPS and isinstance(value, dict):
+            entries += [(f"{key}.{name}", inner) for name, inner in value.items()]
+        else:
+            entries.append((key, value))
+    where = " in the scene file's [solver] table"
+    checked = {}
+    for key, value in entries:
+        found = lookup(key, where)
+        label = f"scene file: [solver] {key}"
+        if found.flat in checked:
+            raise ConfigurationError(f"{label} sets {found.key} again: give it once")
+        checked[found.flat] = found.spec.check(label, value)
+    return checked
 
 
 def _material(value) -> Material:
@@ -186,7 +218,7 @@ def load_scene_file(path, *, cloth_overrides: dict | None = None) -> SceneFile:
         raise ConfigurationError(f"scene file {path} has no [cloth] section")
     cloth = _cloth({**document["cloth"], **(cloth_overrides or {})}, path.parent)
     world = _check_keys("world", document.get("world", {}), _WORLD_KEYS)
-    solver = _check_keys("solver", document.get("solver", {}), _SOLVER_KEYS)
+    solver = _solver(document.get("solver", {}))
     run = _check_keys("run", document.get("run", {}), _RUN_KEYS)
     entries = document.get("colliders", [])
     if not isinstance(entries, list):
