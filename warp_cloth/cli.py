@@ -9,10 +9,14 @@ from pathlib import Path
 
 import numpy as np
 
+from ._validate import did_you_mean
+from .cli_options import HelpFormatter, add_option_flags, solver_options
 from .errors import WarpClothError
+from .options import FIELDS
 
 
 def _parser() -> argparse.ArgumentParser:
+    """The ``warp-cloth`` argument parser; ``parser.command_parsers`` maps each command to its parser."""
     parser = argparse.ArgumentParser(
         prog="warp-cloth",
         description="Simulate cloth handled by robot arms (mass-spring model on NVIDIA Warp). "
@@ -26,7 +30,7 @@ def _parser() -> argparse.ArgumentParser:
     run = commands.add_parser(
         "run", help="run a built-in scene and write USD",
         description="Run a built-in scene, show a progress bar, print a summary and write a USD file.",
-        formatter_class=argparse.ArgumentDefaultsHelpFormatter,
+        formatter_class=HelpFormatter,
     )
     run.add_argument("scene", nargs="?", default="hang",
                      help="a built-in scene (see 'warp-cloth scenes'; 'hang' is the paper's experiment, lifted by a "
@@ -40,25 +44,15 @@ def _parser() -> argparse.ArgumentParser:
     run.add_argument("--duration", type=float, default=None,
                      help="simulated time [s] (default: the scene's; a task runs to its end)")
     run.add_argument("--fps", type=float, default=None, help="frames per second written to USD (default 30)")
-    run.add_argument("--dt", default=None, help="substep [s] or 'auto' (half the stability estimate)")
-    run.add_argument("--integrator", default=None,
-                     choices=("symplectic_euler", "explicit_euler", "rk4", "implicit_euler", "xpbd"),
-                     help="time integration scheme")
-    run.add_argument("--force", action="store_true",
-                     help="run even if --dt is beyond twice the integrator's stable-step estimate")
-    run.add_argument("--strain-limit", default=None,
-                     help="Provot's tau: max spring stretch above rest length (0.1 = 10%%); 'none' turns it off")
-    run.add_argument("--strain-limit-iterations", type=int, default=None, help="Gauss-Seidel sweeps per substep")
-    run.add_argument("--self-collision", choices=("on", "off"), default=None,
-                     help="keep the cloth from passing through itself (default: the scene's; off if unset)")
     run.add_argument("--device", default=None, help="Warp device: cpu, cuda, cuda:0 (default: Warp's default)")
     run.add_argument("--json", dest="json_path", default=None, metavar="PATH", help="also write the metrics as JSON")
     run.add_argument("--no-progress", action="store_true", help="hide the progress bar")
+    add_option_flags(run)
     search = commands.add_parser(
         "search", help="rank candidate grasps (or other task options) of a task scene",
         description="Simulate candidate grasps of a task scene together, as worlds of one batch, print the "
                     "ranking and write the best candidate's run to USD.",
-        formatter_class=argparse.ArgumentDefaultsHelpFormatter,
+        formatter_class=HelpFormatter,
     )
     search.add_argument("scene", nargs="?", default="hang", help="a built-in task scene or a TOML file with a [task]")
     search.add_argument("--grasp", default=None,
@@ -72,19 +66,18 @@ def _parser() -> argparse.ArgumentParser:
     search.add_argument("--batch-size", type=int, default=1024, help="worlds per batched run")
     search.add_argument("--top", type=int, default=20, help="rows of the ranking to print")
     search.add_argument("--out", default=None, help="USD file for the best candidate's replay (default SCENE_best.usd)")
-    search.add_argument("--dt", default=None, help="substep [s] or 'auto'")
     search.add_argument("--duration", type=float, default=None, help="simulated time [s] (default: the task's)")
-    search.add_argument("--self-collision", choices=("on", "off"), default=None)
     search.add_argument("--device", default=None, help="Warp device: cpu, cuda, cuda:0")
     search.add_argument("--json", dest="json_path", default=None, metavar="PATH", help="also write the ranking as JSON")
     search.add_argument("--no-progress", action="store_true", help="hide the progress bar")
     search.add_argument("--ray", default=None, metavar="ADDRESS",
                         help="run the batches on a Ray cluster: 'local' starts one here, or a cluster address")
+    add_option_flags(search)
     dataset = commands.add_parser(
         "dataset", help="write a database of simulated states (grasps x materials) with depth images",
         description="Hang a garment by every chosen grasp point with every chosen material (batched), and write "
                     "each final state, depth image and silhouette as .npz files plus index.json.",
-        formatter_class=argparse.ArgumentDefaultsHelpFormatter,
+        formatter_class=HelpFormatter,
     )
     dataset.add_argument("garment", nargs="?", default="towel",
                          help="a built-in scene (towel, shirt, pants, ...) or a TOML file; its [cloth] is laid flat")
@@ -93,7 +86,7 @@ def _parser() -> argparse.ArgumentParser:
     dataset.add_argument("--height", type=float, default=0.6, help="lift height [m]")
     dataset.add_argument("--out", default="dataset", help="directory to write (a stopped run resumes there)")
     dataset.add_argument("--batch-size", type=int, default=256)
-    dataset.add_argument("--dt", default=None, help="substep [s] or 'auto'")
+    dataset.add_argument("--dt", default="auto", help=f"substep: {FIELDS['time.dt'].spec.describe()}")
     dataset.add_argument("--device", default=None)
     dataset.add_argument("--no-progress", action="store_true")
     dataset.add_argument("--ray", default=None, metavar="ADDRESS",
@@ -103,6 +96,7 @@ def _parser() -> argparse.ArgumentParser:
     lookup.add_argument("database", help="the directory 'dataset' wrote")
     lookup.add_argument("image", help="a PNG: 16-bit depth [mm] or a silhouette")
     lookup.add_argument("-k", type=int, default=3, help="how many nearest states to print")
+    parser.command_parsers = {"scenes": scenes, "run": run, "search": search, "dataset": dataset, "lookup": lookup}
     return parser
 
 
@@ -129,7 +123,8 @@ def dataset_command(args) -> None:
         raise WarpClothError(f"unknown material(s) {unknown}; presets: {sorted(PRESETS)}")
     grasps = grasp_candidates(cloth, args.grasp)
     entries = dataset.generate(cloth, args.out, grasps=grasps, materials={n: PRESETS[n] for n in names},
-                               height=args.height, dt=_time_step(args.dt, default="auto"), batch_size=args.batch_size,
+                               height=args.height, dt=FIELDS["time.dt"].spec.parse("--dt", args.dt),
+                               batch_size=args.batch_size,
                                device=args.device, progress=not args.no_progress, executor=_executor(args.ray))
     failed = json.loads((Path(args.out) / dataset.INDEX_NAME).read_text()).get("failed", [])
     print(f"{len(entries)} states of {cloth.name} ({len(grasps)} grasps x {len(names)} materials) in {args.out}"
@@ -223,13 +218,10 @@ def search_command(args) -> None:
     candidates = [dict(zip([k for k, _ in axes], combo, strict=True))
                   for combo in itertools.product(*[v for _, v in axes])]
     metric = args.metric or DEFAULT_TASK_METRICS[kind]
-    solver = dict(scene_file.solver)
-    dt = _time_step(args.dt, default=solver.pop("dt", "auto"))
-    if args.self_collision is not None:
-        solver["self_collision"] = args.self_collision == "on"
+    options = solver_options(args, scene_file.solver)
     result = search(make, candidates, metric=metric, maximize=False if args.minimize else None,
-                    device=args.device, batch_size=args.batch_size, duration=args.duration, dt=dt,
-                    progress=not args.no_progress, executor=_executor(args.ray), **solver)
+                    device=args.device, batch_size=args.batch_size, duration=args.duration, dt=options.time.dt,
+                    progress=not args.no_progress, executor=_executor(args.ray), options=options)
     worlds = len(candidates)
     print(f"scene {path.stem}: {worlds} candidates in batches of up to {args.batch_size} worlds, "
           f"{result.wall_time_s:.2f} s")
@@ -243,26 +235,6 @@ def search_command(args) -> None:
         rows = [{k: row[k] for k in keys} for row in result.table]
         write_text(args.json_path, json.dumps({"metric": metric, "rows": rows}, indent=2, default=str) + "\n")
         print(f"wrote the ranking to {args.json_path}")
-
-
-def _strain_limit(text: str):
-    if text.lower() in ("none", "off"):
-        return None
-    try:
-        return float(text)
-    except ValueError:
-        raise WarpClothError(f"--strain-limit must be a number or 'none', got {text!r}") from None
-
-
-def _time_step(text, default):
-    if text is None:
-        return default
-    if text == "auto":
-        return "auto"
-    try:
-        return float(text)
-    except ValueError:
-        raise WarpClothError(f"--dt must be a number [s] or 'auto', got {text!r}") from None
 
 
 def run_command(args) -> dict:
@@ -284,24 +256,15 @@ def run_command(args) -> dict:
         raise WarpClothError(f"unknown scene {name!r}: use one of {sorted(builtins)} or a .toml scene file")
     overrides = {k: v for k, v in (("spacing", args.spacing), ("layers", args.layers)) if v is not None}
     scene_file = load_scene_file(path, cloth_overrides=overrides)
-    solver = dict(scene_file.solver)
-    for key, value in (("integrator", args.integrator), ("strain_limit_iterations", args.strain_limit_iterations)):
-        if value is not None:
-            solver[key] = value
-    if args.strain_limit is not None:
-        solver["strain_limit"] = _strain_limit(args.strain_limit)
-    if args.self_collision is not None:
-        solver["self_collision"] = args.self_collision == "on"
-    dt = _time_step(args.dt, default=solver.pop("dt", "auto"))
+    options = solver_options(args, scene_file.solver)
     fps = args.fps if args.fps is not None else scene_file.run.get("fps", 30.0)
     duration = args.duration if args.duration is not None else scene_file.run.get("duration")
     out = args.out or f"{path.stem}.usd"
-    options = {**solver, "device": args.device, "force": args.force}
     if scene_file.task is not None:
-        result = scene_file.task.run(dt=dt, fps=fps, usd=out, duration=duration, progress=not args.no_progress,
-                                     **options)
+        result = scene_file.task.run(dt=options.time.dt, fps=fps, usd=out, duration=duration,
+                                     progress=not args.no_progress, device=args.device, options=options)
     else:
-        sim = Simulator(scene_file.scene, dt=dt, **options)
+        sim = Simulator(scene_file.scene, options=options, device=args.device)
         result = sim.run(duration=duration if duration is not None else 4.0, fps=fps, usd=out,
                          progress=not args.no_progress)
     m = result.metrics
@@ -326,7 +289,12 @@ def main(argv=None) -> int:
     argv = list(sys.argv[1:] if argv is None else argv)
     if not argv:
         argv = ["run"]
-    args = parser.parse_args(argv)
+    args, unknown = parser.parse_known_args(argv)
+    if unknown:
+        command = parser.command_parsers.get(args.command, parser)
+        flags = [flag for action in command._actions for flag in action.option_strings]
+        hint = did_you_mean(unknown[0].partition("=")[0], flags)
+        command.error(f"unrecognized arguments: {' '.join(unknown)}{hint}")
     if args.command is None:
         parser.print_help()
         return 2

@@ -61,8 +61,8 @@ class TimeOptions(_Group):
         "symplectic_euler", str, "time integration scheme (forward_euler is explicit_euler)",
         flat="integrator", choices=INTEGRATORS)
     dt: float | str = option(
-        1.0e-3, float, "substep, or auto: dt_safety times the integrator's stable-step estimate (with contact, "
-        "also at most half the thickness per 1 m/s)", flat="dt", unit="s", low=0.0, low_open=True, words=("auto",))
+        1.0e-3, float, "substep, or auto: dt_safety times the integrator's stable-step estimate and, with contact, "
+        "at most half the thickness per 1 m/s", flat="dt", unit="s", low=0.0, low_open=True, words=("auto",))
     dt_safety: float = option(
         0.5, float, "the fraction of the stable-step estimate that dt auto takes", flat="dt_safety",
         low=0.0, low_open=True, high=1.0)
