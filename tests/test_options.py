@@ -24,7 +24,7 @@ CLOTH_TOML = ("[cloth]\nkind = 'grid'\nnx = 4\nny = 3\nspacing = 0.05\nmaterial 
 
 
 def _scenes():
-    """Two worlds of a small pinned grid of the Table I material (CLOTH_TOML's) (two, so that the grid layout of several worlds can be seen)."""
+    """Two worlds (so that the grids of several worlds show) of CLOTH_TOML's pinned Table I grid."""
     scenes = []
     for _ in range(2):
         scene = wc.Scene(wc.Cloth.grid(nx=4, ny=3, spacing=0.05))
@@ -172,6 +172,15 @@ def test_option_objects_round_trip_and_keywords_win():
     assert sim.solver.integrator == "xpbd" and sim.solver.iterations == 7 and sim.contacts.friction == 0.2
     assert options.override("xpbd.iterations=9", "dt=auto").xpbd.iterations == 9
     assert sim.options.xpbd.iterations == 7
+    assert wc.Simulator(_scenes(), device="cpu", options={"self_contact.friction": 0.4}).contacts.friction == 0.4
+    with pytest.raises(wc.ConfigurationError, match=re.escape("options['self_contact.friction'] must be >= 0")):
+        wc.Simulator(_scenes(), device="cpu", options={"self_contact.friction": -0.4})
+    with pytest.raises(wc.ConfigurationError, match="xpbd group more than once"):
+        wc.Simulator(_scenes(), device="cpu", options=[wc.options.XPBDOptions(), wc.options.XPBDOptions()])
+    with pytest.raises(wc.ConfigurationError, match="options must be a SimOptions"):
+        wc.Simulator(_scenes(), device="cpu", options="xpbd")
+    with pytest.raises(wc.ConfigurationError, match=re.escape("SimOptions.xpbd must be of type XPBDOptions")):
+        SimOptions(xpbd={"iterations": 3})
     parameters = inspect.signature(wc.Simulator).parameters
     for option in FIELDS.values():
         assert parameters[option.flat].default == option.default

@@ -19,13 +19,14 @@ if _os.path.isfile(_os.path.join(_checkout, "pyproject.toml")) and _os.path.isfi
 ) and not _os.path.isdir(_os.path.join(_os.path.dirname(__file__), "kernels")):
     __path__.append(_checkout)
 
-from . import camera, colliders, collision, dataset, garments, grippers, materials, robots, tasks  # noqa: E402
+from . import camera, colliders, collision, dataset, garments, grippers, materials, options, robots, tasks  # noqa: E402
 from .camera import compare  # noqa: E402
 from .cloth import Cloth  # noqa: E402
 from .errors import ConfigurationError, SimulationDiverged, WarpClothError  # noqa: E402
 from .grippers import Gripper  # noqa: E402
 from .materials import Material  # noqa: E402
 from .model import Control, Model, State  # noqa: E402
+from .options import SimOptions  # noqa: E402
 from .robots import UnreachableTarget  # noqa: E402
 from .scene import Scene  # noqa: E402
 from .search import SearchResult, search  # noqa: E402
@@ -57,6 +58,7 @@ __all__ = [
     "RunResult",
     "Scene",
     "SearchResult",
+    "SimOptions",
     "SimulationDiverged",
     "Simulator",
     "Solver",
@@ -74,6 +76,7 @@ __all__ = [
     "grippers",
     "make_solver",
     "materials",
+    "options",
     "robots",
     "search",
     "stable_dt",

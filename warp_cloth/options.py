@@ -181,7 +181,7 @@ class SimOptions:
         for f in fields(self):
             group = GROUPS[f.name]
             if not isinstance(getattr(self, f.name), group):
-                raise ConfigurationError(f"SimOptions.{f.name} must be a {group.__name__}, "
+                raise ConfigurationError(f"SimOptions.{f.name} must be of type {group.__name__}, "
                                          f"got {type(getattr(self, f.name)).__name__}")
 
     @classmethod
