@@ -192,12 +192,24 @@ def test_the_help_explains_every_field_with_one_default(monkeypatch, capsys):
         with pytest.raises(SystemExit):
             cli.main([command, "--help"])
         text = " ".join(capsys.readouterr().out.split())
+        fixed = cli._parser().command_parsers[command].get_default("option_exclude")
+        assert set(fixed) == ({"divergence.policy"} if command == "search" else set())
         for option in FIELDS.values():
+            if option.key in fixed:  # search freezes diverging candidates: no --on-divergence there
+                assert f"{option.flag} " not in text
+                continue
             assert option.flag in text and f"--set {option.key})" in text
             assert " ".join(option.spec.help.split()) in text
         assert "(default: None)" not in text and "--set GROUP.FIELD=VALUE" in text
         for choice in FIELDS["time.integrator"].spec.choices:
             assert choice in text
+
+
+def test_search_refuses_the_option_it_fixes():
+    args = cli._parser().parse_args(["search", "--set", "divergence.policy=raise"])
+    with pytest.raises(wc.ConfigurationError, match="does not apply here: a search freezes"):
+        cli.solver_options(args)
+    assert cli.solver_options(cli._parser().parse_args(["search", "--set", "xpbd.iterations=3"])).xpbd.iterations == 3
 
 
 def _bad_values(spec):

@@ -72,7 +72,8 @@ def _parser() -> argparse.ArgumentParser:
     search.add_argument("--no-progress", action="store_true", help="hide the progress bar")
     search.add_argument("--ray", default=None, metavar="ADDRESS",
                         help="run the batches on a Ray cluster: 'local' starts one here, or a cluster address")
-    add_option_flags(search)
+    add_option_flags(search, exclude={"divergence.policy": "a search freezes a candidate that diverges and "
+                                                           "ranks the rest (it fails alone)"})
     dataset = commands.add_parser(
         "dataset", help="write a database of simulated states (grasps x materials) with depth images",
         description="Hang a garment by every chosen grasp point with every chosen material (batched), and write "

@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import argparse
 
+from .errors import ConfigurationError
 from .options import FIELDS, GROUPS, SimOptions, assemble, lookup, parse_assignment
 
 # The command line steps with dt = auto unless the scene file or --dt says otherwise (the Python API's default
@@ -49,12 +50,16 @@ def _metavar(spec) -> str:
     return "|".join([base, *spec.words] + (["none"] if spec.nullable else []))
 
 
-def add_option_flags(parser: argparse.ArgumentParser) -> None:
+def add_option_flags(parser: argparse.ArgumentParser, exclude: dict | None = None) -> None:
     """One flag per option field (``--self-collision-friction 0.5``) and ``--set GROUP.FIELD=VALUE``, both
-    generated from warp_cloth.options with the field's help, range and default."""
+    generated from warp_cloth.options with the field's help, range and default.
+
+    ``exclude`` maps fields this command fixes to the reason; they get no flag and ``--set`` refuses them.
+    """
+    parser.set_defaults(option_exclude=dict(exclude or {}))
     for group, cls in GROUPS.items():
         section = parser.add_argument_group(f"{cls.__doc__.splitlines()[0].rstrip('.')} ({group}.*)")
-        for option in (f for f in FIELDS.values() if f.group == group):
+        for option in (f for f in FIELDS.values() if f.group == group and f.key not in (exclude or {})):
             spec = option.spec
             default = spec.format(CLI_DEFAULTS.get(option.key, option.default))
             value = "" if spec.kind is str else f"{spec.describe()}; "  # choices: the metavar lists them
@@ -74,6 +79,10 @@ def solver_options(args, file_solver: dict | None = None) -> SimOptions:
     entries = [(key, FIELDS[key].spec.parse(flag, text), flag)
                for flag, key, text in getattr(args, "option_flags", None) or []]
     entries += [parse_assignment(text) for text in getattr(args, "set_options", None) or []]
+    for name, _, label in entries:
+        reason = getattr(args, "option_exclude", {}).get(lookup(name).key)
+        if reason:
+            raise ConfigurationError(f"{label} does not apply here: {reason}")
     given = {lookup(name).key for name, _, _ in entries} | {lookup(name).key for name in file_solver}
     entries += [(key, value, f"the command line's default {key}") for key, value in CLI_DEFAULTS.items()
                 if key not in given]
