@@ -141,6 +141,18 @@ def test_a_field_reaches_its_user_from_the_command_line(key, form):
     assert observe(wc.Simulator(_scenes(), device="cpu", options=options)) == expected
 
 
+def test_the_docs_name_every_field_of_every_group():
+    from pathlib import Path
+
+    import warp_cloth.options
+
+    readme = " ".join((Path(__file__).parents[1] / "README.md").read_text().split())
+    for group, cls in GROUPS.items():
+        names = [f.name for f in dataclasses.fields(cls)]
+        assert f"`{group}` ({', '.join(names)})" in readme
+        assert f"\n    {group:16} {', '.join(names)}\n" in warp_cloth.options.__doc__
+
+
 def test_a_scene_files_solver_values_are_overridden_on_the_command_line():
     file_values = {"self_collision_friction": 0.1, "strain_limit": 0.2, "dt": 1e-3}
     options = cli.solver_options(_cli_args(["--strain-limit", "none", "--set", "self_contact.friction=0.7"]),

@@ -14,6 +14,10 @@ Simulator's keywords, a scene file's ``[solver]`` table and the command line's f
 ``--set GROUP.FIELD=VALUE`` overrides are all derived from these classes, and checked by the same
 ``Spec.check``. A group checks its fields when it is built, so an option object is always valid.
 
+A new option is one ``option(...)`` field in its group (a new group: one dataclass here and one
+SimOptions field); the keyword, the scene-file key, the flag, ``--set`` and the checks follow, and
+tests/test_options.py asks for a probe saying where the library reads it.
+
     opts = wc.SimOptions(self_contact=wc.options.SelfContactOptions(enabled=True, friction=0.5))
     opts = wc.SimOptions.from_values({"integrator": "xpbd", "xpbd.iterations": 16})
     sim = wc.Simulator(scene, options=opts, dt="auto")   # keywords win over the object's fields
