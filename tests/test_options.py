@@ -187,6 +187,10 @@ def test_option_objects_round_trip_and_keywords_win():
     assert wc.Simulator(_scenes(), device="cpu", options={"self_contact.friction": 0.4}).contacts.friction == 0.4
     with pytest.raises(wc.ConfigurationError, match=re.escape("options['self_contact.friction'] must be >= 0")):
         wc.Simulator(_scenes(), device="cpu", options={"self_contact.friction": -0.4})
+    nested = wc.Simulator(_scenes(), device="cpu", options={"xpbd": {"iterations": 6}}, integrator="xpbd")
+    assert nested.solver.iterations == 6
+    with pytest.raises(wc.ConfigurationError, match="'self_contact' is an option group: set its fields, as "):
+        wc.Simulator(_scenes(), device="cpu", self_contact=True)
     with pytest.raises(wc.ConfigurationError, match="xpbd group more than once"):
         wc.Simulator(_scenes(), device="cpu", options=[wc.options.XPBDOptions(), wc.options.XPBDOptions()])
     with pytest.raises(wc.ConfigurationError, match="options must be a SimOptions"):

@@ -190,12 +190,13 @@ class SimOptions:
 
     @classmethod
     def from_values(cls, values: Mapping[str, Any], *, base: SimOptions | None = None, label=None) -> SimOptions:
-        """``base`` (default: the defaults) with ``values`` set; keys are flat names or ``group.field``.
+        """``base`` (default: the defaults) with ``values`` set; keys are flat names or ``group.field``
+        (or a group name holding a dict of its fields, as TOML's tables arrive).
 
         ``label(key)`` is how an error names a key (default the key itself).
         """
         label = label or str
-        return assemble([(key, value, label(key)) for key, value in values.items()], base)
+        return assemble([(key, value, label(key)) for key, value in flatten(values)], base)
 
     def override(self, *assignments: str, label: str = "--set") -> SimOptions:
         """These options with text assignments applied: ``"self_contact.friction=0.5"`` (as ``--set``)."""
@@ -246,6 +247,9 @@ def lookup(name: str, where: str = "") -> OptionField:
     if found is not None:
         return found
     name = str(name)
+    if name in GROUPS:
+        example = next(key for key in FIELDS if key.startswith(f"{name}."))
+        raise ConfigurationError(f"{name!r}{where} is an option group: set its fields, as {example}")
     known = list(FIELDS) if "." in name else [f.flat for f in FIELDS.values()]
     same_field = [key for key, f in FIELDS.items() if f.name == name.rpartition(".")[2]]
     if same_field and name not in same_field:
@@ -253,6 +257,17 @@ def lookup(name: str, where: str = "") -> OptionField:
     else:
         hint = did_you_mean(name, known) or did_you_mean(name, _BY_NAME) or f"; the options are {', '.join(known)}"
     raise ConfigurationError(f"unknown option {name!r}{where}{hint}")
+
+
+def flatten(values: Mapping[str, Any]) -> list:
+    """(key, value) pairs of ``values``, a group's nested dict ({"xpbd": {"iterations": 4}}) as ``xpbd.iterations``."""
+    pairs = []
+    for key, value in values.items():
+        if key in GROUPS and isinstance(value, Mapping):
+            pairs += [(f"{key}.{name}", inner) for name, inner in value.items()]
+        else:
+            pairs.append((key, value))
+    return pairs
 
 
 def parse_assignment(text: str, label: str = "--set") -> tuple:

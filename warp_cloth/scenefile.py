@@ -28,7 +28,7 @@ from . import colliders, garments, tasks
 from .cloth import Cloth
 from .errors import ConfigurationError
 from .materials import PRESETS, Material
-from .options import GROUPS, SimOptions, lookup
+from .options import SimOptions, flatten, lookup
 from .scene import Scene
 
 if sys.version_info >= (3, 11):
@@ -118,15 +118,9 @@ def _solver(table) -> dict:
     """
     if not isinstance(table, dict):
         raise ConfigurationError("scene file: [solver] must be a table")
-    entries = []
-    for key, value in table.items():
-        if key in GROUPS and isinstance(value, dict):
-            entries += [(f"{key}.{name}", inner) for name, inner in value.items()]
-        else:
-            entries.append((key, value))
     where = " in the scene file's [solver] table"
     checked = {}
-    for key, value in entries:
+    for key, value in flatten(table):
         found = lookup(key, where)
         label = f"scene file: [solver] {key}"
         if found.flat in checked:
