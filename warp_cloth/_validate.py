@@ -84,7 +84,8 @@ class Spec:
     float kind) or raises ConfigurationError naming ``name`` as the user wrote it; ``parse(name, text)``
     reads command-line text the same way. A boolean is only True or False (``true``/``false`` as text),
     never a string or 0/1; an integer only an int, never a bool or a float; every number is finite and
-    inside [low, high] (``low_open``/``high_open`` exclude the bound); a string one of ``choices``.
+    inside [low, high] (``low_open``/``high_open`` exclude the bound); a string one of ``choices`` (any
+    string when there are none).
     ``words`` are strings allowed besides the kind (``"auto"``); ``nullable`` allows None, which TOML
     and the command line write ``"none"``.
     """
@@ -118,7 +119,7 @@ class Spec:
         if self.kind is bool:
             text = "true or false"
         elif self.kind is str:
-            text = "one of " + ", ".join(repr(c) for c in self.choices)
+            text = "one of " + ", ".join(repr(c) for c in self.choices) if self.choices else "a string"
         else:
             bounds = self.bounds()
             text = ("an integer" if self.kind is int else "a number") + (f" {bounds}" if bounds else "") + unit
@@ -144,7 +145,7 @@ class Spec:
         if self.kind is str:
             if not isinstance(value, str):
                 raise self._wrong(name, value)
-            if value not in self.choices:
+            if self.choices and value not in self.choices:
                 raise ConfigurationError(f"{name} must be {self.describe()}, got {value!r}"
                                          + did_you_mean(value, self.choices))
             return value
