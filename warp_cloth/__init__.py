@@ -14,6 +14,7 @@ public modules (each lists its names in ``__all__``):
 
 | module | what lives there |
 |---|---|
+| ``options`` | the option groups (``TimeOptions``, ``SelfContactOptions`` ...) that ``wc.SimOptions`` holds |
 | ``materials`` | material presets (``SEED_TABLE_I``, ``COTTON``, ``DENIM``, ``SILK``, ``PRESETS``) |
 | ``garments`` | towel, shirt and pants patterns (``towel``, ``shirt``, ``pants``, outlines) |
 | ``meshes`` | cloth from a triangle mesh file, mesh export |
@@ -54,6 +55,7 @@ from . import (  # noqa: E402
     garments,
     materials,
     meshes,
+    options,
     poses,
     robots,
     scenefile,
@@ -67,6 +69,7 @@ from .grasp_search import SearchResult, search  # noqa: E402
 from .grippers import Gripper  # noqa: E402
 from .materials import Material  # noqa: E402
 from .model import Control, Model, State  # noqa: E402
+from .options import SimOptions  # noqa: E402
 from .robots import UnreachableTarget  # noqa: E402
 from .scene import Scene  # noqa: E402
 from .simulator import RunResult, Simulator, stable_dt  # noqa: E402
@@ -85,8 +88,8 @@ __version__ = "0.1.0"
 
 # The public modules of the table above, reachable as attributes (wc.vision.Camera, wc.tasks.Hang ...);
 # tests/test_public_api.py checks their __all__.
-_PUBLIC_MODULES = (colliders, collision, dataset, executors, experiments, garments, materials, meshes, poses, robots,
-                   scenefile, tasks, usd, vision)
+_PUBLIC_MODULES = (colliders, collision, dataset, executors, experiments, garments, materials, meshes, options, poses,
+                   robots, scenefile, tasks, usd, vision)
 
 __all__ = [
     "INTEGRATORS",
@@ -102,6 +105,7 @@ __all__ = [
     "RunResult",
     "Scene",
     "SearchResult",
+    "SimOptions",
     "SimulationDiverged",
     "Simulator",
     "Solver",
