@@ -177,3 +177,17 @@ def test_one_scene_may_be_every_world_of_a_batch():
         assert np.array_equal(sim.positions(k), lone.positions())
         assert sim.gripper_states[k][0].held.tolist() == [task.cloth.points["bottom_right"]]
     assert sim.gripper_states[0][0] is not sim.gripper_states[1][0]
+
+
+def test_a_task_takes_its_step_from_an_options_object_unless_dt_is_given():
+    # Task.run and run_batch used to pass dt="auto" themselves, which silently replaced the dt of
+    # options=SimOptions(...).
+    towel = wc.garments.towel(width=0.3, height=0.2, spacing=0.05)
+    task = wc.tasks.Hang(towel, grasp="top_left", height=0.2, speed=0.5, hold=0.0)
+    opts = wc.SimOptions.from_values({"dt": 2.5e-4})
+    result = task.run(duration=0.05, options=opts, device="cpu")
+    assert result.metrics["dt"] == 2.5e-4
+    sim, _, _ = wc.tasks.run_batch([task, task], duration=0.05, options=opts, device="cpu")
+    assert sim.dt == 2.5e-4
+    assert task.run(duration=0.05, dt=5e-4, options=opts, device="cpu").metrics["dt"] == 5e-4
+    assert task.run(duration=0.05, device="cpu").metrics["dt"] == wc.Simulator(task.scene, dt="auto").dt

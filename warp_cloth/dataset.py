@@ -32,7 +32,7 @@ def default_camera(cloth_width: float, table_height: float = 0.7, height: float 
 
 
 def generate(cloth, out_dir, *, grasps, materials: dict, camera: Camera | None = None, height: float = 0.6,
-             duration: float | None = None, dt="auto", batch_size: int = 256, device=None, progress: bool = False,
+             duration: float | None = None, dt=None, batch_size: int = 256, device=None, progress: bool = False,
              executor=None, **task_options) -> list:
     """Simulate every grasp with every material (Hang tasks, batched) and write the database to ``out_dir``.
 

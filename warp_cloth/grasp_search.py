@@ -78,7 +78,7 @@ class SearchResult:
 
 
 def search(task: Callable, candidates, *, metric, maximize: bool | None = None, device=None,
-           batch_size: int = 1024, duration: float | None = None, dt="auto", fps: float = 30.0,
+           batch_size: int = 1024, duration: float | None = None, dt=None, fps: float = 30.0,
            progress: bool = False, executor=None, **options) -> SearchResult:
     """Simulate every candidate task in batches of worlds and rank them by ``metric``.
 
@@ -93,7 +93,7 @@ def search(task: Callable, candidates, *, metric, maximize: bool | None = None, 
         device: the Warp device the batches run on.
         batch_size: worlds per batched run; more candidates run in chunks of this size.
         duration: simulated time [s]; default the longest task's duration in each chunk.
-        dt, fps, options: as for Simulator and its run (``self_collision=True``...).
+        dt, fps, options: as for ``tasks.run_batch`` and the Simulator (dt None: the options' dt, else "auto"; ``self_collision=True``...).
         progress: show a progress bar over the chunks.
         executor: None (this process), "ray", a Ray address ("local", "ray://head:10001") or a
             ``warp_cloth.executors`` executor: each chunk is then a Ray task on one GPU (or CPU).

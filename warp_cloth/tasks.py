@@ -147,11 +147,15 @@ class Task:
         """The task's measures of world ``world`` of ``sim``."""
         raise NotImplementedError
 
-    def run(self, *, dt="auto", fps: float = 30.0, usd=None, device=None, duration: float | None = None,
+    def run(self, *, dt=None, fps: float = 30.0, usd=None, device=None, duration: float | None = None,
             progress: bool = False, keep_frames: bool = False, **options) -> RunResult:
         """Simulate the task (to its end: paths plus ``hold``, unless ``duration`` [s] is given) and add
-        its metrics to ``result.metrics``; ``keep_frames`` keeps every frame's positions (Simulator.run)."""
-        sim = Simulator(self.scene, dt=dt, device=device, **options)
+        its metrics to ``result.metrics``; ``keep_frames`` keeps every frame's positions (Simulator.run).
+
+        ``dt``: the substep [s] or "auto"; None takes the dt of ``options=`` (a SimOptions) when one
+        is given, else "auto". The other keywords are the Simulator's options.
+        """
+        sim = Simulator(self.scene, device=device, **_with_step(dt, options))
         sim.set_positions(self.start_positions)
         result = sim.run(duration=self.duration if duration is None else duration, fps=fps, usd=usd,
                          progress=progress, keep_frames=keep_frames)
@@ -159,13 +163,21 @@ class Task:
         return result
 
 
-def run_batch(tasks: list, *, dt="auto", duration: float | None = None, fps: float = 30.0, **options) -> tuple:
+def _with_step(dt, options: dict) -> dict:
+    """The Simulator keywords with ``dt``: as given, else the options object's, else "auto"."""
+    if dt is None:
+        return options if options.get("options") is not None else {**options, "dt": "auto"}
+    return {**options, "dt": dt}
+
+
+def run_batch(tasks: list, *, dt=None, duration: float | None = None, fps: float = 30.0, **options) -> tuple:
     """Simulate tasks as the worlds of one Simulator, each from its start positions.
 
-    A world that diverges is stopped and listed in ``result.failed`` while the others finish.
-    ``duration`` defaults to the longest task's. Returns ``(simulator, result, duration)``.
+    A world that diverges is stopped and listed in ``result.failed`` while the others finish
+    (the divergence policy is always "freeze" here). ``dt`` as for ``Task.run``. ``duration``
+    defaults to the longest task's. Returns ``(simulator, result, duration)``.
     """
-    sim = Simulator([task.scene for task in tasks], dt=dt, on_divergence="freeze", **options)
+    sim = Simulator([task.scene for task in tasks], on_divergence="freeze", **_with_step(dt, options))
     for world, task in enumerate(tasks):
         sim.set_positions(task.start_positions, world=world)
     duration = duration if duration is not None else max(task.duration for task in tasks)
