@@ -93,7 +93,8 @@ def search(task: Callable, candidates, *, metric, maximize: bool | None = None, 
         device: the Warp device the batches run on.
         batch_size: worlds per batched run; more candidates run in chunks of this size.
         duration: simulated time [s]; default the longest task's duration in each chunk.
-        dt, fps, options: as for ``tasks.run_batch`` and the Simulator (dt None: the options' dt, else "auto"; ``self_collision=True``...).
+        dt, fps, options: as for ``tasks.run_batch`` and the Simulator (dt None: the options' dt,
+            else "auto"; ``self_collision=True``...).
         progress: show a progress bar over the chunks.
         executor: None (this process), "ray", a Ray address ("local", "ray://head:10001") or a
             ``warp_cloth.executors`` executor: each chunk is then a Ray task on one GPU (or CPU).
