@@ -2,6 +2,8 @@
 
 import warp as wp
 
+from .launch import launch
+
 wp.set_module_options({"enable_backward": False})
 
 
@@ -41,10 +43,12 @@ def undistort(camera: PinholeCamera, u: float, v: float):
 
 @wp.kernel
 def render_depth_image(
+    # In:
     camera: PinholeCamera,
     mesh: wp.uint64,
     near: float,
     far: float,
+    # Out:
     depth: wp.array2d(dtype=float),
 ):
     """Depth [m] along the camera's z axis of the first mesh hit at each pixel centre; 0 where nothing is hit."""
@@ -60,8 +64,10 @@ def render_depth_image(
 
 @wp.kernel
 def nearest_distances(
+    # In:
     points: wp.array(dtype=wp.vec3),
     targets: wp.array(dtype=wp.vec3),
+    # Out:
     distance: wp.array(dtype=float),
 ):
     """Distance [m] from each point to its nearest target (brute force: fine for image-sized clouds)."""
@@ -71,3 +77,15 @@ def nearest_distances(
     for j in range(targets.shape[0]):
         best = wp.min(best, wp.length_sq(p - targets[j]))
     distance[i] = wp.sqrt(best)
+
+
+def render_depth(camera: PinholeCamera, mesh: wp.uint64, near: float, far: float, depth: wp.array, *,
+                 record: bool = False):
+    """Fill ``depth`` [height, width] with the camera's depth image of ``mesh`` (``render_depth_image``)."""
+    return launch(render_depth_image, depth.shape if depth.size else 0, [camera, mesh, near, far], [depth],
+                  depth.device, record)
+
+
+def measure_nearest_distances(points: wp.array, targets: wp.array, distance: wp.array, *, record: bool = False):
+    """Distance [m] from each point to its nearest target (``nearest_distances``)."""
+    return launch(nearest_distances, points.shape[0], [points, targets], [distance], points.device, record)

@@ -2,6 +2,8 @@
 
 import warp as wp
 
+from .launch import launch
+
 # Forward simulation only: no adjoint code, which halves compile time.
 wp.set_module_options({"enable_backward": False})
 
@@ -11,12 +13,13 @@ NON_FINITE = 1.0e30
 
 @wp.kernel
 def measure_state_extremes(
-    # State in
+    # State in:
     x: wp.array(dtype=wp.vec3),
     v: wp.array(dtype=wp.vec3),
     # Out: [max |x| m, max |v| m/s], reset to 0 by the caller
     extremes: wp.array(dtype=float),
 ):
+    """Fold each particle's |x| and |v| (non-finite ones as NON_FINITE) into ``extremes`` by atomic max."""
     i = wp.tid()
     position = wp.length(x[i])
     speed = wp.length(v[i])
@@ -27,3 +30,8 @@ def measure_state_extremes(
         speed = NON_FINITE
     wp.atomic_max(extremes, 0, position)
     wp.atomic_max(extremes, 1, speed)
+
+
+def measure_extremes(x: wp.array, v: wp.array, extremes: wp.array, *, record: bool = False):
+    """Fold max |x| and max |v| into ``extremes`` (zeroed by the caller) (``measure_state_extremes``)."""
+    return launch(measure_state_extremes, x.shape[0], [x, v], [extremes], x.device, record)

@@ -1,14 +1,19 @@
 """Per-particle forces and accelerations, shared by every integrator.
 
 A spring topology comes as one of two structs: ``LatticeSprings`` (a regular nx x ny lattice,
-neighbours by index arithmetic) or ``CsrSprings`` (any topology as per-particle rows). The
-``*_spring_total`` functions gather all springs acting on one particle, without atomics.
+neighbours by index arithmetic) or ``CsrSprings`` (any topology as per-particle rows). Each
+topology overloads the same functions, so a kernel takes its springs as a generic (``Any``)
+parameter and is compiled once per topology:
+
+- ``spring_total``: gather every spring acting on one particle (parallel passes, no atomics);
+- ``add_forward_springs``: the springs stored at a particle's lower-index end, each reaction
+  kept for the higher end (the serial, in-order passes: every spring evaluated once).
 """
 
 import warp as wp
 
 from .particles import ControlInputs, ParticleModel
-from .springs import gather_interior_lattice_springs, lattice_spring_force, spring_force
+from .springs import add_forward_lattice_springs, gather_interior_lattice_springs, lattice_spring_force, spring_force
 
 wp.set_module_options({"enable_backward": False})
 
@@ -45,6 +50,55 @@ class CsrSprings:
 
 
 @wp.func
+def lattice_rest(springs: LatticeSprings):
+    """(along i, along j, diagonal) rest lengths [m] of the lattice."""
+    hi = springs.spacing_i
+    hj = springs.spacing_j
+    return wp.vec3(hi, hj, wp.sqrt(hi * hi + hj * hj))
+
+
+@wp.func
+def lattice_rest(springs: CsrSprings):  # noqa: F811 (a Warp overload)
+    """No lattice: zeros (what a generic pass hands the CSR functions, which do not read it)."""
+    return wp.vec3(0.0)
+
+
+@wp.func
+def lattice_stencil(springs: LatticeSprings, rest: wp.vec3, s: int):
+    """Spring s (0..11) around a lattice particle: (di, dj, rest length [m], stiffness, damping).
+
+    In order: structural (+1, 0), (-1, 0), (0, +1), (0, -1); shear (+1, +1), (-1, -1), (+1, -1),
+    (-1, +1); bending (+2, 0), (-2, 0), (0, +2), (0, -2). ``rest`` is ``lattice_rest(springs)``.
+    Called with a constant s (an unrolled loop), the selection folds away at compile time.
+    """
+    di = int(0)
+    dj = int(0)
+    family = int(0)  # 0 structural, 1 shear, 2 bending
+    length = float(0.0)
+    if s < 4:
+        di = wp.where(s == 0, 1, wp.where(s == 1, -1, 0))
+        dj = wp.where(s == 2, 1, wp.where(s == 3, -1, 0))
+        length = wp.where(s < 2, rest[0], rest[1])
+    elif s < 8:
+        di = wp.where(s == 4 or s == 6, 1, -1)
+        dj = wp.where(s == 4 or s == 7, 1, -1)
+        family = 1
+        length = rest[2]
+    else:
+        di = wp.where(s == 8, 2, wp.where(s == 9, -2, 0))
+        dj = wp.where(s == 10, 2, wp.where(s == 11, -2, 0))
+        family = 2
+        length = wp.where(s < 10, 2.0 * rest[0], 2.0 * rest[1])
+    return di, dj, length, springs.stiffness[family], springs.damping[family]
+
+
+@wp.func
+def forward_stencil(s: int):
+    """The lattice_stencil index of forward spring s (0..5): +i, +2i, +j, +i+j, -i+j, +2j."""
+    return wp.where(s == 0, 0, wp.where(s == 1, 8, wp.where(s == 2, 2, wp.where(s == 3, 4, wp.where(s == 4, 7, 10)))))
+
+
+@wp.func
 def gather_edge_lattice_springs(
     springs: LatticeSprings,
     x_in: wp.array(dtype=wp.vec3),
@@ -56,47 +110,17 @@ def gather_edge_lattice_springs(
     base: int,
     rest: wp.vec3,
 ):
-    """Force on lattice particle (i, j) of the world starting at ``base``, near an edge."""
-    nx = springs.nx
-    ny = springs.ny
-    hi = rest[0]
-    hj = rest[1]
-    hd = rest[2]
-    ks = springs.stiffness[0]
-    kh = springs.stiffness[1]
-    kb = springs.stiffness[2]
-    ds = springs.damping[0]
-    dh = springs.damping[1]
-    db = springs.damping[2]
+    """Force on lattice particle (i, j) of the world starting at ``base``, near an edge (stencil order)."""
     f = wp.vec3(0.0)
-    # structural
-    f += lattice_spring_force(x_in, v_in, x0, v0, i, j, 1, 0, nx, ny, base, hi, ks, ds)
-    f += lattice_spring_force(x_in, v_in, x0, v0, i, j, -1, 0, nx, ny, base, hi, ks, ds)
-    f += lattice_spring_force(x_in, v_in, x0, v0, i, j, 0, 1, nx, ny, base, hj, ks, ds)
-    f += lattice_spring_force(x_in, v_in, x0, v0, i, j, 0, -1, nx, ny, base, hj, ks, ds)
-    # shear
-    f += lattice_spring_force(x_in, v_in, x0, v0, i, j, 1, 1, nx, ny, base, hd, kh, dh)
-    f += lattice_spring_force(x_in, v_in, x0, v0, i, j, -1, -1, nx, ny, base, hd, kh, dh)
-    f += lattice_spring_force(x_in, v_in, x0, v0, i, j, 1, -1, nx, ny, base, hd, kh, dh)
-    f += lattice_spring_force(x_in, v_in, x0, v0, i, j, -1, 1, nx, ny, base, hd, kh, dh)
-    # bending
-    f += lattice_spring_force(x_in, v_in, x0, v0, i, j, 2, 0, nx, ny, base, 2.0 * hi, kb, db)
-    f += lattice_spring_force(x_in, v_in, x0, v0, i, j, -2, 0, nx, ny, base, 2.0 * hi, kb, db)
-    f += lattice_spring_force(x_in, v_in, x0, v0, i, j, 0, 2, nx, ny, base, 2.0 * hj, kb, db)
-    f += lattice_spring_force(x_in, v_in, x0, v0, i, j, 0, -2, nx, ny, base, 2.0 * hj, kb, db)
+    for s in range(wp.static(12)):
+        di, dj, rest_length, stiffness, damping = lattice_stencil(springs, rest, s)
+        f += lattice_spring_force(x_in, v_in, x0, v0, i, j, di, dj, springs.nx, springs.ny, base, rest_length,
+                                  stiffness, damping)
     return f
 
 
 @wp.func
-def lattice_rest(springs: LatticeSprings):
-    """(along i, along j, diagonal) rest lengths [m] of the lattice."""
-    hi = springs.spacing_i
-    hj = springs.spacing_j
-    return wp.vec3(hi, hj, wp.sqrt(hi * hi + hj * hj))
-
-
-@wp.func
-def lattice_spring_total(
+def spring_total(
     springs: LatticeSprings,
     x_in: wp.array(dtype=wp.vec3),
     v_in: wp.array(dtype=wp.vec3),
@@ -116,7 +140,7 @@ def lattice_spring_total(
 
 
 @wp.func
-def csr_spring_total(
+def spring_total(  # noqa: F811 (a Warp overload, by spring struct)
     springs: CsrSprings,
     x_in: wp.array(dtype=wp.vec3),
     v_in: wp.array(dtype=wp.vec3),
@@ -131,6 +155,77 @@ def csr_spring_total(
         total += spring_force(x0, x_in[j], v0, v_in[j], springs.rest_length[e], springs.stiffness[e],
                               springs.damping[e])
     return total
+
+
+@wp.func
+def add_forward_spring(
+    x_in: wp.array(dtype=wp.vec3),
+    v_in: wp.array(dtype=wp.vec3),
+    xp: wp.vec3,
+    vp: wp.vec3,
+    q: int,
+    rest_length: float,
+    stiffness: float,
+    damping: float,
+    force_accumulator: wp.array(dtype=wp.vec3),
+):
+    """Force on p of spring p-q (q > p); the reaction is stored for q, which is visited later."""
+    f = spring_force(xp, x_in[q], vp, v_in[q], rest_length, stiffness, damping)
+    force_accumulator[q] = force_accumulator[q] - f
+    return f
+
+
+@wp.func
+def add_forward_springs(
+    springs: LatticeSprings,
+    rest: wp.vec3,
+    x_in: wp.array(dtype=wp.vec3),
+    v_in: wp.array(dtype=wp.vec3),
+    x0: wp.vec3,
+    v0: wp.vec3,
+    p: int,
+    reactions: wp.vec3,
+    force_accumulator: wp.array(dtype=wp.vec3),
+):
+    """Force on lattice particle p: ``reactions`` (from lower-index springs) plus its (up to six) forward springs.
+
+    Each forward spring's reaction is stored for its neighbour. ``rest`` is ``lattice_rest(springs)``,
+    computed once per pass. The forward springs are summed first, then added to ``reactions``.
+    """
+    nx = springs.nx
+    ny = springs.ny
+    i = p % nx
+    j = (p / nx) % ny  # the row within p's world: worlds follow one another
+    if i > 0 and i + 2 < nx and j + 2 < ny:
+        return reactions + add_forward_lattice_springs(x_in, v_in, x0, v0, p, nx, rest, springs.stiffness,
+                                                       springs.damping, force_accumulator)
+    f = wp.vec3(0.0)
+    for s in range(wp.static(6)):
+        di, dj, rest_length, stiffness, damping = lattice_stencil(springs, rest, forward_stencil(s))
+        if i + di >= 0 and i + di < nx and j + dj < ny:
+            f += add_forward_spring(x_in, v_in, x0, v0, p + dj * nx + di, rest_length, stiffness, damping,
+                                    force_accumulator)
+    return reactions + f
+
+
+@wp.func
+def add_forward_springs(  # noqa: F811 (a Warp overload, by spring struct)
+    springs: CsrSprings,
+    rest: wp.vec3,
+    x_in: wp.array(dtype=wp.vec3),
+    v_in: wp.array(dtype=wp.vec3),
+    x0: wp.vec3,
+    v0: wp.vec3,
+    p: int,
+    reactions: wp.vec3,
+    force_accumulator: wp.array(dtype=wp.vec3),
+):
+    """Force on p: ``reactions`` plus, one by one, its CSR rows (each spring once, at its lower-index end)."""
+    f = reactions
+    for e in range(springs.offsets[p], springs.offsets[p + 1]):
+        f += add_forward_spring(x_in, v_in, x0, v0, springs.neighbor[e], springs.rest_length[e],
+                                springs.stiffness[e], springs.damping[e], force_accumulator)
+    return f
 
 
 @wp.func

@@ -9,8 +9,9 @@ the identity with zero right-hand side, and free rows ignore pinned columns.
 
 import warp as wp
 
-from .forces import CsrSprings, csr_spring_total
-from .particles import ControlInputs, ParticleModel, apply_ground, move_pinned
+from .forces import CsrSprings, spring_total
+from .launch import launch
+from .particles import ControlInputs, ParticleModel, end_step
 from .springs import guarded_length
 
 wp.set_module_options({"enable_backward": False})
@@ -32,22 +33,23 @@ def spring_jacobians(xi: wp.vec3, xj: wp.vec3, rest_length: float, stiffness: fl
 
 @wp.kernel
 def implicit_rhs(
-    # Model
+    # Model:
     springs: CsrSprings,
     particles: ParticleModel,
-    # Control
-    control: ControlInputs,
-    # State in
+    # State in:
     x0: wp.array(dtype=wp.vec3),
     v0: wp.array(dtype=wp.vec3),
+    # Control:
+    control: ControlInputs,
+    # In:
     dt: float,
-    # Out
+    # Out:
     rhs: wp.array(dtype=wp.vec3),
     inv_diagonal: wp.array(dtype=wp.vec3),
 ):
     """Right-hand side dt (f0 + dt K v0) and the inverse diagonal of the system (Jacobi preconditioner)."""
     p = wp.tid()
-    w = particles.inv_mass[p]
+    w = control.inv_mass[p]
     if w == 0.0:
         rhs[p] = wp.vec3(0.0)
         inv_diagonal[p] = wp.vec3(1.0)
@@ -55,7 +57,7 @@ def implicit_rhs(
     xp = x0[p]
     vp = v0[p]
     mass = 1.0 / w
-    force = csr_spring_total(springs, x0, v0, xp, vp, p) + particles.gravity * mass
+    force = spring_total(springs, x0, v0, xp, vp, p) + particles.gravity * mass
     drag = float(0.0)
     if particles.drag_enabled != 0:
         drag = particles.drag[p]
@@ -76,13 +78,14 @@ def implicit_rhs(
 def system_row(
     springs: CsrSprings,
     particles: ParticleModel,
+    control: ControlInputs,
     x0: wp.array(dtype=wp.vec3),
     dt: float,
     u: wp.array(dtype=wp.vec3),
     p: int,
 ):
     """Row p of (M - dt D - dt^2 K) u; pinned rows are the identity, free rows ignore pinned columns."""
-    w = particles.inv_mass[p]
+    w = control.inv_mass[p]
     up = u[p]
     product = up
     if w != 0.0:
@@ -93,7 +96,7 @@ def system_row(
         for e in range(springs.offsets[p], springs.offsets[p + 1]):
             j = springs.neighbor[e]
             uj = wp.vec3(0.0)
-            if particles.inv_mass[j] != 0.0:
+            if control.inv_mass[j] != 0.0:
                 uj = u[j]
             k, c = spring_jacobians(xp, x0[j], springs.rest_length[e], springs.stiffness[e], springs.damping[e])
             product += (k * (dt * dt) + c * dt) * (up - uj)
@@ -102,43 +105,48 @@ def system_row(
 
 @wp.kernel
 def implicit_matvec(
-    # Model
+    # Model:
     springs: CsrSprings,
     particles: ParticleModel,
-    # State in
+    # State in: the positions the system is linearised at
     x0: wp.array(dtype=wp.vec3),
-    dt: float,
+    # Control:
+    control: ControlInputs,
     # In: z = alpha A u + beta y
+    dt: float,
     u: wp.array(dtype=wp.vec3),
     y: wp.array(dtype=wp.vec3),
     alpha: float,
     beta: float,
-    # Out
+    # Out:
     z: wp.array(dtype=wp.vec3),
 ):
     """The system matrix times u, matrix-free, for warp.optim's CG (one thread per particle)."""
     p = wp.tid()
-    z[p] = system_row(springs, particles, x0, dt, u, p) * alpha + y[p] * beta
+    z[p] = system_row(springs, particles, control, x0, dt, u, p) * alpha + y[p] * beta
 
 
 @wp.kernel
 def implicit_cg_serial(
-    # Model
+    # Model:
     springs: CsrSprings,
     particles: ParticleModel,
-    # State in
+    # State in:
     x0: wp.array(dtype=wp.vec3),
+    # Control:
+    control: ControlInputs,
+    # In:
     dt: float,
     rhs: wp.array(dtype=wp.vec3),
     inv_diagonal: wp.array(dtype=wp.vec3),
     tolerance: float,
     max_iterations: int,
-    # Scratch
+    # Scratch:
     residual: wp.array(dtype=wp.vec3),
     preconditioned: wp.array(dtype=wp.vec3),
     direction: wp.array(dtype=wp.vec3),
     product: wp.array(dtype=wp.vec3),
-    # Out
+    # Out:
     dv: wp.array(dtype=wp.vec3),
     iterations: wp.array(dtype=int),
 ):
@@ -164,7 +172,7 @@ def implicit_cg_serial(
     while used < max_iterations and r_norm_sq > threshold:
         p_ap = float(0.0)
         for p in range(n):
-            ap = system_row(springs, particles, x0, dt, direction, p)
+            ap = system_row(springs, particles, control, x0, dt, direction, p)
             product[p] = ap
             p_ap += wp.dot(direction[p], ap)
         if p_ap <= 0.0:
@@ -190,28 +198,55 @@ def implicit_cg_serial(
 
 @wp.kernel
 def implicit_finish(
-    # Model
+    # Model:
     particles: ParticleModel,
-    # Control
-    control: ControlInputs,
-    # State in
+    # State in:
     x0: wp.array(dtype=wp.vec3),
     v0: wp.array(dtype=wp.vec3),
+    # Control:
+    control: ControlInputs,
+    # In:
     dv: wp.array(dtype=wp.vec3),
     dt: float,
-    # State out
+    # State out:
     x_out: wp.array(dtype=wp.vec3),
     v_out: wp.array(dtype=wp.vec3),
 ):
     """v1 = v0 + dv, x1 = x0 + dt v1, then ground contact; pinned particles follow their pin velocity."""
     p = wp.tid()
-    x1 = wp.vec3(0.0)
-    v1 = wp.vec3(0.0)
-    if particles.inv_mass[p] == 0.0:
-        x1, v1 = move_pinned(control, p, x0[p], dt)
-    else:
-        v1 = v0[p] + dv[p]
-        x1 = x0[p] + v1 * dt
-        x1, v1 = apply_ground(particles, x1, v1)
+    v1 = v0[p] + dv[p]
+    x1, v1 = end_step(particles, control, p, x0[p], x0[p] + v1 * dt, v1, dt)
     x_out[p] = x1
     v_out[p] = v1
+
+
+def implicit_system(springs: CsrSprings, particles: ParticleModel, x0: wp.array, v0: wp.array,
+                    control: ControlInputs, dt: float, rhs: wp.array, inv_diagonal: wp.array, *,
+                    record: bool = False):
+    """The right-hand side and Jacobi preconditioner of the step's linear system (``implicit_rhs``)."""
+    return launch(implicit_rhs, x0.shape[0], [springs, particles, x0, v0, control, dt], [rhs, inv_diagonal],
+                  x0.device, record)
+
+
+def multiply_system(springs: CsrSprings, particles: ParticleModel, x0: wp.array, control: ControlInputs,
+                    dt: float, u: wp.array, y: wp.array, alpha: float, beta: float, z: wp.array, *,
+                    record: bool = False):
+    """z = alpha A u + beta y for the system linearised at x0 with step dt (``implicit_matvec``)."""
+    return launch(implicit_matvec, x0.shape[0], [springs, particles, x0, control, dt, u, y, alpha, beta], [z],
+                  x0.device, record)
+
+
+def solve_system_serial(springs: CsrSprings, particles: ParticleModel, x0: wp.array, control: ControlInputs,
+                        dt: float, rhs: wp.array, inv_diagonal: wp.array, tolerance: float, max_iterations: int,
+                        scratch: list, dv: wp.array, iterations: wp.array, *, record: bool = False):
+    """The whole CG solve in one thread (``implicit_cg_serial``); ``scratch`` is four particle vec3 arrays."""
+    return launch(implicit_cg_serial, min(x0.shape[0], 1),
+                  [springs, particles, x0, control, dt, rhs, inv_diagonal, tolerance, max_iterations, *scratch],
+                  [dv, iterations], x0.device, record)
+
+
+def finish_implicit(particles: ParticleModel, x0: wp.array, v0: wp.array, control: ControlInputs, dv: wp.array,
+                    dt: float, x_out: wp.array, v_out: wp.array, *, record: bool = False):
+    """v1 = v0 + dv, x1 = x0 + dt v1, then ground contact (``implicit_finish``)."""
+    return launch(implicit_finish, x0.shape[0], [particles, x0, v0, control, dv, dt], [x_out, v_out], x0.device,
+                  record)

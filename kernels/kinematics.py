@@ -177,12 +177,15 @@ def damped_step(jac: mat6xn, error: vec6, rows: int, dof: int, lam: wp.float64):
 
 @wp.kernel
 def follow_targets(
+    # Model:
     chain: Chain,
     settings: Settings,
+    # In:
     q_start: wp.array(dtype=wp.float64),
     restarts: wp.array2d(dtype=wp.float64),
     positions: wp.array(dtype=wp.vec3d),
     rotation: wp.mat33d,
+    # Out:
     q_out: wp.array2d(dtype=wp.float64),
     failed_at: wp.array(dtype=wp.int32),
     best_errors: wp.array(dtype=wp.float64),

@@ -7,9 +7,8 @@ from .contact import resolve_ground_contact
 
 @wp.struct
 class ParticleModel:
-    """Particle constants and the world around them.
+    """Particle constants and the world around them (the run's inverse masses are ``ControlInputs.inv_mass``).
 
-    inv_mass: inverse masses [kg^-1], shape [particle_count]; 0 = pinned.
     drag: air drag coefficient [kg s^-1], shape [particle_count]; read only if drag_enabled.
     gravity: acceleration [m s^-2].
     ground_enabled: 1 if the plane z = ground_height [m] is solid.
@@ -17,7 +16,6 @@ class ParticleModel:
     ground_friction: Coulomb coefficient.
     """
 
-    inv_mass: wp.array(dtype=float)
     drag: wp.array(dtype=float)
     drag_enabled: int
     gravity: wp.vec3
@@ -56,3 +54,12 @@ def apply_ground(model: ParticleModel, x: wp.vec3, v: wp.vec3):
     if model.ground_enabled == 0:
         return x, v
     return resolve_ground_contact(x, v, model.ground_height, model.contact_radius, model.ground_friction)
+
+
+@wp.func
+def end_step(particles: ParticleModel, control: ControlInputs, p: int, x0: wp.vec3, x1: wp.vec3, v1: wp.vec3,
+             dt: float):
+    """A step's end for particle p: (x1, v1) after ground contact, or for a pinned p its pin's motion from x0."""
+    if control.inv_mass[p] == 0.0:
+        return move_pinned(control, p, x0, dt)
+    return apply_ground(particles, x1, v1)

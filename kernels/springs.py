@@ -229,36 +229,3 @@ def gather_interior_lattice_springs(
     f += sum_three_springs(x_in, v_in, x0, v0, p - 2, p + 2 * nx, p - 2 * nx,
                            wp.vec3(2.0 * hi, 2.0 * hj, 2.0 * hj), wp.vec3(kb, kb, kb), wp.vec3(db, db, db))
     return f
-
-
-@wp.func
-def masked_offsets(valid: bool, xn: wp.vec3, vn: wp.vec3, x0: wp.vec3, v0: wp.vec3, rest_length: float):
-    """(xn - x0, vn - v0) for a spring that exists; for a missing one, an offset at rest that exerts exactly 0."""
-    if valid:
-        return xn - x0, vn - v0
-    return wp.vec3(rest_length, 0.0, 0.0), wp.vec3(0.0)
-
-
-@wp.func
-def sum_three_masked_springs(
-    xa: wp.vec3,
-    va: wp.vec3,
-    oka: bool,
-    xb: wp.vec3,
-    vb: wp.vec3,
-    okb: bool,
-    xc: wp.vec3,
-    vc: wp.vec3,
-    okc: bool,
-    x0: wp.vec3,
-    v0: wp.vec3,
-    rest: wp.vec3,
-    stiffness: wp.vec3,
-    damping: wp.vec3,
-):
-    """Total force on (x0, v0) of springs to a, b, c given by value; a spring whose ``ok`` is False is absent."""
-    la, dva = masked_offsets(oka, xa, va, x0, v0, rest[0])
-    lb, dvb = masked_offsets(okb, xb, vb, x0, v0, rest[1])
-    lc, dvc = masked_offsets(okc, xc, vc, x0, v0, rest[2])
-    fa, fb, fc = three_spring_forces_from_offsets(la, lb, lc, dva, dvb, dvc, rest, stiffness, damping)
-    return fa + fb + fc

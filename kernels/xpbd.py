@@ -10,6 +10,7 @@ Hooke's; with few, the cloth is softer than k says (the solver's honest price, m
 import warp as wp
 
 from .forces import particle_acceleration
+from .launch import launch
 from .particles import ControlInputs, ParticleModel, apply_ground, move_pinned
 
 wp.set_module_options({"enable_backward": False})
@@ -17,11 +18,16 @@ wp.set_module_options({"enable_backward": False})
 
 @wp.kernel
 def xpbd_predict(
+    # Model:
     particles: ParticleModel,
-    control: ControlInputs,
+    # State in:
     x_in: wp.array(dtype=wp.vec3),
     v_in: wp.array(dtype=wp.vec3),
+    # Control:
+    control: ControlInputs,
+    # In:
     dt: float,
+    # State out:
     x_out: wp.array(dtype=wp.vec3),
     v_out: wp.array(dtype=wp.vec3),
 ):
@@ -29,7 +35,7 @@ def xpbd_predict(
     p = wp.tid()
     x0 = x_in[p]
     v0 = v_in[p]
-    w = particles.inv_mass[p]
+    w = control.inv_mass[p]
     if w == 0.0:
         x1, v1 = move_pinned(control, p, x0, dt)
         x_out[p] = x1
@@ -78,15 +84,21 @@ def solve_spring(
 
 @wp.kernel
 def xpbd_solve_color(
+    # Model: the springs, ordered by colour
     springs: wp.array(dtype=wp.vec2i),
     rest: wp.array(dtype=float),
     stiffness: wp.array(dtype=float),
     damping: wp.array(dtype=float),
+    # State in: the step's start
+    x_prev: wp.array(dtype=wp.vec3),
+    # Control:
     inv_mass: wp.array(dtype=float),
+    # In:
     dt: float,
     color_start: int,
-    x_prev: wp.array(dtype=wp.vec3),
+    # Scratch: the springs' Lagrange multipliers, zeroed at the step's start
     lambdas: wp.array(dtype=float),
+    # State out: positions, solved in place
     x: wp.array(dtype=wp.vec3),
 ):
     """One colour of springs in parallel (launch with the colour's spring count)."""
@@ -95,16 +107,22 @@ def xpbd_solve_color(
 
 @wp.kernel
 def xpbd_solve_serial(
+    # Model: the springs, ordered by colour
     springs: wp.array(dtype=wp.vec2i),
     rest: wp.array(dtype=float),
     stiffness: wp.array(dtype=float),
     damping: wp.array(dtype=float),
+    # State in: the step's start
+    x_prev: wp.array(dtype=wp.vec3),
+    # Control:
     inv_mass: wp.array(dtype=float),
+    # In:
     dt: float,
     spring_count: int,
     iterations: int,
-    x_prev: wp.array(dtype=wp.vec3),
+    # Scratch: the springs' Lagrange multipliers
     lambdas: wp.array(dtype=float),
+    # State out: positions, solved in place
     x: wp.array(dtype=wp.vec3),
 ):
     """Every iteration over every spring, in colour order, in one thread (launch dim 1): the CPU path."""
@@ -117,18 +135,53 @@ def xpbd_solve_serial(
 
 @wp.kernel
 def xpbd_finish(
+    # Model:
     particles: ParticleModel,
+    # State in: the step's start
     x_prev: wp.array(dtype=wp.vec3),
+    # Control:
+    control: ControlInputs,
+    # In:
     dt: float,
+    # State out: the solved positions, and velocities from them
     x: wp.array(dtype=wp.vec3),
     v: wp.array(dtype=wp.vec3),
 ):
     """Velocity from the step's displacement for free particles, then ground contact."""
     p = wp.tid()
-    if particles.inv_mass[p] == 0.0:
+    if control.inv_mass[p] == 0.0:
         return
     x1 = x[p]
     v1 = (x1 - x_prev[p]) / dt
     x1, v1 = apply_ground(particles, x1, v1)
     x[p] = x1
     v[p] = v1
+
+
+def predict_xpbd(particles: ParticleModel, x_in: wp.array, v_in: wp.array, control: ControlInputs, dt: float,
+                 x_out: wp.array, v_out: wp.array, *, record: bool = False):
+    """Positions and velocities moved by the external forces alone (``xpbd_predict``)."""
+    return launch(xpbd_predict, x_in.shape[0], [particles, x_in, v_in, control, dt], [x_out, v_out], x_in.device,
+                  record)
+
+
+def solve_xpbd_color(springs: list, x_prev: wp.array, inv_mass: wp.array, dt: float, begin: int, end: int,
+                     lambdas: wp.array, x: wp.array, *, record: bool = False):
+    """One XPBD update of the springs ``begin:end`` (one colour) in parallel; ``springs`` is
+    [pairs, rest, stiffness, damping] ordered by colour."""
+    return launch(xpbd_solve_color, end - begin, [*springs, x_prev, inv_mass, dt, begin, lambdas], [x], x.device,
+                  record)
+
+
+def solve_xpbd_in_order(springs: list, x_prev: wp.array, inv_mass: wp.array, dt: float, iterations: int,
+                        lambdas: wp.array, x: wp.array, *, record: bool = False):
+    """Every sweep over every spring, in colour order, in one thread (``xpbd_solve_serial``)."""
+    count = lambdas.shape[0]
+    return launch(xpbd_solve_serial, min(count, 1), [*springs, x_prev, inv_mass, dt, count, iterations, lambdas],
+                  [x], x.device, record)
+
+
+def finish_xpbd(particles: ParticleModel, x_prev: wp.array, control: ControlInputs, dt: float, x: wp.array,
+                v: wp.array, *, record: bool = False):
+    """Velocities from the step's displacement, then ground contact (``xpbd_finish``)."""
+    return launch(xpbd_finish, x.shape[0], [particles, x_prev, control, dt], [x, v], x.device, record)

@@ -32,30 +32,12 @@ def test_every_spring_pass_matches_the_serial_lattice_pass(spring_kernel, serial
     np.testing.assert_allclose(v, v_ref, atol=1e-2)
 
 
-@pytest.mark.parametrize("rows", [2, 3, 6, 16])
-def test_column_strips_match_one_thread_per_particle(rows):
-    # 7 x 6 has edge, corner and interior particles; 3 worlds with different pins check the world offsets.
-    scenes = [_windy_hanging_scene().pin([k]) for k in (0, 20, 41)]
-    reference = wc.Simulator(scenes, dt=2.0e-3, strain_limit=0.1, device="cpu", serial=False)
-    strips = wc.Simulator(scenes, dt=2.0e-3, strain_limit=0.1, device="cpu", serial=False,
-                          lattice_rows_per_thread=rows)
-    assert "integrate_springs_lattice_strips" in strips.solver.launch_names(
-        strips._states[0], strips._states[1], strips.control, strips.dt)
-    reference.step(400)
-    strips.step(400)
-    assert np.abs(reference.positions() - np.concatenate([sc.cloth.positions for sc in scenes])).max() > 0.02
-    np.testing.assert_allclose(strips.positions(), reference.positions(), atol=1e-5)
-    for k, scene in enumerate(scenes):
-        np.testing.assert_array_equal(strips.positions(world=k)[scene.pinned], scene.cloth.positions[scene.pinned])
-
-
 def test_fast_math_and_lean_launch_variants_run_on_the_cpu():
     # fast_math changes only the CUDA build; the lean (no grid-stride) launch is the same arithmetic.
     scene = _windy_hanging_scene()
-    x_ref, _ = _run(scene, steps=100, device="cpu", serial=False, lattice_rows_per_thread=3)
+    x_ref, _ = _run(scene, steps=100, device="cpu", serial=False)
     model = wc.Model.from_scenes([scene], "cpu")
-    solver = wc.make_solver(model, strain_limit=0.1, serial=False, lattice_rows_per_thread=3, fast_math=True,
-                            grid_stride=False)
+    solver = wc.make_solver(model, strain_limit=0.1, serial=False, fast_math=True, grid_stride=False)
     states = [model.state() for _ in range(2)]
     control = model.control(scene.wind)
     assert solver.launch_names(states[0], states[1], control, 2.0e-3)[0].endswith("_fast_math_lean")
@@ -65,9 +47,7 @@ def test_fast_math_and_lean_launch_variants_run_on_the_cpu():
     np.testing.assert_array_equal(states[0].x.numpy(), x_ref)
 
 
-def test_lattice_rows_per_thread_is_checked():
-    with pytest.raises(wc.ConfigurationError, match="lattice_rows_per_thread"):
-        wc.Simulator(_windy_hanging_scene(), lattice_rows_per_thread=0)
+def test_euler_only_switches_are_refused_for_other_integrators():
     with pytest.raises(wc.ConfigurationError, match="Euler spring pass only"):
         wc.Simulator(_windy_hanging_scene(), integrator="rk4", fast_math=True)
 
@@ -84,16 +64,14 @@ def _cuda_devices():
 
 
 @pytest.mark.cuda
-@pytest.mark.parametrize(("spring_kernel", "rows", "fast_math"),
-                         [("lattice", 1, False), ("lattice", 4, False), ("lattice", 4, True), ("csr", None, False)])
-def test_cuda_matches_cpu(spring_kernel, rows, fast_math):
+@pytest.mark.parametrize(("spring_kernel", "fast_math"), [("lattice", False), ("lattice", True), ("csr", False)])
+def test_cuda_matches_cpu(spring_kernel, fast_math):
     devices = _cuda_devices()
     assert devices, "no CUDA device: run the cuda tests on a GPU machine"
     scene = _windy_hanging_scene()
     x_cpu, v_cpu = _run(scene, device="cpu", spring_kernel=spring_kernel)
     for device in devices:
-        x_gpu, v_gpu = _run(scene, device=device, spring_kernel=spring_kernel, lattice_rows_per_thread=rows,
-                            fast_math=fast_math)
+        x_gpu, v_gpu = _run(scene, device=device, spring_kernel=spring_kernel, fast_math=fast_math)
         np.testing.assert_allclose(x_gpu, x_cpu, atol=1e-4)
         np.testing.assert_allclose(v_gpu, v_cpu, atol=1e-2)
 
@@ -154,3 +132,16 @@ def test_cuda_runs_a_robot_task_like_the_cpu():
         results.append(task.run(dt=1e-3, device=device).metrics["coverage"])
     assert results[1] == pytest.approx(results[0], abs=0.02)
     assert results[1] > 0.8
+
+
+@pytest.mark.parametrize("springs", ["LatticeSprings", "CsrSprings"])
+@pytest.mark.parametrize(("fast_math", "grid_stride"), [(False, True), (True, True), (False, False), (True, False)])
+def test_every_euler_build_compiles_for_cuda(springs, fast_math, grid_stride, tmp_path):
+    # No GPU here: NVRTC still compiles each build (fast math, no grid-stride loop) for sm_90.
+    from warp_cloth.kernels import forces, integrate, launch
+
+    kernel = launch.variant(integrate.integrate_euler_parallel, {"springs": getattr(forces, springs)},
+                            fast_math=fast_math, grid_stride=grid_stride)
+    assert isinstance(kernel, wp.Kernel)
+    paths = wp.compile_aot_module(kernel.module, arch=90, module_dir=str(tmp_path))
+    assert paths and all(path.stat().st_size > 0 for path in paths)

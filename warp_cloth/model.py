@@ -99,7 +99,6 @@ class Model:
         self.drag_enabled = int(any(sc.cloth.material.air_damping > 0.0 for sc in scenes))
         self.particles = ParticleModel()
         """Inverse mass, drag, gravity and ground, as the struct the kernels take."""
-        self.particles.inv_mass = self.inv_mass
         self.particles.drag = self.drag
         self.particles.drag_enabled = self.drag_enabled
         self.particles.gravity = self.gravity

@@ -91,8 +91,6 @@ class Simulator:
         device: Warp device ("cpu", "cuda", "cuda:0"); default: Warp's default device.
         spring_kernel: "auto", "lattice" or "csr" (see EulerSolver).
         serial: one-thread in-order spring pass (None: on the CPU) or one thread per particle.
-        lattice_rows_per_thread: rows of a lattice column one parallel Euler thread advances
-            (see EulerSolver); None picks the measured default.
         fast_math: Euler spring pass with CUDA fast math (approximate sqrt and division): faster
             on a GPU, results differ at float rounding; no effect on the CPU.
         cg_tolerance, cg_max_iterations: the conjugate-gradient solve of "implicit_euler".
@@ -134,7 +132,6 @@ class Simulator:
         device=None,
         spring_kernel: str = "auto",
         serial: bool | None = None,
-        lattice_rows_per_thread: int | None = None,
         fast_math: bool = False,
         cg_tolerance: float = 1.0e-5,
         cg_max_iterations: int = 100,
@@ -206,7 +203,7 @@ class Simulator:
         self.solver = make_solver(
             self.model, integrator=integrator, strain_limit=strain_limit,
             strain_limit_iterations=strain_limit_iterations, spring_kernel=spring_kernel,
-            serial=serial, lattice_rows_per_thread=lattice_rows_per_thread, fast_math=fast_math,
+            serial=serial, fast_math=fast_math,
             cg_tolerance=cg_tolerance, cg_max_iterations=cg_max_iterations,
             xpbd_iterations=xpbd_iterations, contacts=self.contacts,
         )

@@ -1,0 +1,53 @@
+"""Solvers: ``step(state_in, state_out, control, dt)`` schedules the kernels of one step.
+
+One module per integrator family (``euler``, ``rk4``, ``implicit``, ``xpbd``) on the shared
+``base.Solver``; ``make_solver`` picks one by name.
+"""
+
+from __future__ import annotations
+
+from ..errors import ConfigurationError
+from ..model import Model
+from .base import EULER_INTEGRATORS, INTEGRATORS, SPRING_KERNELS, Solver
+from .euler import EulerSolver
+from .implicit import ImplicitEulerSolver
+from .rk4 import RK4Solver
+from .xpbd import XPBDSolver
+
+__all__ = [
+    "EULER_INTEGRATORS",
+    "INTEGRATORS",
+    "SPRING_KERNELS",
+    "EulerSolver",
+    "ImplicitEulerSolver",
+    "RK4Solver",
+    "Solver",
+    "XPBDSolver",
+    "make_solver",
+]
+
+
+def make_solver(model: Model, *, integrator: str = "symplectic_euler", serial: bool | None = None,
+                cg_tolerance: float = 1.0e-5, cg_max_iterations: int = 100, xpbd_iterations: int = 8,
+                fast_math: bool = False, grid_stride: bool = True, **options) -> Solver:
+    """The solver for an integrator name: one of ``INTEGRATORS``.
+
+    ``options`` are Solver's: strain_limit, strain_limit_iterations, spring_kernel, contacts.
+    """
+    given = [name for name, set_ in (("fast_math", bool(fast_math)), ("grid_stride", not grid_stride)) if set_]
+    if given and integrator not in EULER_INTEGRATORS:
+        raise ConfigurationError(
+            f"{', '.join(given)} tune the Euler spring pass only; integrator {integrator!r} does not use it. "
+            f"Leave them at their defaults or pick symplectic_euler or explicit_euler"
+        )
+    if integrator == "xpbd":
+        return XPBDSolver(model, xpbd_iterations=xpbd_iterations, serial=serial, **options)
+    if integrator in EULER_INTEGRATORS:
+        return EulerSolver(model, integrator=integrator, serial=serial, fast_math=fast_math, grid_stride=grid_stride,
+                           **options)
+    if integrator == "rk4":
+        return RK4Solver(model, **options)
+    if integrator == "implicit_euler":
+        return ImplicitEulerSolver(model, cg_tolerance=cg_tolerance, cg_max_iterations=cg_max_iterations,
+                                   serial=serial, **options)
+    raise ConfigurationError(f"integrator must be one of {list(INTEGRATORS)}, got {integrator!r}")

@@ -1,0 +1,46 @@
+"""Symplectic and forward Euler: one fused kernel per step (``kernels.integrate.integrate_euler``)."""
+
+from __future__ import annotations
+
+from ..errors import ConfigurationError
+from ..kernels import integrate
+from ..model import Control, Model, State
+from .base import EULER_INTEGRATORS, INTEGRATORS, Solver
+
+
+class EulerSolver(Solver):
+    """Symplectic (the seed paper's equation 3) or forward Euler, one fused kernel per step.
+
+    Args (beyond Solver's):
+        integrator: "symplectic_euler" or "explicit_euler" ("forward_euler").
+        serial: run the spring pass as one thread visiting particles in order, each spring
+            evaluated once (fastest on a CPU), or one thread per particle gathering its springs
+            (the GPU's way). None picks serial on the CPU and parallel on CUDA. Both give the
+            same physics; the sum order differs, so results agree to float rounding.
+        fast_math: compile the parallel spring pass with CUDA fast math (approximate square root
+            and division, denormals flushed): faster on a GPU, forces differ at float rounding.
+            No effect on the CPU.
+        grid_stride: launch the parallel spring pass with Warp's grid-stride loop (True) or one
+            thread per item (False, less overhead per thread): a benchmark switch.
+    """
+
+    def __init__(self, model: Model, *, integrator: str = "symplectic_euler", serial: bool | None = None,
+                 fast_math: bool = False, grid_stride: bool = True, **options):
+        if integrator not in EULER_INTEGRATORS:
+            raise ConfigurationError(f"integrator must be one of {list(INTEGRATORS)}, got {integrator!r}")
+        super().__init__(model, **options)
+        self.fast_math = bool(fast_math)
+        self.grid_stride = bool(grid_stride)
+        self.integrator = integrator
+        self.serial = model.device.is_cpu if serial is None else bool(serial)
+        self._force_accumulator = self._scratch() if self.serial else None
+        self._use_old_velocity = EULER_INTEGRATORS[integrator]
+
+    def _record(self, state_in: State, state_out: State, control: Control, dt: float) -> list:
+        model = self.model
+        # The serial pass scatters each spring from its lower-index end: CSR rows of forward springs.
+        springs = model.forward if self.serial and not self.use_lattice else self._springs()
+        return [integrate.integrate_euler(
+            springs, model.particles, state_in.x, state_in.v, control.inputs, dt, self._use_old_velocity,
+            state_out.x, state_out.v, force_accumulator=self._force_accumulator, fast_math=self.fast_math,
+            grid_stride=self.grid_stride, record=True)]
