@@ -46,20 +46,13 @@ def paper_scene() -> wc.Scene:
     return wc.Scene(PAPER_CLOTH, ground=True).pin([0])
 
 
-def measure_worlds(worlds: int, device, substeps: int, separate_max: int, peer_module, strain_limit,
-                   rows_options=(None,)) -> dict:
+def measure_worlds(worlds: int, device, substeps: int, separate_max: int, peer_module, strain_limit) -> dict:
     n = 50
     row = {}
-    t_batch = None
-    scenes = [paper_scene() for _ in range(worlds)]
-    for rows in rows_options:  # strip heights of the parallel lattice pass; the fastest is "batch"
-        candidate = wc.Simulator(scenes, dt=PAPER_DT, strain_limit=strain_limit,
-                                 device=device, lattice_rows_per_thread=rows)
-        candidate.step(substeps)
-        seconds = median_time(lambda candidate=candidate: candidate.step(substeps), 7, device)
-        row[f"rows{rows}_particle_steps_per_s"] = n * worlds * substeps / seconds
-        if t_batch is None or seconds < t_batch:
-            t_batch, batch, row["best_rows_per_thread"] = seconds, candidate, rows
+    batch = wc.Simulator([paper_scene() for _ in range(worlds)], dt=PAPER_DT, strain_limit=strain_limit,
+                         device=device)
+    batch.step(substeps)
+    t_batch = median_time(lambda: batch.step(substeps), 7, device)
     row.update({"worlds": worlds, "strain_limit": strain_limit, "particles": n * worlds,
            "batch_world_steps_per_s": worlds * substeps / t_batch,
            "batch_particle_steps_per_s": n * worlds * substeps / t_batch,
@@ -176,12 +169,11 @@ def newton_peer(scene: wc.Scene, device, *, masses=None, stiffness=None, damping
 
 
 def parse_variant(text: str) -> dict:
-    """A spring-pass variant "ROWS[:fast][:lean]" as EulerSolver options (see --variants)."""
-    rows, *flags = text.split(":")
-    unknown = set(flags) - {"fast", "lean"}
-    if unknown or not rows.isdigit():
-        raise SystemExit(f"variant {text!r}: expected ROWS[:fast][:lean], e.g. 4:fast:lean")
-    return {"lattice_rows_per_thread": int(rows), "fast_math": "fast" in flags, "grid_stride": "lean" not in flags}
+    """A spring-pass variant "plain", "fast", "lean" or "fast:lean" as EulerSolver options (see --variants)."""
+    flags = set(text.split(":")) - {"plain"}
+    if flags - {"fast", "lean"}:
+        raise SystemExit(f"variant {text!r}: expected plain, fast, lean or fast:lean")
+    return {"fast_math": "fast" in flags, "grid_stride": "lean" not in flags}
 
 
 def time_variant(model, scene, options: dict, frames: int, device) -> float:
@@ -321,12 +313,10 @@ def main():
     parser.add_argument("--grid-worlds", type=int, nargs="*", default=[1, 16, 128],
                         help="world counts for the self-collision grid strategies (grouped, filtered, one per world)")
     parser.add_argument("--variants", nargs="+", default=None,
-                        help="spring-pass variants for the large cloth, ROWS[:fast][:lean] (rows per thread, CUDA "
-                             "fast math, no grid-stride loop); default 1 on the CPU, a sweep on CUDA")
+                        help="spring-pass variants for the large cloth: plain, fast (CUDA fast math), lean (no "
+                             "grid-stride loop) or fast:lean; default plain on the CPU, all four on CUDA")
     parser.add_argument("--newton-max-dim", type=int, default=1024,
                         help="largest lattice to build for Newton (its builder takes a minute at 2048^2)")
-    parser.add_argument("--world-rows", type=int, nargs="+", default=[1, 5],
-                        help="rows per thread to time on the batched paper cloth (5 rows: a whole column)")
     parser.add_argument("--out", default="bench_out")
     args = parser.parse_args()
     wp.config.quiet = True
@@ -343,8 +333,7 @@ def main():
     world_rows = []
     for worlds in args.worlds:
         for strain_limit in (None, 0.1):
-            row = measure_worlds(worlds, device, args.substeps, args.separate_max, peer_module, strain_limit,
-                                 args.world_rows if device.is_cuda else (None,))
+            row = measure_worlds(worlds, device, args.substeps, args.separate_max, peer_module, strain_limit)
             world_rows.append(row)
             emit(f"batch.{worlds}.sl{strain_limit}", "particle_steps_per_s", f"{row['batch_particle_steps_per_s']:.4g}")
     # Written now, so the table survives if a later part fails.
@@ -355,14 +344,13 @@ def main():
     for row in grid_rows:
         print(f"{row['worlds']:>6} {row['particles']:>10} {row['grouped_ms']:>11.3f} {row['filtered_ms']:>12.3f} "
               f"{row['grid_per_world_ms']:>18.3f}", flush=True)
-    variants = args.variants or (["1", "1:lean", "4:lean", "16:lean", "1:fast:lean", "4:fast:lean", "16:fast:lean"]
-                                 if device.is_cuda else ["1"])
+    variants = args.variants or (["plain", "lean", "fast", "fast:lean"] if device.is_cuda else ["plain"])
     large_rows = [measure_large(dim, device, args.frames, floor, variants, args.newton_max_dim) for dim in args.sizes]
     write_results(args.out, f"batch_large_{device.alias.replace(':', '')}", large_rows, meta)
-    print(f"\n{'W':>6} {'strain':>6} {'rows':>5} {'G particle-steps/s':>19} {'M world-steps/s':>16} "
+    print(f"\n{'W':>6} {'strain':>6} {'G particle-steps/s':>19} {'M world-steps/s':>16} "
           f"{'x separate':>11} {'x Warp peer':>12} {'x Newton':>9} {'MiB':>8}")
     for row in world_rows:
-        print(f"{row['worlds']:>6} {row['strain_limit']!s:>6} {row['best_rows_per_thread']!s:>5} "
+        print(f"{row['worlds']:>6} {row['strain_limit']!s:>6} "
               f"{row['batch_particle_steps_per_s'] / 1e9:>19.3f} "
               f"{row['batch_world_steps_per_s'] / 1e6:>16.3f} {row['batch_over_separate']:>11.1f} "
               f"{row['batch_over_peer']:>12.1f} {row.get('batch_over_newton', float('nan')):>9.1f} "
