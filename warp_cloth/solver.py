@@ -1,25 +1,4 @@
 """The solvers' old address: re-exports ``warp_cloth.solvers`` (``from .solver import INTEGRATORS, make_solver``)."""
 
-from .solvers import (
-    EULER_INTEGRATORS,
-    INTEGRATORS,
-    SPRING_KERNELS,
-    EulerSolver,
-    ImplicitEulerSolver,
-    RK4Solver,
-    Solver,
-    XPBDSolver,
-    make_solver,
-)
-
-__all__ = [
-    "EULER_INTEGRATORS",
-    "INTEGRATORS",
-    "SPRING_KERNELS",
-    "EulerSolver",
-    "ImplicitEulerSolver",
-    "RK4Solver",
-    "Solver",
-    "XPBDSolver",
-    "make_solver",
-]
+from .solvers import *  # noqa: F403
+from .solvers import __all__  # noqa: F401
