@@ -1,8 +1,8 @@
 """Backward Euler linearised once per step (Baraff and Witkin 1998), solved by conjugate gradients.
 
-Each recorded plan owns what its solve reads: a warp.optim CG (the GPU's way) whose matrix-free
-operator is bound to that plan's dt and control, or one serial launch (the CPU's way) with dt
-among its arguments. Alternating dt values on one solver therefore solves each
+Each recorded plan owns what its solve reads: the solver's warp.optim CG (the GPU's way, its
+buffers allocated once) run with a matrix-free operator bound to that plan's dt and control, or
+one serial launch (the CPU's way) with dt among its arguments. Alternating dt values on one solver therefore solves each
 step with its own dt.
 """
 
@@ -52,6 +52,14 @@ class ImplicitEulerSolver(Solver):
             # One single-thread launch runs the whole CG (Warp's CG launches a dozen kernels per iteration).
             self._cg_scratch = [self._scratch() for _ in range(4)]
             self._iterations = wp.zeros(1, dtype=int, device=model.device)
+        else:
+            from warp.optim import linear
+
+            # Its buffers are allocated here, once; each plan runs it with that plan's own operator.
+            self._cg = linear.cg(
+                self._operator(_no_plan), self._rhs, self._dv, tol=self.cg_tolerance, maxiter=cg_max_iterations,
+                M=linear.aslinearoperator(self._inv_diagonal), check_every=0, use_cuda_graph=False, run=False,
+            )
 
     def last_cg_iterations(self) -> int:
         """CG iterations of the last step (synchronises on CUDA)."""
@@ -62,27 +70,28 @@ class ImplicitEulerSolver(Solver):
         iterations = self._last[0]
         return int(iterations.numpy()[0]) if isinstance(iterations, wp.array) else int(iterations)
 
-    def _optim_solve(self, control: Control, dt: float):
-        """The CG solve of one plan: warp.optim's CG on an operator bound to this dt and control."""
+    def _operator(self, matvec):
         from warp.optim import linear  # only users of the parallel CG need it
 
-        model, n = self.model, self.model.particle_count
+        n = self.model.particle_count
+        return linear.LinearOperator((3 * n, 3 * n), wp.mat33, self.model.device, matvec=matvec)
+
+    def _optim_solve(self, control: Control, dt: float):
+        """The CG solve of one plan: the solver's warp.optim CG on an operator bound to this dt and control."""
+        model = self.model
 
         def matvec(u, y, z, alpha, beta):
             implicit.multiply_system(model.adjacency, model.particles, self._x_linear, control.inputs, dt, u, y,
                                      float(alpha), float(beta), z)
 
-        operator = linear.LinearOperator((3 * n, 3 * n), wp.mat33, model.device, matvec=matvec)
-        cg = linear.cg(operator, self._rhs, self._dv, tol=self.cg_tolerance, maxiter=self.cg_max_iterations,
-                       M=linear.aslinearoperator(self._inv_diagonal), check_every=0, use_cuda_graph=False,
-                       run=False)
+        operator = self._operator(matvec)
 
         def solve():
             # Start from zero each step: warm-started from the last dv, Warp's CG stopped after 0
             # iterations on a guess that was 5e-5 off (above the 1e-5 tolerance), which made the
             # scheme gain energy like an explicit one.
             self._dv.zero_()
-            self._last = cg()
+            self._last = self._cg(A=operator)
 
         solve.launch_name = "implicit_cg"
         return solve
@@ -104,3 +113,7 @@ class ImplicitEulerSolver(Solver):
             implicit.finish_implicit(particles, state_in.x, state_in.v, c, self._dv, dt, state_out.x, state_out.v,
                                      record=True),
         ]
+
+
+def _no_plan(u, y, z, alpha, beta):
+    raise RuntimeError("implicit Euler's CG runs with the operator of a recorded plan (ImplicitEulerSolver._record)")
