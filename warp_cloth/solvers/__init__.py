@@ -27,12 +27,16 @@ __all__ = [
 ]
 
 
-def make_solver(model: Model, *, integrator: str = "symplectic_euler", serial: bool | None = None,
-                cg_tolerance: float = 1.0e-5, cg_max_iterations: int = 100, xpbd_iterations: int = 8,
-                fast_math: bool = False, grid_stride: bool = True, **options) -> Solver:
+def make_solver(model: Model, *, integrator: str = "symplectic_euler", strain_limit: float | None = 0.1,
+                strain_limit_iterations: int = 8, spring_kernel: str = "auto", serial: bool | None = None,
+                fast_math: bool = False, grid_stride: bool = True, cg_tolerance: float = 1.0e-5,
+                cg_max_iterations: int = 100, xpbd_iterations: int = 8, contacts=None) -> Solver:
     """The solver for an integrator name: one of ``INTEGRATORS``.
 
-    ``options`` are Solver's: strain_limit, strain_limit_iterations, spring_kernel, contacts.
+    strain_limit, strain_limit_iterations, spring_kernel, contacts: every solver's (see ``Solver``).
+    serial: the Euler spring pass, XPBD's sweeps and implicit Euler's CG in one in-order thread
+        (None: on the CPU). fast_math, grid_stride: builds of the Euler spring pass (``EulerSolver``).
+    cg_tolerance, cg_max_iterations: implicit Euler's CG. xpbd_iterations: XPBD's sweeps per step.
     """
     given = [name for name, set_ in (("fast_math", bool(fast_math)), ("grid_stride", not grid_stride)) if set_]
     if given and integrator not in EULER_INTEGRATORS:
@@ -40,14 +44,16 @@ def make_solver(model: Model, *, integrator: str = "symplectic_euler", serial: b
             f"{', '.join(given)} tune the Euler spring pass only; integrator {integrator!r} does not use it. "
             f"Leave them at their defaults or pick symplectic_euler or explicit_euler"
         )
+    common = {"strain_limit": strain_limit, "strain_limit_iterations": strain_limit_iterations,
+              "spring_kernel": spring_kernel, "contacts": contacts}
     if integrator == "xpbd":
-        return XPBDSolver(model, xpbd_iterations=xpbd_iterations, serial=serial, **options)
+        return XPBDSolver(model, xpbd_iterations=xpbd_iterations, serial=serial, **common)
     if integrator in EULER_INTEGRATORS:
         return EulerSolver(model, integrator=integrator, serial=serial, fast_math=fast_math, grid_stride=grid_stride,
-                           **options)
+                           **common)
     if integrator == "rk4":
-        return RK4Solver(model, **options)
+        return RK4Solver(model, **common)
     if integrator == "implicit_euler":
         return ImplicitEulerSolver(model, cg_tolerance=cg_tolerance, cg_max_iterations=cg_max_iterations,
-                                   serial=serial, **options)
+                                   serial=serial, **common)
     raise ConfigurationError(f"integrator must be one of {list(INTEGRATORS)}, got {integrator!r}")
