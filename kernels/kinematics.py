@@ -11,6 +11,8 @@ from __future__ import annotations
 
 import warp as wp
 
+from .launch import launch
+
 MAX_DOF = 12  # joints per chain the kernel's fixed-size matrices hold
 
 mat6xn = wp.types.matrix(shape=(6, MAX_DOF), dtype=wp.float64)
@@ -257,3 +259,11 @@ def follow_targets(
             return
         for k in range(dof):
             q_out[s, k] = previous[k]
+
+
+def follow_target_path(chain: Chain, settings: Settings, q_start: wp.array, restarts: wp.array,
+                       positions: wp.array, rotation: wp.mat33d, q_out: wp.array, failed_at: wp.array,
+                       best_errors: wp.array, best_q: wp.array, *, record: bool = False):
+    """Solve IK along ``positions`` in one thread (``follow_targets``); nothing for an empty path."""
+    return launch(follow_targets, min(positions.shape[0], 1), [chain, settings, q_start, restarts, positions, rotation],
+                  [q_out, failed_at, best_errors, best_q], positions.device, record)
