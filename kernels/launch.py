@@ -39,6 +39,10 @@ def variant(kernel: wp.Kernel, arg_types: dict | None = None, *, fast_math: bool
             name = kernel.key + ("_fast_math" if fast_math else "") + ("" if grid_stride else "_lean")
             base = wp.kernel(kernel.func, name=name, module="unique", grid_stride=grid_stride,
                              module_options={"fast_math": bool(fast_math), "enable_backward": False})
+            # Every overload the original declares, now: adding one after the module has loaded would
+            # rebuild it under launches already recorded from it.
+            for overload in list(kernel.overloads.values()):
+                wp.overload(base, [arg.type for arg in overload.adj.args])
             _VARIANTS[build] = base
     if not arg_types:
         return base
