@@ -8,6 +8,8 @@ step with its own dt.
 
 from __future__ import annotations
 
+import inspect
+
 import warp as wp
 
 from ..errors import ConfigurationError
@@ -55,10 +57,13 @@ class ImplicitEulerSolver(Solver):
         else:
             from warp.optim import linear
 
+            # No graph of its own (it runs inside the frame's): use_graph since Warp 1.20, use_cuda_graph before.
+            flag = "use_graph" if "use_graph" in inspect.signature(linear.cg).parameters else "use_cuda_graph"
+            no_graph = {flag: False}
             # Its buffers are allocated here, once; each plan runs it with that plan's own operator.
             self._cg = linear.cg(
                 self._operator(_no_plan), self._rhs, self._dv, tol=self.cg_tolerance, maxiter=cg_max_iterations,
-                M=linear.aslinearoperator(self._inv_diagonal), check_every=0, use_cuda_graph=False, run=False,
+                M=linear.aslinearoperator(self._inv_diagonal), check_every=0, run=False, **no_graph,
             )
 
     def last_cg_iterations(self) -> int:
