@@ -73,7 +73,7 @@ def _run_and_check_the_model_is_unchanged(arm_colliders: bool):
     assert sim.model.colliders_moving == arm_colliders
     before = fingerprint(sim.model, "model")
     assert len([k for k, v in before.items() if isinstance(v, tuple)]) > 20  # the walk found the arrays
-    assert "model.particles.inv_mass" in before and "model.inv_mass_host" in before
+    assert "model.inv_mass" in before and "model.inv_mass_host" in before and "model.particles.drag" in before
     start = sim.positions(0)
     result = sim.run(0.3, fps=30)
     corner = tasks[0].cloth.points["bottom_left"]
