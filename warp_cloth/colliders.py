@@ -296,3 +296,66 @@ def robot_links(gripper, radius: float = ROBOT_LINK_RADIUS, friction: float = 0.
         links.append(Capsule((0.0, 0.0, -0.5 * length), (0.0, 0.0, 0.5 * length), radius, friction=friction,
                              trajectory=link_pose, name=f"{arm.name}_link{a}"))
     return links
+
+
+def build_colliders(model, placed: list) -> None:
+    """Give ``model`` its worlds' obstacles, (world, collider) pairs in world order.
+
+    Sets ``model.collider_list``, ``collider_count``, ``colliders_moving``, ``collider_meshes`` and
+    ``colliders``: the constant part as the struct the contact kernel takes (None if there are none).
+    Where the colliders are lives in ``State.collider_pose`` (``model.state()`` places them at
+    ``pose_at(0.0)``), how they move in ``Control.collider_*_velocity`` (``set_collider_motion``).
+    """
+    import warp as wp
+
+    from .kernels.colliders import Colliders
+
+    colliders = [c for _, c in placed]
+    model.collider_list = colliders
+    model.collider_count = len(colliders)
+    model.colliders_moving = any(c.moving for c in colliders)
+    model.colliders = None
+    model.collider_meshes = []
+    if not colliders:
+        return
+    device = model.device
+    # wp.Mesh objects must outlive the kernels that read their ids.
+    model.collider_meshes = [
+        wp.Mesh(points=wp.array(c.vertices, dtype=wp.vec3, device=device),
+                indices=wp.array(c.faces.reshape(-1), dtype=int, device=device))
+        if c.kind == MESH else None for c in colliders
+    ]
+    struct = Colliders()
+    struct.count = len(colliders)
+    starts = np.searchsorted([w for w, _ in placed], np.arange(model.world_count + 1))  # placed in world order
+    struct.world_start = wp.array(starts.astype(np.int32), dtype=int, device=device)
+    struct.world_particles = model.world_particles
+    struct.kind = wp.array([c.kind for c in colliders], dtype=int, device=device)
+    struct.size = wp.array([c.size() for c in colliders], dtype=wp.vec3, device=device)
+    struct.mesh = wp.array([0 if m is None else m.id for m in model.collider_meshes], dtype=wp.uint64, device=device)
+    struct.friction = wp.array([c.friction for c in colliders], dtype=float, device=device)
+    struct.static_friction = wp.array([c.static_friction for c in colliders], dtype=float, device=device)
+    model.colliders = struct
+
+
+def set_collider_motion(model, state, control, now: float, later: float) -> None:
+    """Place every collider of ``state`` at its pose at ``now`` [s], and give ``control`` the twist that
+    reaches ``later``'s pose at constant linear and angular velocity (nothing to do if none moves).
+
+    Call it between frames, before the frame's substeps (or its captured graph) run: each substep
+    carries the pose from its input State to its output State, advanced by the twist.
+    """
+    if not model.colliders_moving:
+        return
+    from .model import pose_to_transform, rotation_vector
+
+    span = later - now
+    poses, linear, angular = [], [], []
+    for collider in model.collider_list:
+        start, end = collider.pose_at(now), collider.pose_at(later)
+        poses.append(pose_to_transform(start))
+        linear.append((end[:3, 3] - start[:3, 3]) / span)
+        angular.append(rotation_vector(end[:3, :3] @ start[:3, :3].T) / span)
+    state.collider_pose.assign(poses)
+    control.collider_linear_velocity.assign(np.asarray(linear, dtype=np.float32))
+    control.collider_angular_velocity.assign(np.asarray(angular, dtype=np.float32))

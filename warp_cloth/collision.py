@@ -10,8 +10,9 @@ import numpy as np
 import warp as wp
 
 from ._validate import positive_float
+from .colliders import set_collider_motion  # noqa: F401  (the run loop's, beside the passes)
 from .errors import ConfigurationError
-from .kernels import collision
+from .kernels import colliders, collision
 from .meshes import triangles
 from .model import Control, Model, State
 
@@ -222,11 +223,13 @@ class ContactPasses:
                     plan.append(record(collision.self_contact_triangles, n, inputs, [], device))
                 plan.append(record(collision.apply_self_contact, n, [contact], [state.x, state.v], device))
         if model.colliders is not None:
-            if model.colliders_moving:
-                plan.append(record(collision.advance_collider_poses, model.collider_count, [model.colliders, dt], [],
-                                   device))
-            plan.append(record(collision.collide_with_colliders, n,
-                               [model.particles, control.inputs, model.colliders, dt],
+            pose = state.collider_pose
+            velocities = [control.collider_linear_velocity, control.collider_angular_velocity]
+            if model.colliders_moving:  # carry the pose into the output State, moved by the twist
+                plan.append(record(colliders.advance_collider_poses, model.collider_count,
+                                   [state_in.collider_pose, *velocities, dt], [pose], device))
+            plan.append(record(colliders.collide_with_colliders, n,
+                               [model.particles, model.colliders, pose, control.inputs, *velocities, dt],
                                [state.x, state.v], device))
         return plan
 

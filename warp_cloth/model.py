@@ -11,8 +11,8 @@ import warp as wp
 
 from ._coloring import color_springs, interleave_by_colour
 from ._validate import finite_vector
+from .colliders import build_colliders
 from .errors import ConfigurationError
-from .kernels.collision import Colliders
 from .kernels.forces import CsrSprings, LatticeSprings
 from .kernels.particles import ControlInputs, ParticleModel
 from .materials import LATTICE_SPRING_TYPES, SPRING_TYPES
@@ -140,7 +140,7 @@ class Model:
         self._build_adjacency(pairs, rest, stiffness, damping)
         self._build_strain_limit_sets(world_pairs, rest, kinds)
         self._build_lattice(scenes)
-        self._build_colliders([(w, c) for w, sc in enumerate(scenes) for c in sc.colliders])
+        build_colliders(self, [(w, c) for w, sc in enumerate(scenes) for c in sc.colliders])
         return self
 
     def state(self, positions=None) -> State:
@@ -182,54 +182,6 @@ class Model:
             self.lattice_springs.spacing_j = self.lattice.spacing_j
             self.lattice_springs.stiffness = self.lattice_stiffness
             self.lattice_springs.damping = self.lattice_damping
-
-    def _build_colliders(self, placed: list) -> None:
-        """The worlds' obstacles, (world, collider) pairs, as the struct the collision kernel takes (None if none)."""
-        colliders = [c for _, c in placed]
-        self.collider_list = colliders
-        self.collider_count = len(colliders)
-        self.colliders_moving = any(c.moving for c in colliders)
-        self.colliders = None
-        if not colliders:
-            return
-        device = self.device
-        # wp.Mesh objects must outlive the kernels that read their ids.
-        self.collider_meshes = [
-            wp.Mesh(points=wp.array(c.vertices, dtype=wp.vec3, device=device),
-                    indices=wp.array(c.faces.reshape(-1), dtype=int, device=device))
-            if c.kind == 3 else None for c in colliders
-        ]
-        struct = Colliders()
-        struct.count = len(colliders)
-        starts = np.searchsorted([w for w, _ in placed], np.arange(self.world_count + 1))  # placed in world order
-        struct.world_start = wp.array(starts.astype(np.int32), dtype=int, device=device)
-        struct.world_particles = self.world_particles
-        struct.kind = wp.array([c.kind for c in colliders], dtype=int, device=device)
-        struct.pose = wp.array([pose_to_transform(c.pose_at(0.0)) for c in colliders], dtype=wp.transform,
-                               device=device)
-        struct.linear_velocity = wp.zeros(len(colliders), dtype=wp.vec3, device=device)
-        struct.angular_velocity = wp.zeros(len(colliders), dtype=wp.vec3, device=device)
-        struct.size = wp.array([c.size() for c in colliders], dtype=wp.vec3, device=device)
-        struct.mesh = wp.array([0 if m is None else m.id for m in self.collider_meshes], dtype=wp.uint64,
-                               device=device)
-        struct.friction = wp.array([c.friction for c in colliders], dtype=float, device=device)
-        struct.static_friction = wp.array([c.static_friction for c in colliders], dtype=float, device=device)
-        self.colliders = struct
-
-    def set_collider_motion(self, now: float, later: float) -> None:
-        """Place every moving collider at its pose at ``now`` [s] with the twist that reaches ``later``'s pose."""
-        if not self.colliders_moving:
-            return
-        span = later - now
-        poses, linear, angular = [], [], []
-        for collider in self.collider_list:
-            start, end = collider.pose_at(now), collider.pose_at(later)
-            poses.append(pose_to_transform(start))
-            linear.append((end[:3, 3] - start[:3, 3]) / span)
-            angular.append(rotation_vector(end[:3, :3] @ start[:3, :3].T) / span)
-        self.colliders.pose.assign(poses)
-        self.colliders.linear_velocity.assign(np.asarray(linear, dtype=np.float32))
-        self.colliders.angular_velocity.assign(np.asarray(angular, dtype=np.float32))
 
     def _build_adjacency(self, pairs, rest, stiffness, damping):
         n = self.particle_count

@@ -10,7 +10,7 @@ import numpy as np
 import warp as wp
 
 from ._validate import finite_points, particle_indices, positive_float
-from .collision import ContactPasses
+from .collision import ContactPasses, set_collider_motion
 from .errors import ConfigurationError, SimulationDiverged
 from .kernels import diagnostics
 from .model import Model, State
@@ -460,7 +460,8 @@ class Simulator:
             if has_grippers:
                 self._drive_grippers(target - self.steps)
             if self.model.colliders_moving and target > self.steps:
-                self.model.set_collider_motion(self.time, self.time + (target - self.steps) * self.dt)
+                set_collider_motion(self.model, self.state, self.control, self.time,
+                                    self.time + (target - self.steps) * self.dt)
             self.step(target - self.steps)
             self.check()
             if record:
