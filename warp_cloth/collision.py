@@ -1,6 +1,6 @@
 """The contact passes that end every substep: self-collision, then the scene's colliders.
 
-Only what the scene needs is built and launched: no hash grid, BVH or scratch array exists
+Only what the scene needs is built and launched: no hash table, BVH or scratch array exists
 without self-collision, and no collider pass runs without colliders.
 """
 
@@ -12,20 +12,26 @@ import warp as wp
 from ._validate import positive_float
 from .colliders import set_collider_motion  # noqa: F401  (the run loop's, beside the passes)
 from .errors import ConfigurationError
-from .kernels import colliders, collision
+from .kernels import colliders, hashing, self_contact, triangle_contact
 from .meshes import triangles
 from .model import Control, Model, State
+from .spatial_hash import SpatialHashTable, hashed_pairs  # noqa: F401  (hashed_pairs: public here)
 
 # Pairs closer than this many thicknesses in the rest shape never collide, so the lattice does not fight itself.
 REST_EXCLUSION_THICKNESSES = 2.0
-# "auto" triangle search: the grid up to this many particles on CUDA (and always on the CPU), the BVH
-# beyond. Measured per substep on an H200 (collision_cost.py): grid 1.28/1.81/1.79x the bare step
-# at 64^2/128^2/256^2 against the BVH's 1.69/1.96/2.02x; at 512^2 the grid's 2.86x lost to 2.51x.
+# "auto" triangle search: the hash on the CPU (and on CUDA up to this many particles), the BVH
+# beyond. CPU (collision_cost.py --sweep, 2-core CPU loaded by parallel work, Warp 1.20.1): the
+# hash beat the BVH at every thickness/spacing ratio measured (see README's contact cost table).
+# CUDA: measured on an H200 with the earlier wp.HashGrid search (grid 1.28/1.81/1.79x the bare step
+# at 64^2/128^2/256^2 against the BVH's 1.69/1.96/2.02x; at 512^2 the grid's 2.86x lost to 2.51x):
+# re-measure with `collision_cost.py --device cuda --sweep`.
 GRID_TRIANGLE_SEARCH_MAX_PARTICLES = 1 << 17
 TRIANGLE_SEARCHES = ("auto", "grid", "bvh")
 # The triangle BVH: Warp's builder (None: SAH on the CPU, LBVH on CUDA) and triangles per leaf.
 TRIANGLE_BVH_CONSTRUCTOR = None
 TRIANGLE_BVH_LEAF_SIZE = 1
+# Hash cells are this many query radii wide: a query then overlaps 2 x 2 x 2 cells at most.
+CELL_RADII = 2.0
 
 
 class ContactPasses:
@@ -36,21 +42,19 @@ class ContactPasses:
         self_collision: keep the cloth from passing through itself.
         thickness: the distance [m] kept between layers; default the material's thickness.
         friction: Coulomb coefficient between layers.
-        triangles: also test particles against the cloth's triangles (a ``wp.Bvh`` of their boxes),
-            which stops a layer slipping through a lattice coarser than the thickness; needs faces.
-            "auto": on when some face edge is longer than the thickness (particles of that
-            diameter would leave gaps a particle could pass), off otherwise.
-        triangle_search: how particles find the triangles near them: "grid" (the particle hash
-            grid's query, widened by the triangles' reach, then each found corner's triangles),
+        triangles: also test particles against the cloth's triangles, which stops a layer slipping
+            through a lattice coarser than the thickness; needs faces. "auto": on when some face
+            edge is longer than the thickness (particles of that diameter would leave gaps a
+            particle could pass), off otherwise.
+        triangle_search: how particles find the triangles near them: "grid" (the particle spatial
+            hash's query, widened by the triangles' reach, then each found corner's triangles),
             "bvh" (a ``wp.Bvh`` of the triangles' boxes, refitted each substep), or "auto" (the
-            grid on the CPU and up to GRID_TRIANGLE_SEARCH_MAX_PARTICLES on CUDA, else the BVH).
-        iterations: self-collision passes per substep (each rebuilds the hash grid).
+            hash on the CPU and up to GRID_TRIANGLE_SEARCH_MAX_PARTICLES on CUDA, else the BVH).
+        iterations: self-collision passes per substep (each rebuilds the hash table).
         exclusion: rest distance [m] below which pairs never collide; default 2 x thickness.
-        grids: how several worlds keep apart in the particle search: "grouped" (one grid whose
-            groups are the worlds: one build and one launch for all) or "per_world" (a grid each,
-            W host builds per substep). In whole CPU steps grouped was faster (7.9 against 14.6 ms
-            at 64 worlds of 176 particles, 8.0 against 9.7 ms at 8 of 1734); the search alone, at
-            64 worlds of 4096, favoured per_world 1.8x. On CUDA per_world means W builds a substep.
+        grids: "grouped" or "per_world", accepted for compatibility: every world's particles now
+            share one spatial hash, whose slots mix in the world and whose queries keep to their
+            own world, so both mean one build and one launch for all worlds.
     """
 
     def __init__(self, model: Model, *, self_collision: bool = False, thickness: float | None = None,
@@ -74,15 +78,12 @@ class ContactPasses:
             small = model.particle_count <= GRID_TRIANGLE_SEARCH_MAX_PARTICLES
             triangle_search = "grid" if small or not wp.get_device(model.device).is_cuda else "bvh"
         self.triangle_search = triangle_search
-        # Cells twice the query radius: a query visits 2 x 2 x 2 cells instead of 3 x 3 x 3.
-        self.cell_size = 2.0 * self.thickness
-        self.grid = None
-        self.bvh = None
         if grids not in ("grouped", "per_world"):
             raise ConfigurationError(f'grids must be "grouped" or "per_world", got {grids!r}')
-        # One world needs no groups: an ungrouped grid sorts narrower keys and its queries skip the
-        # per-cell group searches.
-        self.grid_mode = "per_world" if model.world_count == 1 else grids
+        self.grid_mode = grids
+        self.grid = None
+        """The particles' SpatialHashTable (None without self-collision)."""
+        self.bvh = None
         if triangles == "auto":
             triangles = (model.faces is not None
                          and longest_edge(model.rest_positions, model.world_faces) > self.thickness)
@@ -91,71 +92,43 @@ class ContactPasses:
         if self.self_collision:
             self._build_self_contact(triangles)
 
-    def _grid_builder(self, x: wp.array):
-        """A host call that rebuilds the hash grid(s) over positions ``x``, turned (see HASH_ROTATION)."""
-        turned = self._turned
-        device = self.model.device
-
-        def turn():
-            wp.launch(collision.turn_for_hashing, len(x), [x], [turned], device=device)
-
-        if self.grid_mode == "grouped":
-            def build_grouped():
-                turn()
-                self.grid.build(turned, self.cell_size, self._groups)
-
-            return build_grouped
-        m = self.model.world_particles
-        views = [turned[w * m:(w + 1) * m] for w in range(self.model.world_count)]
-
-        def build_each():
-            turn()
-            for grid, view in zip(self.world_grids, views, strict=True):
-                grid.build(view, self.cell_size)
-
-        return build_each
-
     @property
     def active(self) -> bool:
         return self.self_collision or self.model.colliders is not None
+
+    @property
+    def kernel_modules(self) -> tuple:
+        """The kernel modules these passes launch (for loading them before the first step)."""
+        modules = (colliders,) if self.model.colliders is not None else ()
+        if self.self_collision:
+            modules += (hashing, self_contact) + ((triangle_contact,) if self.use_triangles else ())
+        return modules
+
+    @property
+    def cell_size(self) -> float:
+        """The spatial hash's cell width [m]."""
+        return self.grid.cell_width
 
     def _build_self_contact(self, use_triangles: bool) -> None:
         model = self.model
         device = model.device
         n = model.particle_count
-        # A hashed grid: a few cells per particle is plenty, and fewer cells are cheaper to clear per build.
-        contact = collision.SelfContact()
-        self._turned = wp.zeros(n, dtype=wp.vec3, device=device)  # the positions the grid hashes
-        if self.grid_mode == "grouped":
-            side = grid_side(n)
-            self.grid = wp.HashGrid(side, side, side, device=device)
-            self.grid.reserve(n, with_groups=True)  # so the builds inside a captured graph do not allocate
-            # Each particle's world is its hash-grid group: worlds never see each other.
-            self._groups = wp.array((np.arange(n) // model.world_particles).astype(np.int32), dtype=wp.int32,
-                                    device=device)
-            self.world_grids = []
-            contact.grid = self.grid.id
-        else:
-            side = grid_side(model.world_particles)  # as a lone world's: the same search, bit for bit
-            self.world_grids = [wp.HashGrid(side, side, side, device=device) for _ in range(model.world_count)]
-            for grid in self.world_grids:
-                grid.reserve(model.world_particles)
-            contact.grid = 0
-        contact.per_world = int(self.grid_mode == "per_world")
-        contact.grids = wp.array([g.id for g in self.world_grids] or [0], dtype=wp.uint64, device=device)
+        contact = self_contact.SelfContact()
         contact.world_particles = model.world_particles
         contact.thickness = self.thickness
         contact.exclusion = self.exclusion
         contact.friction = self.friction
         contact.rest = wp.array(model.rest_positions, dtype=wp.vec3, device=device)
-        contact.dx = wp.zeros(n, dtype=wp.vec3, device=device)
-        contact.dv = wp.zeros(n, dtype=wp.vec3, device=device)
-        contact.count = wp.zeros(n, dtype=float, device=device)
-        contact.bvh = 0
         contact.corner_offsets = wp.zeros(n + 1, dtype=int, device=device)
         contact.corner_triangles = wp.zeros(1, dtype=int, device=device)
-        contact.reach = wp.zeros(1, dtype=float, device=device)
         self.contact = contact
+        # The passes' per-particle sums, cleared by each apply.
+        self.dx = wp.zeros(n, dtype=wp.vec3, device=device)
+        self.dv = wp.zeros(n, dtype=wp.vec3, device=device)
+        self.count = wp.zeros(n, dtype=float, device=device)
+        self.reach = wp.zeros(1, dtype=float, device=device)
+        """[1]: the largest distance [m] from a point of a triangle to its nearest corner, this substep."""
+        self.grid = SpatialHashTable(n, model.world_particles, CELL_RADII * self.thickness, device)
         tris = np.zeros((0, 3), dtype=np.int32)
         if use_triangles:
             if model.faces is None:
@@ -172,16 +145,14 @@ class ContactPasses:
         contact.triangles = wp.array(tris, dtype=wp.vec3i, device=device)
 
     def _build_triangle_bvh(self, tris: np.ndarray) -> None:
-        model = self.model
         # The tree is built once, here, and only refitted after: build it over the rest shape,
         # where it is spatially coherent. Built over coincident points (zeros), its boxes overlap
         # and every GPU query walked most of the tree (13.7 ms per substep at 64^2 on an H100).
         self.bvh, self._triangle_lowers, self._triangle_uppers = triangle_bvh(
-            model, tris, TRIANGLE_BVH_CONSTRUCTOR, TRIANGLE_BVH_LEAF_SIZE)
-        self.contact.bvh = self.bvh.id
+            self.model, tris, TRIANGLE_BVH_CONSTRUCTOR, TRIANGLE_BVH_LEAF_SIZE)
 
     def _build_corner_lists(self, tris: np.ndarray) -> None:
-        """Each particle's triangles (CSR), and hash-grid cells sized for the wider triangle search."""
+        """Each particle's triangles (CSR), and hash cells sized for the wider triangle search."""
         model = self.model
         device = model.device
         corners = tris.reshape(-1)
@@ -190,49 +161,61 @@ class ContactPasses:
         np.cumsum(np.bincount(corners, minlength=model.particle_count), out=offsets[1:])
         self.contact.corner_offsets = wp.array(offsets, dtype=int, device=device)
         self.contact.corner_triangles = wp.array((order // 3).astype(np.int32), dtype=int, device=device)
-        # Queries reach thickness + (longest edge / sqrt 3); cells twice that at rest (10 % stretch
-        # allowed for) keep a query to 2 x 2 x 2 cells. The reach itself is measured every substep.
-        rest_reach = longest_edge(model.rest_positions, tris) / np.sqrt(3.0)
-        self.cell_size = 2.0 * (self.thickness + 1.1 * rest_reach)
+        # Queries reach thickness + reach; the cells follow that radius at rest (10 % stretch allowed
+        # for), not the thickness: at 2 mm on an 8 cm lattice a thickness-sized cell made a query
+        # walk thousands of cells. The reach itself is measured every substep.
+        self.grid.cell_width = CELL_RADII * (self.thickness + 1.1 * corner_reach(model.rest_positions, tris))
 
     def record(self, state_in: State, state: State, control: Control, dt: float, record) -> list:
         """The launches that end a substep, from ``state_in`` into ``state``, as zero-argument callables."""
-        model = self.model
-        device = model.device
-        n = model.particle_count
         plan = []
         if self.self_collision:
-            contact = self.contact
-            inputs = [contact, control.inv_mass, state.x, state.v, dt]
-            grid_triangles = self.use_triangles and self.triangle_search == "grid"
             for _ in range(self.iterations):
-                if grid_triangles:
-                    plan.append(_named("reach_zero", contact.reach.zero_))
-                    threads = min(len(contact.triangles), collision.REACH_THREADS)
-                    plan.append(record(collision.triangle_reach, threads, [state.x, contact.triangles, threads],
-                                       [contact.reach], device))
-                plan.append(_named("hash_grid_build", self._grid_builder(state.x)))
-                if grid_triangles:
-                    plan.append(record(collision.self_contact_nearby, n, inputs, [], device))
-                else:
-                    plan.append(record(collision.self_contact_particles, n, inputs, [], device))
-                if self.use_triangles and not grid_triangles:
-                    plan.append(record(collision.triangle_bounds, len(contact.triangles), [state.x, contact.triangles],
-                                       [self._triangle_lowers, self._triangle_uppers], device))
-                    plan.append(_named("bvh_refit", self.bvh.refit))
-                    plan.append(record(collision.self_contact_triangles, n, inputs, [], device))
-                plan.append(record(collision.apply_self_contact, n, [contact], [state.x, state.v], device))
-        if model.colliders is not None:
-            pose = state.collider_pose
-            velocities = [control.collider_linear_velocity, control.collider_angular_velocity]
-            if model.colliders_moving:  # carry the pose into the output State, moved by the twist
-                plan.append(record(colliders.advance_collider_poses, model.collider_count,
-                                   [state_in.collider_pose, *velocities, dt], [pose], device))
-            plan.append(record(colliders.collide_with_colliders, n,
-                               [model.particles, model.colliders, pose, control.inputs, *velocities, dt],
-                               [state.x, state.v], device))
+                plan += self._record_self_contact(state, control, dt, record)
+        if self.model.colliders is not None:
+            plan += self._record_colliders(state_in, state, control, dt, record)
         return plan
 
+    def _record_self_contact(self, state: State, control: Control, dt: float, record) -> list:
+        """One self-contact pass over ``state``: measure the reach, rebuild the hash, find, apply."""
+        model, contact, device = self.model, self.contact, self.model.device
+        n = model.particle_count
+        sums = [self.dx, self.dv, self.count]
+        inputs = [contact, state.x, state.v, control.inv_mass]
+        grid_triangles = self.use_triangles and self.triangle_search == "grid"
+        plan = []
+        if grid_triangles:
+            threads = min(len(contact.triangles), triangle_contact.REACH_THREADS if device.is_cuda else 1)
+            plan.append(_named("reach_zero", self.reach.zero_))
+            plan.append(record(triangle_contact.triangle_reach, threads, [contact.triangles, state.x, threads],
+                               [self.reach], device))
+        plan += self.grid.build_stages(state.x, record)
+        if grid_triangles:
+            plan.append(record(triangle_contact.self_contact_nearby, n, [*inputs, self.grid.table, self.reach, dt],
+                               sums, device))
+        else:
+            plan.append(record(self_contact.self_contact_particles, n, [*inputs, self.grid.table, dt], sums, device))
+        if self.use_triangles and not grid_triangles:
+            plan.append(record(triangle_contact.triangle_bounds, len(contact.triangles),
+                               [contact.triangles, state.x], [self._triangle_lowers, self._triangle_uppers], device))
+            plan.append(_named("bvh_refit", self.bvh.refit))
+            plan.append(record(triangle_contact.self_contact_triangles, n, [*inputs, self.bvh.id, dt], sums, device))
+        plan.append(record(self_contact.apply_self_contact, n, sums, [state.x, state.v], device))
+        return plan
+
+    def _record_colliders(self, state_in: State, state: State, control: Control, dt: float, record) -> list:
+        """Advance the colliders' poses into ``state`` (if any moves), then push the particles out of them."""
+        model, device = self.model, self.model.device
+        pose = state.collider_pose
+        velocities = [control.collider_linear_velocity, control.collider_angular_velocity]
+        plan = []
+        if model.colliders_moving:  # carry the pose into the output State, moved by the twist
+            plan.append(record(colliders.advance_collider_poses, model.collider_count,
+                               [state_in.collider_pose, *velocities, dt], [pose], device))
+        plan.append(record(colliders.collide_with_colliders, model.particle_count,
+                           [model.particles, model.colliders, pose, control.inputs, *velocities, dt],
+                           [state.x, state.v], device))
+        return plan
 
 
 def _named(name: str, call):
@@ -251,6 +234,21 @@ def longest_edge(points: np.ndarray, faces: np.ndarray) -> float:
     return float(np.linalg.norm(corners - np.roll(corners, 1, axis=1), axis=2).max())
 
 
+def corner_reach(points: np.ndarray, tris: np.ndarray) -> float:
+    """The largest distance [m] from a point of a triangle (k, 3) to its nearest corner, as
+    ``kernels.triangle_contact.corner_reach_sq``: circumradius if acute, half the longest edge if not."""
+    if len(tris) == 0:
+        return 0.0
+    a, b, c = (points[tris[:, k]].astype(np.float64) for k in range(3))
+    ab, bc, ca = (np.sum(e * e, axis=1) for e in (b - a, c - b, a - c))
+    longest = np.maximum(ab, np.maximum(bc, ca))
+    acute = ab + bc + ca - longest > longest
+    area16 = 2.0 * (ab * bc + bc * ca + ca * ab) - (ab * ab + bc * bc + ca * ca)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        circum = np.minimum(ab * bc * ca / area16, longest / 3.0)
+    return float(np.sqrt(np.where(acute, circum, 0.25 * longest).max()))
+
+
 def triangle_bvh(model: Model, tris: np.ndarray, constructor=None, leaf_size: int = 1) -> tuple:
     """A ``wp.Bvh`` of the triangles' boxes over the rest shape, grouped by world: (bvh, lowers, uppers).
 
@@ -261,38 +259,3 @@ def triangle_bvh(model: Model, tris: np.ndarray, constructor=None, leaf_size: in
     uppers = wp.array(corners.max(axis=1), dtype=wp.vec3, device=model.device)
     groups = wp.array((tris[:, 0] // model.world_particles).astype(np.int32), dtype=wp.int32, device=model.device)
     return wp.Bvh(lowers, uppers, constructor=constructor, groups=groups, leaf_size=leaf_size), lowers, uppers
-
-
-def grid_side(point_count: int) -> int:
-    """Cells per axis of a hash grid for this many points: a few cells per point, 8 to 128."""
-    return int(np.clip(np.ceil((4.0 * point_count) ** (1.0 / 3.0)), 8, 128))
-
-
-def hashed_pairs(points, radius: float, device="cpu") -> np.ndarray:
-    """All pairs of points closer than ``radius`` [m], through a ``wp.HashGrid``: (m, 2) int, i < j, sorted.
-
-    The same search the self-collision pass runs, exposed for checks and for users' own tools.
-    """
-    from ._validate import finite_points
-
-    x = finite_points("points", points)
-    radius = positive_float("radius", radius)
-    device = wp.get_device(device)
-    n = len(x)
-    positions = wp.array(x, dtype=wp.vec3, device=device)
-    grid = wp.HashGrid(*(grid_side(n),) * 3, device=device)
-    turned = wp.empty_like(positions)
-    wp.launch(collision.turn_for_hashing, n, [positions], [turned], device=device)
-    grid.build(turned, 2.0 * radius)
-    capacity = max(16 * n, 64)
-    while True:
-        pairs = wp.zeros(capacity, dtype=wp.vec2i, device=device)
-        count = wp.zeros(1, dtype=int, device=device)
-        wp.launch(collision.list_hashed_pairs, dim=n, inputs=[grid.id, positions, radius, capacity],
-                  outputs=[pairs, count], device=device)
-        found = int(count.numpy()[0])
-        if found <= capacity:
-            break
-        capacity = found
-    result = pairs.numpy()[:found].astype(np.int64)
-    return result[np.lexsort((result[:, 1], result[:, 0]))]

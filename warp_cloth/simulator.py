@@ -555,9 +555,9 @@ class Simulator:
 
     def _load_kernels(self) -> None:
         # Compile/load once here so the first step's timing does not include it.
-        from .kernels import collision, implicit, integrate, rk4, strain_limit, xpbd
+        from .kernels import implicit, integrate, rk4, strain_limit, xpbd
 
         needed = {"rk4": rk4, "implicit_euler": implicit, "xpbd": xpbd}.get(self.solver.integrator, integrate)
-        modules = (needed, strain_limit, diagnostics) + ((collision,) if self.contacts.active else ())
+        modules = (needed, strain_limit, diagnostics) + self.contacts.kernel_modules
         for module in modules:
             wp.load_module(module, device=self.device)

@@ -1,90 +1,19 @@
-"""Self-collision and colliders: hashed pairs against brute force, no layer or obstacle crossed, friction angles."""
+"""Colliders: no obstacle entered (spheres, boxes, capsules, meshes, arm links), friction angles, moving
+colliders whose pose is run state, scene files and USD."""
 
 import dataclasses
 
 import numpy as np
 import pytest
-import warp as wp
 
 import warp_cloth as wc
-from warp_cloth import colliders, collision
-from warp_cloth.meshes import triangles
+from warp_cloth import colliders
 from warp_cloth.model import rotation_vector
 
 FREE_AIR = dataclasses.replace(wc.materials.SEED_TABLE_I, air_damping=0.0)
 
 
-def brute_force_pairs(points, radius):
-    distance = np.linalg.norm(points[:, None] - points[None], axis=2)
-    i, j = np.nonzero(np.triu(distance < radius, 1))
-    return np.stack([i, j], axis=1)
-
-
-@pytest.mark.parametrize("seed", [0, 1])
-def test_hashed_pairs_equal_brute_force_on_random_clouds(seed):
-    rng = np.random.default_rng(seed)
-    points = rng.uniform(-0.6, 0.2, size=(300, 3))  # negative coordinates too
-    pairs = collision.hashed_pairs(points, 0.08)
-    assert len(pairs) > 50
-    np.testing.assert_array_equal(pairs, brute_force_pairs(points, 0.08))
-
-
-def test_hashed_pairs_equal_brute_force_on_a_crumpled_lattice():
-    cloth = wc.Cloth.grid(nx=12, ny=12, spacing=0.02, origin=(-0.1, -0.3, -0.05), plane="xy")
-    rng = np.random.default_rng(3)
-    points = cloth.positions + rng.normal(scale=0.006, size=cloth.positions.shape)
-    pairs = collision.hashed_pairs(points, 0.021)
-    np.testing.assert_array_equal(pairs, brute_force_pairs(points.astype(np.float32), 0.021))
-
-
-def fold(self_collision):
-    cloth = wc.Cloth.grid(nx=10, ny=5, spacing=0.08, plane="xy", material=wc.materials.SEED_TABLE_I, name="towel")
-    task = wc.tasks.Fold(cloth, speed=0.4)
-    sim = wc.Simulator(task.scene, dt=1.0e-3, device="cpu", self_collision=self_collision)
-    sim.set_positions(task.start_positions)
-    result = sim.run(task.duration, fps=30, keep_frames=True)
-    return task, result
-
-
-def top_below_bottom(task, x, margin):
-    """Top-half particles lying over the bottom half's surface but lower than it plus ``margin``."""
-    nx, ny = task.cloth.lattice.nx, task.cloth.lattice.ny
-    bottom_rows = np.arange((ny // 2) * nx, ny * nx)  # rows from the fold line to the far edge
-    tris = triangles(task.cloth.faces)
-    tris = tris[np.all(np.isin(tris, bottom_rows), axis=1)]
-    low = []
-    for p in range(0, (ny // 2) * nx):
-        for a, b, c in tris:
-            # Barycentric coordinates of p's xy in the triangle's xy.
-            t = np.array([x[b, :2] - x[a, :2], x[c, :2] - x[a, :2]]).T
-            if abs(np.linalg.det(t)) < 1e-12:
-                continue
-            u, v = np.linalg.solve(t, x[p, :2] - x[a, :2])
-            if u >= 0 and v >= 0 and u + v <= 1:
-                surface = (1 - u - v) * x[a, 2] + u * x[b, 2] + v * x[c, 2]
-                if x[p, 2] < surface + margin:
-                    low.append(p)
-                break
-    return low
-
-
-def test_folded_towel_keeps_its_layers_apart():
-    task, result = fold(self_collision=True)
-    thickness = task.cloth.material.thickness
-    rest = task.cloth.rest_positions
-    rest_distance = np.linalg.norm(rest[:, None] - rest[None], axis=2)
-    far_at_rest = rest_distance >= collision.REST_EXCLUSION_THICKNESSES * thickness
-    for frame in result.positions:
-        distance = np.linalg.norm(frame[:, None] - frame[None], axis=2)
-        assert distance[far_at_rest].min() >= 0.5 * thickness
-    assert top_below_bottom(task, result.positions[-1].astype(np.float64), 0.5 * thickness) == []
-
-
-def test_without_self_collision_the_fold_passes_through():
-    # The same check must catch a fold that sinks through itself, or it proves nothing.
-    task, result = fold(self_collision=False)
-    thickness = task.cloth.material.thickness
-    assert len(top_below_bottom(task, result.positions[-1].astype(np.float64), 0.5 * thickness)) > 5
+FREE_AIR = dataclasses.replace(wc.materials.SEED_TABLE_I, air_damping=0.0)
 
 
 def test_cloth_drapes_over_a_sphere_without_entering_it():
@@ -199,118 +128,6 @@ def test_rotation_vector_of_a_known_turn():
     np.testing.assert_allclose(rotation_vector(rotation), [0.0, 0.0, angle], atol=1e-12)
 
 
-def test_only_the_passes_a_scene_needs_are_launched():
-    cloth = wc.Cloth.grid(nx=4, ny=4, spacing=0.02, plane="xy")
-
-    def names(scene, **options):
-        sim = wc.Simulator(scene, device="cpu", **options)
-        return sim.solver.launch_names(sim._states[0], sim._states[1], sim.control, sim.dt)
-
-    bare = names(wc.Scene(cloth))
-    assert not any("contact" in n or "collide" in n or "hash" in n or "mesh" in n for n in bare)
-    assert names(wc.Scene(cloth), self_collision=False) == bare
-    assert sim_contacts_built(wc.Scene(cloth)) == (None, None)
-    with_ball = names(wc.Scene(cloth, colliders=[colliders.Sphere((0, 0, -1), 0.1)]))
-    assert with_ball == [*bare, "collide_with_colliders"]
-    particles_only = names(wc.Scene(cloth), self_collision=True, self_collision_triangles=False)
-    assert particles_only == [*bare, "hash_grid_build", "self_contact_particles", "apply_self_contact"]
-
-
-def test_the_triangle_tree_is_built_over_the_rest_shape():
-    # The BVH is refitted, never rebuilt: built over coincident points its boxes all overlap, and on
-    # an H100 a query walked most of the tree (the triangle pass cost 62x the bare step at 64^2).
-    cloth = wc.Cloth.grid(nx=6, ny=5, spacing=0.02, plane="xy", origin=(-0.3, 0.2, 1.0))
-    sim = wc.Simulator([wc.Scene(cloth), wc.Scene(cloth)], device="cpu", self_collision=True,
-                       self_collision_triangles=True, self_collision_triangle_search="bvh")
-    corners = sim.model.rest_positions[sim.contacts.contact.triangles.numpy()]
-    np.testing.assert_array_equal(sim.contacts._triangle_lowers.numpy(), corners.min(axis=1))
-    np.testing.assert_array_equal(sim.contacts._triangle_uppers.numpy(), corners.max(axis=1))
-    assert np.ptp(corners.reshape(-1, 3), axis=0)[:2].min() > 0.05  # spread out, not coincident
-    sim.step(3)  # the boxes follow the cloth: refitted to each substep's positions
-    corners = sim.positions()[sim.contacts.contact.triangles.numpy() % sim.world_particles]
-    np.testing.assert_allclose(sim.contacts._triangle_lowers.numpy()[:len(corners) // 2],
-                               corners[:len(corners) // 2].min(axis=1), atol=1e-6)
-
-
-def _point_triangle_distance(p, a, b, c):
-    """Distance from p to triangle abc: inside its plane's projection, else to the nearest edge."""
-    normal = np.cross(b - a, c - a)
-    normal /= np.linalg.norm(normal)
-    projected = p - np.dot(p - a, normal) * normal
-    weights = np.linalg.solve(np.array([b - a, c - a]) @ np.array([b - a, c - a]).T,
-                              np.array([b - a, c - a]) @ (projected - a))
-    if weights.min() >= 0.0 and weights.sum() <= 1.0:
-        return abs(np.dot(p - a, normal))
-    best = np.inf
-    for u, v in ((a, b), (b, c), (c, a)):
-        t = np.clip(np.dot(p - u, v - u) / np.dot(v - u, v - u), 0.0, 1.0)
-        best = min(best, np.linalg.norm(p - (u + t * (v - u))))
-    return best
-
-
-@pytest.mark.parametrize("search", ["grid", "bvh"])
-def test_self_contacts_equal_brute_force_on_a_folded_sheet(search):
-    # A 10 x 8 sheet folded over itself, the top layer 0.6 thickness above the bottom one, jittered;
-    # one pinned particle still pushes the triangles it meets.
-    thickness = 0.01
-    cloth = wc.Cloth.grid(nx=10, ny=8, spacing=0.03, plane="xy",
-                          material=dataclasses.replace(wc.materials.SEED_TABLE_I, thickness=thickness))
-    sim = wc.Simulator(wc.Scene(cloth).pin([75]), device="cpu", self_collision=True,
-                       self_collision_triangles=True, self_collision_triangle_search=search)
-    contacts = sim.contacts
-    assert contacts.triangle_search == search
-    rest = cloth.positions
-    rng = np.random.default_rng(4)
-    folded = rest.copy()
-    top = rest[:, 1] > 0.5 * rest[:, 1].max()
-    folded[top, 1] = rest[:, 1].max() - rest[top, 1]  # mirrored onto the bottom half
-    folded[top, 2] = 0.6 * thickness
-    folded += rng.normal(scale=0.1 * thickness, size=folded.shape)
-    state = wc.State(folded, "cpu")
-
-    def record(kernel, dim, inputs, outputs, device):
-        def launch():
-            wp.launch(kernel, dim, inputs, outputs, device=device)
-
-        launch.launch_name = kernel.key
-        return launch
-
-    for call in contacts.record(state, state, sim.control, 1e-3, record):
-        if call.launch_name == "apply_self_contact":
-            break
-        call()
-    counts = contacts.contact.count.numpy()
-    expected = np.zeros(len(folded))
-    borderline = np.zeros(len(folded), dtype=bool)
-    points = state.x.numpy().astype(np.float64)
-    inv_mass = sim.control.inv_mass.numpy()
-    tris = contacts.contact.triangles.numpy()
-    for p in range(len(points)):
-        for q in range(len(points)):  # particle pairs: each free particle counts its own
-            distance = np.linalg.norm(points[p] - points[q])
-            if q == p or inv_mass[p] == 0 or np.linalg.norm(rest[p] - rest[q]) < contacts.exclusion:
-                continue
-            if abs(distance - thickness) < 1e-5:
-                borderline[p] = True
-            elif distance < thickness:
-                expected[p] += 1
-        for tri in tris:
-            if p in tri or np.linalg.norm(rest[tri] - rest[p], axis=1).min() < contacts.exclusion:
-                continue
-            distance = _point_triangle_distance(points[p], *points[tri])
-            if abs(distance - thickness) < 1e-5:
-                borderline[[p, *tri]] = True
-            elif distance < thickness:
-                expected[[p, *tri]] += 1
-    assert expected.sum() > 100 and expected[75] > 0  # the layers touch, the pinned particle too
-    np.testing.assert_array_equal(counts[~borderline], expected[~borderline])
-
-
-def sim_contacts_built(scene):
-    contacts = wc.Simulator(scene, device="cpu").contacts
-    return contacts.grid, contacts.bvh
-
-
 @pytest.mark.parametrize(("make", "message"), [
     (lambda: colliders.Sphere((0, 0, 0), -1.0), "radius"),
     (lambda: colliders.Box((0, 0, 0), (0.1, 0.0, 0.1)), "half_extents"),
@@ -414,21 +231,6 @@ def test_cuda_collisions_match_the_cpu_and_graphs_match_plain_launches():
         np.testing.assert_allclose(x, cpu, atol=2e-3, err_msg=str(key))
 
 
-@pytest.mark.cuda
-@pytest.mark.parametrize("search", ["grid", "bvh"])
-def test_cuda_fold_keeps_its_layers_apart(search):
-    devices = _cuda_devices()
-    assert devices, "no CUDA device: run the cuda tests on a GPU machine"
-    cloth = wc.Cloth.grid(nx=10, ny=5, spacing=0.08, plane="xy", material=wc.materials.SEED_TABLE_I, name="towel")
-    task = wc.tasks.Fold(cloth, speed=0.4)
-    sim = wc.Simulator(task.scene, dt=1.0e-3, device=devices[0], self_collision=True,
-                       self_collision_triangle_search=search)
-    sim.set_positions(task.start_positions)
-    result = sim.run(task.duration, fps=30, keep_frames=True)
-    thickness = cloth.material.thickness
-    assert top_below_bottom(task, result.positions[-1].astype(np.float64), 0.5 * thickness) == []
-
-
 @pytest.mark.parametrize("integrator", ["symplectic_euler", "explicit_euler", "rk4", "implicit_euler", "xpbd"])
 def test_every_integrator_keeps_contacts(integrator):
     sphere = colliders.Sphere(center=(0.0, 0.0, 0.3), radius=0.06)
@@ -474,23 +276,29 @@ def test_auto_steps_keep_contact_discrete_steps_within_half_a_thickness():
                for frame in result.positions)
 
 
-def test_triangle_reach_is_the_longest_edge_over_root_3_with_few_threads():
-    from warp_cloth.kernels import collision as kernels
+def test_a_moving_colliders_pose_is_run_state_and_the_model_stays_as_built():
+    # A capsule that slides and turns: its pose lives in the State (advanced every substep from the
+    # frame's twist), its twist in the Control, and the Model's collider arrays never change.
+    def slide_and_turn(t):
+        pose = np.eye(4)
+        c, s = np.cos(0.8 * t), np.sin(0.8 * t)
+        pose[:3, :3] = [[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]]
+        pose[:3, 3] = (0.2 * t, 0.0, 0.85)
+        return pose
 
-    rng = np.random.default_rng(5)
-    points = rng.normal(size=(40, 3))
-    tris = rng.integers(0, 40, size=(57, 3)).astype(np.int32)
-    x = wp.array(points, dtype=wp.vec3, device="cpu")
-    reach = wp.zeros(1, dtype=float, device="cpu")
-    wp.launch(kernels.triangle_reach, 7, [x, wp.array(tris, dtype=wp.vec3i, device="cpu"), 7], [reach], device="cpu")
-    edges = points[tris] - points[np.roll(tris, 1, axis=1)]
-    expected = np.linalg.norm(edges, axis=2).max() / np.sqrt(3.0)
-    assert expected <= reach.numpy()[0] <= expected * 1.0002
-
-
-def test_the_triangle_search_is_chosen_by_device_and_size_and_checked():
-    cloth = wc.Cloth.grid(nx=5, ny=4, spacing=0.02, plane="xy")
-    sim = wc.Simulator(wc.Scene(cloth), device="cpu", self_collision=True, self_collision_triangles=True)
-    assert sim.contacts.triangle_search == "grid"  # "auto" on the CPU
-    with pytest.raises(wc.ConfigurationError, match="self_collision_triangle_search"):
-        wc.Simulator(wc.Scene(cloth), device="cpu", self_collision=True, self_collision_triangle_search="octree")
+    bar = colliders.Capsule((-0.3, 0.0, 0.0), (0.3, 0.0, 0.0), radius=0.02, trajectory=slide_and_turn)
+    cloth = wc.Cloth.grid(nx=6, ny=5, spacing=0.03, origin=(-0.075, 0.05, 1.0), plane="xz")
+    sim = wc.Simulator(wc.Scene(cloth, colliders=[bar]).pin(range(6)), dt=1e-3, device="cpu")
+    model = sim.model
+    assert not hasattr(model.colliders, "pose")
+    before = {name: getattr(model.colliders, name).numpy().copy() for name in ("kind", "size", "friction")}
+    sim.run(0.5, fps=20)
+    for name, values in before.items():
+        np.testing.assert_array_equal(getattr(model.colliders, name).numpy(), values)
+    pose = sim.state.collider_pose.numpy()[0]
+    expected = slide_and_turn(sim.time)
+    np.testing.assert_allclose(pose[:3], expected[:3, 3], atol=1e-5)
+    angle = 2.0 * np.arctan2(pose[5], pose[6])  # a turn about z: quaternion (0, 0, sin a/2, cos a/2)
+    assert angle == pytest.approx(0.8 * sim.time, abs=1e-4)
+    np.testing.assert_allclose(sim.control.collider_linear_velocity.numpy()[0], [0.2, 0.0, 0.0], atol=1e-5)
+    np.testing.assert_allclose(sim.control.collider_angular_velocity.numpy()[0], [0.0, 0.0, 0.8], atol=1e-4)

@@ -1,0 +1,213 @@
+"""The spatial hash that the self-contact passes search, its builds and its one query loop.
+
+Particles are binned into cubic cells of a chosen width; each (cell, world) is hashed into a
+power-of-two table of slots and the particles are sorted by slot (ascending index within one), so
+a slot's particles are ``ids[slot_start[slot]:slot_end[slot]]``. A query visits every cell that
+its box overlaps and keeps only the entries whose cell and world are its own, so a hash collision
+costs a comparison, never a wrong or a repeated candidate. The hash mixes the three cell
+coordinates, so a sheet lying in an axis plane spreads over the whole table (a modulo grid folds
+it onto a slice).
+
+Two builds give the same table: on the CPU one serial counting sort (``build_spatial_hash_serial``:
+Warp's ``HashGrid.build`` spends ~140 us per build in a 65536-bucket radix sort whatever the
+count, half a 30 x 30 cloth's bare step); on CUDA keys (``hash_particles``), a stable radix sort
+and ``find_slot_ranges``.
+"""
+
+from typing import Any
+
+import warp as wp
+
+
+@wp.struct
+class SpatialHash:
+    """The table a query reads (built each substep by the kernels below).
+
+    inv_cell: 1 / cell width [m^-1].
+    mask: slots - 1 (the slot count is a power of two).
+    world_particles: particles per world; a query meets only its own world's particles.
+    slot_start, slot_end: each slot's range of ``ids``, shape [slots].
+    ids: particle indices sorted by slot, ascending within a slot, shape [particle_count].
+    cells: the cell of ``ids[k]``, shape [particle_count], vec3i.
+    """
+
+    inv_cell: float
+    mask: int
+    world_particles: int
+    slot_start: wp.array(dtype=int)
+    slot_end: wp.array(dtype=int)
+    ids: wp.array(dtype=int)
+    cells: wp.array(dtype=wp.vec3i)
+
+
+@wp.func
+def cell_of(inv_cell: float, p: wp.vec3):
+    """The integer coordinates of the cell holding p."""
+    return wp.vec3i(int(wp.floor(p[0] * inv_cell)), int(wp.floor(p[1] * inv_cell)), int(wp.floor(p[2] * inv_cell)))
+
+
+@wp.func
+def slot_of(cell: wp.vec3i, world: int, mask: int):
+    """The table slot of (cell, world): the coordinates times large odd constants, xor-ed (Teschner et al. 2003)."""
+    h = (wp.uint32(cell[0]) * wp.uint32(73856093)) ^ (wp.uint32(cell[1]) * wp.uint32(19349663))
+    h = h ^ (wp.uint32(cell[2]) * wp.uint32(83492791)) ^ (wp.uint32(world) * wp.uint32(2654435761))
+    return int(h & wp.uint32(mask))
+
+
+def neighbour_loop(visit):
+    """The one query loop: a wp.func ``loop(table, p, radius, i, args)`` that calls
+    ``visit(args, i, j)`` once for every particle j of particle i's world lying in a cell that the box
+    p +- radius overlaps, and returns the sums of what visit returns, a (vec3, vec3, float) triple.
+
+    ``args`` is any struct that ``visit`` reads (and whose arrays it may write). Each visit gets
+    its own loop (``wp.static``): there is no function pointer to pay for at run time.
+    """
+
+    @wp.func
+    def loop(table: SpatialHash, p: wp.vec3, radius: float, i: int, args: Any):
+        world = i / table.world_particles
+        base = world * table.world_particles
+        pad = wp.vec3(radius * 1.00001)  # a hair over, so rounding never drops a cell a candidate lies in
+        lower = cell_of(table.inv_cell, p - pad)
+        upper = cell_of(table.inv_cell, p + pad)
+        sum_a = wp.vec3(0.0)
+        sum_b = wp.vec3(0.0)
+        sum_c = float(0.0)
+        for cz in range(lower[2], upper[2] + 1):
+            for cy in range(lower[1], upper[1] + 1):
+                for cx in range(lower[0], upper[0] + 1):
+                    cell = wp.vec3i(cx, cy, cz)
+                    slot = slot_of(cell, world, table.mask)
+                    for k in range(table.slot_start[slot], table.slot_end[slot]):
+                        j = table.ids[k]
+                        # a slot may hold other cells and worlds: keep only this cell's, of i's world
+                        if j >= base and j < base + table.world_particles and table.cells[k] == cell:
+                            a, b, c = wp.static(visit)(args, i, j)
+                            sum_a += a
+                            sum_b += b
+                            sum_c += c
+        return sum_a, sum_b, sum_c
+
+    return loop
+
+
+@wp.kernel
+def build_spatial_hash_serial(
+    # In:
+    x: wp.array(dtype=wp.vec3),
+    inv_cell: float,
+    mask: int,
+    world_particles: int,
+    # Scratch:
+    keys: wp.array(dtype=int),
+    # Out:
+    slot_start: wp.array(dtype=int),
+    slot_end: wp.array(dtype=int),
+    ids: wp.array(dtype=int),
+    cells: wp.array(dtype=wp.vec3i),
+):
+    """The whole table in one thread: a counting sort of the particles by slot (launch dim 1; for the CPU)."""
+    n = x.shape[0]
+    for s in range(mask + 1):
+        slot_end[s] = 0
+    for i in range(n):
+        slot = slot_of(cell_of(inv_cell, x[i]), i / world_particles, mask)
+        keys[i] = slot
+        slot_end[slot] = slot_end[slot] + 1
+    running = int(0)
+    for s in range(mask + 1):
+        slot_start[s] = running
+        running += slot_end[s]
+        slot_end[s] = slot_start[s]  # now the slot's fill cursor
+    for i in range(n):
+        slot = keys[i]
+        k = slot_end[slot]
+        ids[k] = i
+        cells[k] = cell_of(inv_cell, x[i])
+        slot_end[slot] = k + 1
+
+
+@wp.kernel
+def hash_particles(
+    # In:
+    x: wp.array(dtype=wp.vec3),
+    inv_cell: float,
+    mask: int,
+    world_particles: int,
+    # Out:
+    keys: wp.array(dtype=int),
+    ids: wp.array(dtype=int),
+):
+    """Each particle's slot and index, to be sorted by slot (the parallel build's first step)."""
+    i = wp.tid()
+    keys[i] = slot_of(cell_of(inv_cell, x[i]), i / world_particles, mask)
+    ids[i] = i
+
+
+@wp.kernel
+def find_slot_ranges(
+    # In:
+    x: wp.array(dtype=wp.vec3),
+    keys: wp.array(dtype=int),
+    ids: wp.array(dtype=int),
+    inv_cell: float,
+    count: int,
+    # Out:
+    slot_start: wp.array(dtype=int),
+    slot_end: wp.array(dtype=int),
+    cells: wp.array(dtype=wp.vec3i),
+):
+    """Each slot's range in the sorted ``keys`` (zero both first) and each sorted entry's cell."""
+    k = wp.tid()
+    slot = keys[k]
+    if k == 0 or keys[k - 1] != slot:
+        slot_start[slot] = k
+    if k == count - 1 or keys[k + 1] != slot:
+        slot_end[slot] = k + 1
+    cells[k] = cell_of(inv_cell, x[ids[k]])
+
+
+@wp.struct
+class PairList:
+    """What listing the hashed pairs reads and writes (see ``list_hashed_pairs``)."""
+
+    x: wp.array(dtype=wp.vec3)
+    radius: float
+    capacity: int
+    pairs: wp.array(dtype=wp.vec2i)
+    count: wp.array(dtype=int)
+
+
+@wp.func
+def list_pair(args: PairList, i: int, j: int):
+    """Write (i, j) if i < j and they are closer than the radius (up to the capacity)."""
+    if j > i and wp.length(args.x[i] - args.x[j]) < args.radius:
+        slot = wp.atomic_add(args.count, 0, 1)
+        if slot < args.capacity:
+            args.pairs[slot] = wp.vec2i(i, j)
+    return wp.vec3(0.0), wp.vec3(0.0), 0.0
+
+
+list_pairs_near = neighbour_loop(list_pair)
+
+
+@wp.kernel
+def list_hashed_pairs(
+    # In:
+    table: SpatialHash,
+    x: wp.array(dtype=wp.vec3),
+    radius: float,
+    capacity: int,
+    # Out:
+    pairs: wp.array(dtype=wp.vec2i),
+    count: wp.array(dtype=int),
+):
+    """Every pair i < j closer than ``radius`` found through the table, up to ``capacity`` written."""
+    i = wp.tid()
+    args = PairList()
+    args.x = x
+    args.radius = radius
+    args.capacity = capacity
+    args.pairs = pairs
+    args.count = count
+    list_pairs_near(table, x[i], radius, i, args)
