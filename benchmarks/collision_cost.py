@@ -1,5 +1,16 @@
 """What each contact pass costs: a substep with colliders, self-collision (particle pairs, plus triangles) on and off.
 
+``--sweep``: real cloth is thin on a coarse lattice. An N x N cloth (30 by default) hanging by two
+corners, and folded flat onto itself on the ground (the top layer a third of a cell off), at
+thickness/spacing 1/2, 1/10 and 1/40 (2 cm lattice) and the paper's 2 mm on 80 mm; for each, the
+bare step, particle pairs only, and triangles through the spatial hash and through the BVH. Every
+repeat times each configuration once, in turn, so each ratio to the bare step comes from one
+stretch of the machine's load; the median ratio and its spread (min..max) over the repeats are
+printed and written to collision_sweep_<device>.csv/json.
+
+    python benchmarks/collision_cost.py --device cpu --sweep --repeats 7
+    python benchmarks/collision_cost.py --device cuda --sweep --sizes 256 --repeats 7
+
 A square cloth of N x N particles, 1 m across, is dropped 3 mm above a ball on a box table, and
 timed once it touches them (so contacts exist). Each configuration is timed in the same run as
 the bare step (springs, gravity, drag, strain limiting; no contact pass), and printed as the
@@ -72,13 +83,14 @@ def tree_variants(sim: wc.Simulator, dim: int, variants: list, repeats: int) -> 
     """
     import warp as wp
 
-    from warp_cloth.kernels import collision as kernels
+    from warp_cloth.kernels import triangle_contact
 
     contacts = sim.contacts
     device = sim.device
     model = sim.model
     tris = contacts.contact.triangles.numpy()
     x, v = sim._states[0].x, sim._states[0].v
+    sums = [contacts.dx, contacts.dv, contacts.count]
     rows = []
     for variant in variants:
         constructor, leaf = variant.split(":")
@@ -88,27 +100,21 @@ def tree_variants(sim: wc.Simulator, dim: int, variants: list, repeats: int) -> 
         except Exception as error:  # e.g. a builder without group support: say so, time the others
             print(f"    tree {variant:>10}: not built ({type(error).__name__}: {error})", file=sys.stderr, flush=True)
             continue
-        contact = kernels.SelfContact()
-        for name in kernels.SelfContact.vars:
-            setattr(contact, name, getattr(contacts.contact, name))
-        contact.bvh = bvh.id
 
-        def one_pass(contact=contact, bvh=bvh, lowers=lowers, uppers=uppers):
-            wp.launch(kernels.triangle_bounds, len(tris), [x, contacts.contact.triangles], [lowers, uppers],
+        def one_pass(bvh=bvh, lowers=lowers, uppers=uppers):
+            wp.launch(triangle_contact.triangle_bounds, len(tris), [contacts.contact.triangles, x], [lowers, uppers],
                       device=device)
             bvh.refit()
-            wp.launch(kernels.self_contact_triangles, model.particle_count,
-                      [contact, sim.control.inv_mass, x, v, sim.dt],
-                      device=device)
+            wp.launch(triangle_contact.self_contact_triangles, model.particle_count,
+                      [contacts.contact, x, v, sim.control.inv_mass, bvh.id, sim.dt], sums, device=device)
 
         def passes(one_pass=one_pass):
             for _ in range(20):
                 one_pass()
 
         seconds = replayed_time(passes, repeats, device) / 20
-        contacts.contact.dx.zero_()  # the passes summed corrections that no apply consumed
-        contacts.contact.dv.zero_()
-        contacts.contact.count.zero_()
+        for array in sums:  # the passes summed corrections that no apply consumed
+            array.zero_()
         rows.append({"dim": dim, "tree": variant,
                      "us_per_triangle_pass": round(seconds * 1e6, 2)})
         print(f"    tree {variant:>10}: {seconds * 1e6:8.1f} us per triangle pass", file=sys.stderr, flush=True)
@@ -161,10 +167,93 @@ def measure(dim: int, device, substeps: int, repeats: int, profile: bool = False
     return rows, tree_rows
 
 
+SWEEP_RATIOS = (  # (label, spacing [m], thickness [m])
+    ("1/2", 0.02, 0.01),
+    ("1/10", 0.02, 0.002),
+    ("1/40", 0.02, 0.0005),
+    ("2mm/80mm", 0.08, 0.002),
+)
+SWEEP_CONFIGURATIONS = {
+    "bare": {},
+    "pairs": {"self_collision": True, "self_collision_triangles": False},
+    "triangles_grid": {"self_collision": True, "self_collision_triangles": True,
+                       "self_collision_triangle_search": "grid"},
+    "triangles_bvh": {"self_collision": True, "self_collision_triangles": True,
+                      "self_collision_triangle_search": "bvh"},
+}
+
+
+def sweep_scene(dim: int, spacing: float, thickness: float, shape: str) -> tuple:
+    """(scene, start positions) of an N x N cloth: "hanging" by its two top corners, or "folded" in
+    half onto itself, lying on the ground with the top layer one thickness above the bottom one and
+    shifted a third of a cell (its particles over the bottom triangles, not on their corners)."""
+    import numpy as np
+
+    material = dataclasses.replace(wc.materials.SEED_TABLE_I, thickness=thickness)
+    width = (dim - 1) * spacing
+    if shape == "hanging":
+        cloth = wc.Cloth.grid(nx=dim, ny=dim, spacing=spacing, material=material,
+                              origin=(-0.5 * width, 0.0, width + 0.1), plane="xz")
+        return wc.Scene(cloth).pin([cloth.points["top_left"], cloth.points["top_right"]]), cloth.positions
+    cloth = wc.Cloth.grid(nx=dim, ny=dim, spacing=spacing, material=material, origin=(-0.5 * width, 0.0, 0.0),
+                          plane="xy")
+    x = cloth.positions.copy()
+    x[:, 2] = 0.5 * thickness
+    top = x[:, 1] > 0.5 * width
+    x[top, 1] = width - x[top, 1]  # mirrored over the fold line, a third of a cell off in x and y (no
+    x[top, :2] += spacing / 3.0  # real fold lays particles exactly on particles), one thickness above
+    x[top, 2] = 1.5 * thickness
+    return wc.Scene(cloth, ground=True), np.asarray(x)
+
+
+def sweep(dim: int, device, substeps: int, repeats: int, shapes=("hanging", "folded")) -> list:
+    import statistics
+
+    import warp as wp
+
+    rows = []
+    for shape in shapes:
+        for label, spacing, thickness in SWEEP_RATIOS:
+            sims = {}
+            for name, options in SWEEP_CONFIGURATIONS.items():
+                scene, start = sweep_scene(dim, spacing, thickness, shape)
+                sim = wc.Simulator(scene, dt=1e-3, device=device, **options)
+                sim.set_positions(start)
+                for _ in range(10):  # 0.1 s: hang, or settle the fold, so contacts exist
+                    sim.step(substeps)
+                sim.check()
+                sims[name] = sim
+            times = {name: [] for name in sims}
+            for _ in range(repeats):  # each repeat times every configuration once, in turn
+                for name, sim in sims.items():
+                    wp.synchronize_device(sim.device)
+                    start_time = time.perf_counter()
+                    sim.step(substeps)
+                    wp.synchronize_device(sim.device)
+                    times[name].append((time.perf_counter() - start_time) / substeps)
+            for name, sim in sims.items():
+                ratios = [t / b for t, b in zip(times[name], times["bare"], strict=True)]
+                row = {"shape": shape, "ratio": label, "spacing_m": spacing, "thickness_m": thickness, "dim": dim,
+                       "configuration": name, "us_per_substep": round(statistics.median(times[name]) * 1e6, 2),
+                       "ratio_to_bare": round(statistics.median(ratios), 3), "ratio_min": round(min(ratios), 3),
+                       "ratio_max": round(max(ratios), 3), "repeats": repeats,
+                       "cell_m": round(sim.contacts.cell_size, 5) if sim.contacts.self_collision else ""}
+                rows.append(row)
+                key = f"collision_sweep.{dim}.{shape}.{label.replace('/', '_')}.{name}"
+                emit(key, "ratio_to_bare", row["ratio_to_bare"])
+                print(f"  {dim}² {shape:>7} {label:>8} {name:>14}: {row['us_per_substep']:9.1f} us/substep, "
+                      f"{row['ratio_to_bare']:.2f}x bare ({row['ratio_min']:.2f}..{row['ratio_max']:.2f})",
+                      file=sys.stderr, flush=True)
+    return rows
+
+
 def main():
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--device", default="cpu")
-    parser.add_argument("--sizes", type=int, nargs="+", default=[16, 32, 64])
+    parser.add_argument("--sizes", type=int, nargs="+", default=None,
+                        help="cloth sizes N (N x N); default 16 32 64, or 30 with --sweep")
+    parser.add_argument("--sweep", action="store_true",
+                        help="time hanging and folded cloth over the thickness/spacing ratios (see above)")
     parser.add_argument("--substeps", type=int, default=10, help="substeps per timed frame")
     parser.add_argument("--repeats", type=int, default=7)
     parser.add_argument("--out", default="bench_out")
@@ -180,6 +269,17 @@ def main():
     print(f"machine: {machine}")
     rows, tree_rows = [], []
     device_tag = "cuda" if "cuda" in args.device else "cpu"
+    if args.sweep:
+        for dim in args.sizes or [30]:
+            rows += sweep(dim, args.device, args.substeps, args.repeats)
+            write_results(args.out, f"collision_sweep_{device_tag}", rows, machine)
+        print(f"{'N':>5} {'shape':>8} {'h/s':>9} {'configuration':>15} {'us/substep':>11} {'x bare':>7} {'spread':>12}")
+        for row in rows:
+            print(f"{row['dim']:>4}² {row['shape']:>8} {row['ratio']:>9} {row['configuration']:>15} "
+                  f"{row['us_per_substep']:>11.1f} {row['ratio_to_bare']:>7.2f} "
+                  f"{row['ratio_min']:>5.2f}..{row['ratio_max']:<5.2f}")
+        return
+    args.sizes = args.sizes or [16, 32, 64]
     for dim in args.sizes:
         size_rows, size_tree_rows = measure(dim, args.device, args.substeps, args.repeats, args.profile, args.trees,
                                             args.triangle_search)

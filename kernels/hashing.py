@@ -29,6 +29,7 @@ class SpatialHash:
     slot_start, slot_end: each slot's range of ``ids``, shape [slots].
     ids: particle indices sorted by slot, ascending within a slot, shape [particle_count].
     cells: the cell of ``ids[k]``, shape [particle_count], vec3i.
+    points: the position [m] of ``ids[k]`` when the table was built, shape [particle_count].
     """
 
     inv_cell: float
@@ -38,6 +39,7 @@ class SpatialHash:
     slot_end: wp.array(dtype=int)
     ids: wp.array(dtype=int)
     cells: wp.array(dtype=wp.vec3i)
+    points: wp.array(dtype=wp.vec3)
 
 
 @wp.func
@@ -56,17 +58,20 @@ def slot_of(cell: wp.vec3i, world: int, mask: int):
 
 def neighbour_loop(visit):
     """The one query loop: a wp.func ``loop(table, p, radius, i, args)`` that calls
-    ``visit(args, i, j)`` once for every particle j of particle i's world lying in a cell that the box
-    p +- radius overlaps, and returns the sums of what visit returns, a (vec3, vec3, float) triple.
+    ``visit(args, i, j)`` once for every particle j of particle i's world closer than ``radius`` to p
+    (j = i included), and returns the sums of what visit returns, a (vec3, vec3, float) triple.
 
     ``args`` is any struct that ``visit`` reads (and whose arrays it may write). Each visit gets
-    its own loop (``wp.static``): there is no function pointer to pay for at run time.
+    its own loop (``wp.static``): there is no function pointer to pay for at run time. Distances
+    are tested on the table's sorted copy of the positions, so a rejected candidate costs one
+    contiguous read; the table must have been built over the positions the visits read.
     """
 
     @wp.func
     def loop(table: SpatialHash, p: wp.vec3, radius: float, i: int, args: Any):
         world = i / table.world_particles
         base = world * table.world_particles
+        radius_sq = radius * radius
         pad = wp.vec3(radius * 1.00001)  # a hair over, so rounding never drops a cell a candidate lies in
         lower = cell_of(table.inv_cell, p - pad)
         upper = cell_of(table.inv_cell, p + pad)
@@ -79,13 +84,14 @@ def neighbour_loop(visit):
                     cell = wp.vec3i(cx, cy, cz)
                     slot = slot_of(cell, world, table.mask)
                     for k in range(table.slot_start[slot], table.slot_end[slot]):
-                        j = table.ids[k]
-                        # a slot may hold other cells and worlds: keep only this cell's, of i's world
-                        if j >= base and j < base + table.world_particles and table.cells[k] == cell:
-                            a, b, c = wp.static(visit)(args, i, j)
-                            sum_a += a
-                            sum_b += b
-                            sum_c += c
+                        if wp.length_sq(table.points[k] - p) < radius_sq:
+                            j = table.ids[k]
+                            # a slot may hold other cells and worlds: keep only this cell's, of i's world
+                            if table.cells[k] == cell and j >= base and j < base + table.world_particles:
+                                a, b, c = wp.static(visit)(args, i, j)
+                                sum_a += a
+                                sum_b += b
+                                sum_c += c
         return sum_a, sum_b, sum_c
 
     return loop
@@ -105,6 +111,7 @@ def build_spatial_hash_serial(
     slot_end: wp.array(dtype=int),
     ids: wp.array(dtype=int),
     cells: wp.array(dtype=wp.vec3i),
+    points: wp.array(dtype=wp.vec3),
 ):
     """The whole table in one thread: a counting sort of the particles by slot (launch dim 1; for the CPU)."""
     n = x.shape[0]
@@ -124,6 +131,7 @@ def build_spatial_hash_serial(
         k = slot_end[slot]
         ids[k] = i
         cells[k] = cell_of(inv_cell, x[i])
+        points[k] = x[i]
         slot_end[slot] = k + 1
 
 
@@ -156,23 +164,24 @@ def find_slot_ranges(
     slot_start: wp.array(dtype=int),
     slot_end: wp.array(dtype=int),
     cells: wp.array(dtype=wp.vec3i),
+    points: wp.array(dtype=wp.vec3),
 ):
-    """Each slot's range in the sorted ``keys`` (zero both first) and each sorted entry's cell."""
+    """Each slot's range in the sorted ``keys`` (zero both first), each sorted entry's cell and position."""
     k = wp.tid()
     slot = keys[k]
     if k == 0 or keys[k - 1] != slot:
         slot_start[slot] = k
     if k == count - 1 or keys[k + 1] != slot:
         slot_end[slot] = k + 1
-    cells[k] = cell_of(inv_cell, x[ids[k]])
+    point = x[ids[k]]
+    cells[k] = cell_of(inv_cell, point)
+    points[k] = point
 
 
 @wp.struct
 class PairList:
     """What listing the hashed pairs reads and writes (see ``list_hashed_pairs``)."""
 
-    x: wp.array(dtype=wp.vec3)
-    radius: float
     capacity: int
     pairs: wp.array(dtype=wp.vec2i)
     count: wp.array(dtype=int)
@@ -180,8 +189,8 @@ class PairList:
 
 @wp.func
 def list_pair(args: PairList, i: int, j: int):
-    """Write (i, j) if i < j and they are closer than the radius (up to the capacity)."""
-    if j > i and wp.length(args.x[i] - args.x[j]) < args.radius:
+    """Write (i, j) if i < j (the loop keeps only those closer than the radius), up to the capacity."""
+    if j > i:
         slot = wp.atomic_add(args.count, 0, 1)
         if slot < args.capacity:
             args.pairs[slot] = wp.vec2i(i, j)
@@ -205,8 +214,6 @@ def list_hashed_pairs(
     """Every pair i < j closer than ``radius`` found through the table, up to ``capacity`` written."""
     i = wp.tid()
     args = PairList()
-    args.x = x
-    args.radius = radius
     args.capacity = capacity
     args.pairs = pairs
     args.count = count

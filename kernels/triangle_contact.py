@@ -71,15 +71,23 @@ def particle_triangle(
     c = tri[2]
     if a == p or b == p or c == p:
         return
+    xp = x[p]
+    h = contact.thickness
+    xa = x[a]
+    xb = x[b]
+    xc = x[c]
+    low = wp.min(xa, wp.min(xb, xc)) - wp.vec3(h)
+    high = wp.max(xa, wp.max(xb, xc)) + wp.vec3(h)
+    if (xp[0] < low[0] or xp[1] < low[1] or xp[2] < low[2]
+            or xp[0] > high[0] or xp[1] > high[1] or xp[2] > high[2]):
+        return  # outside the triangle's box grown by h: cheaper to see than the closest point
     rest_p = contact.rest[p]
     near = wp.min(wp.length_sq(rest_p - contact.rest[a]),
                   wp.min(wp.length_sq(rest_p - contact.rest[b]), wp.length_sq(rest_p - contact.rest[c])))
     if near < contact.exclusion * contact.exclusion:
         return
-    xp = x[p]
-    h = contact.thickness
-    weights = closest_on_triangle(xp, x[a], x[b], x[c])
-    closest = weights[0] * x[a] + weights[1] * x[b] + weights[2] * x[c]
+    weights = closest_on_triangle(xp, xa, xb, xc)
+    closest = weights[0] * xa + weights[1] * xb + weights[2] * xc
     offset = xp - closest
     distance = wp.length(offset)
     if distance >= h:
@@ -88,7 +96,7 @@ def particle_triangle(
     if distance > 1.0e-9:
         n = offset / distance
     else:
-        n = wp.normalize(wp.cross(x[b] - x[a], x[c] - x[a]))
+        n = wp.normalize(wp.cross(xb - xa, xc - xa))
     w_p = inv_mass[p]
     total = (w_p + weights[0] * weights[0] * inv_mass[a] + weights[1] * weights[1] * inv_mass[b]
              + weights[2] * weights[2] * inv_mass[c])
@@ -245,7 +253,6 @@ class NearbyPass:
     dt: float
     xi: wp.vec3  # the querying particle's position
     radius: float
-    radius_sq: float
     dx: wp.array(dtype=wp.vec3)
     dv: wp.array(dtype=wp.vec3)
     count: wp.array(dtype=float)
@@ -255,7 +262,7 @@ class NearbyPass:
 def visit_nearby(args: NearbyPass, i: int, j: int):
     """A candidate j within the radius of i: i against j's triangles (summed into args' arrays), and
     i's share of their pair contact (returned, as ``particle_pair``; none for a pinned i)."""
-    if j == i or wp.length_sq(args.x[j] - args.xi) >= args.radius_sq:
+    if j == i:
         return wp.vec3(0.0), wp.vec3(0.0), 0.0
     triangles_through(args.contact, args.inv_mass, args.x, args.v, args.dt, i, j, args.radius,
                       args.dx, args.dv, args.count)
@@ -300,7 +307,6 @@ def self_contact_nearby(
     args.dt = dt
     args.xi = x[i]
     args.radius = contact.thickness + reach[0]
-    args.radius_sq = args.radius * args.radius
     args.dx = dx
     args.dv = dv
     args.count = count

@@ -3,10 +3,23 @@
 import pytest
 import warp as wp
 
-from warp_cloth.kernels import camera, collision, diagnostics, implicit, integrate, rk4, strain_limit, xpbd
+from warp_cloth.kernels import (
+    camera,
+    colliders,
+    diagnostics,
+    hashing,
+    implicit,
+    integrate,
+    rk4,
+    self_contact,
+    strain_limit,
+    triangle_contact,
+    xpbd,
+)
 
 
-@pytest.mark.parametrize("module", [camera, collision, diagnostics, implicit, integrate, rk4, strain_limit, xpbd],
+@pytest.mark.parametrize("module", [camera, colliders, diagnostics, hashing, implicit, integrate, rk4, self_contact,
+                                    strain_limit, triangle_contact, xpbd],
                          ids=lambda m: m.__name__.rsplit(".", 1)[-1])
 def test_kernel_module_compiles_for_cuda(module, tmp_path):
     paths = wp.compile_aot_module(module, arch=90, module_dir=str(tmp_path))

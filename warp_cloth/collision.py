@@ -30,8 +30,10 @@ TRIANGLE_SEARCHES = ("auto", "grid", "bvh")
 # The triangle BVH: Warp's builder (None: SAH on the CPU, LBVH on CUDA) and triangles per leaf.
 TRIANGLE_BVH_CONSTRUCTOR = None
 TRIANGLE_BVH_LEAF_SIZE = 1
-# Hash cells are this many query radii wide: a query then overlaps 2 x 2 x 2 cells at most.
-CELL_RADII = 2.0
+# Hash cells are this many query radii wide (rest reach): a query overlaps 1 or 2 cells a side. Per
+# visited cell a query pays a hash and a slot lookup, per candidate one contiguous read: on the
+# CPU (collision_cost.py --sweep, 30 x 30) 3 beat 2 by 2-10 % and 1 by 30-60 %; 4 was as good as 3.
+CELL_RADII = 3.0
 
 
 class ContactPasses:

@@ -29,6 +29,7 @@ class SpatialHashTable:
         self.table.slot_start = wp.zeros(slots, dtype=int, device=self.device)
         self.table.slot_end = wp.zeros(slots, dtype=int, device=self.device)
         self.table.cells = wp.zeros(n, dtype=wp.vec3i, device=self.device)
+        self.table.points = wp.zeros(n, dtype=wp.vec3, device=self.device)
         # The radix sort needs twice the keys and ids as scratch; the table reads the first half.
         self._keys = wp.zeros(2 * n, dtype=int, device=self.device)
         self._ids = wp.zeros(2 * n, dtype=int, device=self.device)
@@ -53,15 +54,15 @@ class SpatialHashTable:
             return []
         params = [x, table.inv_cell, table.mask, table.world_particles]
         if not device.is_cuda:  # one serial counting sort: no per-build histogram of 65536 buckets
-            return [record(hashing.build_spatial_hash_serial, 1, params,
-                           [self._keys, table.slot_start, table.slot_end, table.ids, table.cells], device)]
+            outputs = [self._keys, table.slot_start, table.slot_end, table.ids, table.cells, table.points]
+            return [record(hashing.build_spatial_hash_serial, 1, params, outputs, device)]
         keys, ids = self._keys, self._ids
         return [
             _named("hash_clear", lambda: (table.slot_start.zero_(), table.slot_end.zero_())),
             record(hashing.hash_particles, n, params, [keys, ids], device),
             _named("hash_sort", lambda: wp.utils.radix_sort_pairs(keys, ids, n)),
             record(hashing.find_slot_ranges, n, [x, keys, ids, table.inv_cell, n],
-                   [table.slot_start, table.slot_end, table.cells], device),
+                   [table.slot_start, table.slot_end, table.cells, table.points], device),
         ]
 
     def build(self, x: wp.array) -> None:
