@@ -51,6 +51,15 @@ def closest_on_triangle(p: wp.vec3, a: wp.vec3, b: wp.vec3, c: wp.vec3):
 
 
 @wp.func
+def outside_grown_box(p: wp.vec3, a: wp.vec3, b: wp.vec3, c: wp.vec3, h: float):
+    """Whether p lies outside the axis-aligned box of triangle abc grown by h on every side."""
+    low = wp.min(a, wp.min(b, c)) - wp.vec3(h)
+    high = wp.max(a, wp.max(b, c)) + wp.vec3(h)
+    return (p[0] < low[0] or p[1] < low[1] or p[2] < low[2]
+            or p[0] > high[0] or p[1] > high[1] or p[2] > high[2])
+
+
+@wp.func
 def particle_triangle(
     contact: SelfContact,
     inv_mass: wp.array(dtype=float),
@@ -76,11 +85,8 @@ def particle_triangle(
     xa = x[a]
     xb = x[b]
     xc = x[c]
-    low = wp.min(xa, wp.min(xb, xc)) - wp.vec3(h)
-    high = wp.max(xa, wp.max(xb, xc)) + wp.vec3(h)
-    if (xp[0] < low[0] or xp[1] < low[1] or xp[2] < low[2]
-            or xp[0] > high[0] or xp[1] > high[1] or xp[2] > high[2]):
-        return  # outside the triangle's box grown by h: cheaper to see than the closest point
+    if outside_grown_box(xp, xa, xb, xc, h):
+        return  # cheaper to see than the closest point
     rest_p = contact.rest[p]
     near = wp.min(wp.length_sq(rest_p - contact.rest[a]),
                   wp.min(wp.length_sq(rest_p - contact.rest[b]), wp.length_sq(rest_p - contact.rest[c])))
@@ -233,13 +239,16 @@ def triangles_through(
         face = contact.corner_triangles[k]
         tri = contact.triangles[face]
         if tri[0] != p and tri[1] != p and tri[2] != p:
-            first = tri[2]
-            if wp.length_sq(x[tri[0]] - xp) < radius_sq:
-                first = tri[0]
-            elif wp.length_sq(x[tri[1]] - xp) < radius_sq:
-                first = tri[1]
-            if first == j:
-                particle_triangle(contact, inv_mass, x, v, dt, p, face, dx, dv, count)
+            xa = x[tri[0]]
+            xb = x[tri[1]]
+            if not outside_grown_box(xp, xa, xb, x[tri[2]], contact.thickness):
+                first = tri[2]
+                if wp.length_sq(xa - xp) < radius_sq:
+                    first = tri[0]
+                elif wp.length_sq(xb - xp) < radius_sq:
+                    first = tri[1]
+                if first == j:
+                    particle_triangle(contact, inv_mass, x, v, dt, p, face, dx, dv, count)
 
 
 @wp.struct
