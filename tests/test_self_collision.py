@@ -46,6 +46,28 @@ def test_hashed_pairs_equal_brute_force_on_a_wide_flat_sheet(plane):
     assert len(pairs) > 1000
     np.testing.assert_array_equal(pairs, brute_force_pairs(points.astype(np.float32), 0.09))
 
+
+def test_the_parallel_hash_build_gives_the_serial_builds_table():
+    # CUDA builds the table by keys, a radix sort and slot ranges; the CPU by a serial counting sort.
+    # Both run here on the CPU and must give the same table, entry for entry (two worlds of 500).
+    from warp_cloth.spatial_hash import SpatialHashTable
+
+    rng = np.random.default_rng(8)
+    x = wp.array(rng.uniform(-0.3, 0.3, size=(1000, 3)), dtype=wp.vec3, device="cpu")
+    tables = []
+    for parallel in (False, True):
+        table = SpatialHashTable(1000, 500, 0.05, "cpu")
+        table.build(x, parallel=parallel)
+        tables.append([getattr(table.table, name).numpy() for name in ("slot_start", "slot_end", "ids", "cells",
+                                                                         "points")])
+    (start, end, *entries), (parallel_start, parallel_end, *parallel_entries) = tables
+    np.testing.assert_array_equal(end - start, parallel_end - parallel_start)  # the same slots hold as many
+    filled = end > start
+    np.testing.assert_array_equal(start[filled], parallel_start[filled])  # an empty slot's start is free
+    for serial, parallel in zip(entries, parallel_entries, strict=True):
+        np.testing.assert_array_equal(serial, parallel)
+    assert (end - start).sum() == 1000 and (end - start).max() > 1  # every particle once, some slots shared
+
 def fold(self_collision):
     cloth = wc.Cloth.grid(nx=10, ny=5, spacing=0.08, plane="xy", material=wc.materials.SEED_TABLE_I, name="towel")
     task = wc.tasks.Fold(cloth, speed=0.4)

@@ -46,28 +46,31 @@ class SpatialHashTable:
     def cell_width(self, width: float) -> None:
         self.table.inv_cell = 1.0 / float(width)
 
-    def build_stages(self, x: wp.array, record) -> list:
+    def build_stages(self, x: wp.array, record, parallel: bool | None = None) -> list:
         """The launches that rebuild the table over positions ``x``, as zero-argument callables
-        (``record(kernel, dim, inputs, outputs, device)`` records one launch)."""
+        (``record(kernel, dim, inputs, outputs, device)`` records one launch). ``parallel``: the
+        keys + radix sort + ranges build (default on CUDA) instead of the serial counting sort."""
         n, device, table = self.count, self.device, self.table
         if n == 0:
             return []
         params = [x, table.inv_cell, table.mask, table.world_particles]
-        if not device.is_cuda:  # one serial counting sort: no per-build histogram of 65536 buckets
+        if not (device.is_cuda if parallel is None else parallel):  # serial: no 65536-bucket histogram
             outputs = [self._keys, table.slot_start, table.slot_end, table.ids, table.cells, table.points]
             return [record(hashing.build_spatial_hash_serial, 1, params, outputs, device)]
         keys, ids = self._keys, self._ids
+        bits = max(1, int(table.mask).bit_length())
         return [
             _named("hash_clear", lambda: (table.slot_start.zero_(), table.slot_end.zero_())),
             record(hashing.hash_particles, n, params, [keys, ids], device),
-            _named("hash_sort", lambda: wp.utils.radix_sort_pairs(keys, ids, n)),
+            # Slots are below 2^bits: sorting only those bits saves the radix passes above them.
+            _named("hash_sort", lambda: wp.utils.radix_sort_pairs(keys, ids, n, end_bit=bits)),
             record(hashing.find_slot_ranges, n, [x, keys, ids, table.inv_cell, n],
                    [table.slot_start, table.slot_end, table.cells, table.points], device),
         ]
 
-    def build(self, x: wp.array) -> None:
+    def build(self, x: wp.array, parallel: bool | None = None) -> None:
         """Rebuild the table over ``x`` now."""
-        for launch in self.build_stages(x, _launch_now):
+        for launch in self.build_stages(x, _launch_now, parallel):
             launch()
 
 
