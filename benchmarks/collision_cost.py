@@ -24,6 +24,7 @@ from __future__ import annotations
 
 import argparse
 import dataclasses
+import os
 import sys
 import time
 
@@ -252,6 +253,8 @@ def main():
     parser.add_argument("--device", default="cpu")
     parser.add_argument("--sizes", type=int, nargs="+", default=None,
                         help="cloth sizes N (N x N); default 16 32 64, or 30 with --sweep")
+    parser.add_argument("--cell-radii", type=float, default=None,
+                        help="hash cell width in query radii (default collision.CELL_RADII, chosen on the CPU)")
     parser.add_argument("--sweep", action="store_true",
                         help="time hanging and folded cloth over the thickness/spacing ratios (see above)")
     parser.add_argument("--substeps", type=int, default=10, help="substeps per timed frame")
@@ -265,7 +268,10 @@ def main():
                         help="also time the triangle pass alone per BVH variant CONSTRUCTOR:LEAF, e.g. default:1 sah:1 "
                              "lbvh:4 cubql:1")
     args = parser.parse_args()
+    if args.cell_radii is not None:
+        collision.CELL_RADII = args.cell_radii
     machine = describe_machine(args.device)
+    machine["load_average_at_start"] = [round(v, 2) for v in os.getloadavg()]  # other jobs sharing the cores
     print(f"machine: {machine}")
     rows, tree_rows = [], []
     device_tag = "cuda" if "cuda" in args.device else "cpu"
