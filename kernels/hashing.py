@@ -42,6 +42,11 @@ class SpatialHash:
     points: wp.array(dtype=wp.vec3)
 
 
+# A query visits at most this many cells a side. Cells are sized to the query radius at rest, so only a
+# triangle stretched ~40-fold (a diverged run) reaches that far; the divergence check then stops the run.
+MAX_QUERY_CELLS = wp.constant(32)
+
+
 @wp.func
 def cell_of(inv_cell: float, p: wp.vec3):
     """The integer coordinates of the cell holding p."""
@@ -75,6 +80,10 @@ def neighbour_loop(visit):
         pad = wp.vec3(radius * 1.00001)  # a hair over, so rounding never drops a cell a candidate lies in
         lower = cell_of(table.inv_cell, p - pad)
         upper = cell_of(table.inv_cell, p + pad)
+        # At most MAX_QUERY_CELLS a side: a diverged state (an infinite reach) must not spin forever.
+        span = wp.vec3i(MAX_QUERY_CELLS - 1)
+        upper = wp.vec3i(wp.min(upper[0], lower[0] + span[0]), wp.min(upper[1], lower[1] + span[1]),
+                         wp.min(upper[2], lower[2] + span[2]))
         sum_a = wp.vec3(0.0)
         sum_b = wp.vec3(0.0)
         sum_c = float(0.0)
