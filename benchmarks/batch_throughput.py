@@ -32,7 +32,6 @@ from step_throughput import (
 )
 
 import warp_cloth as wc
-from warp_cloth.collision import grid_side
 from warp_cloth.solver import make_solver
 
 PAPER_DT = 1.0e-3
@@ -40,6 +39,11 @@ PAPER_DT = 1.0e-3
 
 PAPER_CLOTH = wc.Cloth.grid(nx=10, ny=5, spacing=0.08, material=wc.materials.SEED_TABLE_I, origin=(0, 0, 1.0),
                             plane="xz")
+
+
+def grid_side(point_count: int) -> int:
+    """Cells per axis of a Warp HashGrid for this many points: a few cells per point, 8 to 128."""
+    return int(np.clip(np.ceil((4.0 * point_count) ** (1.0 / 3.0)), 8, 128))
 
 
 def paper_scene() -> wc.Scene:

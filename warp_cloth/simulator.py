@@ -13,6 +13,7 @@ import numpy as np
 import warp as wp
 
 from ._validate import finite_points, particle_indices
+from .colliders import set_collider_motion
 from .collision import ContactPasses
 from .divergence import check_divergence, freeze_world
 from .errors import ConfigurationError
@@ -291,7 +292,8 @@ class Simulator:
             if has_grippers:
                 self._drive_grippers(target - self.steps)
             if self.model.colliders_moving and target > self.steps:
-                self.model.set_collider_motion(self.time, self.time + (target - self.steps) * self.dt)
+                set_collider_motion(self.model, self.state, self.control, self.time,
+                                    self.time + (target - self.steps) * self.dt)
             self.step(target - self.steps)
             self.check()
             recorder.frame_done()
@@ -319,9 +321,9 @@ class Simulator:
 
     def _load_kernels(self) -> None:
         # Compile/load once here so the first step's timing does not include it.
-        from .kernels import collision, implicit, integrate, rk4, strain_limit, xpbd
+        from .kernels import implicit, integrate, rk4, strain_limit, xpbd
 
         needed = {"rk4": rk4, "implicit_euler": implicit, "xpbd": xpbd}.get(self.solver.integrator, integrate)
-        modules = (needed, strain_limit, diagnostics) + ((collision,) if self.contacts.active else ())
+        modules = (needed, strain_limit, diagnostics) + self.contacts.kernel_modules
         for module in modules:
             wp.load_module(module, device=self.device)
