@@ -8,7 +8,7 @@ import pytest
 
 import warp_cloth as wc
 from warp_cloth import colliders
-from warp_cloth.model import rotation_vector
+from warp_cloth.poses import rotation_vector
 
 FREE_AIR = dataclasses.replace(wc.materials.SEED_TABLE_I, air_damping=0.0)
 

@@ -21,8 +21,8 @@ import numpy as np
 from ._validate import finite_vector, positive_float
 from .errors import ConfigurationError
 from .poses import pose_matrix as _pose_matrix
+from .poses import pose_to_transform, rotation_vector, segment_frame
 from .poses import rotation_matrix as _rotation_matrix
-from .poses import segment_frame
 
 __all__ = ["ROBOT_LINK_RADIUS", "Box", "Capsule", "Collider", "Mesh", "Sphere", "link_segments", "robot_links",
            "set_collider_motion"]
@@ -310,8 +310,6 @@ def set_collider_motion(model, state, control, now: float, later: float) -> None
     """
     if not model.colliders_moving:
         return
-    from .model import pose_to_transform, rotation_vector
-
     span = later - now
     poses, linear, angular = [], [], []
     for collider in model.collider_list:

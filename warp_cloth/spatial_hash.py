@@ -9,6 +9,8 @@ import warp as wp
 
 from .kernels import hashing
 
+__all__ = ["SpatialHashTable", "hashed_pairs"]
+
 
 class SpatialHashTable:
     """A spatial hash over ``particle_count`` particles (``world_particles`` a world) on ``device``.
