@@ -164,21 +164,11 @@ def test_cuda_batch_matches_lone_cuda_runs_and_the_cpu():
         np.testing.assert_allclose(sim.positions(k), x_cpu, atol=2e-3)
 
 
-def test_grouped_and_per_world_hash_grids_find_the_same_contacts():
-    tasks = [[hang(g) for g in GRASPS[:4]] for _ in range(2)]
-    results = []
-    for mode, batch in zip(("grouped", "per_world"), tasks, strict=True):
-        sim = wc.Simulator([t.scene for t in batch], dt=1e-3, device="cpu", self_collision=True,
-                           self_collision_grids=mode)
-        assert sim.contacts.grid_mode == mode
-        for k, t in enumerate(batch):
-            sim.set_positions(t.start_positions, world=k)
-        sim.run(0.3, fps=30)
-        results.append(sim.positions())
-    # The same pairs, visited in another order: equal to float rounding.
-    np.testing.assert_allclose(results[0], results[1], atol=1e-5)
-    with pytest.raises(wc.ConfigurationError, match="grids must be"):
-        wc.Simulator(tasks[0][0].scene, device="cpu", self_collision=True, self_collision_grids="octree")
+def test_the_removed_grid_choice_is_refused_by_name():
+    # Every world's particles share one spatial hash now; the old per-world grid choice would do
+    # nothing, so it is refused rather than silently ignored.
+    with pytest.raises(wc.ConfigurationError, match="unknown option 'self_collision_grids'"):
+        wc.Simulator(hang(GRASPS[0]).scene, device="cpu", self_collision=True, self_collision_grids="per_world")
 
 
 def test_a_batch_writes_the_chosen_worlds_usd_and_mesh(tmp_path):

@@ -56,7 +56,6 @@ PROBES = {
     "self_contact.triangle_search": ("bvh", CONTACT, lambda sim: (sim.contacts.triangle_search,
                                                                    sim.contacts.bvh is not None), ("bvh", True)),
     "self_contact.iterations": (2, CONTACT, lambda sim: sim.contacts.iterations, 2),
-    "self_contact.grids": ("per_world", CONTACT, lambda sim: sim.contacts.grid_mode, "per_world"),
     "implicit.cg_tolerance": (1e-3, {"time.integrator": "implicit_euler"}, lambda sim: sim.solver.cg_tolerance, 1e-3),
     "implicit.cg_max_iterations": (50, {"time.integrator": "implicit_euler"},
                                    lambda sim: sim.solver.cg_max_iterations, 50),

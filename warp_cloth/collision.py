@@ -57,15 +57,11 @@ class ContactPasses:
             hash on the CPU and up to GRID_TRIANGLE_SEARCH_MAX_PARTICLES on CUDA, else the BVH).
         iterations: self-collision passes per substep (each rebuilds the hash table).
         exclusion: rest distance [m] below which pairs never collide; default 2 x thickness.
-        grids: "grouped" or "per_world", accepted for compatibility: every world's particles now
-            share one spatial hash, whose slots mix in the world and whose queries keep to their
-            own world, so both mean one build and one launch for all worlds.
     """
 
     def __init__(self, model: Model, *, self_collision: bool = False, thickness: float | None = None,
                  friction: float = 0.3, triangles: bool | str = "auto", triangle_search: str = "auto",
-                 iterations: int = 1,
-                 exclusion: float | None = None, grids: str = "grouped"):
+                 iterations: int = 1, exclusion: float | None = None):
         self.model = model
         self.self_collision = bool(self_collision)
         self.thickness = model.thickness if thickness is None else positive_float("collision_thickness", thickness)
@@ -83,9 +79,6 @@ class ContactPasses:
             small = model.particle_count <= GRID_TRIANGLE_SEARCH_MAX_PARTICLES
             triangle_search = "grid" if small or not wp.get_device(model.device).is_cuda else "bvh"
         self.triangle_search = triangle_search
-        if grids not in ("grouped", "per_world"):
-            raise ConfigurationError(f'grids must be "grouped" or "per_world", got {grids!r}')
-        self.grid_mode = grids
         self.grid = None
         """The particles' SpatialHashTable (None without self-collision)."""
         self.bvh = None

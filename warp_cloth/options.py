@@ -3,7 +3,7 @@
     time             integrator, dt, dt_safety, force, cuda_graph
     springs          kernel, serial, fast_math
     strain_limiting  tau, iterations
-    self_contact     enabled, thickness, friction, triangles, triangle_search, iterations, grids
+    self_contact     enabled, thickness, friction, triangles, triangle_search, iterations
     implicit         cg_tolerance, cg_max_iterations
     xpbd             iterations
     divergence       max_speed, max_distance, policy
@@ -49,7 +49,6 @@ __all__ = [
     "option",
 ]
 
-CONTACT_GRIDS = ("grouped", "per_world")
 
 
 def option(default, kind: type, help: str, *, flat: str, unit: str = "", low=None, high=None,
@@ -140,9 +139,6 @@ class SelfContactOptions(_Group):
         "device and size)", flat="self_collision_triangle_search", choices=TRIANGLE_SEARCHES)
     iterations: int = option(
         1, int, "self-collision passes per substep", flat="self_collision_iterations", low=1)
-    grids: str = option(
-        "grouped", str, "how worlds keep apart in the particle search: one grid grouped by world, or per_world",
-        flat="self_collision_grids", choices=CONTACT_GRIDS)
 
 
 @dataclass(frozen=True)

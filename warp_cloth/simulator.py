@@ -99,7 +99,7 @@ class Simulator:
         self.contacts = ContactPasses(
             self.model, self_collision=contact.enabled, thickness=contact.thickness, friction=contact.friction,
             triangles=contact.triangles, triangle_search=contact.triangle_search,
-            iterations=contact.iterations, grids=contact.grids,
+            iterations=contact.iterations,
         )
         """The self-collision and collider passes at the end of each substep (collision.ContactPasses)."""
         self.stability = stable_step(self.model, integrator)
