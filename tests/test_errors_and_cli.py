@@ -1,3 +1,5 @@
+"""Errors at the boundary (bad scenes, steps, devices, divergence) and the command line's runs and messages."""
+
 import json
 import math
 

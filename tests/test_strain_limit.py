@@ -1,3 +1,5 @@
+"""Provot strain limiting against known answers: one spring held at (1 + tau) l0, pinned ends, the paper's cloth."""
+
 import numpy as np
 import pytest
 from conftest import single_spring_scene, spring_material
