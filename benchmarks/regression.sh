@@ -11,12 +11,16 @@ OUT=${OUT:-bench_out}
 mkdir -p "$OUT"
 runs="$OUT/regression_runs.jsonl"
 : > "$runs"
+# BUDGET_S: stop starting runs (and cut the one under way) so the summary is still printed within it.
+budget=${BUDGET_S:-86400} start=$SECONDS
 for round in $(seq "$rounds"); do
   for which in base new; do
     tree=$base; [ "$which" = new ] && tree=$new
-    (cd /tmp && python3 "$here/regression.py" --tree "$tree" --label "$which" "$@") 2>>"$OUT/regression_stderr.txt" \
-      | tee -a "$OUT/regression_log.txt" | sed -n 's/^JSON //p' >> "$runs"
-    echo "round $round $which: rc ${PIPESTATUS[0]}" >&2
+    left=$((budget - (SECONDS - start) - 15))
+    if [ "$left" -lt 30 ]; then echo "round $round $which: skipped, out of budget" >&2; continue; fi
+    (cd /tmp && timeout "$left" python3 "$here/regression.py" --tree "$tree" --label "$which" "$@") \
+      2>>"$OUT/regression_stderr.txt" | tee -a "$OUT/regression_log.txt" | sed -n 's/^JSON //p' >> "$runs"
+    echo "round $round $which: rc ${PIPESTATUS[0]} at $((SECONDS - start)) s" >&2
   done
 done
 python3 - "$runs" <<'PY' | tee "$OUT/regression_summary.txt"
