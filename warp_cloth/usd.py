@@ -98,8 +98,18 @@ def write_cloth_usd(path, *, name: str, faces, frames: list, fps: float, thickne
     if colliders:
         _write_colliders(stage, colliders)
     with atomic_path(path) as temporary:
-        if not stage.GetRootLayer().Export(temporary):
+        try:
+            written = stage.GetRootLayer().Export(temporary)
+        except Exception as error:  # pxr.Tf.ErrorException: a write that failed half-way (a full disk)
+            raise OSError(f"USD could not write {path}: {_usd_reason(error)}") from None
+        if not written:
             raise OSError(f"USD could not write {path}")
+
+
+def _usd_reason(error) -> str:
+    """The first reason in a USD error (its text repeats one line per failed buffer flush)."""
+    lines = [line.strip() for line in str(error).splitlines() if line.strip()]
+    return lines[0].rsplit(" : ", 1)[-1].strip("'") if lines else type(error).__name__
 
 
 def _write_colliders(stage, colliders) -> None:
