@@ -138,7 +138,8 @@ def test_cli_dataset_and_lookup(tmp_path, capsys):
     assert cli.main(["dataset", "towel", "--grasp", "all-corners", "--out", str(out), "--device", "cpu",
                      "--no-progress", "--dt", "1e-3", "--height", "0.3"]) == 0
     assert "4 states of towel" in capsys.readouterr().out
-    with np.load(out / "000001.npz") as data:
+    entry = next(e for e in dataset._read_index(out) if e["grasp"] == "bottom_right")
+    with np.load(out / entry["file"]) as data:
         cm.write_png(tmp_path / "query.png", data["silhouette"])
     assert cli.main(["lookup", str(out), str(tmp_path / "query.png"), "-k", "1"]) == 0
     assert "grasp bottom_right" in capsys.readouterr().out

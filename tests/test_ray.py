@@ -39,17 +39,23 @@ def test_a_search_on_ray_ranks_exactly_as_in_process(cluster):
 
 
 def test_a_batch_that_raises_on_a_worker_is_reported_and_the_others_finish(cluster):
+    outcomes = sorted(cluster.map(int, [["not a number"], "7"]), key=lambda outcome: outcome.index)
+    assert outcomes[0].value is None and "TypeError" in outcomes[0].error and "after 2 tries" in outcomes[0].error
+    assert outcomes[1].value == 7 and outcomes[1].error is None
+
+
+def test_a_candidate_whose_world_is_refused_fails_alone_on_a_worker(cluster):
     brittle = wc.garments.towel(0.3, 0.2, 0.05, material=dataclasses.replace(wc.materials.SEED_TABLE_I,
                                                                             k_structural=1e6))
-    # Alone in its batch, the brittle cloth makes that batch's Simulator refuse dt = 1 ms.
+    # The brittle cloth makes its Simulator refuse dt = 1 ms: that candidate fails, not its batch.
     candidates = [{"cloth": TOWEL, "grasp": "bottom_left"}, {"cloth": brittle, "grasp": "bottom_left"},
                   {"cloth": TOWEL, "grasp": "top_right"}]
     for runner in (cluster, None):
-        result = wc.search(HANG, candidates, metric="hang_height", device="cpu", batch_size=1, dt=1e-3,
+        result = wc.search(HANG, candidates, metric="hang_height", device="cpu", batch_size=2, dt=1e-3,
                            duration=0.2, executor=runner)
         failed = [row for row in result.table if row["failed"]]
         assert [row["index"] for row in failed] == [1]
-        assert "its batch failed" in failed[0]["reason"] and "stable step" in failed[0]["reason"]
+        assert "its batch failed" not in failed[0]["reason"] and "stable step" in failed[0]["reason"]
         assert len([row for row in result.table if not row["failed"]]) == 2
 
 

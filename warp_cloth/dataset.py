@@ -10,19 +10,24 @@ from __future__ import annotations
 
 import dataclasses
 import functools
+import hashlib
 import json
+import os
+import re
 from pathlib import Path
 
 import numpy as np
 
 from ._atomic import atomic_path, write_text
 from .errors import ConfigurationError
-from .executors import BatchDriver
+from .executors import BatchDriver, build_each, run_separable
 from .vision import Camera, dissimilarity, render_depth
 
-__all__ = ["INDEX_NAME", "default_camera", "generate", "load_camera", "lookup"]
+__all__ = ["INDEX_NAME", "KEY_LENGTH", "default_camera", "generate", "load_camera", "lookup"]
 
 INDEX_NAME = "index.json"
+KEY_LENGTH = 12
+"""Hex digits of an entry's content key (48 bits of a SHA-256)."""
 
 
 def default_camera(cloth_width: float, table_height: float = 0.7, height: float = 1.0) -> Camera:
@@ -44,10 +49,15 @@ def generate(cloth, out_dir, *, grasps, materials: dict, camera: Camera | None =
         height: lift height [m]; duration: simulated time [s] (default the task's).
         executor: None (this process), "ray", a Ray address or a ``warp_cloth.executors`` executor;
             each batch is then a Ray task, and its files are written here as it arrives.
-    Returns the index entries. Each batch's files are written whole or not at all as soon as it
-    finishes, and the index after it; a stopped run resumes, keeping the entries already on disk
-    (same grasp and material). Grasps that cannot be built (out of the arm's reach), batches that
-    fail and worlds that diverge are listed under "failed" in the index.
+    Returns the index entries. Each entry is keyed by its content (the grasp, the material's name
+    and values, the cloth, every task option and the camera): its ``key`` is a hash of them and
+    its file ``<material>-<grasp>-<key>.npz``. Each batch's files are written whole or not at all
+    as soon as it finishes, and the index after it. A resume only adds or skips: a job whose key
+    is on disk is skipped, any other is added under its own name, and no file is ever rewritten
+    with another job's state. A material whose values differ from the ones stored under the same
+    name, or another camera than the database's, is refused (ConfigurationError). Grasps that
+    cannot be built (out of the arm's reach, a bad index), batches that fail and worlds that
+    diverge are listed under "failed" in the index (and tried again by the next resume).
     """
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
@@ -55,10 +65,17 @@ def generate(cloth, out_dir, *, grasps, materials: dict, camera: Camera | None =
         raise ConfigurationError("generate needs at least one material")
     driver = BatchDriver(executor, device)
     camera = camera or default_camera(float(np.ptp(cloth.positions[:, 0])), height=height)
-    jobs = [(g, name) for name in materials for g in grasps]
     entries = _read_index(out)
-    done = {(e["grasp"], e["material"]) for e in entries}
-    todo = [(k, g, name) for k, (g, name) in enumerate(jobs) if (_key(g), name) not in done]
+    _check_compatible(out, entries, materials, camera)
+    settings = {"cloth": _cloth_digest(cloth), "camera": _camera_dict(camera), "height": height,
+                "duration": duration, "dt": dt, "task_options": task_options}
+    jobs = [(g, name, _content_key(g, name, materials[name], settings)) for name in materials for g in grasps]
+    done = {e.get("key") for e in entries}
+    todo, seen = [], set()
+    for g, name, key in jobs:
+        if key not in done and key not in seen:  # a grasp listed twice is simulated once
+            seen.add(key)
+            todo.append((key, g, name))
     failed = []
     # One material per batch: worlds of a batch share the thickness, and may not share anything else.
     batches = driver.chunk(todo, batch_size, key=lambda job: job[2])
@@ -66,16 +83,17 @@ def generate(cloth, out_dir, *, grasps, materials: dict, camera: Camera | None =
                              duration=duration, dt=dt, device=driver.device, task_options=task_options)
     for _, results in driver.run(work, batches, failed=lambda job, reason: (*job, reason),
                                  progress=("dataset", "state") if progress else None, done=len(jobs) - len(todo)):
-        for k, g, name, result in results:
+        for key, g, name, result in results:
             if isinstance(result, str):
-                failed.append({"grasp": _key(g), "material": name, "reason": result})
+                failed.append({"grasp": _key(g), "material": name, "key": key, "reason": result})
                 continue
             points, depth = result
-            entry = {"file": f"{k:06d}.npz", "grasp": _key(g), "material": name,
+            entry = {"file": _file_name(g, name, key), "key": key, "grasp": _key(g), "material": name,
                      "parameters": dataclasses.asdict(materials[name])}
             with atomic_path(out / entry["file"]) as temporary, open(temporary, "wb") as handle:
                 np.savez_compressed(handle, points=points, faces=cloth.faces, depth=depth, silhouette=depth > 0,
-                                    grasp=np.asarray(str(entry["grasp"])), material=np.asarray(name))
+                                    grasp=np.asarray(str(entry["grasp"])), material=np.asarray(name),
+                                    key=np.asarray(key))
             entries.append(entry)
         entries.sort(key=lambda e: e["file"])
         _write_index(out, entries, camera, failed)
@@ -85,25 +103,37 @@ def generate(cloth, out_dir, *, grasps, materials: dict, camera: Camera | None =
 
 
 def _simulate_batch(batch, *, cloth, materials, camera, height, duration, dt, device, task_options) -> list:
-    """One batch of (index, grasp, material name): each world's (points, depth) or the reason it failed."""
-    from .tasks import Hang, run_batch
+    """One batch of (key, grasp, material name): each world's (points, depth) or the reason it failed.
 
-    results, built = [], []
-    for k, g, name in batch:
-        try:
-            built.append(((k, g, name), Hang(_with_material(cloth, materials[name]), grasp=g, height=height,
-                                               **task_options)))
-        except ValueError as error:  # an unreachable grasp (KinematicsError) or a bad point name
-            results.append((k, g, name, f"{type(error).__name__}: {error}"))
+    A job whose task cannot be built, or whose world alone the Simulator refuses, fails alone.
+    """
+    from .simulator import Simulator
+    from .tasks import Hang, _with_step, run_batch
+
+    def build(job):
+        _, g, name = job
+        return Hang(_with_material(cloth, materials[name]), grasp=g, height=height, **task_options)
+
+    built, results = build_each(batch, build)
+    results = [(*job, reason) for job, reason in results]
     if not built:
         return results
-    sim, _, _ = run_batch([t for _, t in built], dt=dt, duration=duration, device=device)
-    for world, ((k, g, name), _) in enumerate(built):
+
+    def probe(item):
+        Simulator(item[1].scene, device=device, on_divergence="freeze", **_with_step(dt, {}))
+
+    ran, alone = run_separable(lambda items: run_batch([t for _, t in items], dt=dt, duration=duration,
+                                                       device=device), built, probe)
+    results += [(*job, reason) for (job, _), reason in alone]
+    if ran is None:
+        return results
+    items, (sim, _, _) = ran
+    for world, (job, _) in enumerate(items):
         if world in sim.failed:
-            results.append((k, g, name, sim.failed[world]))
+            results.append((*job, sim.failed[world]))
             continue
         points = sim.positions(world)
-        results.append((k, g, name, (points, render_depth((points, cloth.faces), camera, device=device))))
+        results.append((*job, (points, render_depth((points, cloth.faces), camera, device=device))))
     return results
 
 
@@ -116,20 +146,112 @@ def _with_material(cloth, material):
 
 
 def _key(grasp):
-    return int(grasp) if isinstance(grasp, (int, np.integer)) else str(grasp)
+    return int(grasp) if isinstance(grasp, (int, np.integer)) and not isinstance(grasp, bool) else str(grasp)
+
+
+def _plain(value):
+    """``value`` as JSON-able data that says what it is (numbers, strings, lists, dicts), for keys."""
+    if isinstance(value, dict):
+        return {str(k): _plain(v) for k, v in sorted(value.items(), key=lambda kv: str(kv[0]))}
+    if isinstance(value, (list, tuple)):
+        return [_plain(v) for v in value]
+    if isinstance(value, np.ndarray):
+        array = np.ascontiguousarray(value)
+        return {"array": list(array.shape), "dtype": str(array.dtype),
+                "sha256": hashlib.sha256(array.tobytes()).hexdigest()}
+    if isinstance(value, np.generic):
+        return value.item()
+    if value is None or isinstance(value, (bool, int, float, str)):
+        return value
+    if dataclasses.is_dataclass(value) and not isinstance(value, type):
+        return {type(value).__name__: _plain(dataclasses.asdict(value))}
+    if hasattr(value, "__dict__"):
+        return {type(value).__name__: _plain(vars(value))}
+    return repr(value)
+
+
+def _digest(value) -> str:
+    return hashlib.sha256(json.dumps(_plain(value), sort_keys=True).encode()).hexdigest()
+
+
+def _cloth_digest(cloth) -> str:
+    faces = None if cloth.faces is None else np.asarray(cloth.faces)
+    return _digest({"rest": np.asarray(cloth.rest_positions, dtype=np.float64), "faces": faces})
+
+
+def _content_key(grasp, name: str, material, settings: dict) -> str:
+    """A short stable hash of everything that decides an entry's state: grasp, material, cloth, task, camera."""
+    return _digest({"grasp": _key(grasp), "material": name, "parameters": dataclasses.asdict(material),
+                    **settings})[:KEY_LENGTH]
+
+
+def _file_name(grasp, name: str, key: str) -> str:
+    """``<material>-<grasp>-<key>.npz``: readable, and unique through the key."""
+    def readable(text):
+        return re.sub(r"[^A-Za-z0-9_]+", "_", str(text)).strip("_")[:24] or "_"
+
+    return f"{readable(name)}-{readable(_key(grasp))}-{key}.npz"
+
+
+def _camera_dict(camera: Camera) -> dict:
+    data = {"fx": camera.fx, "fy": camera.fy, "cx": camera.cx, "cy": camera.cy, "k1": camera.k1, "k2": camera.k2,
+            "width": camera.width, "height": camera.height, "pose": np.asarray(camera.pose).tolist()}
+    return json.loads(json.dumps(_plain(data)))  # as the index stores it
+
+
+def _check_compatible(out: Path, entries: list, materials: dict, camera: Camera) -> None:
+    """Refuse a resume that would mix two materials under one name, or two cameras, in one database."""
+    for name, material in materials.items():
+        values = _plain(dataclasses.asdict(material))
+        for entry in entries:
+            stored = entry.get("parameters") if isinstance(entry.get("parameters"), dict) else {}
+            if entry.get("material") == name and _plain(stored) != values:
+                changed = ", ".join(f"{field} {stored.get(field)!r} -> {value!r}"
+                                    for field, value in values.items() if stored.get(field) != value)
+                raise ConfigurationError(
+                    f"materials: {name!r} differs from the material of that name already in {out} ({changed}); "
+                    "give the changed material another name, or write to another folder")
+    path = out / INDEX_NAME
+    if entries and path.is_file():
+        stored = json.loads(path.read_text()).get("camera")
+        if stored is not None and stored != _camera_dict(camera):
+            raise ConfigurationError(f"camera: {out} was rendered with another camera (see load_camera); pass that "
+                                     "camera to add to it, or write to another folder")
+
+
+def _entry_path(out: Path, entry, where: str) -> Path:
+    """The file of one index entry: a plain file name inside ``out``, or a ConfigurationError."""
+    name = entry.get("file") if isinstance(entry, dict) else None
+    if not isinstance(name, str) or not name or name in (".", "..") or "/" in name or "\\" in name \
+            or "\0" in name or Path(name).is_absolute():
+        raise ConfigurationError(f"{where}: entry file {name!r} is not a file name inside {out}; refusing to read "
+                                 "it (the index was changed by hand or by someone else)")
+    path = out / name
+    if path.is_symlink():
+        real, folder = Path(os.path.realpath(path)), Path(os.path.realpath(out))
+        if folder not in real.parents:
+            raise ConfigurationError(f"{where}: entry file {name!r} is a symbolic link out of {out} (to {real}); "
+                                     "refusing to read it")
+    return path
 
 
 def _read_index(out: Path) -> list:
+    """The index's entries whose files are on disk; an entry naming a file outside ``out`` is refused."""
     path = out / INDEX_NAME
     if not path.is_file():
         return []
-    return [e for e in json.loads(path.read_text())["entries"] if (out / e["file"]).is_file()]
+    try:
+        entries = json.loads(path.read_text())["entries"]
+    except (ValueError, KeyError, TypeError) as error:
+        raise ConfigurationError(f"{path} is not a dataset index ({type(error).__name__}: {error})") from None
+    if not isinstance(entries, list):
+        raise ConfigurationError(f"{path} is not a dataset index (its entries are not a list)")
+    return [e for e in entries if _entry_path(out, e, str(path)).is_file()]
 
 
 def _write_index(out: Path, entries: list, camera: Camera, failed: list) -> None:
-    cam = {"fx": camera.fx, "fy": camera.fy, "cx": camera.cx, "cy": camera.cy, "k1": camera.k1, "k2": camera.k2,
-           "width": camera.width, "height": camera.height, "pose": camera.pose.tolist()}
-    write_text(out / INDEX_NAME, json.dumps({"camera": cam, "entries": entries, "failed": failed}, indent=1) + "\n")
+    write_text(out / INDEX_NAME, json.dumps({"camera": _camera_dict(camera), "entries": entries, "failed": failed},
+                                            indent=1) + "\n")
 
 
 def load_camera(out_dir) -> Camera:
@@ -154,7 +276,7 @@ def lookup(out_dir, *, depth=None, silhouette=None, k: int = 1) -> list:
     observed = np.asarray(depth if depth is not None else silhouette)
     scored = []
     for entry in entries:
-        with np.load(out / entry["file"]) as data:
+        with np.load(_entry_path(out, entry, str(out / INDEX_NAME)), allow_pickle=False) as data:
             stored = data["depth"] if depth is not None else data["silhouette"]
         if stored.shape != observed.shape:
             raise ConfigurationError(f"the observation is {observed.shape}, the database's images {stored.shape}")

@@ -19,7 +19,8 @@ from dataclasses import dataclass
 
 from .errors import ConfigurationError
 
-__all__ = ["BatchDriver", "BatchOutcome", "InProcessExecutor", "RayExecutor", "resolve"]
+__all__ = ["BatchDriver", "BatchOutcome", "InProcessExecutor", "RayExecutor", "build_each", "failure_reason", "resolve",
+           "run_separable"]
 
 
 @dataclass
@@ -175,3 +176,53 @@ class BatchDriver:
         finally:
             if bar is not None:
                 bar.close()
+
+
+def failure_reason(error: BaseException) -> str:
+    """How a failure row says why: ``<class>: <message>``."""
+    return f"{type(error).__name__}: {error}"
+
+
+def build_each(jobs, build: Callable) -> tuple[list, list]:
+    """Build every job's task alone: ``([(job, built)], [(job, reason)])``.
+
+    A job whose ``build`` raises (ConfigurationError, UnreachableTarget, a bad index, any
+    Exception of a user's factory) fails alone with its reason; the others are kept in order.
+    """
+    built, failed = [], []
+    for job in jobs:
+        try:
+            built.append((job, build(job)))
+        except Exception as error:  # the job's own failure, reported in its row
+            failed.append((job, failure_reason(error)))
+    return built, failed
+
+
+def run_separable(run: Callable, items: list, probe: Callable) -> tuple:
+    """``run(items)`` as one batch; if it raises, find the items that fail alone and run the rest.
+
+    Returns ``((items_run, value), [(item, reason)])``, ``items_run`` being the items ``value``
+    covers, in order (None when none was left). When the batch raises, ``probe(item)`` (building
+    that item's Simulator alone) is tried for each item: those that raise fail alone with their
+    own reason and the batch is run again without them. If no item fails alone, the batch's error
+    is re-raised (the driver then reports the whole batch as failed). A batch that runs gives the
+    same value as before: nothing is probed.
+    """
+    failed = []
+    items = list(items)
+    while items:
+        try:
+            return (items, run(items)), failed
+        except Exception:
+            alone = []
+            for item in items:
+                try:
+                    probe(item)
+                except Exception as error:
+                    alone.append((item, failure_reason(error)))
+            if not alone:
+                raise
+            failed += alone
+            refused = {id(item) for item, _ in alone}
+            items = [item for item in items if id(item) not in refused]
+    return None, failed

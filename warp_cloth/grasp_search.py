@@ -19,10 +19,9 @@ from collections.abc import Callable
 from dataclasses import dataclass, field
 
 from .errors import ConfigurationError, WarpClothError
-from .executors import BatchDriver
-from .robots import KinematicsError
+from .executors import BatchDriver, build_each, run_separable
 from .simulator import RunResult
-from .tasks import run_batch
+from .tasks import _with_step, run_batch
 
 __all__ = ["METRIC_DIRECTIONS", "SearchResult", "search"]
 
@@ -100,10 +99,13 @@ def search(task: Callable, candidates, *, metric, maximize: bool | None = None, 
             ``warp_cloth.executors`` executor: each chunk is then a Ray task on one GPU (or CPU).
             The chunks are the same either way, so are the scores and the ranking.
 
-    A chunk that raises as a whole (its Simulator refuses the step, a worker dies) is retried by
-    a Ray executor and then reported: each of its candidates fails with the chunk's reason.
-    A candidate whose task cannot be built (an unreachable grasp, a bad argument) or whose world
-    diverges is reported as failed with its reason; the rest of the search goes on.
+    A candidate whose task cannot be built (its factory raises: ConfigurationError,
+    UnreachableTarget, a bad index...), whose world alone the Simulator refuses (a step beyond its
+    stable step), or whose world diverges fails alone, with its reason in its row; the rest of its
+    chunk runs. Candidates that cannot share one Simulator (another cloth topology or thickness)
+    run in batches of their own. A chunk that still raises as a whole (a worker dies, memory runs
+    out) is retried by a Ray executor and then reported: each of its candidates fails with the
+    chunk's reason ("its batch failed: ...").
     """
     candidates = list(candidates)
     if not candidates:
@@ -146,22 +148,47 @@ def _failed_row(index: int, candidate: dict, reason: str) -> dict:
 
 
 def _run_chunk(task, chunk, *, score_of, duration, dt, fps, options) -> list:
-    rows, built = [], []
-    for index, candidate in chunk:
-        row = _failed_row(index, candidate, "")
-        rows.append(row)
-        try:
-            built.append((row, task(**candidate)))
-        except (WarpClothError, KinematicsError, ValueError, TypeError) as error:
-            row.update(failed=True, reason=f"{type(error).__name__}: {error}")
-    if not built:
-        return rows
-    sim, result, run_time = run_batch([t for _, t in built], dt=dt, duration=duration, fps=fps, **options)
-    for world, (row, t) in enumerate(built):
-        row.update(dt=sim.dt, duration=run_time)
-        if world in result.failed:
-            row.update(failed=True, reason=result.failed[world])
+    """One chunk's rows. A candidate whose task cannot be built, or whose world alone the Simulator
+    refuses, fails alone with its reason; candidates that cannot share a Simulator (another
+    topology, thickness or ground) run as batches of their own kind."""
+    from .model import _check_same_world
+    from .simulator import Simulator
+
+    rows = {index: _failed_row(index, candidate, "") for index, candidate in chunk}
+    built, refused = build_each(chunk, lambda job: task(**job[1]))
+    for (index, _), reason in refused:
+        rows[index].update(failed=True, reason=reason)
+    groups = []  # [(first task, [(job, task)])]: worlds that can share one Simulator
+    for job, t in built:
+        for first, members in groups:
+            try:
+                _check_same_world([first.scene, t.scene])
+            except WarpClothError:
+                continue
+            members.append((job, t))
+            break
+        else:
+            groups.append((t, [(job, t)]))
+
+    def run(items):
+        return run_batch([t for _, t in items], dt=dt, duration=duration, fps=fps, **options)
+
+    def probe(item):
+        Simulator(item[1].scene, on_divergence="freeze", **_with_step(dt, options))
+
+    for _, members in groups:
+        ran, alone = run_separable(run, members, probe)
+        for ((index, _), _), reason in alone:
+            rows[index].update(failed=True, reason=reason)
+        if ran is None:
             continue
-        metrics = {**result.world_metrics[world], **t.metrics(sim, world)}
-        row.update(metrics=metrics, score=float(score_of(metrics)))
-    return rows
+        items, (sim, result, run_time) = ran
+        for world, ((index, _), t) in enumerate(items):
+            row = rows[index]
+            row.update(dt=sim.dt, duration=run_time)
+            if world in result.failed:
+                row.update(failed=True, reason=result.failed[world])
+                continue
+            metrics = {**result.world_metrics[world], **t.metrics(sim, world)}
+            row.update(metrics=metrics, score=float(score_of(metrics)))
+    return list(rows.values())
