@@ -149,12 +149,14 @@ def _key(grasp):
     return int(grasp) if isinstance(grasp, (int, np.integer)) and not isinstance(grasp, bool) else str(grasp)
 
 
-def _plain(value):
+def _plain(value, depth: int = 0):
     """``value`` as JSON-able data that says what it is (numbers, strings, lists, dicts), for keys."""
+    if depth > 8:  # a deep or cyclic object: its repr
+        return repr(value)
     if isinstance(value, dict):
-        return {str(k): _plain(v) for k, v in sorted(value.items(), key=lambda kv: str(kv[0]))}
+        return {str(k): _plain(v, depth + 1) for k, v in sorted(value.items(), key=lambda kv: str(kv[0]))}
     if isinstance(value, (list, tuple)):
-        return [_plain(v) for v in value]
+        return [_plain(v, depth + 1) for v in value]
     if isinstance(value, np.ndarray):
         array = np.ascontiguousarray(value)
         return {"array": list(array.shape), "dtype": str(array.dtype),
@@ -164,9 +166,9 @@ def _plain(value):
     if value is None or isinstance(value, (bool, int, float, str)):
         return value
     if dataclasses.is_dataclass(value) and not isinstance(value, type):
-        return {type(value).__name__: _plain(dataclasses.asdict(value))}
+        return {type(value).__name__: _plain(dataclasses.asdict(value), depth + 1)}
     if hasattr(value, "__dict__"):
-        return {type(value).__name__: _plain(vars(value))}
+        return {type(value).__name__: _plain(vars(value), depth + 1)}
     return repr(value)
 
 

@@ -198,7 +198,7 @@ def build_each(jobs, build: Callable) -> tuple[list, list]:
     return built, failed
 
 
-def run_separable(run: Callable, items: list, probe: Callable) -> tuple:
+def run_separable(run: Callable, items: list, probe: Callable, *, raised: Exception | None = None) -> tuple:
     """``run(items)`` as one batch; if it raises, find the items that fail alone and run the rest.
 
     Returns ``((items_run, value), [(item, reason)])``, ``items_run`` being the items ``value``
@@ -206,22 +206,26 @@ def run_separable(run: Callable, items: list, probe: Callable) -> tuple:
     that item's Simulator alone) is tried for each item: those that raise fail alone with their
     own reason and the batch is run again without them. If no item fails alone, the batch's error
     is re-raised (the driver then reports the whole batch as failed). A batch that runs gives the
-    same value as before: nothing is probed.
+    same value as before: nothing is probed. ``raised``: the error ``run(items)`` already raised
+    (the first run is then skipped).
     """
     failed = []
     items = list(items)
     while items:
         try:
+            if raised is not None:
+                raise raised
             return (items, run(items)), failed
-        except Exception:
+        except Exception as error:
+            raised = None
             alone = []
             for item in items:
                 try:
                     probe(item)
-                except Exception as error:
-                    alone.append((item, failure_reason(error)))
+                except Exception as problem:
+                    alone.append((item, failure_reason(problem)))
             if not alone:
-                raise
+                raise error
             failed += alone
             refused = {id(item) for item, _ in alone}
             items = [item for item in items if id(item) not in refused]

@@ -151,14 +151,48 @@ def _run_chunk(task, chunk, *, score_of, duration, dt, fps, options) -> list:
     """One chunk's rows. A candidate whose task cannot be built, or whose world alone the Simulator
     refuses, fails alone with its reason; candidates that cannot share a Simulator (another
     topology, thickness or ground) run as batches of their own kind."""
-    from .model import _check_same_world
     from .simulator import Simulator
 
     rows = {index: _failed_row(index, candidate, "") for index, candidate in chunk}
     built, refused = build_each(chunk, lambda job: task(**job[1]))
     for (index, _), reason in refused:
         rows[index].update(failed=True, reason=reason)
-    groups = []  # [(first task, [(job, task)])]: worlds that can share one Simulator
+
+    def run(items):
+        return run_batch([t for _, t in items], dt=dt, duration=duration, fps=fps, **options)
+
+    def probe(item):
+        Simulator(item[1].scene, on_divergence="freeze", **_with_step(dt, options))
+
+    runs, alone = [], []
+    try:  # the usual case: the chunk runs as one batch, exactly as it always did
+        if built:
+            runs.append((built, run(built)))
+    except Exception as error:
+        groups = _shareable_groups(built)
+        for members in groups:
+            ran, refused = run_separable(run, members, probe, raised=error if len(groups) == 1 else None)
+            alone += refused
+            runs += [ran] if ran is not None else []
+    for ((index, _), _), reason in alone:
+        rows[index].update(failed=True, reason=reason)
+    for items, (sim, result, run_time) in runs:
+        for world, ((index, _), t) in enumerate(items):
+            row = rows[index]
+            row.update(dt=sim.dt, duration=run_time)
+            if world in result.failed:
+                row.update(failed=True, reason=result.failed[world])
+                continue
+            metrics = {**result.world_metrics[world], **t.metrics(sim, world)}
+            row.update(metrics=metrics, score=float(score_of(metrics)))
+    return list(rows.values())
+
+
+def _shareable_groups(built: list) -> list:
+    """The built (job, task) pairs in groups whose worlds can share one Simulator, in order of first appearance."""
+    from .model import _check_same_world
+
+    groups = []  # [(first task, [(job, task)])]
     for job, t in built:
         for first, members in groups:
             try:
@@ -169,26 +203,4 @@ def _run_chunk(task, chunk, *, score_of, duration, dt, fps, options) -> list:
             break
         else:
             groups.append((t, [(job, t)]))
-
-    def run(items):
-        return run_batch([t for _, t in items], dt=dt, duration=duration, fps=fps, **options)
-
-    def probe(item):
-        Simulator(item[1].scene, on_divergence="freeze", **_with_step(dt, options))
-
-    for _, members in groups:
-        ran, alone = run_separable(run, members, probe)
-        for ((index, _), _), reason in alone:
-            rows[index].update(failed=True, reason=reason)
-        if ran is None:
-            continue
-        items, (sim, result, run_time) = ran
-        for world, ((index, _), t) in enumerate(items):
-            row = rows[index]
-            row.update(dt=sim.dt, duration=run_time)
-            if world in result.failed:
-                row.update(failed=True, reason=result.failed[world])
-                continue
-            metrics = {**result.world_metrics[world], **t.metrics(sim, world)}
-            row.update(metrics=metrics, score=float(score_of(metrics)))
-    return list(rows.values())
+    return [members for _, members in groups]
