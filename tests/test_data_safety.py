@@ -4,6 +4,8 @@ import dataclasses
 import functools
 import json
 import os
+import subprocess
+import sys
 
 import numpy as np
 import pytest
@@ -48,6 +50,16 @@ def test_a_resume_with_a_changed_grasp_list_only_adds_or_skips(tmp_path):
     assert fresh.keys() == after.keys()
     for key in fresh:
         assert fresh[key][:2] == after[key][:2] and np.array_equal(fresh[key][2], after[key][2])
+
+
+def test_a_resume_removes_the_temporary_files_a_killed_run_left(tmp_path):
+    db = _generate(tmp_path / "db", [0])
+    process = subprocess.Popen([sys.executable, "-c", "pass"])
+    process.wait()
+    stale = db / f".seed-99-0123456789ab.npz.{process.pid}.0123abcd.tmp.npz"
+    stale.write_bytes(b"half a state")
+    _generate(db, [0])  # nothing to simulate, and that file is never written again
+    assert not stale.exists()
 
 
 def _generate(directory, grasps, **changes):

@@ -22,9 +22,10 @@ import secrets
 import stat
 from pathlib import Path
 
-__all__ = ["atomic_path", "resolve_target", "stale_temporaries", "write_bytes", "write_text"]
+__all__ = ["atomic_path", "resolve_target", "stale_temporaries", "stale_temporaries_in", "write_bytes", "write_text"]
 
 _TEMPORARY = re.compile(r"\.(?P<pid>\d+)\.[0-9a-f]{8}\.tmp")
+_ANY_TEMPORARY = re.compile(r"\..+\.(?P<pid>\d+)\.[0-9a-f]{8}\.tmp(\.[^.]*)?")
 
 
 def resolve_target(path) -> Path:
@@ -56,18 +57,19 @@ def _alive(pid: int) -> bool:
 def stale_temporaries(path) -> list:
     """Temporary files of earlier writes to ``path`` whose process is gone (a killed run left them)."""
     target = resolve_target(path)
-    directory = target.parent
-    prefix, suffix = f".{target.name}", target.suffix
+    return [p for p in stale_temporaries_in(target.parent) if p.name.startswith(f".{target.name}.")
+            and _TEMPORARY.fullmatch(p.name[len(target.name) + 1:len(p.name) - len(target.suffix)])]
+
+
+def stale_temporaries_in(directory) -> list:
+    """Every temporary file in ``directory`` (of any target) whose process is gone."""
     stale = []
     with contextlib.suppress(OSError):
         for entry in os.scandir(directory):
-            name = entry.name
-            if not (name.startswith(prefix) and name.endswith(suffix)):
-                continue
-            match = _TEMPORARY.fullmatch(name[len(prefix):len(name) - len(suffix)] if suffix else name[len(prefix):])
+            match = _ANY_TEMPORARY.fullmatch(entry.name)
             if match and entry.is_file(follow_symlinks=False) and not _alive(int(match["pid"])):
-                stale.append(directory / name)
-    return stale
+                stale.append(Path(directory) / entry.name)
+    return sorted(stale)
 
 
 def _named(error: BaseException, temporary: str, target: Path) -> BaseException:

@@ -8,6 +8,7 @@ recovers the grasp that produced an observation (the paper's proposed use of suc
 
 from __future__ import annotations
 
+import contextlib
 import dataclasses
 import functools
 import hashlib
@@ -18,7 +19,7 @@ from pathlib import Path
 
 import numpy as np
 
-from ._atomic import atomic_path, write_text
+from ._atomic import atomic_path, stale_temporaries_in, write_text
 from .errors import ConfigurationError
 from .executors import BatchDriver, build_each, run_separable
 from .vision import Camera, dissimilarity, render_depth
@@ -58,9 +59,13 @@ def generate(cloth, out_dir, *, grasps, materials: dict, camera: Camera | None =
     name, or another camera than the database's, is refused (ConfigurationError). Grasps that
     cannot be built (out of the arm's reach, a bad index), batches that fail and worlds that
     diverge are listed under "failed" in the index (and tried again by the next resume).
+    Temporary files a killed run left in ``out_dir`` are removed first.
     """
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
+    for stale in stale_temporaries_in(out):  # left by a killed run, whichever files it was writing
+        with contextlib.suppress(OSError):
+            stale.unlink()
     if not materials:
         raise ConfigurationError("generate needs at least one material")
     driver = BatchDriver(executor, device)
