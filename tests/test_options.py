@@ -268,7 +268,7 @@ def test_a_bad_value_is_refused_by_name_everywhere(tmp_path, key, value, text):
     for name in (option.flat, key):
         path = tmp_path / "scene.toml"
         path.write_text(CLOTH_TOML + f"[solver]\n{name} = {_toml(value)}\n")
-        with pytest.raises(wc.ConfigurationError, match=f"^scene file: \\[solver\\] {name} must"):
+        with pytest.raises(wc.ConfigurationError, match=f"^scene file [^:]*scene.toml: \\[solver\\] {name} must"):
             load_scene_file(path)
 
 
@@ -283,8 +283,7 @@ def test_unknown_names_are_refused_with_the_closest_one(tmp_path, capsys):
         load_scene_file(path)
     with pytest.raises(wc.ConfigurationError, match=re.escape("did you mean 'xpbd.iterations'")):
         cli.solver_options(_cli_args(["--set", "xpbd.iteration=3"]))
-    with pytest.raises(SystemExit):
-        cli.main(["run", "--xpbd-iteratons", "3", "--no-progress"])
+    assert cli.main(["run", "--xpbd-iteratons", "3", "--no-progress"]) == 2
     assert "did you mean '--xpbd-iterations'" in capsys.readouterr().err
     with pytest.raises(wc.ConfigurationError, match=re.escape("both set time.dt")):
         cli.solver_options(_cli_args(["--dt", "1e-3", "--set", "time.dt=2e-3"]))

@@ -7,10 +7,20 @@ import json
 import sys
 from pathlib import Path
 
-import numpy as np
-
 from ._validate import did_you_mean
-from .cli_options import HelpFormatter, add_option_flags, solver_options
+from .cli_errors import Parser, UsageError, check_output, one_line
+from .cli_options import (
+    DEFAULT_TASK_METRICS,
+    TASK_METRICS,
+    USD_SUFFIXES,
+    WORLD_METRICS,
+    HelpFormatter,
+    _values,
+    add_option_flags,
+    check_values,
+    grasp_candidates,
+    solver_options,
+)
 from .errors import WarpClothError
 from .options import FIELDS
 
@@ -19,7 +29,7 @@ __all__ = ["main"]
 
 def _parser() -> argparse.ArgumentParser:
     """The ``warp-cloth`` argument parser; ``parser.command_parsers`` maps each command to its parser."""
-    parser = argparse.ArgumentParser(
+    parser = Parser(
         prog="warp-cloth",
         description="Simulate cloth handled by robot arms (mass-spring model on NVIDIA Warp). "
                     "With no command, runs the seed paper's hanging experiment and writes hang.usd.",
@@ -39,13 +49,13 @@ def _parser() -> argparse.ArgumentParser:
                           "UR5) or a TOML scene file. Options given here override the file's")
     run.add_argument("--garment", choices=("towel", "shirt", "pants"), default=None,
                      help="hang this garment (the same as naming its scene)")
-    run.add_argument("--spacing", type=float, default=None, help="override the cloth's lattice spacing [m]")
+    run.add_argument("--spacing", default=None, help="override the cloth's lattice spacing [m]")
     run.add_argument("--layers", type=int, default=None, choices=(1, 2),
                      help="override a shirt's or pants' layers (2: front and back sewn)")
     run.add_argument("--out", default=None, help="USD file to write (.usd, .usda or .usdc); default SCENE.usd")
-    run.add_argument("--duration", type=float, default=None,
+    run.add_argument("--duration", default=None,
                      help="simulated time [s] (default: the scene's; a task runs to its end)")
-    run.add_argument("--fps", type=float, default=None, help="frames per second written to USD (default 30)")
+    run.add_argument("--fps", default=None, help="frames per second written to USD (default 30)")
     run.add_argument("--device", default=None, help="Warp device: cpu, cuda, cuda:0 (default: Warp's default)")
     run.add_argument("--json", dest="json_path", default=None, metavar="PATH", help="also write the metrics as JSON")
     run.add_argument("--no-progress", action="store_true", help="hide the progress bar")
@@ -64,11 +74,15 @@ def _parser() -> argparse.ArgumentParser:
                         help="another task option to vary (numbers or names; A+B is a pair, as in "
                              "grasps=bottom_left+bottom_right,top_left+top_right); several multiply out")
     search.add_argument("--metric", default=None, help="the task metric to rank by (default: the task's own)")
-    search.add_argument("--minimize", action="store_true", help="smaller metric is better")
-    search.add_argument("--batch-size", type=int, default=1024, help="worlds per batched run")
-    search.add_argument("--top", type=int, default=20, help="rows of the ranking to print")
+    direction = search.add_mutually_exclusive_group()
+    direction.add_argument("--maximize", dest="maximize", action="store_const", const=True, default=None,
+                           help="larger metric is better (default: known for the tasks' own metrics)")
+    direction.add_argument("--minimize", dest="maximize", action="store_const", const=False,
+                           help="smaller metric is better")
+    search.add_argument("--batch-size", default=1024, help="worlds per batched run")
+    search.add_argument("--top", default=20, help="rows of the ranking to print")
     search.add_argument("--out", default=None, help="USD file for the best candidate's replay (default SCENE_best.usd)")
-    search.add_argument("--duration", type=float, default=None, help="simulated time [s] (default: the task's)")
+    search.add_argument("--duration", default=None, help="simulated time [s] (default: the task's)")
     search.add_argument("--device", default=None, help="Warp device: cpu, cuda, cuda:0")
     search.add_argument("--json", dest="json_path", default=None, metavar="PATH", help="also write the ranking as JSON")
     search.add_argument("--no-progress", action="store_true", help="hide the progress bar")
@@ -86,9 +100,9 @@ def _parser() -> argparse.ArgumentParser:
                          help="a built-in scene (towel, shirt, pants, ...) or a TOML file; its [cloth] is laid flat")
     dataset.add_argument("--grasp", default="all-corners", help="as for 'search': all-corners, edges, grid:K, names")
     dataset.add_argument("--materials", default="seed_table_i", help="material presets, separated by commas")
-    dataset.add_argument("--height", type=float, default=0.6, help="lift height [m]")
+    dataset.add_argument("--height", default=0.6, help="lift height [m]")
     dataset.add_argument("--out", default="dataset", help="directory to write (a stopped run resumes there)")
-    dataset.add_argument("--batch-size", type=int, default=256)
+    dataset.add_argument("--batch-size", default=256, help="worlds per batched run")
     dataset.add_argument("--dt", default="auto", help=f"substep: {FIELDS['time.dt'].spec.describe()}")
     dataset.add_argument("--device", default=None)
     dataset.add_argument("--no-progress", action="store_true")
@@ -98,8 +112,12 @@ def _parser() -> argparse.ArgumentParser:
                                  description="Nearest-neighbour lookup in a database written by 'dataset'.")
     lookup.add_argument("database", help="the directory 'dataset' wrote")
     lookup.add_argument("image", help="a PNG: 16-bit depth [mm] or a silhouette")
-    lookup.add_argument("-k", type=int, default=3, help="how many nearest states to print")
+    lookup.add_argument("-k", default=3, help="how many nearest states to print")
     parser.command_parsers = {"scenes": scenes, "run": run, "search": search, "dataset": dataset, "lookup": lookup}
+    parser.add_argument("--debug", action="store_true", help="show the traceback of an error")
+    for command in parser.command_parsers.values():
+        command.add_argument("--debug", action="store_true", default=argparse.SUPPRESS,
+                             help="show the traceback of an error")
     return parser
 
 
@@ -116,20 +134,26 @@ def dataset_command(args) -> None:
     from .materials import PRESETS
     from .scenefile import builtin_scene_files, load_scene_file
 
+    check_output(args.out, "--out", folder=True)
+    dt = FIELDS["time.dt"].spec.parse("--dt", args.dt)
+    names = [n.strip() for n in args.materials.split(",") if n.strip()]
+    unknown = [n for n in names if n not in PRESETS]
+    if unknown or not names:
+        raise WarpClothError(f"--materials {args.materials}: {', '.join(unknown) or 'no name'} is no material "
+                             f"preset; presets: {', '.join(sorted(PRESETS))}")
     builtins = builtin_scene_files()
     path = builtins.get(args.garment, Path(args.garment))
     # A Hang task lifts the cloth off a table: lay the garment flat whatever its scene does with it.
     cloth = load_scene_file(path, cloth_overrides={"plane": "xy", "origin": [0.0, 0.0, 0.0]}).cloth
-    names = [n.strip() for n in args.materials.split(",") if n.strip()]
-    unknown = [n for n in names if n not in PRESETS]
-    if unknown:
-        raise WarpClothError(f"unknown material(s) {unknown}; presets: {sorted(PRESETS)}")
     grasps = grasp_candidates(cloth, args.grasp)
     entries = dataset.generate(cloth, args.out, grasps=grasps, materials={n: PRESETS[n] for n in names},
-                               height=args.height, dt=FIELDS["time.dt"].spec.parse("--dt", args.dt),
-                               batch_size=args.batch_size,
+                               height=args.height, dt=dt, batch_size=args.batch_size,
                                device=args.device, progress=not args.no_progress, executor=_executor(args.ray))
     failed = json.loads((Path(args.out) / dataset.INDEX_NAME).read_text()).get("failed", [])
+    if failed and not entries:
+        first = failed[0][-1] if isinstance(failed[0], (list, tuple)) else failed[0]
+        raise WarpClothError(f"every state failed ({len(failed)}; see {Path(args.out) / dataset.INDEX_NAME}); "
+                             f"the first: {first}")
     print(f"{len(entries)} states of {cloth.name} ({len(grasps)} grasps x {len(names)} materials) in {args.out}"
           + (f"; {len(failed)} failed (see index.json)" if failed else ""))
 
@@ -146,66 +170,27 @@ def lookup_command(args) -> None:
               f"({entry['file']})")
 
 
-DEFAULT_TASK_METRICS = {"hang": "hang_height", "spread": "coverage", "fold": "fold_error"}
-
-
-def grasp_candidates(cloth, spec: str) -> list:
-    """Grasp points for a search: "all-corners", "edges", "grid", "grid:K" or "name,3,...", as a list."""
-    lattice = cloth.lattice
-    if spec == "all-corners":
-        corners = [name for name in ("bottom_left", "bottom_right", "top_left", "top_right") if name in cloth.points]
-        if not corners:
-            raise WarpClothError(f"cloth {cloth.name!r} has no named corners; name the grasp points instead")
-        return corners
-    if spec in ("edges", "grid") or spec.startswith("grid:"):
-        if lattice is None:
-            raise WarpClothError(f"--grasp {spec} needs a lattice cloth (grid or towel); name the grasp points instead")
-        i, j = np.meshgrid(np.arange(lattice.nx), np.arange(lattice.ny))
-        index = j * lattice.nx + i
-        if spec == "edges":
-            on_edge = (i == 0) | (j == 0) | (i == lattice.nx - 1) | (j == lattice.ny - 1)
-            return sorted(int(p) for p in index[on_edge])
-        step = 1
-        if spec.startswith("grid:"):
-            try:
-                step = int(spec[5:])
-            except ValueError:
-                raise WarpClothError(f"--grasp grid:K needs an integer K, got {spec!r}") from None
-            if step < 1:
-                raise WarpClothError(f"--grasp grid:K needs K >= 1, got {step}")
-        keep = (i % step == 0) & (j % step == 0)
-        return sorted(int(p) for p in index[keep])
-    return [int(item) if item.strip().lstrip("-").isdigit() else item.strip() for item in spec.split(",") if item]
-
-
-def _value(item: str):
-    item = item.strip()
-    if item.lstrip("-").isdigit():
-        return int(item)
-    try:
-        return float(item)
-    except ValueError:
-        return item
-
-
-def _values(text: str) -> list:
-    """Comma-separated values; "a+b" is a tuple (a pair of grasps for spread or fold)."""
-    return [tuple(_value(part) for part in item.split("+")) if "+" in item else _value(item)
-            for item in text.split(",")]
-
-
 def search_command(args) -> None:
     import itertools
 
     from ._atomic import write_text
-    from .grasp_search import search
-    from .scenefile import builtin_scene_files, load_scene_file
+    from .grasp_search import METRIC_DIRECTIONS, search
+    from .scenefile import builtin_scene_files, check_task_value, load_scene_file
 
     builtins = builtin_scene_files()
     path = Path(args.scene) if args.scene not in builtins else builtins[args.scene]
+    out = check_output(args.out or f"{path.stem}_best.usd", "--out", suffixes=USD_SUFFIXES)
+    if args.json_path:
+        check_output(args.json_path, "--json")
     scene_file = load_scene_file(path)
     make = scene_file.task_factory()
     kind = scene_file.task_table.get("kind")
+    metric = args.metric or DEFAULT_TASK_METRICS[kind]
+    if metric not in TASK_METRICS[kind] + WORLD_METRICS:
+        raise WarpClothError(f"--metric {metric} is no metric of the {kind} task; the metrics: "
+                             f"{', '.join(TASK_METRICS[kind] + WORLD_METRICS)}")
+    if args.maximize is None and metric not in METRIC_DIRECTIONS:
+        raise WarpClothError(f"say whether --metric {metric} is better large or small: give --maximize or --minimize")
     axes = []
     if args.grasp is not None or kind == "hang":
         if kind != "hang":
@@ -213,24 +198,31 @@ def search_command(args) -> None:
         axes.append(("grasp", grasp_candidates(scene_file.cloth, args.grasp or "all-corners")))
     for item in args.vary:
         key, _, text = item.partition("=")
-        if not key or not text:
+        key = key.strip()
+        if not key or not text.strip():
             raise WarpClothError(f"--vary takes KEY=V1,V2,..., got {item!r}")
-        axes.append((key.strip(), _values(text)))
+        values = _values(text)
+        for value in values:
+            check_task_value(kind, key, value, scene_file.cloth, f"--vary {key}")
+        axes.append((key, values))
     if not axes:
         raise WarpClothError("nothing to search over: give --grasp (hang) or --vary KEY=V1,V2")
     candidates = [dict(zip([k for k, _ in axes], combo, strict=True))
                   for combo in itertools.product(*[v for _, v in axes])]
-    metric = args.metric or DEFAULT_TASK_METRICS[kind]
+    keys = [k for k, _ in axes]
+    if len(set(keys)) != len(keys):
+        raise WarpClothError(f"--vary {keys[-1]} is given twice (--grasp varies grasp): give each option once")
     options = solver_options(args, scene_file.solver)
-    result = search(make, candidates, metric=metric, maximize=False if args.minimize else None,
+    result = search(make, candidates, metric=metric, maximize=args.maximize,
                     device=args.device, batch_size=args.batch_size, duration=args.duration, dt=options.time.dt,
                     progress=not args.no_progress, executor=_executor(args.ray), options=options)
     worlds = len(candidates)
     print(f"scene {path.stem}: {worlds} candidates in batches of up to {args.batch_size} worlds, "
           f"{result.wall_time_s:.2f} s")
     print(result.format_table(args.top))
-    out = args.out or f"{path.stem}_best.usd"
-    best = result.replay(usd=out)
+    if all(row["failed"] for row in result.table):
+        raise WarpClothError(f"every candidate failed ({worlds}); the first: {result.table[0]['reason']}")
+    best = result.replay(usd=str(out))
     print(f"best {result.best['candidate']}: {metric} {result.best['score']:.5g} "
           f"(replayed alone: {best.metrics[metric]:.5g}); wrote {out}")
     if args.json_path:
@@ -241,14 +233,10 @@ def search_command(args) -> None:
 
 
 def run_command(args) -> dict:
-    import warp as wp  # keep `--help` fast
-
     from ._atomic import write_text
     from .scenefile import builtin_scene_files, load_scene_file
     from .simulator import Simulator
 
-    wp.config.quiet = True
-    wp.config.log_level = wp.LOG_WARNING  # no per-module load timings in the summary
     name = args.garment or args.scene
     builtins = builtin_scene_files()
     if name.endswith(".toml"):
@@ -257,12 +245,15 @@ def run_command(args) -> dict:
         path = builtins[name]
     else:
         raise WarpClothError(f"unknown scene {name!r}: use one of {sorted(builtins)} or a .toml scene file")
+    out = str(check_output(args.out or f"{path.stem}.usd", "--out", suffixes=USD_SUFFIXES))
+    if args.json_path:
+        check_output(args.json_path, "--json")
     overrides = {k: v for k, v in (("spacing", args.spacing), ("layers", args.layers)) if v is not None}
-    scene_file = load_scene_file(path, cloth_overrides=overrides)
+    scene_file = load_scene_file(path, cloth_overrides=overrides,
+                                 override_labels={"spacing": "--spacing", "layers": "--layers"})
     options = solver_options(args, scene_file.solver)
     fps = args.fps if args.fps is not None else scene_file.run.get("fps", 30.0)
     duration = args.duration if args.duration is not None else scene_file.run.get("duration")
-    out = args.out or f"{path.stem}.usd"
     if scene_file.task is not None:
         result = scene_file.task.run(dt=options.time.dt, fps=fps, usd=out, duration=duration,
                                      progress=not args.no_progress, device=args.device, options=options)
@@ -271,6 +262,8 @@ def run_command(args) -> dict:
         result = sim.run(duration=duration if duration is not None else 4.0, fps=fps, usd=out,
                          progress=not args.no_progress)
     m = result.metrics
+    if result.failed:  # the one world stopped (on_divergence freeze): nothing of this run is worth keeping
+        raise WarpClothError(f"the run failed: {'; '.join(str(r) for r in result.failed.values())}")
     print(f"scene {path.stem}: {m['particles']} particles, {m['springs']} springs on {m['device']}")
     print(f"simulated {m['sim_time_s']:.3f} s in {m['steps']} steps of {m['dt']:g} s ({m['integrator']}), "
           f"wall {m['wall_time_s']:.2f} s ({m['time_per_step_s'] * 1e6:.1f} us/step)")
@@ -287,46 +280,73 @@ def run_command(args) -> dict:
     return m
 
 
+def _warning(message, category, filename, lineno, file=None, line=None):
+    """Warnings as one line each (``warp-cloth: warning: ...``), not Python's two."""
+    print(f"warp-cloth: warning: {' '.join(str(message).split())}", file=sys.stderr)
+
+
 def main(argv=None) -> int:
+    """Run the command line on ``argv`` (default sys.argv); returns the exit status: 0, 1 for an error or a
+    run whose every job failed, 2 for a command line argparse refuses, 130 when interrupted."""
+    import traceback
+    import warnings
+
     parser = _parser()
     argv = list(sys.argv[1:] if argv is None else argv)
-    if not argv:
-        argv = ["run"]
-    args, unknown = parser.parse_known_args(argv)
-    if unknown:
+    debug = "--debug" in argv
+    if not [a for a in argv if a != "--debug"]:
+        argv = [*argv, "run"]
+    command, targets = parser, {}
+    try:
+        args, unknown = parser.parse_known_args(argv)
         command = parser.command_parsers.get(args.command, parser)
-        flags = [flag for action in command._actions for flag in action.option_strings]
-        hint = did_you_mean(unknown[0].partition("=")[0], flags)
-        command.error(f"unrecognized arguments: {' '.join(unknown)}{hint}")
-    if args.command is None:
-        parser.print_help()
+        if unknown:
+            flags = [flag for action in command._actions for flag in action.option_strings]
+            hint = did_you_mean(unknown[0].partition("=")[0], flags)
+            command.error(f"unrecognized arguments: {' '.join(unknown)}{hint}")
+        if args.command is None:
+            parser.print_help()
+            return 2
+        check_values(command, args)
+        targets = {flag: getattr(args, dest) for flag, dest in (("--out", "out"), ("--json", "json_path"))
+                   if getattr(args, dest, None)}
+        with warnings.catch_warnings():
+            warnings.showwarning = _warning
+            return _command(args)
+    except UsageError as error:
+        print(error, file=sys.stderr)
         return 2
+    except KeyboardInterrupt:
+        print("warp-cloth: interrupted", file=sys.stderr)
+        return 130
+    except Exception as error:  # one line for anything; the traceback only with --debug
+        if debug:
+            traceback.print_exc()
+        print(f"warp-cloth: error: {one_line(error, targets, command)}", file=sys.stderr)
+        return 1
+
+
+def _command(args) -> int:
+    if args.command != "scenes":
+        import warp as wp  # here, to keep `--help` and `scenes` fast
+
+        wp.config.quiet = True
+        wp.config.log_level = wp.LOG_WARNING  # no per-module load timings in the output
     if args.command == "scenes":
         from .scenefile import builtin_scene_files, describe
 
         files = builtin_scene_files()
         if args.show is not None:
             if args.show not in files:
-                print(f"warp-cloth: error: no built-in scene {args.show!r}; scenes: {sorted(files)}", file=sys.stderr)
-                return 1
+                raise WarpClothError(f"--show {args.show}: no such built-in scene; scenes: {', '.join(files)}")
             print(files[args.show].read_text(), end="")
             return 0
         for name, path in files.items():
             print(f"{name:8} {describe(path)}")
         print("\nwarp-cloth scenes --show NAME prints a scene file; warp-cloth run NAME (or FILE.toml) runs it.")
         return 0
-    try:
-        if args.command == "search":
-            search_command(args)
-        elif args.command == "dataset":
-            dataset_command(args)
-        elif args.command == "lookup":
-            lookup_command(args)
-        else:
-            run_command(args)
-    except (WarpClothError, ValueError, OSError) as error:  # ValueError: robots.KinematicsError too
-        print(f"warp-cloth: error: {error}", file=sys.stderr)
-        return 1
+    commands = {"search": search_command, "dataset": dataset_command, "lookup": lookup_command}
+    commands.get(args.command, run_command)(args)
     return 0
 
 

@@ -11,12 +11,16 @@ from __future__ import annotations
 
 import argparse
 
-from .errors import ConfigurationError
+import numpy as np
+
+from ._validate import Spec
+from .errors import ConfigurationError, WarpClothError
 from .options import FIELDS, GROUPS, SimOptions, assemble, lookup, parse_assignment
 
 # The command line steps with dt = auto unless the scene file or --dt says otherwise (the Python API's default
 # is the option's own, 1 ms).
-__all__ = ["CLI_DEFAULTS", "HelpFormatter", "add_option_flags", "solver_options"]
+__all__ = ["CLI_DEFAULTS", "DEFAULT_TASK_METRICS", "TASK_METRICS", "USD_SUFFIXES", "WORLD_METRICS", "HelpFormatter",
+           "add_option_flags", "check_values", "grasp_candidates", "solver_options"]
 
 CLI_DEFAULTS = {"time.dt": "auto"}
 
@@ -90,3 +94,80 @@ def solver_options(args, file_solver: dict | None = None) -> SimOptions:
                 if key not in given]
     base = SimOptions.from_values(file_solver, label=lambda key: f"scene file: [solver] {key}")
     return assemble(entries, base)
+
+
+# The command's own numbers, checked as the options are (one line naming the flag); text until then.
+_VALUES = {"duration": Spec(float, unit="s", low=0.0, low_open=True),
+           "fps": Spec(float, unit="1/s", low=0.0, low_open=True),
+           "spacing": Spec(float, unit="m", low=0.0, low_open=True), "height": Spec(float, unit="m"),
+           "batch_size": Spec(int, low=1), "top": Spec(int, low=1), "k": Spec(int, low=1)}
+USD_SUFFIXES = (".usd", ".usda", ".usdc")
+
+
+def check_values(command, args) -> None:
+    """Each of the command's own numbers given as text (``--duration``, ``--fps``...) read by its Spec,
+    in place; an error names the flag."""
+    for action in command._actions:
+        value = getattr(args, action.dest, None)
+        if action.dest in _VALUES and isinstance(value, str):
+            setattr(args, action.dest, _VALUES[action.dest].parse(action.option_strings[0], value))
+
+
+DEFAULT_TASK_METRICS = {"hang": "hang_height", "spread": "coverage", "fold": "fold_error"}
+
+
+def grasp_candidates(cloth, spec: str) -> list:
+    """Grasp points for a search: "all-corners", "edges", "grid", "grid:K" or "name,3,...", as a list."""
+    lattice = cloth.lattice
+    if spec == "all-corners":
+        corners = [name for name in ("bottom_left", "bottom_right", "top_left", "top_right") if name in cloth.points]
+        if not corners:
+            raise WarpClothError(f"cloth {cloth.name!r} has no named corners; name the grasp points instead")
+        return corners
+    if spec in ("edges", "grid") or spec.startswith("grid:"):
+        if lattice is None:
+            raise WarpClothError(f"--grasp {spec} needs a lattice cloth (grid or towel); name the grasp points instead")
+        i, j = np.meshgrid(np.arange(lattice.nx), np.arange(lattice.ny))
+        index = j * lattice.nx + i
+        if spec == "edges":
+            on_edge = (i == 0) | (j == 0) | (i == lattice.nx - 1) | (j == lattice.ny - 1)
+            return sorted(int(p) for p in index[on_edge])
+        step = 1
+        if spec.startswith("grid:"):
+            try:
+                step = int(spec[5:])
+            except ValueError:
+                raise WarpClothError(f"--grasp grid:K needs an integer K, got {spec!r}") from None
+            if step < 1:
+                raise WarpClothError(f"--grasp grid:K needs K >= 1, got {step}")
+        keep = (i % step == 0) & (j % step == 0)
+        return sorted(int(p) for p in index[keep])
+    from .scenefile_keys import Point, check
+
+    items = [int(item) if item.strip().lstrip("-").isdigit() else item.strip() for item in spec.split(",")
+             if item.strip()]
+    if not items:
+        raise WarpClothError(f"--grasp {spec!r} names no grasp point")
+    return [check("--grasp", Point(), item, cloth) for item in items]
+
+
+def _value(item: str):
+    item = item.strip()
+    if item.lstrip("-").isdigit():
+        return int(item)
+    try:
+        return float(item)
+    except ValueError:
+        return item
+
+
+def _values(text: str) -> list:
+    """Comma-separated values; "a+b" is a tuple (a pair of grasps for spread or fold)."""
+    return [tuple(_value(part) for part in item.split("+")) if "+" in item else _value(item)
+            for item in text.split(",")]
+
+
+TASK_METRICS = {"hang": ("hang_height", "hang_width", "cleared_table"), "spread": ("coverage",),
+                "fold": ("fold_error",)}
+WORLD_METRICS = ("max_strain", "mean_strain", "lowest_z", "highest_z", "max_speed")
+"""What ``--metric`` may name: the task's own metrics and the simulator's per-world ones."""

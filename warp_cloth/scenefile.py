@@ -12,7 +12,10 @@
               half_extents, rotation, p0, p1, path) and friction, static_friction, name; one table each
     [run]     duration, fps
 
-Unknown sections and keys are rejected with the ones allowed. The built-in scenes ship as such
+Unknown sections and keys are rejected with the ones allowed, and every value is checked
+(warp_cloth.scenefile_keys) before anything is built: an error is a ConfigurationError naming the
+file, the section and the key as the file writes them (``[[colliders]] 2: radius must be a number
+> 0 [m], got "big"``; colliders are counted from 1), never a raw Python error. The built-in scenes ship as such
 files in ``warp_cloth/scenes``.
 """
 
@@ -25,13 +28,26 @@ from pathlib import Path
 import numpy as np
 
 from . import colliders, garments, tasks
+from ._validate import Spec
 from .cloth import Cloth
 from .errors import ConfigurationError
 from .materials import PRESETS, Material
 from .options import SimOptions, flatten, lookup
+from .robots import KinematicsError
 from .scene import Scene
+from .scenefile_keys import (
+    CLOTH_KEYS,
+    COLLIDER_KEYS,
+    COLLIDER_REQUIRED,
+    RUN_KEYS,
+    TASK_KEYS,
+    WORLD_KEYS,
+    check,
+    material_keys,
+    toml_value,
+)
 
-__all__ = ["BUILTIN_DIRECTORY", "SceneFile", "builtin_scene_files", "describe", "load_scene_file"]
+__all__ = ["BUILTIN_DIRECTORY", "SceneFile", "builtin_scene_files", "check_task_value", "describe", "load_scene_file"]
 
 if sys.version_info >= (3, 11):
     import tomllib
@@ -39,29 +55,12 @@ else:  # pragma: no cover - Python 3.10
     import tomli as tomllib
 
 BUILTIN_DIRECTORY = Path(__file__).parent / "scenes"
-_CLOTH_KEYS = {
-    "grid": {"nx", "ny", "spacing", "plane", "origin", "particle_mass"},
-    "towel": {"width", "height", "spacing", "plane", "origin"},
-    "shirt": {"spacing", "layers", "layer_gap", "plane", "origin", "body_width", "body_length", "armhole",
-              "sleeve_length", "cuff_width", "sleeve_drop", "neck_width", "neck_depth"},
-    "pants": {"spacing", "layers", "layer_gap", "plane", "origin", "waist_width", "length", "rise", "leg_width"},
-    "mesh": {"path", "quads"},
-}
-_WORLD_KEYS = {"gravity", "ground", "ground_height", "ground_friction", "wind", "pins"}
-_COMMON_TASK_KEYS = {"table_height", "hold", "arm_height", "bases", "table", "arm_colliders"}
-_TASK_KEYS = {
-    "hang": {"grasp", "height", "speed"} | _COMMON_TASK_KEYS,
-    "spread": {"grasps", "span", "speed", "slack"} | _COMMON_TASK_KEYS,
-    "fold": {"grasps", "targets", "speed"} | _COMMON_TASK_KEYS,
-}
-_COMMON_COLLIDER_KEYS = {"friction", "static_friction", "name"}
-_COLLIDER_KEYS = {
-    "sphere": (colliders.Sphere, {"center", "radius"}),
-    "box": (colliders.Box, {"center", "half_extents", "rotation"}),
-    "capsule": (colliders.Capsule, {"p0", "p1", "radius"}),
-    "mesh": (colliders.Mesh, {"path"}),
-}
-_RUN_KEYS = {"duration", "fps"}
+_COLLIDER_SHAPES = {"sphere": colliders.Sphere, "box": colliders.Box, "capsule": colliders.Capsule,
+                    "mesh": colliders.Mesh}
+_SECTIONS = ("cloth", "world", "task", "solver", "run", "colliders")
+# What a constructor may raise for a value the checks above let through (a shirt whose sizes do not fit, an
+# unreachable grasp, a missing mesh file): reported with the section it came from.
+_BUILD_ERRORS = (ConfigurationError, KinematicsError, ValueError, TypeError, KeyError, IndexError, OSError)
 
 
 @dataclass
@@ -95,21 +94,60 @@ class SceneFile:
         base = Path(self.source).parent
 
         def make(**overrides):
-            task = _task({**self.task_table, **overrides}, self.cloth)
-            for entry in self.colliders:
-                task.scene.add_collider(_collider(entry, base))
+            with _InFile(self.source):
+                task = _task({**self.task_table, **overrides}, self.cloth)
+                for number, entry in enumerate(self.colliders, start=1):
+                    task.scene.add_collider(_collider(entry, base, number))
             return task
 
         return make
 
 
-def _check_keys(where: str, table, allowed: set) -> dict:
+class _InFile:
+    """Prefix a ConfigurationError raised inside with ``scene file PATH: ``."""
+
+    def __init__(self, path):
+        self.path = path
+
+    def __enter__(self):
+        return self
+
+    def __exit__(self, kind, error, trace):
+        if isinstance(error, ConfigurationError) and not str(error).startswith("scene file "):
+            raise ConfigurationError(f"scene file {self.path}: {error}") from error
+        return False
+
+
+def _built(where: str, make, *args, **kwargs):
+    """``make(*args, **kwargs)``, its errors as ConfigurationError naming the section ``where``."""
+    try:
+        return make(*args, **kwargs)
+    except _BUILD_ERRORS as error:
+        text = str(error) if isinstance(error, ConfigurationError) else f"{type(error).__name__}: {error}"
+        raise ConfigurationError(f"{where}: {text}") from error
+
+
+def _check_keys(where: str, table, allowed) -> dict:
     if not isinstance(table, dict):
-        raise ConfigurationError(f"scene file: [{where}] must be a table")
-    unknown = sorted(set(table) - allowed)
+        raise ConfigurationError(f"[{where}] must be a table, got {toml_value(table)}")
+    unknown = sorted(set(table) - set(allowed))
     if unknown:
-        raise ConfigurationError(f"scene file: unknown key(s) {unknown} in [{where}]; allowed: {sorted(allowed)}")
+        raise ConfigurationError(f"unknown key(s) {unknown} in [{where}]; allowed: {sorted(allowed)}")
     return dict(table)
+
+
+def _checked(where: str, table: dict, rules: dict, cloth=None) -> dict:
+    """Every key of ``table`` checked by its rule, named ``where key``."""
+    return {key: check(f"{where} {key}", rules[key], value, cloth) for key, value in table.items()}
+
+
+def _kind(where: str, table: dict, kinds) -> str:
+    kind = table.pop("kind", None)
+    if kind is None:
+        raise ConfigurationError(f"{where} needs a kind: one of {', '.join(sorted(kinds))}")
+    if kind not in kinds:
+        raise ConfigurationError(f"{where} kind must be one of {', '.join(sorted(kinds))}, got {toml_value(kind)}")
+    return kind
 
 
 def _solver(table) -> dict:
@@ -119,12 +157,12 @@ def _solver(table) -> dict:
     nested table); each error names the key as the file writes it.
     """
     if not isinstance(table, dict):
-        raise ConfigurationError("scene file: [solver] must be a table")
+        raise ConfigurationError(f"[solver] must be a table, got {toml_value(table)}")
     where = " in the scene file's [solver] table"
     checked = {}
     for key, value in flatten(table):
         found = lookup(key, where)
-        label = f"scene file: [solver] {key}"
+        label = f"[solver] {key}"
         if found.flat in checked:
             raise ConfigurationError(f"{label} sets {found.key} again: give it once")
         checked[found.flat] = found.spec.check(label, value)
@@ -134,103 +172,159 @@ def _solver(table) -> dict:
 def _material(value) -> Material:
     if isinstance(value, str):
         if value not in PRESETS:
-            raise ConfigurationError(f"scene file: [cloth] material {value!r} is not a preset; use one of "
+            raise ConfigurationError(f"[cloth] material {toml_value(value)} is not a preset; use one of "
                                      f"{sorted(PRESETS)} or a table of Material fields")
         return PRESETS[value]
-    fields = set(Material.__dataclass_fields__)
-    return Material(**_check_keys("cloth.material", value, fields))
+    rules, required = material_keys()
+    table = _check_keys("cloth.material", value, rules)
+    missing = [name for name in required if name not in table]
+    if missing:
+        optional = ", ".join(sorted(set(rules) - set(required)))
+        raise ConfigurationError(f"[cloth.material] lacks {', '.join(missing)}: a material table gives "
+                                 f"{', '.join(required)} (and may give {optional})")
+    return _built("[cloth.material]", Material, **_checked("[cloth.material]", table, rules))
 
 
-def _cloth(table: dict, base: Path) -> Cloth:
-    kind = table.pop("kind", None)
-    if kind not in _CLOTH_KEYS:
-        raise ConfigurationError(f"scene file: [cloth] kind must be one of {sorted(_CLOTH_KEYS)}, got {kind!r}")
+def _cloth(table: dict, base: Path, labels: dict) -> Cloth:
+    kind = _kind("[cloth]", table, CLOTH_KEYS)
     material = _material(table.pop("material", "cotton"))
-    name = table.pop("name", kind)
-    options = _check_keys(f"cloth ({kind})", table, _CLOTH_KEYS[kind])
-    if kind == "grid":
-        return Cloth.grid(material=material, name=name, **options)
-    if kind == "towel":
-        return garments.towel(material=material, name=name, **options)
-    if kind == "shirt":
-        return garments.shirt(material=material, name=name, **options)
-    if kind == "pants":
-        return garments.pants(material=material, name=name, **options)
-    path = Path(options.pop("path", ""))
-    return Cloth.from_mesh(path if path.is_absolute() else base / path, material=material, name=name, **options)
+    name = check("[cloth] name", Spec(str), table.pop("name", kind))
+    for key in sorted(set(labels) - set(CLOTH_KEYS[kind])):  # a flag that names a key this kind lacks
+        if labels[key] is not None:
+            raise ConfigurationError(f"{labels[key]} does not apply to a {kind} cloth")
+        table.pop(key, None)
+    options = _checked("[cloth]", _check_keys(f"cloth ({kind})", table, CLOTH_KEYS[kind]), CLOTH_KEYS[kind])
+    for key, label in labels.items():
+        if label is not None and key in options:
+            check(label, CLOTH_KEYS[kind][key], options[key])
+    make = {"grid": Cloth.grid, "towel": garments.towel, "shirt": garments.shirt, "pants": garments.pants}
+    if kind in make:
+        if kind == "grid" and ("nx" not in options or "ny" not in options or "spacing" not in options):
+            raise ConfigurationError("[cloth] kind = \"grid\" needs nx, ny and spacing")
+        return _built("[cloth]", make[kind], material=material, name=name, **options)
+    if "path" not in options:
+        raise ConfigurationError("[cloth] kind = \"mesh\" needs a path")
+    path = Path(options.pop("path"))
+    path = path if path.is_absolute() else base / path
+    if not path.is_file():
+        raise ConfigurationError(f"[cloth] path: no mesh file {path}")
+    return _built("[cloth]", Cloth.from_mesh, path, material=material, name=name, **options)
 
 
-def _collider(table, base: Path):
+def _collider(table, base: Path, number: int):
+    where = f"[[colliders]] {number}"
     if not isinstance(table, dict):
-        raise ConfigurationError("scene file: each [[colliders]] entry must be a table")
+        raise ConfigurationError(f"{where} must be a table, got {toml_value(table)}")
     table = dict(table)
-    kind = table.pop("kind", None)
-    if kind not in _COLLIDER_KEYS:
-        raise ConfigurationError(
-            f"scene file: [[colliders]] kind must be one of {sorted(_COLLIDER_KEYS)}, got {kind!r}")
-    shape, keys = _COLLIDER_KEYS[kind]
-    options = _check_keys(f"colliders ({kind})", table, keys | _COMMON_COLLIDER_KEYS)
+    kind = _kind(where, table, COLLIDER_KEYS)
+    rules = COLLIDER_KEYS[kind]
+    unknown = sorted(set(table) - set(rules))
+    if unknown:
+        raise ConfigurationError(f"{where}: unknown key(s) {unknown} for a {kind}; allowed: {sorted(rules)}")
+    missing = [key for key in COLLIDER_REQUIRED[kind] if key not in table]
+    if missing:
+        raise ConfigurationError(f"{where}: a {kind} needs {' and '.join(missing)}")
+    options = {key: check(f"{where}: {key}", rules[key], value) for key, value in table.items()}
     if kind == "mesh":
-        path = Path(options.pop("path", ""))
-        return shape(path if path.is_absolute() else base / path, **options)
-    return shape(**options)
+        path = Path(options.pop("path"))
+        path = path if path.is_absolute() else base / path
+        if not path.is_file():
+            raise ConfigurationError(f"{where}: path: no mesh file {path}")
+        return _built(where, _COLLIDER_SHAPES[kind], path, **options)
+    return _built(where, _COLLIDER_SHAPES[kind], **options)
 
 
-def _task(table: dict, cloth: Cloth):
-    kind = table.pop("kind", None)
-    if kind not in _TASK_KEYS:
-        raise ConfigurationError(f"scene file: [task] kind must be one of {sorted(_TASK_KEYS)}, got {kind!r}")
-    options = _check_keys(f"task ({kind})", table, _TASK_KEYS[kind])
+def _task(table: dict, cloth: Cloth, labels: dict | None = None):
+    """The [task] table as a task on ``cloth``; ``labels`` names keys given elsewhere (``--vary speed``)."""
+    table = dict(table)
+    kind = _kind("[task]", table, TASK_KEYS)
+    rules = TASK_KEYS[kind]
+    table = _check_keys(f"task ({kind})", table, rules)
+    options = {key: check((labels or {}).get(key, f"[task] {key}"), rules[key], value, cloth)
+               for key, value in table.items()}
     if kind == "hang":
-        return tasks.Hang(cloth, **options)
+        return _built("[task]", tasks.Hang, cloth, **options)
+    grasps = options.get("grasps", ["bottom_left", "bottom_right"])
+    ids = [int(i) for i in _built("[task] grasps", cloth.indices, grasps)]
+    if len(set(ids)) != len(ids):
+        raise ConfigurationError(f"[task] grasps {toml_value(grasps)} names one particle twice")
+    if kind == "fold" and len(options.get("targets", ["top_left", "top_right"])) != len(grasps):
+        raise ConfigurationError(f"[task] targets must give one target per grasp ({len(grasps)}), "
+                                 f"got {toml_value(options['targets'])}")
     if kind == "spread":
         slack = float(options.pop("slack", 0.6))
-        grasps = tuple(options.get("grasps", ("bottom_left", "bottom_right")))
-        a, b = (cloth.positions[cloth.indices(g)[0]].astype(np.float64) for g in grasps)
+        a, b = (cloth.positions[i].astype(np.float64) for i in ids)
         direction = (b - a) / np.linalg.norm(b - a)
         x = cloth.positions.astype(np.float64)
         along = (x - a) @ direction
         start = x - np.outer((1.0 - slack) * along, direction)  # squeeze the cloth along the pull
-        return tasks.Spread(cloth, start_positions=start, **options)
-    return tasks.Fold(cloth, **options)
+        return _built("[task]", tasks.Spread, cloth, start_positions=start, **options)
+    return _built("[task]", tasks.Fold, cloth, **options)
 
 
-def load_scene_file(path, *, cloth_overrides: dict | None = None) -> SceneFile:
+def check_task_value(kind: str, key: str, value, cloth, label: str):
+    """One task option given outside the file (the command line's ``--vary KEY=...``), checked as [task] checks
+    it and named ``label``."""
+    rules = TASK_KEYS.get(kind, {})
+    if key == "kind" or key not in rules:
+        raise ConfigurationError(f"{label}: the {kind} task has no option {key!r}; its options: "
+                                 f"{', '.join(sorted(rules))}")
+    return check(label, rules[key], value, cloth)
+
+
+def load_scene_file(path, *, cloth_overrides: dict | None = None, override_labels: dict | None = None) -> SceneFile:
     """Read a TOML scene file (a path, or a built-in scene's name) into a scene or task.
 
-    ``cloth_overrides`` replaces keys of the [cloth] table (the CLI's --spacing and --layers).
+    ``cloth_overrides`` replaces keys of the [cloth] table (the CLI's --spacing and --layers);
+    ``override_labels`` names each as its errors should (``{"spacing": "--spacing"}``); an override without a
+    label is left out where the cloth's kind has no such key (the dataset's lay-flat plane for a mesh).
     """
     path = Path(path)
     if not path.suffix and (BUILTIN_DIRECTORY / f"{path}.toml").is_file():
         path = BUILTIN_DIRECTORY / f"{path}.toml"
     if not path.is_file():
-        raise ConfigurationError(f"scene file {path} does not exist")
+        raise ConfigurationError(f"scene file {path} does not exist" if not path.is_dir()
+                                 else f"scene file {path} is a directory")
     try:
         document = tomllib.loads(path.read_text())
     except tomllib.TOMLDecodeError as error:
         raise ConfigurationError(f"scene file {path} is not valid TOML: {error}") from None
-    _check_keys("top level", document, {"cloth", "world", "task", "solver", "run", "colliders"})
+    except (OSError, UnicodeDecodeError) as error:
+        raise ConfigurationError(f"scene file {path} cannot be read: {error}") from None
+    with _InFile(path):
+        return _load(document, path, dict(cloth_overrides or {}), dict(override_labels or {}))
+
+
+def _load(document: dict, path: Path, overrides: dict, labels: dict) -> SceneFile:
+    _check_keys("top level", document, _SECTIONS)
     if "cloth" not in document:
-        raise ConfigurationError(f"scene file {path} has no [cloth] section")
-    cloth = _cloth({**document["cloth"], **(cloth_overrides or {})}, path.parent)
-    world = _check_keys("world", document.get("world", {}), _WORLD_KEYS)
+        raise ConfigurationError("no [cloth] section: a scene file needs one")
+    cloth_table = _check_keys("cloth", document["cloth"], set(document["cloth"]) if isinstance(
+        document["cloth"], dict) else ())
+    cloth = _cloth({**cloth_table, **overrides}, path.parent,
+                   {key: labels.get(key) for key in overrides})
+    world = _check_keys("world", document.get("world", {}), WORLD_KEYS)
     solver = _solver(document.get("solver", {}))
-    run = _check_keys("run", document.get("run", {}), _RUN_KEYS)
+    run = _checked("[run]", _check_keys("run", document.get("run", {}), RUN_KEYS), RUN_KEYS)
     entries = document.get("colliders", [])
     if not isinstance(entries, list):
-        raise ConfigurationError("scene file: colliders must be an array of tables ([[colliders]])")
-    obstacles = [_collider(entry, path.parent) for entry in entries]
+        raise ConfigurationError("colliders must be an array of tables ([[colliders]]), got "
+                                 f"{toml_value(entries)}")
+    obstacles = [_collider(entry, path.parent, number) for number, entry in enumerate(entries, start=1)]
     if "task" in document:
         if world:
-            raise ConfigurationError("scene file: a [task] lays the cloth on its own table; leave out [world]")
-        task = _task(dict(document["task"]), cloth)
+            raise ConfigurationError("a [task] lays the cloth on its own table; leave out [world]")
+        task_table = _check_keys("task", document["task"], set(document["task"]) if isinstance(
+            document["task"], dict) else ())
+        task = _task(task_table, cloth)
         for obstacle in obstacles:
             task.scene.add_collider(obstacle)
-        return SceneFile(task.scene, task, solver, run, str(path), dict(document["task"]), list(entries), cloth)
+        return SceneFile(task.scene, task, solver, run, str(path), task_table, list(entries), cloth)
+    world = _checked("[world]", world, WORLD_KEYS, cloth)
     pins = world.pop("pins", [])
-    scene = Scene(cloth, colliders=obstacles, **world)
+    scene = _built("[world]", Scene, cloth, colliders=obstacles, **world)
     if pins:
-        scene.pin(pins)
+        _built("[world] pins", scene.pin, pins)
     return SceneFile(scene, None, solver, run, str(path), cloth=cloth)
 
 
