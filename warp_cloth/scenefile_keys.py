@@ -17,7 +17,7 @@ from .errors import ConfigurationError
 from .materials import Material
 
 __all__ = ["CLOTH_KEYS", "COLLIDER_KEYS", "RUN_KEYS", "TASK_KEYS", "WORLD_KEYS", "Bases", "Point", "Points",
-           "Spacing", "Vector", "check", "material_keys", "toml_value"]
+           "Rotation", "Spacing", "Vector", "check", "material_keys", "toml_value"]
 
 
 def _number(unit: str = "", low=None, *, low_open: bool = False, high=None, nullable: bool = False) -> Spec:
@@ -55,6 +55,11 @@ class Points:
 
 
 @dataclass(frozen=True)
+class Rotation:
+    """A rotation: a quaternion [x, y, z, w] or a 3x3 matrix (three rows of three numbers)."""
+
+
+@dataclass(frozen=True)
 class Bases:
     """Arm base poses: a list of [x, y, z, yaw] (or 4x4 poses)."""
 
@@ -88,12 +93,12 @@ _COLLIDER_COMMON = {"friction": _number(low=0.0), "static_friction": _number(low
                     "name": Spec(str)}
 COLLIDER_KEYS = {
     "sphere": {"center": Vector(3, "m"), "radius": _POSITIVE_M, **_COLLIDER_COMMON},
-    "box": {"center": Vector(3, "m"), "half_extents": Vector(3, "m", positive=True), "rotation": None,
+    "box": {"center": Vector(3, "m"), "half_extents": Vector(3, "m", positive=True), "rotation": Rotation(),
             **_COLLIDER_COMMON},
     "capsule": {"p0": Vector(3, "m"), "p1": Vector(3, "m"), "radius": _POSITIVE_M, **_COLLIDER_COMMON},
     "mesh": {"path": Spec(str), **_COLLIDER_COMMON},
 }
-"""[[colliders]] kind -> key -> rule (None: the constructor checks it: a box's rotation, 3x3 or xyzw)."""
+"""[[colliders]] kind -> key -> rule."""
 COLLIDER_REQUIRED = {"sphere": ("center", "radius"), "box": ("center", "half_extents"),
                      "capsule": ("p0", "p1", "radius"), "mesh": ("path",)}
 RUN_KEYS = {"duration": _number("s", 0.0, low_open=True), "fps": _number("1/s", 0.0, low_open=True)}
@@ -176,6 +181,12 @@ def check(label: str, rule, value, cloth=None):
         if not isinstance(value, (list, tuple)) or (rule.length and len(value) != rule.length):
             raise _fail(label, f"a list of {many}particle indices or point names, as [\"top_left\", 3]", value)
         return [_point(f"{label}[{k}]", v, cloth) for k, v in enumerate(value)]
+    if isinstance(rule, Rotation):
+        if isinstance(value, list) and len(value) == 3 and all(isinstance(row, list) for row in value):
+            return [check(f"{label}[{r}]", Vector(3), row) for r, row in enumerate(value)]
+        if isinstance(value, list) and len(value) == 4:
+            return check(label, Vector(4), value)
+        raise _fail(label, "a quaternion [x, y, z, w] or a 3x3 matrix [[...], [...], [...]]", value)
     if isinstance(rule, Bases):
         if not isinstance(value, list) or not value:
             raise _fail(label, "a list of arm base poses, [[x, y, z, yaw], ...]", value)
