@@ -151,7 +151,9 @@ def dataset_command(args) -> None:
                                device=args.device, progress=not args.no_progress, executor=_executor(args.ray))
     failed = json.loads((Path(args.out) / dataset.INDEX_NAME).read_text()).get("failed", [])
     if failed and not entries:
-        first = failed[0][-1] if isinstance(failed[0], (list, tuple)) else failed[0]
+        first = failed[0]
+        if isinstance(first, dict):
+            first = f"grasp {first.get('grasp')}, material {first.get('material')}: {first.get('reason')}"
         raise WarpClothError(f"every state failed ({len(failed)}; see {Path(args.out) / dataset.INDEX_NAME}); "
                              f"the first: {first}")
     print(f"{len(entries)} states of {cloth.name} ({len(grasps)} grasps x {len(names)} materials) in {args.out}"

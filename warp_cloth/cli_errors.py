@@ -77,9 +77,10 @@ def flag_words(message: str, parser=None) -> str:
 
     def bare(match):
         name = match.group(1)
-        return names[name][0] if match.start() == 0 or "_" in name or name in options else match.group(0)
+        return names[name][0] if "_" in name or name in options else match.group(0)
 
-    return re.sub(rf"(?:^|(?<=[\s(]))({pattern})(?=\s+(?:must|<=|>=|<|>)\s)", bare, message)
+    message = re.sub(rf"^({pattern})(?=\s)", lambda m: names[m.group(1)][0], message)
+    return re.sub(rf"(?<=[\s(])({pattern})(?=\s+(?:must|<=|>=|<|>)\s)", bare, message)
 
 
 def _writable(folder: Path) -> bool:
