@@ -79,7 +79,7 @@ def flag_words(message: str, parser=None) -> str:
         name = match.group(1)
         return names[name][0] if "_" in name or name in options else match.group(0)
 
-    message = re.sub(rf"^({pattern})(?=\s)", lambda m: names[m.group(1)][0], message)
+    message = re.sub(rf"^({pattern})(?=[\s:])", lambda m: names[m.group(1)][0], message)
     return re.sub(rf"(?<=[\s(])({pattern})(?=\s+(?:must|<=|>=|<|>)\s)", bare, message)
 
 
