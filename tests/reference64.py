@@ -8,20 +8,45 @@ precision, so the difference from the float32 Simulator is float32's rounding an
 import itertools
 
 import numpy as np
+import warp as wp
+
+__all__ = ["DoublePrecisionReference", "devices_present"]
+
+
+def devices_present() -> list:
+    """The devices a device-agnostic test runs on: the CPU always, every CUDA device present."""
+    return ["cpu", *(d.alias for d in wp.get_cuda_devices())] if wp.is_cuda_available() else ["cpu"]
+
+
+def _distances(points: np.ndarray, pairs: np.ndarray) -> np.ndarray:
+    return np.linalg.norm(points[pairs[:, 1]] - points[pairs[:, 0]], axis=1)
 
 
 class DoublePrecisionReference:
     """Symplectic Euler on a finalized ``Model`` (one world, no colliders or self-collision) in float64."""
 
-    def __init__(self, model, positions, *, dt: float, strain_limit: float | None, iterations: int, wind=(0, 0, 0)):
+    def __init__(self, model, positions, *, dt: float, strain_limit: float | None, iterations: int, wind=(0, 0, 0),
+                 physics: dict | None = None):
+        """``physics`` replaces what the Model derived with the test's own float64 values, so the oracle
+        does not share the library's derivation: "rest_positions" (n, 3) gives every rest length
+        (springs and strain-limit set) as the distance between its ends, "stiffness", "damping" (per
+        spring, in ``model.spring_pairs_host`` order), "inv_mass" and "drag" (per particle, 0 = pinned)."""
+        physics = physics or {}
         self.dt = float(dt)
         self.pairs = model.spring_pairs_host.astype(np.int64)
         self.rest = model.spring_rest_length.numpy().astype(np.float64)
         self.k = model.spring_stiffness_host.astype(np.float64)
         self.kd = model.spring_damping_host.astype(np.float64)
         self.inv_mass = model.inv_mass_host.astype(np.float64)
-        self.free = self.inv_mass > 0.0
         self.drag = model.drag.numpy().astype(np.float64) if model.drag_enabled else np.zeros(len(self.inv_mass))
+        rest_positions = physics.get("rest_positions")
+        if rest_positions is not None:
+            rest_positions = np.asarray(rest_positions, dtype=np.float64)
+            self.rest = _distances(rest_positions, self.pairs)
+        for name, attribute in (("stiffness", "k"), ("damping", "kd"), ("inv_mass", "inv_mass"), ("drag", "drag")):
+            if name in physics:
+                setattr(self, attribute, np.asarray(physics[name], dtype=np.float64).copy())
+        self.free = self.inv_mass > 0.0
         self.gravity = np.array([model.gravity[0], model.gravity[1], model.gravity[2]], dtype=np.float64)
         self.wind = np.asarray(wind, dtype=np.float64)
         self.ground = bool(model.ground_enabled)
@@ -31,6 +56,8 @@ class DoublePrecisionReference:
         self.iterations = iterations
         limit = model.limit_indices.numpy().astype(np.int64)
         limit_rest = model.limit_rest_length.numpy().astype(np.float64)
+        if rest_positions is not None:
+            limit_rest = _distances(rest_positions, limit)
         starts = model.limit_color_starts
         self.colours = [(limit[a:b], limit_rest[a:b]) for a, b in itertools.pairwise(starts)]
         self.x = np.asarray(positions, dtype=np.float64).copy()
