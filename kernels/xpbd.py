@@ -2,14 +2,14 @@
 
 Each spring of stiffness k and damping kd is a constraint C = |x_i - x_j| - l0 with compliance
 1/k and XPBD's damping; springs are solved colour by colour (Gauss-Seidel), so a colour is one
-race-free launch. External forces (gravity, drag towards the wind) move the prediction; the
+race-free launch. External forces move the prediction: gravity explicitly, air drag towards the
+wind implicitly (at the predicted velocity, so no drag or step can make it diverge); the
 velocity is the position change over dt. With enough iterations a spring's static extension is
 Hooke's; with few, the cloth is softer than k says (the solver's honest price, measured in tests).
 """
 
 import warp as wp
 
-from .forces import particle_acceleration
 from .launch import launch
 from .particles import ControlInputs, ParticleModel, apply_ground, move_pinned
 
@@ -41,7 +41,13 @@ def xpbd_predict(
         x_out[p] = x1
         v_out[p] = v1
         return
-    v1 = v0 + particle_acceleration(particles, control, p, v0, wp.vec3(0.0), w) * dt  # no spring force here
+    v1 = v0 + particles.gravity * dt  # no spring force here
+    if particles.drag_enabled != 0:
+        # Air drag c (wind - v) taken at the new velocity (backward Euler): v1 = (v0 + dt (g + c/m wind)) /
+        # (1 + dt c/m). Unconditionally stable; explicit drag diverges once dt c/m > 2 (light particles,
+        # long steps), and the two agree to first order in dt.
+        rate = particles.drag[p] * w
+        v1 = (v1 + (rate * dt) * control.wind[0]) / (1.0 + rate * dt)
     x_out[p] = x0 + v1 * dt
     v_out[p] = v1
 

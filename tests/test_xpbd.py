@@ -2,6 +2,7 @@
 
 import numpy as np
 import pytest
+from reference64 import devices_present
 
 import warp_cloth as wc
 
@@ -68,3 +69,45 @@ def test_xpbd_in_a_batch_matches_its_lone_run_to_the_bit():
     alone.step(60)
     assert np.array_equal(batch.positions(0), alone.positions())
     assert not np.array_equal(batch.positions(1), alone.positions())
+
+
+def _light_cloth(k=1e-3, mass=1e-5):
+    """A 3 x 3 cloth of 10 mg particles on springs of 1 mN/m, hung by a corner: drag dominates every force."""
+    material = wc.Material(density=0.2, k_structural=k, k_shear=k / 10, k_bending=k / 100, d_structural=0.0,
+                           d_shear=0.0, d_bending=0.0, air_damping=0.3, thickness=0.002)
+    cloth = wc.Cloth.grid(nx=3, ny=3, spacing=0.05, material=material, particle_mass=mass, origin=(0, 0, 1.0),
+                          plane="xz")
+    return wc.Scene(cloth).pin([0])
+
+
+@pytest.mark.parametrize("device", devices_present())
+def test_drag_on_light_particles_at_a_long_step_stays_bounded(device):
+    # dt c/m = 7.5 on the middle particle: explicit drag multiplied its velocity by -6.5 a step and
+    # reached 5290 m/s within 1 s. Drag taken at the new velocity damps at any step.
+    sim = wc.Simulator(_light_cloth(), integrator="xpbd", dt=0.1, strain_limit=None, device=device)
+    sim.step(10)
+    # no particle falls faster than its terminal speed m g / c (0.52 m/s for a corner's quarter cell)
+    assert np.all(np.isfinite(sim.velocities())) and np.abs(sim.velocities()).max() < 0.6
+
+
+@pytest.mark.parametrize("device", devices_present())
+@pytest.mark.parametrize("dt", [1e-2, 0.5])
+def test_a_falling_particle_reaches_its_terminal_velocity(device, dt):
+    mass, area, air_damping, g = 0.001, 0.02, 1.0, 9.81
+    c = air_damping * area  # drag coefficient [kg/s]; dt c / m = 0.2 and 10 (explicit drag diverges past 2)
+    rate = c / mass
+    wind = np.array([0.3, 0.0, 0.0])
+    material = wc.Material(density=1.0, k_structural=1.0, k_shear=1.0, k_bending=1.0, d_structural=0.0,
+                           d_shear=0.0, d_bending=0.0, air_damping=air_damping, thickness=0.002)
+    cloth = wc.Cloth([[0, 0, 1.0], [1, 0, 1.0]], springs={}, masses=[mass, mass], areas=[area, area], material=material)
+    sim = wc.Simulator(wc.Scene(cloth, gravity=(0, 0, -g), wind=wind), integrator="xpbd", dt=dt,
+                       strain_limit=None, device=device)
+    terminal = wind + [0.0, 0.0, -mass * g / c]
+    # from rest, n steps of drag at the new velocity: v_n = v_terminal (1 - (1 + dt c / m)^-n), which is
+    # v_terminal (1 - exp(-c t / m)) to first order in dt (explicit drag: (1 - dt c / m)^n)
+    sim.step(5)
+    np.testing.assert_allclose(sim.velocities(), np.tile(terminal * (1 - (1 + dt * rate) ** -5.0), (2, 1)),
+                               rtol=1e-3, atol=1e-6)
+    sim.step(max(round(20.0 / rate / dt), 10))  # 20 time constants, or 10 more steps
+    # float32 positions differenced over dt limit the velocity's precision (XPBD's v = dx / dt)
+    np.testing.assert_allclose(sim.velocities(), np.tile(terminal, (2, 1)), rtol=1e-3, atol=1e-6)
