@@ -3,6 +3,7 @@
 import numpy as np
 import pytest
 from conftest import single_spring_scene, spring_material
+from reference64 import devices_present
 
 import warp_cloth as wc
 
@@ -35,12 +36,38 @@ def test_one_pinned_end_does_not_move_and_the_free_end_stops_at_the_limit():
 
 
 def test_two_pinned_ends_nothing_moves():
+    # Pinned in the Scene, the spring never reaches the limiter (a spring with both ends pinned is left out
+    # of the limit set) ...
     scene, x0 = single_spring_scene(rest=0.5, stretch=0.5)
     scene.pin([1])
     sim = wc.Simulator(scene, dt=1.0e-3, strain_limit=0.1, device="cpu")
+    assert sim.model.limit_count == 0
     sim.set_positions(x0)
     sim.step(10)
     assert np.array_equal(sim.positions(), x0)
+
+
+@pytest.mark.parametrize("device", devices_present())
+def test_ends_held_at_run_time_are_not_moved_by_the_limiter(device):
+    # ... but one end held at run time (Control.inv_mass = 0, as a gripper holds a particle) keeps it in
+    # the set: the limiter must see that neither end can move. Particles 0 (pinned) - 1 (held) - 2 (free),
+    # both springs stretched to twice their 0.5 m; no spring force, no gravity.
+    cloth = wc.Cloth([[0, 0, 0], [0.5, 0, 0], [1.0, 0, 0]], springs={"structural": [[0, 1], [1, 2]]},
+                     masses=[0.1, 0.1, 0.1], material=spring_material(k=0.0))
+    sim = wc.Simulator(wc.Scene(cloth, gravity=(0, 0, 0)).pin([0]), dt=1.0e-3, strain_limit=0.1, device=device)
+    assert sim.model.limit_count == 2
+    inv_mass = sim.control.inv_mass.numpy()
+    inv_mass[1] = 0.0
+    sim.control.inv_mass.assign(inv_mass)
+    x0 = np.array([[0, 0, 0], [1.0, 0, 0], [2.0, 0, 0]], dtype=np.float32)
+    sim.set_positions(x0)
+    sim.step(1)
+    x = sim.positions()
+    assert np.array_equal(x[:2], x0[:2])  # both ends of spring 0-1 stay, finite
+    assert x[2, 0] == pytest.approx(1.55, rel=1e-6)  # the limiter did run: the free end is pulled to 1.1 l0
+    sim.step(9)
+    assert np.array_equal(sim.positions()[:2], x0[:2])
+    assert np.all(np.isfinite(sim.positions()))
 
 
 def test_equal_masses_share_the_correction():
