@@ -5,6 +5,7 @@ import math
 import numpy as np
 import pytest
 from conftest import single_spring_scene, spring_material
+from reference64 import DoublePrecisionReference, devices_present
 
 import warp_cloth as wc
 
@@ -145,3 +146,38 @@ def test_wind_can_change_during_a_run():
     np.testing.assert_allclose(sim.velocities()[:, 1], 3.0 * (1 - math.exp(-1.0 * 2.0)), rtol=2e-3)
     with pytest.raises(ValueError, match="wind"):
         sim.control.set_wind((0.0, math.nan, 0.0))
+
+
+@pytest.mark.parametrize("device", devices_present())
+@pytest.mark.parametrize("serial", [True, False])
+def test_a_lattice_with_unequal_spacings_uses_each_springs_own_rest_length(device, serial):
+    a, b, nx, ny = 0.04, 0.07, 6, 5  # 6 x 5: interior particles (the branch-free paths) and edges
+    material = wc.Material(density=0.2, k_structural=20.0, k_shear=5.0, k_bending=2.0, d_structural=0.01,
+                           d_shear=0.005, d_bending=0.002, air_damping=0.3, thickness=0.002)
+    cloth = wc.Cloth.grid(nx=nx, ny=ny, spacing=(a, b), material=material, origin=(0, 0, 1.0), plane="xz")
+    # the geometry: springs along i come first in each type, then those along j
+    along_i, along_j, bend_i, bend_j = (nx - 1) * ny, nx * (ny - 1), (nx - 2) * ny, nx * (ny - 2)
+    np.testing.assert_allclose(cloth.rest_lengths("structural"), [a] * along_i + [b] * along_j, rtol=1e-6)
+    np.testing.assert_allclose(cloth.rest_lengths("shear"), np.hypot(a, b), rtol=1e-6)
+    np.testing.assert_allclose(cloth.rest_lengths("bending"), [2 * a] * bend_i + [2 * b] * bend_j, rtol=1e-6)
+    # the lattice kernels compute rest lengths from the spacings: run them against a float64 twin
+    # whose rest lengths are the distances in the lattice as laid out here
+    jj, ii = np.mgrid[0:ny, 0:nx]
+    laid_out = np.stack([ii.reshape(-1) * a, np.zeros(nx * ny), 1.0 - jj.reshape(-1) * b], axis=1)
+    sim = wc.Simulator(wc.Scene(cloth).pin([0, nx - 1]), dt=1e-3, strain_limit=None, spring_kernel="lattice",
+                       serial=serial, device=device)
+    assert sim.solver.use_lattice
+    reference = DoublePrecisionReference(sim.model, laid_out, dt=1e-3, strain_limit=None, iterations=1,
+                                         physics={"rest_positions": laid_out})
+    # start sheared and squeezed, so every spring type is far from rest and the bending springs push
+    start = laid_out + np.outer(jj.reshape(-1), [0.3 * a, 0.0, 0.2 * b]) * (ii.reshape(-1, 1) > 0)
+    start[[0, nx - 1]] = laid_out[[0, nx - 1]]
+    sim.set_positions(start.astype(np.float32))
+    reference.x = start.astype(np.float32).astype(np.float64)
+    for _ in range(200):
+        reference.step()
+    sim.step(200)
+    moved = np.abs(reference.x - start).max()
+    assert moved > 0.02
+    # float32 rounding: 0.14 um (measured, CPU); a bending spring at 2 b instead of 2 a: 27 mm or more
+    np.testing.assert_allclose(sim.positions(), reference.x, atol=1e-5)
