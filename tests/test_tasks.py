@@ -1,5 +1,7 @@
 """Hang, Spread and Fold run end to end with UR5 arms and produce their metrics."""
 
+from types import SimpleNamespace
+
 import numpy as np
 import pytest
 
@@ -34,6 +36,26 @@ def test_spread_pulls_a_slack_towel_out_flat():
 def test_fold_brings_the_matched_particles_within_ten_percent_of_the_side():
     result = wc.tasks.Fold(_towel()).run(dt=1e-3, device="cpu")
     assert result.metrics["fold_error"] < 0.10
+
+
+def test_fold_error_scores_a_flat_towel_far_from_a_folded_one():
+    task = wc.tasks.Fold(_towel())
+    lattice = task.cloth.lattice
+    nx, ny = lattice.nx, lattice.ny
+    assert (nx, ny) == (7, 7)
+
+    def score(positions):
+        return task.metrics(SimpleNamespace(positions=lambda world=0: positions))["fold_error"]
+
+    flat = task.cloth.positions.astype(np.float64)
+    # flat, row r of the moving half lies (ny - 1 - 2 r) spacings from its mirror row: rows 0..2 at
+    # 6, 4 and 2 spacings, a mean of 4 over the side's 6 spacings
+    assert score(flat) == pytest.approx(4 / 6, rel=1e-6)
+    # folded: each moving row lies on its mirror row, 4 mm above it: 4 mm over the 0.3 m side
+    rows = flat.reshape(ny, nx, 3).copy()
+    half = ny // 2
+    rows[:half] = rows[::-1][:half] + [0.0, 0.0, 0.004]
+    assert score(rows.reshape(-1, 3)) == pytest.approx(0.004 / 0.3, rel=1e-6)
 
 
 def test_coverage_of_a_flat_lattice_is_its_area():
