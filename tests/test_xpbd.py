@@ -1,5 +1,7 @@
 """XPBD: exact static springs, convergence to the force-based rest shape with iterations, stability, pins."""
 
+import itertools
+
 import numpy as np
 import pytest
 from reference64 import devices_present
@@ -46,7 +48,7 @@ def test_xpbd_stays_bounded_at_a_frame_step_for_very_stiff_springs():
     assert sim.stable_dt() == float("inf")
     result = sim.run(2.0, fps=30)
     assert np.all(np.isfinite(sim.positions())) and result.metrics["max_speed"] < 1.0
-    # Bounded, but 8 sweeps cannot make k = 1e6 rigid at 1/30 s: it stretches by 0.28 (measured);
+    # Bounded, but 8 sweeps cannot make k = 1e6 rigid at 1/30 s: it stretches by 0.27 (measured);
     # forward-integrated springs that stiff would need dt below 1e-5 s.
     assert 0.1 < result.metrics["max_strain"] < 0.5
 
@@ -111,3 +113,16 @@ def test_a_falling_particle_reaches_its_terminal_velocity(device, dt):
     sim.step(max(round(20.0 / rate / dt), 10))  # 20 time constants, or 10 more steps
     # float32 positions differenced over dt limit the velocity's precision (XPBD's v = dx / dt)
     np.testing.assert_allclose(sim.velocities(), np.tile(terminal, (2, 1)), rtol=1e-3, atol=1e-6)
+
+
+@pytest.mark.parametrize("strain_limit", [None, 0.1])
+def test_xpbd_stays_bounded_at_the_corners_of_the_extremes_sweep(strain_limit):
+    # the README's sweep, coarse: stiffness x particle mass x dt at their extremes (the full sweep,
+    # every decade and two damping ratios, found no divergent run either)
+    for k, mass, dt in itertools.product([1e-3, 1e6], [1e-5, 10.0], [1e-3, 0.1]):
+        sim = wc.Simulator(_light_cloth(k=k, mass=mass), integrator="xpbd", dt=dt, strain_limit=strain_limit,
+                           device="cpu")
+        sim.step(min(round(1.0 / dt), 100))
+        x, v = sim.positions(), sim.velocities()
+        # at most a free fall's 9.81 m/s and 4.9 m after 1 s (no ground): bounded
+        assert np.all(np.isfinite(x)) and np.abs(v).max() < 10.0 and np.abs(x).max() < 5.0, (k, mass, dt)
