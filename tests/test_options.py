@@ -63,6 +63,12 @@ PROBES = {
     "divergence.max_speed": (100.0, {}, lambda sim: sim.max_speed, 100.0),
     "divergence.max_distance": (50.0, {}, lambda sim: sim.max_distance, 50.0),
     "divergence.policy": ("freeze", {}, lambda sim: sim.on_divergence, "freeze"),
+    "health.on_violation": ("raise", {}, lambda sim: sim.health.on_violation, "raise"),
+    "health.max_oscillation": (3.0, {}, lambda sim: sim.health.bounds()["oscillation"], 3.0),
+    "health.strain_tolerance": (0.2, {}, lambda sim: sim.health.bounds()["max_strain"], pytest.approx(0.12)),
+    "health.energy_tolerance": (2.0, {}, lambda sim: sim.health.energy_tolerance, 2.0),
+    "health.penetration_tolerance": (0.25, {}, lambda sim: sim.health.bounds()["collider_penetration"],
+                                     pytest.approx(0.25 * 0.002)),
 }
 
 

@@ -7,6 +7,7 @@
     implicit         cg_tolerance, cg_max_iterations
     xpbd             iterations
     divergence       max_speed, max_distance, policy
+    health           on_violation, max_oscillation, strain_tolerance, energy_tolerance, penetration_tolerance
 
 Every field carries a ``Spec`` (warp_cloth._validate): its type, unit, range or choices and one line
 of help, and a flat name, the Simulator keyword (``strain_limiting.tau`` is ``strain_limit``). The
@@ -39,6 +40,7 @@ __all__ = [
     "FIELDS",
     "GROUPS",
     "DivergenceOptions",
+    "HealthOptions",
     "ImplicitOptions",
     "OptionField",
     "SelfContactOptions",
@@ -180,6 +182,29 @@ class DivergenceOptions(_Group):
 
 
 @dataclass(frozen=True)
+class HealthOptions(_Group):
+    """The contracts every run is checked against, per world and frame (warp_cloth.health), and what a
+    violation does."""
+
+    group: ClassVar[str] = "health"
+    on_violation: str = option(
+        "warn", str, "on a broken contract: warn (HealthWarning), raise HealthViolation, or freeze that world and "
+        "go on", flat="on_violation", choices=("warn", "raise", "freeze"))
+    max_oscillation: float = option(
+        10.0, float, "a free particle faster than its frame's travel explains by more than this is jittering",
+        flat="health_max_oscillation", unit="m/s", low=0.0, low_open=True)
+    strain_tolerance: float = option(
+        0.5, float, "with strain limiting, a strain above (1 + this) x tau means the limiter failed",
+        flat="health_strain_tolerance", low=0.0)
+    energy_tolerance: float = option(
+        0.5, float, "energy gain allowed beyond what gravity, wind and the drivers add, in units of the world's "
+        "mass x g x cloth diagonal", flat="health_energy_tolerance", low=0.0)
+    penetration_tolerance: float = option(
+        0.5, float, "the deepest allowed penetration into a collider or into the cloth, in cloth (or collision) "
+        "thicknesses", flat="health_penetration_tolerance", low=0.0)
+
+
+@dataclass(frozen=True)
 class SimOptions:
     """Every option of a Simulator, one frozen group each (see the module docstring)."""
 
@@ -190,6 +215,7 @@ class SimOptions:
     implicit: ImplicitOptions = field(default_factory=ImplicitOptions)
     xpbd: XPBDOptions = field(default_factory=XPBDOptions)
     divergence: DivergenceOptions = field(default_factory=DivergenceOptions)
+    health: HealthOptions = field(default_factory=HealthOptions)
 
     def __post_init__(self):
         for f in fields(self):

@@ -61,6 +61,7 @@ class FrameRecorder:
             raise ConfigurationError(
                 f"duration * fps must give at least one frame, got {duration} s at {fps} fps"
             )
+        _fit_dt_to_run(sim, duration, fps)
         if usd is not None and not Path(usd).parent.is_dir():
             raise ConfigurationError(f"usd: directory {Path(usd).parent} does not exist")
         self.usd, self.keep_frames = usd, keep_frames
@@ -74,6 +75,10 @@ class FrameRecorder:
             self._record_poses(every_collider=True)
         self.start_step = sim.steps
         self.targets = [self.start_step + round(frame / (fps * sim.dt)) for frame in range(1, self.frame_count + 1)]
+        if self.targets[-1] == self.start_step:
+            raise ConfigurationError(
+                f"this run would take zero steps (dt = {sim.dt:g} s, duration = {duration:g} s, fps = {fps:g}): "
+                "use a smaller dt or a longer duration")
         self.frame_times, t, steps = [sim.time], sim.time, sim.steps
         for target in self.targets:
             t += (target - steps) * sim.dt
@@ -99,6 +104,8 @@ class FrameRecorder:
         sim = self.sim
         steps = sim.steps - self.start_step
         world_metrics = [sim.metrics(world) for world in range(sim.world_count)]
+        for world, entry in enumerate(world_metrics):
+            entry["health"] = sim.health.report(world)
         metrics = dict(world_metrics[0]) if sim.world_count == 1 else {
             "worlds": sim.world_count, "particles": sim.model.particle_count, "springs": sim.model.spring_count,
             "failed_worlds": len(sim.failed)}
@@ -121,6 +128,22 @@ class FrameRecorder:
         return RunResult(metrics=metrics, frames=self.frame_count, usd=None if self.usd is None else str(self.usd),
                          positions=self.frames if self.keep_frames else [], cloth=cloth, world_metrics=world_metrics,
                          failed=dict(sim.failed))
+
+
+def _fit_dt_to_run(sim, duration: float, fps: float) -> None:
+    """dt="auto" takes at most a frame (1 / fps) and the run; a given dt longer than either is refused."""
+    frame = 1.0 / fps
+    if sim._auto_dt:
+        sim.dt = min(sim._auto_dt_value, frame, duration)
+        return
+    if sim.dt > frame:
+        raise ConfigurationError(
+            f"dt = {sim.dt:g} s is longer than a frame (1 / fps = {frame:g} s at fps = {fps:g}): frames would be "
+            f"rounded to whole steps or take none; use dt <= {frame:g}, a lower fps, or dt=\"auto\"")
+    if sim.dt > duration:
+        raise ConfigurationError(
+            f"dt = {sim.dt:g} s is longer than the run (duration = {duration:g} s): use dt <= {duration:g} "
+            "or a longer duration")
 
 
 def world_metrics(sim, world: int) -> dict:

@@ -18,6 +18,7 @@ from .collision import ContactPasses
 from .divergence import check_divergence, freeze_world
 from .errors import ConfigurationError
 from .gripper_state import GripperDriver
+from .health import HealthMonitor
 from .kernels import diagnostics
 from .model import Model, State
 from .options import resolve as resolve_options
@@ -82,7 +83,7 @@ class Simulator:
         self.on_divergence = options.divergence.policy
         self.failed: dict = {}
         """World -> why it was stopped (with on_divergence="freeze")."""
-        auto_dt = stepping.dt == "auto"
+        auto_dt = self._auto_dt = stepping.dt == "auto"
         self.dt = 1.0 if auto_dt else stepping.dt
         self.max_speed = options.divergence.max_speed
         self.max_distance = options.divergence.max_distance
@@ -135,6 +136,9 @@ class Simulator:
         self._load_kernels()
         self._grippers = GripperDriver(self.scenes, self.model)
         """The grippers' run state (which particles each holds, per world) and driving."""
+        self._auto_dt_value = self.dt
+        self.health = HealthMonitor(self, options.health)
+        """Each run's health measures per world and what a broken contract does (warp_cloth.health)."""
 
     # --- state access -------------------------------------------------------------------------
     @property
@@ -275,8 +279,13 @@ class Simulator:
         With several worlds, ``result.world_metrics[k]`` holds world k's measures, ``metrics`` the
         run's (steps, times, world-steps per second), ``positions`` every world's particles, and
         the USD file shows world ``usd_world``.
+
+        dt may not be longer than a frame (1 / fps) or the run; ``dt="auto"`` takes at most either.
+        Every world's ``health`` (warp_cloth.health) is measured each frame and reported in its metrics;
+        a broken contract warns, raises or freezes the world (``on_violation``).
         """
         recorder = FrameRecorder(self, duration, fps, usd, keep_frames, usd_world)
+        self.health.begin()
         targets = recorder.targets
         has_grippers = self._grippers.active
         if has_grippers:
@@ -296,11 +305,13 @@ class Simulator:
                                     self.time + (target - self.steps) * self.dt)
             self.step(target - self.steps)
             self.check()
+            self.health.frame()
             recorder.frame_done()
             if bar is not None:
                 bar.update(1)
         wp.synchronize_device(self.device)
         wall = time.perf_counter() - wall_start
+        self.health.finish()
         if bar is not None:
             bar.close()
         return recorder.result(wall)
