@@ -167,6 +167,8 @@ class HealthMonitor:
             best["collider_penetration"][world] = max(best["collider_penetration"][world],
                                                       row[dk.HEALTH_COLLIDER_DEPTH])
             if row[dk.HEALTH_DRIVEN_Z] > -dk.NON_FINITE:
+                if not self._driver_z0[world] > -dk.NON_FINITE:  # the first frame with held particles
+                    self._driver_z0[world] = row[dk.HEALTH_DRIVEN_Z]
                 self._rise[world] = max(self._rise[world], row[dk.HEALTH_DRIVEN_Z] - self._driver_z0[world])
                 self._driver_speed[world] = max(self._driver_speed[world], row[dk.HEALTH_DRIVEN_SPEED])
             if colliders_now is not None:
