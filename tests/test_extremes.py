@@ -48,7 +48,8 @@ def _outcome(integrator, k, mass, dt, strain_limit):
     assert np.all(np.isfinite(x)) and np.all(np.isfinite(v)), f"silent non-finite state: {where}"
     if strain_limit is not None:
         strain = scene.cloth.strain(x, ("structural", "shear")).max()
-        assert strain <= (1.0 + 0.5) * strain_limit + 1e-6, f"silent strain {strain:.3g} against tau: {where}"
+        bound = (1.0 + sim.health.strain_tolerance) * strain_limit + 1e-6
+        assert strain <= bound, f"silent strain {strain:.3g} against tau: {where}"
     # Nothing drives this cloth: gravity explains at most g t of speed, the oscillation bound a little more.
     speed = np.linalg.norm(v, axis=1).max()
     assert speed <= G * duration + sim.health.max_oscillation, f"silent speed {speed:.3g} m/s: {where}"

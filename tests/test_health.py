@@ -42,7 +42,7 @@ def test_strain_limiter_that_cannot_hold_tau_warns_by_default():
     # Springs with both ends pinned are out of the limiter's reach: strain stays 0.5 against tau 0.1.
     sim = wc.Simulator(_stretched_scene(), device="cpu", strain_limit=0.1)
     _stretch(sim)
-    with pytest.warns(HealthWarning, match=r"world 0: max_strain = 0\.5 is above its bound 0\.15 .*strain"):
+    with pytest.warns(HealthWarning, match=r"world 0: max_strain = 0\.5 is above its bound 0\.2 .*strain"):
         result = sim.run(0.1, 30)
     health = result.metrics["health"]
     assert not health["ok"] and [v["measure"] for v in health["violations"]] == ["max_strain"]
@@ -55,7 +55,7 @@ def test_raise_policy_raises_with_the_measure():
     with pytest.raises(HealthViolation) as caught:
         sim.run(0.1, 30)
     assert (caught.value.world, caught.value.measure) == (0, "max_strain")
-    assert caught.value.value == pytest.approx(0.5, rel=1e-5) and caught.value.bound == pytest.approx(0.15)
+    assert caught.value.value == pytest.approx(0.5, rel=1e-5) and caught.value.bound == pytest.approx(0.2)
     assert isinstance(caught.value, wc.WarpClothError)
 
 

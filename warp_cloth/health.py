@@ -5,7 +5,7 @@ state into a few numbers and one readback brings them to the host:
 
 - ``max_strain``: the largest stretch ``l / l0 - 1`` of the structural, shear and stitch springs
   (the ones strain limiting holds). With strain limiting on, a strain above
-  ``(1 + health.strain_tolerance) * tau`` is a violation: the limiter did not hold tau.
+  ``(1 + health.strain_tolerance) * tau`` (default 2 tau) is a violation: the limiter did not hold tau.
 - ``max_speed`` [m/s], and ``oscillation`` [m/s]: over free particles, the largest
   ``|v| - |x(frame end) - x(frame start)| / frame time``, the speed that the frame's travel does not
   explain. A particle jittering at 90 m/s within 1 cm scores ~90; steady motion scores ~0, uniform
@@ -96,7 +96,7 @@ class HealthMonitor:
         rest = model.rest_positions.reshape(worlds, n, 3).astype(np.float64)
         self.world_size = np.linalg.norm(rest.max(axis=1) - rest.min(axis=1), axis=1)
         self.gravity = float(np.linalg.norm(np.asarray(sim.scene.gravity, dtype=np.float64)))
-        self._reports: list = [None] * worlds
+        self._launches: dict = {}  # id(State) -> recorded launches reading it
 
     # --- one run ------------------------------------------------------------------------------
     def begin(self) -> None:
@@ -124,22 +124,35 @@ class HealthMonitor:
         self._wind = float(np.linalg.norm(sim.control.wind.numpy()[0]))
 
     def _measure(self, frame_time: float) -> np.ndarray:
-        sim, model = self.sim, self.sim.model
+        """This frame's measures, (worlds, HEALTH_SLOTS); the launches are recorded once per State buffer."""
+        sim = self.sim
         state = sim.state
+        launches = self._launches.get(id(state))
+        if launches is None:
+            launches = self._launches[id(state)] = self._record(state)
         wp.copy(self._measures, self._template)
-        wp.launch(dk.measure_particle_health, dim=model.particle_count,
-                  inputs=[model.inv_mass, model.gravity, model.world_particles, state.x, state.v,
-                          sim.control.inv_mass, self._frame_start, frame_time], outputs=[self._measures],
-                  device=sim.device)
-        if model.spring_count:
-            wp.launch(dk.measure_spring_health, dim=model.spring_count,
-                      inputs=[model.spring_indices, model.spring_rest_length, model.spring_stiffness, self._limited,
-                              model.world_particles, state.x], outputs=[self._measures], device=sim.device)
-        if model.colliders is not None:
-            wp.launch(dk.measure_collider_depth, dim=model.particle_count,
-                      inputs=[model.colliders, state.x, state.collider_pose], outputs=[self._measures],
-                      device=sim.device)
+        launches[0].set_param_by_name("frame_time", frame_time)
+        for command in launches:
+            command.launch()
         return self._measures.numpy().reshape(sim.world_count, dk.HEALTH_SLOTS).astype(np.float64)
+
+    def _record(self, state) -> list:
+        sim, model = self.sim, self.sim.model
+        commands = [wp.launch(dk.measure_particle_health, dim=model.particle_count,
+                              inputs=[model.inv_mass, model.gravity, model.world_particles, state.x, state.v,
+                                      sim.control.inv_mass, self._frame_start, 1.0], outputs=[self._measures],
+                              device=sim.device, record_cmd=True)]
+        if model.spring_count:
+            commands.append(wp.launch(
+                dk.measure_spring_health, dim=model.spring_count,
+                inputs=[model.spring_indices, model.spring_rest_length, model.spring_stiffness, self._limited,
+                        model.world_particles, state.x], outputs=[self._measures], device=sim.device,
+                record_cmd=True))
+        if model.colliders is not None:
+            commands.append(wp.launch(dk.measure_collider_depth, dim=model.particle_count,
+                                      inputs=[model.colliders, state.x, state.collider_pose],
+                                      outputs=[self._measures], device=sim.device, record_cmd=True))
+        return commands
 
     def _collider_heights(self, t: float) -> list:
         """Per world, each moving collider's translation [m] at time t."""

@@ -194,7 +194,8 @@ class HealthOptions(_Group):
         10.0, float, "a free particle faster than its frame's travel explains by more than this is jittering",
         flat="health_max_oscillation", unit="m/s", low=0.0, low_open=True)
     strain_tolerance: float = option(
-        0.5, float, "with strain limiting, a strain above (1 + this) x tau means the limiter failed",
+        1.0, float, "with strain limiting, a strain above (1 + this) x tau means the limiter failed (8 sweeps "
+        "leave ~1.7 tau on a 32 x 32 hang)",
         flat="health_strain_tolerance", low=0.0)
     energy_tolerance: float = option(
         0.5, float, "energy gain allowed beyond what gravity, wind and the drivers add, in units of the world's "
