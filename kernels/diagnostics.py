@@ -14,7 +14,7 @@ NON_FINITE = 1.0e30
 
 # Slots of one world's row in the health measures (HEALTH_SLOTS floats per world).
 HEALTH_SPEED, HEALTH_OSCILLATION, HEALTH_ENERGY, HEALTH_STRAIN = 0, 1, 2, 3
-HEALTH_DRIVEN_Z, HEALTH_DRIVEN_SPEED, HEALTH_COLLIDER_DEPTH = 4, 5, 6
+HEALTH_DRIVEN_Z, HEALTH_DRIVEN_SPEED, HEALTH_COLLIDER_DEPTH, HEALTH_ELASTIC = 4, 5, 6, 7
 HEALTH_SLOTS = 8
 
 
@@ -72,18 +72,23 @@ def measure_spring_health(
     world_particles: int,
     # State in:
     x: wp.array(dtype=wp.vec3),
+    # Control:
+    inv_mass: wp.array(dtype=float),
     # Out: HEALTH_SLOTS per world (as measure_particle_health)
     health: wp.array(dtype=float),
 ):
     """Per world: elastic energy 0.5 k (l - l0)^2 summed over every spring, and the largest stretch
-    l / l0 - 1 over the springs marked in ``limited`` (structural and shear, the limiter's)."""
+    l / l0 - 1 over the springs marked in ``limited`` (structural, shear, stitch: the limiter's) that
+    have a free end (the limiter cannot shorten a spring whose both ends are held or driven)."""
     s = wp.tid()
     i = pairs[s][0]
+    j = pairs[s][1]
     row = (i / world_particles) * HEALTH_SLOTS
-    length = wp.length(x[pairs[s][1]] - x[i])
+    length = wp.length(x[j] - x[i])
     stretch = length - rest_length[s]
-    wp.atomic_add(health, row + HEALTH_ENERGY, wp.min(0.5 * stiffness[s] * stretch * stretch, NON_FINITE))
-    if limited[s] == 1 and rest_length[s] > 0.0:
+    wp.atomic_add(health, row + HEALTH_ELASTIC, wp.min(0.5 * stiffness[s] * stretch * stretch, NON_FINITE))
+    free = inv_mass[i] > 0.0 or inv_mass[j] > 0.0
+    if limited[s] == 1 and rest_length[s] > 0.0 and free:
         wp.atomic_max(health, row + HEALTH_STRAIN, finite_or_big(stretch / rest_length[s]))
 
 

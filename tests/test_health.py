@@ -16,10 +16,14 @@ NO_DRAG = dataclasses.replace(wc.materials.SEED_TABLE_I, air_damping=0.0)
 
 
 def _stretched_scene(factor=1.5, n=4):
-    """An n x n grid, every particle pinned, stretched by ``factor``: its strain is factor - 1 exactly."""
+    """An n x n grid pinned but for particle 5 (inside), to be stretched by ``factor`` (``_stretch``).
+
+    Particle 5 lies between pinned neighbours 1.5 spacings apart on each side: wherever the limiter puts
+    it, one of two opposite springs is at least ``factor`` rest lengths long, so the strain stays >= 0.5.
+    """
     cloth = wc.Cloth.grid(nx=n, ny=n, spacing=SPACING)
     scene = wc.Scene(cloth, gravity=(0.0, 0.0, 0.0), ground=False)
-    scene.pin(list(range(cloth.particle_count)))
+    scene.pin([p for p in range(cloth.particle_count) if p != 5])
     return scene
 
 
@@ -33,7 +37,7 @@ def test_strain_beyond_tau_without_limiting_is_reported_not_flagged():
     with warnings.catch_warnings():
         warnings.simplefilter("error")
         health = sim.run(0.1, 30).metrics["health"]
-    assert health["max_strain"] == pytest.approx(0.5, rel=1e-5)
+    assert 0.5 - 1e-5 <= health["max_strain"] < 0.55  # particle 5 drifts a little (bending springs pull it)
     assert health["bounds"]["max_strain"] is None and health["ok"]
     assert health["steps"] == 100
 
@@ -42,9 +46,10 @@ def test_strain_limiter_that_cannot_hold_tau_warns_by_default():
     # Springs with both ends pinned are out of the limiter's reach: strain stays 0.5 against tau 0.1.
     sim = wc.Simulator(_stretched_scene(), device="cpu", strain_limit=0.1)
     _stretch(sim)
-    with pytest.warns(HealthWarning, match=r"world 0: max_strain = 0\.5 is above its bound 0\.2 .*strain"):
+    with pytest.warns(HealthWarning, match=r"world 0: max_strain = \d\.\d+ is above its bound 0\.2 .*strain"):
         result = sim.run(0.1, 30)
     health = result.metrics["health"]
+    assert health["max_strain"] >= 0.5 - 1e-5
     assert not health["ok"] and [v["measure"] for v in health["violations"]] == ["max_strain"]
     assert result.failed == {}
 
@@ -55,7 +60,7 @@ def test_raise_policy_raises_with_the_measure():
     with pytest.raises(HealthViolation) as caught:
         sim.run(0.1, 30)
     assert (caught.value.world, caught.value.measure) == (0, "max_strain")
-    assert caught.value.value == pytest.approx(0.5, rel=1e-5) and caught.value.bound == pytest.approx(0.2)
+    assert caught.value.value >= 0.5 - 1e-5 and caught.value.bound == pytest.approx(0.2)
     assert isinstance(caught.value, wc.WarpClothError)
 
 
@@ -74,18 +79,25 @@ def test_freeze_policy_freezes_only_the_bad_world():
 
 
 def test_jitter_within_a_centimetre_is_oscillation():
-    """Hand-made frame: velocities of +-90 m/s while nothing moved scores 90 m/s; the divergence check passes."""
+    """Hand-made frames: velocities of +-90 m/s while nothing moved score 90 m/s once it lasts two frames;
+    the divergence check passes them."""
     cloth = wc.Cloth.grid(nx=4, ny=4, spacing=SPACING)
     sim = wc.Simulator(wc.Scene(cloth, gravity=(0.0, 0.0, 0.0), ground=False), device="cpu")
     sim.health.begin()
     v = np.zeros((cloth.particle_count, 3))
     v[:, 2] = np.where(np.arange(cloth.particle_count) % 2, 90.0, -90.0)
     sim.set_velocities(v)
-    sim.time += 1.0 / 30.0  # a frame in which the particles went nowhere
-    sim.check()
-    with pytest.warns(HealthWarning) as caught:  # and energy_gain: the velocities came from nowhere
-        sim.health.frame()
-    assert any("world 0: oscillation = 90 m/s is above its bound 10 m/s" in str(w.message) for w in caught)
+    messages = []
+    for frame in range(2):
+        sim.time += 1.0 / 30.0  # a frame in which the particles went nowhere
+        sim.check()
+        with warnings.catch_warnings(record=True) as caught:
+            warnings.simplefilter("always")
+            sim.health.frame()
+        messages += [str(w.message) for w in caught if w.category is HealthWarning]
+        if frame == 0:  # one frame is a spike, not jitter
+            assert sim.health.report(0)["oscillation"] == 0.0
+    assert any("world 0: oscillation = 90 m/s is above its bound 10 m/s" in m for m in messages)
     report = sim.health.report(0)
     assert report["oscillation"] == pytest.approx(90.0) and report["max_speed"] == pytest.approx(90.0)
 
@@ -138,6 +150,19 @@ def test_particle_pushed_into_a_box_reports_its_depth():
     with pytest.warns(HealthWarning, match="collider_penetration = 0.01 m"):
         health = sim.run(0.1, 30).metrics["health"]
     assert health["collider_penetration"] == pytest.approx(0.01, abs=1e-6)
+
+
+def test_layers_closer_than_the_thickness_report_self_penetration():
+    cloth = wc.Cloth.grid(nx=4, ny=4, spacing=SPACING)
+    scene = wc.Scene(cloth, gravity=(0.0, 0.0, 0.0), ground=False)
+    scene.pin(list(range(cloth.particle_count)))
+    sim = wc.Simulator(scene, device="cpu", self_collision=True)  # thickness 2 mm: bound 1 mm
+    x = cloth.positions.copy()
+    x[15] = x[0] + [0.0, 0.0, 0.0005]  # the far corner folded onto particle 0, 0.5 mm above it
+    sim.set_positions(x)
+    with pytest.warns(HealthWarning, match="self_penetration = 0.0015 m is above its bound 0.001 m"):
+        health = sim.run(0.1, 30).metrics["health"]
+    assert health["self_penetration"] == pytest.approx(0.0015, abs=1e-6)
 
 
 def test_valid_run_is_bitwise_the_same_and_healthy():

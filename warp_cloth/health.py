@@ -4,19 +4,21 @@ Every frame of ``Simulator.run`` two or three small kernels (kernels/diagnostics
 state into a few numbers and one readback brings them to the host:
 
 - ``max_strain``: the largest stretch ``l / l0 - 1`` of the structural, shear and stitch springs
-  (the ones strain limiting holds). With strain limiting on, a strain above
+  (the ones strain limiting holds) with a free end. With strain limiting on, a strain above
   ``(1 + health.strain_tolerance) * tau`` (default 2 tau) is a violation: the limiter did not hold tau.
 - ``max_speed`` [m/s], and ``oscillation`` [m/s]: over free particles, the largest
   ``|v| - |x(frame end) - x(frame start)| / frame time``, the speed that the frame's travel does not
-  explain. A particle jittering at 90 m/s within 1 cm scores ~90; steady motion scores ~0, uniform
-  acceleration from rest g T / 2. Above ``health.max_oscillation`` it is a violation (a bounded
-  instability the divergence check, which looks at |x| and |v| only, lets pass).
-- ``energy_gain`` [J]: the largest rise over the run of kinetic + gravitational + elastic energy of
-  the particles with mass, and ``energy_budget`` [J], what gravity, wind and the drivers may have
-  added: ``M (g (rise of the held or pinned particles) + g (rise of the moving colliders)
-  + 2 (v_drivers + |wind| + v_colliders)^2)`` with M the world's mass, plus a tolerance
-  ``health.energy_tolerance * M max(g, 1) L`` (L: the cloth's rest diagonal). A gain above the budget
-  is a violation (the integrator is adding energy).
+  explain, sustained over two frames (the smaller of two frames' values: a grasp or one strain-limit
+  correction is a one-frame spike). A particle jittering at 90 m/s within 1 cm scores ~90; steady
+  motion scores ~0, uniform acceleration from rest g T / 2. Above ``health.max_oscillation`` it is a
+  violation (a bounded instability the divergence check, which looks at |x| and |v| only, lets pass).
+- ``energy_gain`` [J]: the largest rise over the run of the kinetic + gravitational energy of the
+  particles with mass, and ``energy_budget`` [J], what may explain it: the elastic and kinetic energy
+  the run started with (INITIAL_ENERGY_FACTOR = 5 times: a symplectic step near its limit misreads
+  kinetic energy by up to that), gravity, wind and the drivers: ``M (g (rise of the held or pinned
+  particles) + g (rise of the moving colliders) + 2 (v_drivers + |wind| + v_colliders)^2)`` with M the
+  world's mass, plus ``health.energy_tolerance * M max(g, 1) L`` (L: the cloth's rest diagonal). A gain
+  above the budget is a violation (the integrator is adding energy).
 - ``collider_penetration`` [m]: the deepest a particle lies inside a collider; ``self_penetration`` [m]:
   with self-collision on, the thickness minus the closest distance of two particles that the contact
   pass keeps apart (measured at the end of the run on the host; None when self-collision is off).
@@ -43,7 +45,36 @@ from .kernels import diagnostics as dk
 from .materials import SPRING_TYPES
 from .model import LIMITED_SPRING_TYPES, _spring_topology
 
-__all__ = ["HealthMonitor", "HealthViolation", "HealthWarning"]
+__all__ = ["INITIAL_ENERGY_FACTOR", "HealthMonitor", "HealthViolation", "HealthWarning", "close_pairs"]
+
+
+def close_pairs(x: np.ndarray, radius: float) -> tuple:
+    """Index pairs (i < j) of points of ``x`` (n, 3) closer than ``radius``: a hash of cells ``radius`` wide."""
+    cells = np.floor(x / radius).astype(np.int64)
+    primes = np.array([73856093, 19349663, 83492791], dtype=np.int64)
+
+    def key(c):
+        return (c * primes).sum(axis=1)  # collisions only add candidates: distances decide
+
+    order = np.argsort(key(cells), kind="stable")
+    sorted_keys = key(cells)[order]
+    found_i, found_j = [], []
+    for offset in np.array(np.meshgrid([-1, 0, 1], [-1, 0, 1], [-1, 0, 1])).T.reshape(-1, 3):
+        wanted = key(cells + offset)
+        lo, hi = np.searchsorted(sorted_keys, wanted, "left"), np.searchsorted(sorted_keys, wanted, "right")
+        counts = hi - lo
+        if not counts.sum():
+            continue
+        i = np.repeat(np.arange(len(x)), counts)
+        starts = np.repeat(lo - np.concatenate([[0], np.cumsum(counts)[:-1]]), counts)
+        j = order[starts + np.arange(counts.sum())]
+        keep = (i < j) & (np.linalg.norm(x[i] - x[j], axis=1) < radius)
+        found_i.append(i[keep])
+        found_j.append(j[keep])
+    if not found_i:
+        return np.zeros(0, dtype=np.int64), np.zeros(0, dtype=np.int64)
+    pairs = np.unique(np.stack([np.concatenate(found_i), np.concatenate(found_j)], axis=1), axis=0)
+    return pairs[:, 0], pairs[:, 1]
 
 
 class HealthWarning(UserWarning):
@@ -60,6 +91,10 @@ class HealthViolation(WarpClothError, RuntimeError):
         super().__init__(message)
         self.world, self.measure, self.value, self.bound, self.step = world, measure, value, bound, step
 
+
+# A symplectic step near its stability limit reads velocities half a step off: the kinetic energy it shows
+# can be up to ~5x the energy the state holds (1 / (1 - (omega dt / 2)^2) at 0.9 of the limit).
+INITIAL_ENERGY_FACTOR = 5.0
 
 _ADVICE = {
     "max_strain": "strain limiting did not hold tau: use a smaller dt, more strain_limit_iterations, or a stiffer "
@@ -92,6 +127,7 @@ class HealthMonitor:
         self._frame_start = wp.zeros(model.particle_count, dtype=wp.vec3, device=device)
         n = model.world_particles
         mass = np.where(model.inv_mass_host > 0, 1.0 / np.where(model.inv_mass_host > 0, model.inv_mass_host, 1.0), 0.0)
+        self._mass = mass
         self.world_mass = mass.reshape(worlds, n).sum(axis=1)
         rest = model.rest_positions.reshape(worlds, n, 3).astype(np.float64)
         self.world_size = np.linalg.norm(rest.max(axis=1) - rest.min(axis=1), axis=1)
@@ -114,7 +150,9 @@ class HealthMonitor:
         w = sim.world_count
         self._max = {key: np.zeros(w) for key in ("max_strain", "max_speed", "oscillation", "energy_gain",
                                                   "collider_penetration")}
-        self._energy_gain_excess = np.full(w, -np.inf)
+        self._last_oscillation = np.zeros(w)
+        # energy the run starts with beyond gravity's: kinetic and elastic, counted INITIAL_ENERGY_FACTOR times
+        self._initial = start[:, dk.HEALTH_ELASTIC] + self._kinetic(start)
         self._budget = np.zeros(w)
         self._rise = np.zeros(w)
         self._driver_speed = np.zeros(w)
@@ -146,7 +184,8 @@ class HealthMonitor:
             commands.append(wp.launch(
                 dk.measure_spring_health, dim=model.spring_count,
                 inputs=[model.spring_indices, model.spring_rest_length, model.spring_stiffness, self._limited,
-                        model.world_particles, state.x], outputs=[self._measures], device=sim.device,
+                        model.world_particles, state.x, sim.control.inv_mass], outputs=[self._measures],
+                device=sim.device,
                 record_cmd=True))
         if model.colliders is not None:
             commands.append(wp.launch(dk.measure_collider_depth, dim=model.particle_count,
@@ -176,7 +215,10 @@ class HealthMonitor:
             best = self._max
             best["max_strain"][world] = max(best["max_strain"][world], row[dk.HEALTH_STRAIN])
             best["max_speed"][world] = max(best["max_speed"][world], row[dk.HEALTH_SPEED])
-            best["oscillation"][world] = max(best["oscillation"][world], row[dk.HEALTH_OSCILLATION])
+            # sustained: a one-frame spike (a grasp, a strain-limit correction) is not jitter
+            sustained = min(row[dk.HEALTH_OSCILLATION], self._last_oscillation[world])
+            self._last_oscillation[world] = row[dk.HEALTH_OSCILLATION]
+            best["oscillation"][world] = max(best["oscillation"][world], sustained)
             best["collider_penetration"][world] = max(best["collider_penetration"][world],
                                                       row[dk.HEALTH_COLLIDER_DEPTH])
             if row[dk.HEALTH_DRIVEN_Z] > -dk.NON_FINITE:
@@ -197,13 +239,20 @@ class HealthMonitor:
         self._collider_last = colliders_now if colliders_now is not None else self._collider_z0
         self._time = sim.time
 
+    def _kinetic(self, measures: np.ndarray) -> np.ndarray:
+        """Per world, the kinetic energy of the run's start [J] (the energy slot less its gravity part)."""
+        x = self.sim.positions().astype(np.float64).reshape(self.sim.world_count, -1, 3)
+        mass = self._mass.reshape(self.sim.world_count, -1)
+        g = np.asarray(self.sim.scene.gravity, dtype=np.float64)
+        return measures[:, dk.HEALTH_ENERGY] + (mass * (x @ g)).sum(axis=1)
+
     def _energy_budget(self, world: int) -> float:
         mass, g = self.world_mass[world], self.gravity
         wind = self._wind
         speed = self._driver_speed[world] + wind + self._collider_speed[world]
         tolerance = self.energy_tolerance * mass * max(g, 1.0) * self.world_size[world]
         return mass * (g * (max(self._rise[world], 0.0) + max(self._collider_rise[world], 0.0)) + 2.0 * speed ** 2) \
-            + tolerance
+            + tolerance + INITIAL_ENERGY_FACTOR * max(self._initial[world], 0.0)
 
     def bounds(self) -> dict:
         """Measure -> the bound above which it is a violation (None: not bounded in this run)."""
@@ -261,19 +310,15 @@ class HealthMonitor:
         cached = getattr(self, "_self_cache", {})
         if (world, self.sim.steps) in cached:
             return cached[(world, self.sim.steps)]
-        from scipy.spatial import cKDTree
-
         contacts = self.sim.contacts
         x = self.sim.positions(world).astype(np.float64)
         rows = self.sim._world_rows(world)
         rest = self.sim.model.rest_positions[rows].astype(np.float64)
-        pairs = cKDTree(x).query_pairs(contacts.thickness, output_type="ndarray")
+        i, j = close_pairs(x, contacts.thickness)
         depth = 0.0
-        if len(pairs):
-            kept = np.linalg.norm(rest[pairs[:, 0]] - rest[pairs[:, 1]], axis=1) >= contacts.exclusion
-            if np.any(kept):
-                d = np.linalg.norm(x[pairs[kept, 0]] - x[pairs[kept, 1]], axis=1)
-                depth = float(contacts.thickness - d.min())
+        kept = np.linalg.norm(rest[i] - rest[j], axis=1) >= contacts.exclusion
+        if np.any(kept):
+            depth = float(contacts.thickness - np.linalg.norm(x[i[kept]] - x[j[kept]], axis=1).min())
         self._self_cache = {(world, self.sim.steps): depth}
         return depth
 
