@@ -15,23 +15,73 @@ from .errors import ConfigurationError
 
 
 def positive_float(name: str, value, *, allow_zero: bool = False) -> float:
+    """``value`` as a float > 0 (``>= 0`` with ``allow_zero``); never a bool or a string."""
+    return float(Spec(float, low=0.0, low_open=not allow_zero).check(name, _scalar(value)))
+
+
+def check_bool(name: str, value) -> bool:
+    """``value`` if it is True or False (not a string, not 0/1), else ConfigurationError naming ``name``."""
+    return Spec(bool).check(name, value)
+
+
+def check_int(name: str, value, low=None, high=None) -> int:
+    """``value`` as an int in [low, high]; never a bool or a float (``1.0`` is refused, not truncated)."""
+    return int(Spec(int, low=low, high=high).check(name, value))
+
+
+def check_number(name: str, value, low=None, high=None, *, low_open: bool = False, high_open: bool = False,
+                 unit: str = "") -> float:
+    """``value`` as a finite float in its range; never a bool or a string."""
+    spec = Spec(float, unit=unit, low=low, high=high, low_open=low_open, high_open=high_open)
+    return float(spec.check(name, _scalar(value)))
+
+
+def _scalar(value):
+    """A 0-d numpy array as its scalar (``np.float32(1)`` and ``np.array(1.0)`` are numbers too)."""
+    return value[()] if isinstance(value, np.ndarray) and value.ndim == 0 else value
+
+
+def check_choice(name: str, value, choices) -> str:
+    """``value`` if it is one of the strings ``choices``, else ConfigurationError with a close match."""
+    return Spec(str, choices=tuple(choices)).check(name, value)
+
+
+def check_text(name: str, value, *, empty: bool = False) -> str:
+    """``value`` if it is a string (non-empty unless ``empty``): a label, not a number or None."""
+    if not isinstance(value, str) or (not empty and not value):
+        raise ConfigurationError(f"{name} must be a {'' if empty else 'non-empty '}string, got {value!r}")
+    return value
+
+
+def check_identifier(name: str, value) -> str:
+    """``value`` if it is a plain identifier string (letters, digits, _)."""
+    if not isinstance(value, str) or not value.isidentifier():
+        raise ConfigurationError(f"{name} must be a plain identifier (letters, digits, _), got {value!r}")
+    return value
+
+
+def _numeric_array(name: str, value, what: str) -> np.ndarray:
+    """``value`` as a float64 array, refusing strings, booleans and None elements (numpy would convert them)."""
+    if isinstance(value, (str, bytes)) or value is None:
+        raise ConfigurationError(f"{name} must be {what}, got {value!r}")
     try:
-        number = float(value)
+        raw = np.asarray(value)
     except (TypeError, ValueError):
-        raise ConfigurationError(f"{name} must be a number, got {value!r}") from None
-    if not math.isfinite(number):
-        raise ConfigurationError(f"{name} must be finite, got {number}")
-    if number < 0.0 or (number == 0.0 and not allow_zero):
-        bound = ">= 0" if allow_zero else "> 0"
-        raise ConfigurationError(f"{name} must be {bound}, got {number}")
-    return number
+        raise ConfigurationError(f"{name} must be {what}, got {value!r}") from None
+    if raw.dtype.kind == "O":
+        flat = raw.reshape(-1)
+        if any(isinstance(v, (bool, np.bool_, str, bytes)) or v is None for v in flat):
+            raise ConfigurationError(f"{name} must be {what} (no strings, booleans or None), got {value!r}")
+    elif raw.dtype.kind not in "iuf":
+        raise ConfigurationError(f"{name} must be {what}, got {value!r} (dtype {raw.dtype})")
+    try:
+        return np.asarray(raw, dtype=np.float64)
+    except (TypeError, ValueError):
+        raise ConfigurationError(f"{name} must be {what}, got {value!r}") from None
 
 
 def finite_vector(name: str, value, length: int = 3) -> tuple:
-    try:
-        array = np.asarray(value, dtype=np.float64).reshape(-1)
-    except (TypeError, ValueError):
-        raise ConfigurationError(f"{name} must be {length} numbers, got {value!r}") from None
+    array = _numeric_array(name, value, f"{length} numbers").reshape(-1)
     if array.shape != (length,):
         raise ConfigurationError(f"{name} must have {length} components, got {array.size}")
     if not np.all(np.isfinite(array)):
@@ -41,10 +91,7 @@ def finite_vector(name: str, value, length: int = 3) -> tuple:
 
 def finite_points(name: str, value, count: int | None = None) -> np.ndarray:
     """An (n, 3) float32 array with no NaN or inf; ``count`` fixes n."""
-    try:
-        array = np.asarray(value, dtype=np.float64)
-    except (TypeError, ValueError):
-        raise ConfigurationError(f"{name} must be an (n, 3) array of numbers") from None
+    array = _numeric_array(name, value, "an (n, 3) array of numbers")
     if array.ndim != 2 or array.shape[1] != 3:
         raise ConfigurationError(f"{name} must have shape (n, 3), got {array.shape}")
     if count is not None and array.shape[0] != count:
@@ -58,9 +105,11 @@ def finite_points(name: str, value, count: int | None = None) -> np.ndarray:
 
 
 def particle_indices(name: str, value, particle_count: int) -> np.ndarray:
+    """Integer particle indices in 0..particle_count-1, shape (k,); floats and booleans are refused."""
     array = np.asarray(value).reshape(-1)
-    if array.size and not np.issubdtype(array.dtype, np.integer):
-        raise ConfigurationError(f"{name} must be integer particle indices, got dtype {array.dtype}")
+    if array.size and (array.dtype.kind == "b" or not np.issubdtype(array.dtype, np.integer)):
+        raise ConfigurationError(f"{name} must be integer particle indices (not floats or booleans), "
+                                 f"got {value!r} (dtype {array.dtype})")
     array = array.astype(np.int64)
     out_of_range = (array < 0) | (array >= particle_count)
     if out_of_range.any():

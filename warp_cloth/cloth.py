@@ -6,7 +6,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from ._validate import finite_points, finite_vector, positive_float
+from ._memory import check_cloth_fits
+from ._validate import check_choice, check_identifier, check_int, finite_points, finite_vector, positive_float
 from .errors import ConfigurationError
 from .materials import LATTICE_SPRING_TYPES, SEED_TABLE_I, SPRING_TYPES, Material
 
@@ -94,9 +95,7 @@ class Cloth:
         self.faces = self._check_faces(faces, n)
         self.springs = self._check_springs(springs, n)
         self.areas, self.masses = self._particle_areas_and_masses(areas, masses, n)
-        if not name.isidentifier():
-            raise ConfigurationError(f"name must be a plain identifier (letters, digits, _), got {name!r}")
-        self.name = name
+        self.name = check_identifier("name", name)
         self.lattice = lattice
         self.points = self._check_points(points or {}, n)
         """Named particles (a garment's shoulders, a towel's corners): name -> particle index."""
@@ -124,12 +123,7 @@ class Cloth:
         same mass. The corners are named points: ``bottom_left`` is particle 0 lying flat ("xy"),
         ``top_left`` when hanging ("xz", "yz", where rows go down); ``*_right`` ends the row.
         """
-        for label, count in (("nx", nx), ("ny", ny)):
-            if isinstance(count, bool) or not isinstance(count, (int, np.integer)):
-                raise ConfigurationError(f"{label} must be an integer, got {count!r}")
-            if count < 2:
-                raise ConfigurationError(f"{label} must be >= 2 (a lattice needs two rows), got {count}")
-        nx, ny = int(nx), int(ny)
+        nx, ny = check_int("nx", nx, low=2), check_int("ny", ny, low=2)  # a lattice needs two rows
         if np.ndim(spacing) == 0:
             spacing_i = spacing_j = positive_float("spacing", spacing)
         else:
@@ -138,9 +132,13 @@ class Cloth:
                 raise ConfigurationError(f"spacing must be one number or two, got {spacing!r}")
             spacing_i = positive_float("spacing[0]", pair[0])
             spacing_j = positive_float("spacing[1]", pair[1])
-        if plane not in _PLANE_AXES:
-            raise ConfigurationError(f"plane must be one of {sorted(_PLANE_AXES)}, got {plane!r}")
+        plane = check_choice("plane", plane, sorted(_PLANE_AXES))
         origin = np.asarray(finite_vector("origin", origin))
+        if not isinstance(material, Material):
+            raise ConfigurationError(f"material must be a warp_cloth.Material, got {type(material).__name__}")
+        check_identifier("name", name)
+        particle_mass = None if particle_mass is None else positive_float("particle_mass", particle_mass)
+        check_cloth_fits(f"Cloth.grid(nx={nx}, ny={ny})", nx * ny)  # before the first array is allocated
         axis_i, axis_j = (np.asarray(a) for a in _PLANE_AXES[plane])
 
         jj, ii = np.mgrid[0:ny, 0:nx]
@@ -160,7 +158,7 @@ class Cloth:
         areas = (weight_i * weight_j).reshape(-1) * spacing_i * spacing_j
         masses = None
         if particle_mass is not None:
-            masses = np.full(nx * ny, positive_float("particle_mass", particle_mass))
+            masses = np.full(nx * ny, particle_mass)
         first, last = ("bottom", "top") if plane == "xy" else ("top", "bottom")  # "xz"/"yz" rows go down
         corners = {f"{first}_left": 0, f"{first}_right": nx - 1, f"{last}_left": (ny - 1) * nx,
                    f"{last}_right": ny * nx - 1}
@@ -261,21 +259,37 @@ class Cloth:
             checked[label] = int(index)
         return checked
 
-    def indices(self, particles) -> np.ndarray:
-        """Particle indices from indices and/or point names (``["left_shoulder", 3]``), shape (k,)."""
-        if isinstance(particles, (str, int, np.integer)):
+    def indices(self, particles, name: str = "particles") -> np.ndarray:
+        """Particle indices from indices and/or point names (``["left_shoulder", 3]``), shape (k,).
+
+        Indices must be integers (a float or a bool is refused, not truncated) in 0..n-1; ``name`` is
+        the argument's name in the error.
+        """
+        if isinstance(particles, (str, int, np.integer, float, np.floating, bool, np.bool_)) or particles is None:
             items = [particles]
         else:
-            items = list(np.asarray(particles, dtype=object).reshape(-1))
+            try:
+                items = list(np.asarray(particles, dtype=object).reshape(-1))
+            except (TypeError, ValueError):
+                raise ConfigurationError(f"{name} must be particle indices and/or point names, got {particles!r}") \
+                    from None
         out = []
+        n = self.particle_count
         for item in items:
             if isinstance(item, str):
                 if item not in self.points:
                     known = ", ".join(sorted(self.points)) or "none"
-                    raise ConfigurationError(f"no point named {item!r} on cloth {self.name!r} (named points: {known})")
+                    raise ConfigurationError(f"{name}: no point named {item!r} on cloth {self.name!r} "
+                                             f"(named points: {known})")
                 out.append(self.points[item])
+            elif isinstance(item, (int, np.integer)) and not isinstance(item, (bool, np.bool_)):
+                if not 0 <= item < n:
+                    raise ConfigurationError(f"{name} has index {int(item)} out of range: the cloth has {n} "
+                                             f"particles (valid indices 0..{n - 1})")
+                out.append(int(item))
             else:
-                out.append(item)
+                raise ConfigurationError(f"{name} must be integer particle indices or point names, got {item!r} "
+                                         f"({type(item).__name__}); a float or a bool is not an index")
         return np.asarray(out, dtype=np.int64) if out else np.zeros(0, dtype=np.int64)
 
     @staticmethod

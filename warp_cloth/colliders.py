@@ -18,7 +18,7 @@ from collections.abc import Callable
 
 import numpy as np
 
-from ._validate import finite_vector, positive_float
+from ._validate import check_text, finite_vector, positive_float
 from .errors import ConfigurationError
 from .poses import pose_matrix as _pose_matrix
 from .poses import pose_to_transform, rotation_vector, segment_frame
@@ -60,7 +60,7 @@ class Collider:
         if self.static_friction < self.friction:
             raise ConfigurationError(
                 f"static_friction ({self.static_friction}) must be >= friction ({self.friction})")
-        self.name = name or type(self).__name__.lower()
+        self.name = check_text("name", name, empty=True) or type(self).__name__.lower()
         self.pose = np.eye(4) if pose is None else _pose_matrix("pose", pose)
         self._placement = np.eye(4) if placement is None else placement  # the shape's frame in the body frame
         if trajectory is not None and not callable(trajectory):

@@ -17,7 +17,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from ._validate import finite_vector, positive_float
+from ._memory import check_cloth_fits
+from ._validate import check_choice, check_identifier, check_int, finite_vector, positive_float
 from .cloth import Cloth
 from .errors import ConfigurationError
 from .materials import COTTON, DENIM, Material
@@ -87,6 +88,9 @@ def fill_outline(outline: Outline, spacing: float) -> dict:
     tolerance = 1.0e-6 * spacing
     low = outline.vertices.min(axis=0)
     high = outline.vertices.max(axis=0)
+    cells = int(np.prod(np.floor((high - low) / spacing) + 2))
+    # Python sets and tuples of the corners cost about four times a lattice's numpy arrays.
+    check_cloth_fits(f"a garment at spacing {spacing:g} m ({cells} lattice points)", 4 * cells)
     i_range = np.arange(int(np.floor(low[0] / spacing + 1e-9)), int(np.floor(high[0] / spacing + 1e-9)) + 1)
     j_range = np.arange(int(np.floor(low[1] / spacing + 1e-9)), int(np.floor(high[1] / spacing + 1e-9)) + 1)
     jj, ii = np.meshgrid(j_range, i_range, indexing="ij")
@@ -161,10 +165,10 @@ def pattern_cloth(
     seam label to its stitch springs (rows of ``cloth.springs["stitch"]``).
     """
     spacing = positive_float("spacing", spacing)
-    if plane not in _PLANE_AXES:
-        raise ConfigurationError(f"plane must be one of {sorted(_PLANE_AXES)}, got {plane!r}")
-    if layers not in (1, 2):
-        raise ConfigurationError(f"layers must be 1 or 2, got {layers!r}")
+    plane = check_choice("plane", plane, sorted(_PLANE_AXES))
+    layers = check_int("layers", layers, low=1, high=2)
+    check_identifier("name", name)
+    _check_material(material)
     layer_gap = positive_float("layer_gap", layer_gap)
     origin = np.asarray(finite_vector("origin", origin))
     panel = fill_outline(outline, spacing)
@@ -206,6 +210,11 @@ def pattern_cloth(
     return cloth
 
 
+def _check_material(material) -> None:
+    if not isinstance(material, Material):
+        raise ConfigurationError(f"material must be a warp_cloth.Material, got {type(material).__name__}")
+
+
 def _check_sizes(**sizes) -> dict:
     return {name: positive_float(name, value) for name, value in sizes.items()}
 
@@ -227,8 +236,12 @@ def towel(
     (bottom is the first row, v = 0). It keeps the lattice kernels' fast path.
     """
     sizes = _check_sizes(width=width, height=height, spacing=spacing)
-    if plane not in _PLANE_AXES:
-        raise ConfigurationError(f"plane must be one of {sorted(_PLANE_AXES)}, got {plane!r}")
+    plane = check_choice("plane", plane, sorted(_PLANE_AXES))
+    check_identifier("name", name)
+    _check_material(material)
+    if sizes["spacing"] > min(sizes["width"], sizes["height"]):
+        raise ConfigurationError(f"spacing ({sizes['spacing']} m) must not exceed the towel's width and height "
+                                 f"({sizes['width']} x {sizes['height']} m): a towel needs two rows each way")
     nx = max(2, round(sizes["width"] / sizes["spacing"]) + 1)
     ny = max(2, round(sizes["height"] / sizes["spacing"]) + 1)
     flat = Cloth.grid(nx=nx, ny=ny, spacing=(sizes["width"] / (nx - 1), sizes["height"] / (ny - 1)),

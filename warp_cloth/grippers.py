@@ -14,7 +14,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from ._validate import positive_float
+from ._validate import check_int, check_text, positive_float
 from .errors import ConfigurationError
 from .robots import JointTrajectory, KinematicChain
 
@@ -48,10 +48,24 @@ class Gripper:
             raise ConfigurationError(f"open_at ({open_at}) must come after close_at ({close_at})")
         self.radius = positive_float("radius", radius)
         self.particles = particles
-        if nearest is not None and (isinstance(nearest, bool) or not isinstance(nearest, int) or nearest < 1):
-            raise ConfigurationError(f"nearest must be a positive integer, got {nearest!r}")
-        self.nearest = nearest
-        self.name = name
+        self.nearest = None if nearest is None else check_int("nearest", nearest, low=1)
+        if particles is not None and nearest is not None:
+            raise ConfigurationError("give particles or nearest, not both (the gripper takes one or the other)")
+        if particles is not None:
+            self._check_particles(particles)
+        self.name = check_text("name", name)
+
+    @staticmethod
+    def _check_particles(particles) -> None:
+        """Point names or integer indices, at least one (the cloth checks the range when it closes)."""
+        items = [particles] if isinstance(particles, (str, int, float, bool, np.generic)) else list(
+            np.asarray(particles, dtype=object).reshape(-1))
+        if not items:
+            raise ConfigurationError("particles is empty: name at least one particle (an index or a point name)")
+        for item in items:
+            if isinstance(item, (bool, np.bool_)) or not isinstance(item, (str, int, np.integer)) or (
+                    not isinstance(item, str) and item < 0):
+                raise ConfigurationError(f"particles must be point names or integer indices >= 0, got {item!r}")
 
     def __getattr__(self, name: str):
         # Only reached for attributes it does not have: point the old run-state names at their new home.
@@ -76,7 +90,7 @@ class Gripper:
         """
         tip = (self.tool_pose(t) if pose is None else pose)[:3, 3]
         if self.particles is not None:
-            chosen = cloth.indices(self.particles)
+            chosen = cloth.indices(self.particles, f"{self.name} particles")
             if chosen.size == 0 or chosen.min() < 0 or chosen.max() >= cloth.particle_count:
                 raise ConfigurationError(f"{self.name}: particles {self.particles!r} are not on the cloth")
             return chosen

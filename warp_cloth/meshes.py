@@ -7,6 +7,7 @@ from pathlib import Path
 import numpy as np
 
 from ._atomic import atomic_path
+from ._validate import check_bool, check_identifier
 from .cloth import Cloth
 from .errors import ConfigurationError
 from .materials import COTTON, Material
@@ -96,6 +97,10 @@ def cloth_from_mesh(source, *, material: Material = COTTON, name: str = "mesh", 
     meshes are rejected. Each vertex carries a third of its triangles' area, so its mass is
     ``material.density`` times that.
     """
+    if not isinstance(material, Material):
+        raise ConfigurationError(f"material must be a warp_cloth.Material, got {type(material).__name__}")
+    check_identifier("name", name)
+    check_bool("quads", quads)
     mesh = _repair(_load_trimesh(source), str(source) if not hasattr(source, "vertices") else "(trimesh)")
     edges = np.sort(mesh.edges_unique, axis=1)
     opposite = np.sort(mesh.face_adjacency_unshared, axis=1)

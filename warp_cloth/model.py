@@ -11,6 +11,7 @@ import numpy as np
 import warp as wp
 
 from ._coloring import color_springs, interleave_by_colour
+from ._memory import check_model_fits
 from .colliders import build_colliders
 from .errors import ConfigurationError
 from .kernels.forces import CsrSprings, LatticeSprings
@@ -74,6 +75,7 @@ class Model:
         self.world_count = len(scenes)
         n = first.cloth.particle_count
         self.world_particles = n
+        check_model_fits(n, first.cloth.spring_count, len(scenes), device)  # before any device array
         """Particles per world."""
         self.particle_count = n * self.world_count
         self.gravity = wp.vec3(*first.gravity)

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from ._validate import finite_vector, particle_indices, positive_float
+from ._validate import check_bool, check_number, finite_vector, particle_indices, positive_float
 from .cloth import Cloth
 from .errors import ConfigurationError
 
@@ -42,8 +42,8 @@ class Scene:
             raise ConfigurationError(f"cloth must be a warp_cloth.Cloth, got {type(cloth).__name__}")
         self.cloth = cloth
         self.gravity = finite_vector("gravity", gravity)
-        self.ground = bool(ground)
-        self.ground_height = float(finite_vector("ground_height", [ground_height], 1)[0])
+        self.ground = check_bool("ground", ground)
+        self.ground_height = check_number("ground_height", ground_height)
         self.ground_friction = positive_float("ground_friction", ground_friction, allow_zero=True)
         self.wind = finite_vector("wind", wind)
         self._pinned = np.zeros(cloth.particle_count, dtype=bool)
@@ -52,19 +52,26 @@ class Scene:
         self.colliders = []
         """Obstacles (warp_cloth.colliders), read when a Simulator is built."""
         self.table = table
+        if isinstance(colliders, (str, bytes)) or not hasattr(colliders, "__iter__"):
+            raise ConfigurationError(f"colliders must be a list of warp_cloth.colliders objects, got {colliders!r}")
         for collider in ([] if table is None else [table]) + list(colliders):
-            self.add_collider(collider)
+            self._check_collider("table" if collider is table else "colliders", collider)
+            self.colliders.append(collider)
 
     def add_collider(self, collider) -> Scene:
         """Add an obstacle (a ``warp_cloth.colliders`` Sphere, Box, Capsule or Mesh). Returns the scene."""
+        self._check_collider("add_collider", collider)
+        self.colliders.append(collider)
+        return self
+
+    @staticmethod
+    def _check_collider(name: str, collider) -> None:
         from .colliders import Collider
 
         if not isinstance(collider, Collider):
             raise ConfigurationError(
-                f"add_collider takes a warp_cloth.colliders Sphere, Box, Capsule or Mesh, got {type(collider).__name__}"
+                f"{name} takes a warp_cloth.colliders Sphere, Box, Capsule or Mesh, got {type(collider).__name__}"
             )
-        self.colliders.append(collider)
-        return self
 
     def add_gripper(self, gripper) -> Scene:
         """Add a Gripper; it closes, carries and releases particles during ``Simulator.run``."""
@@ -81,14 +88,19 @@ class Scene:
         ``indices``: particle indices and/or the cloth's point names (``scene.pin(["left_shoulder"])``).
         Pins are read when a Simulator is built from the scene.
         """
-        chosen = particle_indices("pin indices", self.cloth.indices(indices), self.cloth.particle_count)
-        self._pinned[chosen] = True
+        self._pinned[self._chosen("pin indices", indices)] = True
         return self
 
     def unpin(self, indices) -> Scene:
-        chosen = particle_indices("unpin indices", self.cloth.indices(indices), self.cloth.particle_count)
-        self._pinned[chosen] = False
+        self._pinned[self._chosen("unpin indices", indices)] = False
         return self
+
+    def _chosen(self, name: str, indices) -> np.ndarray:
+        """Integer indices or point names, at least one; floats, booleans and unknown names are refused."""
+        chosen = particle_indices(name, self.cloth.indices(indices, name), self.cloth.particle_count)
+        if chosen.size == 0:
+            raise ConfigurationError(f"{name} is empty: name at least one particle (an index or a point name)")
+        return chosen
 
     @property
     def pinned(self) -> np.ndarray:

@@ -10,7 +10,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from .._validate import positive_float
+from .._validate import _numeric_array, check_int, check_number, finite_vector, positive_float
 from ..errors import ConfigurationError
 from ..poses import rotation_from_vector
 from ..robots.chain import rotation_error
@@ -42,25 +42,25 @@ class Camera:
 
     def __post_init__(self):
         self.fx, self.fy = positive_float("fx", self.fx), positive_float("fy", self.fy)
-        self.cx = float(self.cx)
-        self.cy = float(self.cy)
-        self.k1, self.k2 = float(self.k1), float(self.k2)
-        pose = np.asarray(self.pose, dtype=np.float64)
+        self.cx, self.cy = check_number("cx", self.cx), check_number("cy", self.cy)
+        self.k1, self.k2 = check_number("k1", self.k1), check_number("k2", self.k2)
+        pose = _numeric_array("pose", self.pose, "a 4x4 camera-to-world transform")
         if pose.shape != (4, 4) or not np.all(np.isfinite(pose)):
             raise ConfigurationError(f"camera pose must be a finite 4x4 camera-to-world transform, got {pose.shape}")
         rotation = pose[:3, :3]
         if not np.allclose(rotation @ rotation.T, np.eye(3), atol=1e-6) or np.linalg.det(rotation) < 0:
             raise ConfigurationError("camera pose's rotation must be orthonormal with determinant +1")
         self.pose = pose
-        if isinstance(self.width, bool) or int(self.width) < 1 or isinstance(self.height, bool) or int(self.height) < 1:
-            raise ConfigurationError(f"image size must be positive integers, got {self.width} x {self.height}")
-        self.width, self.height = int(self.width), int(self.height)
+        self.width, self.height = check_int("width", self.width, low=1), check_int("height", self.height, low=1)
 
     @classmethod
     def looking_at(cls, eye, target, *, width: int = 640, height: int = 480, fov_deg: float = 58.5,
                    up=(0.0, 0.0, 1.0), **options) -> Camera:
         """A camera at ``eye`` [m] looking at ``target`` [m], horizontal field of view ``fov_deg`` (Kinect: 58.5)."""
-        eye, target, up = (np.asarray(v, dtype=np.float64) for v in (eye, target, up))
+        eye, target, up = (np.asarray(finite_vector(label, v)) for label, v in (("eye", eye), ("target", target),
+                                                                               ("up", up)))
+        width, height = check_int("width", width, low=1), check_int("height", height, low=1)
+        fov_deg = check_number("fov_deg", fov_deg, 0.0, 180.0, low_open=True, high_open=True, unit="deg")
         forward = target - eye
         if np.linalg.norm(forward) == 0.0:
             raise ConfigurationError("eye and target are the same point")
