@@ -68,6 +68,8 @@ def _numeric_array(name: str, value, what: str) -> np.ndarray:
         raw = np.asarray(value)
     except (TypeError, ValueError):
         raise ConfigurationError(f"{name} must be {what}, got {value!r}") from None
+    if raw.dtype.kind in "iuf" and not isinstance(value, np.ndarray) and _holds_bool(value):
+        raise ConfigurationError(f"{name} must be {what} (no booleans), got {value!r}")
     if raw.dtype.kind == "O":
         flat = raw.reshape(-1)
         if any(isinstance(v, (bool, np.bool_, str, bytes)) or v is None for v in flat):
@@ -78,6 +80,13 @@ def _numeric_array(name: str, value, what: str) -> np.ndarray:
         return np.asarray(raw, dtype=np.float64)
     except (TypeError, ValueError):
         raise ConfigurationError(f"{name} must be {what}, got {value!r}") from None
+
+
+def _holds_bool(value) -> bool:
+    """Whether a nested list or tuple holds a bool (numpy would read True as 1)."""
+    if isinstance(value, (bool, np.bool_)):
+        return True
+    return isinstance(value, (list, tuple)) and any(_holds_bool(v) for v in value)
 
 
 def finite_vector(name: str, value, length: int = 3) -> tuple:

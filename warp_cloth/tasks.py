@@ -12,13 +12,14 @@ from __future__ import annotations
 
 import numpy as np
 
+from ._validate import check_bool, check_number, finite_points
 from .cloth import Cloth
 from .colliders import Box, Collider
 from .errors import ConfigurationError
 from .grippers import Gripper
 from .poses import base_pose as _base_pose
 from .poses import down_pose
-from .robots import UR5, Arc, JointTrajectory, Line
+from .robots import UR5, Arc, JointTrajectory, Line, UnreachableTarget
 from .scene import Scene
 from .simulator import RunResult, Simulator
 
@@ -75,11 +76,14 @@ class Task:
     def __init__(self, cloth: Cloth, *, start_positions=None, table_height: float = 0.7, hold: float = 0.5,
                  arm_height: float = 0.0, bases=None, table="plane", arm_colliders: bool = False):
         if not isinstance(cloth, Cloth) or cloth.faces is None:
-            raise ConfigurationError("a task needs a wc.Cloth with faces (a towel, a garment, a grid)")
-        self.table_height = float(table_height)
-        self.hold = float(hold)
-        self.arm_height = float(arm_height)
+            raise ConfigurationError("cloth must be a wc.Cloth with faces (a towel, a garment, a grid), got "
+                                     f"{type(cloth).__name__}")
+        self.table_height = check_number("table_height", table_height, 0.0, low_open=table == "box", unit="m")
+        self.hold = check_number("hold", hold, 0.0, unit="s")
+        self.arm_height = check_number("arm_height", arm_height, unit="m")
         """Height [m] of the arms' bases above the table top (a pedestal lets a UR5 lift higher)."""
+        if bases is not None and (isinstance(bases, (str, bytes)) or not hasattr(bases, "__len__") or not len(bases)):
+            raise ConfigurationError(f"bases must be a list of arm poses (4x4 or [x, y, z, yaw]), got {bases!r}")
         self.bases = None if bases is None else [_base_pose(b) for b in bases]
         """Explicit arm base poses (4x4), one per gripper in order; None places them beside the grasps."""
         on_table = self.table_height + 0.5 * cloth.material.thickness
@@ -87,13 +91,13 @@ class Task:
         self.cloth = Cloth(rest, springs=cloth.springs, material=cloth.material, areas=cloth.areas, faces=cloth.faces,
                            name=cloth.name, lattice=cloth.lattice, points=cloth.points)
         """The cloth's rest shape, moved onto the table."""
+        if start_positions is not None:
+            finite_points("start_positions", start_positions, cloth.particle_count)
         start = rest if start_positions is None else np.asarray(start_positions, dtype=np.float64)
-        if start.shape != rest.shape or not np.all(np.isfinite(start)):
-            raise ConfigurationError(f"start_positions must be a finite {rest.shape} array")
         self.start_positions = start + [0.0, 0.0, on_table - start[:, 2].min()]
         """Where the particles start [m] (the rest shape unless given, e.g. a slack cloth), on the table."""
         self.center = self.start_positions.mean(axis=0)
-        self.arm_colliders = bool(arm_colliders)
+        self.arm_colliders = check_bool("arm_colliders", arm_colliders)
         """Add each arm's links (all but the wrist) as moving capsule colliders."""
         self.scene = Scene(self.cloth, table=self._table(table), ground=table == "plane",
                            ground_height=self.table_height, ground_friction=0.5)
@@ -114,12 +118,21 @@ class Task:
         return Box(center=(*(0.5 * (low + high)), half_height), half_extents=(*(0.5 * (high - low)), half_height),
                    friction=0.5, name="table")
 
-    def _point(self, grasp) -> np.ndarray:
-        return self.start_positions[int(self.cloth.indices(grasp)[0])]
+    def _index(self, grasp, name: str = "grasp") -> int:
+        """The one particle a grasp names (a point name or an integer index on the cloth)."""
+        if not isinstance(grasp, (str, int, np.integer)) or isinstance(grasp, (bool, np.bool_)):
+            raise ConfigurationError(f"{name} must be one point name or particle index, got {grasp!r}")
+        return int(self.cloth.indices(grasp, name)[0])
 
-    def _gripper(self, grasp, side, path_of, open_at=None) -> Gripper:
-        """A UR5 beside grasp point ``grasp`` on ``side``; ``path_of(point)`` gives its path segments."""
-        point = self._point(grasp)
+    def _point(self, grasp, name: str = "grasp") -> np.ndarray:
+        return self.start_positions[self._index(grasp, name)]
+
+    def _gripper(self, grasp, side, path_of, open_at=None, *, name: str = "grasp", path: str = "the path") -> Gripper:
+        """A UR5 beside grasp point ``grasp`` on ``side``; ``path_of(point)`` gives its path segments.
+
+        ``name`` is the grasp's argument, ``path`` the arguments that shape the path (for errors).
+        """
+        point = self._point(grasp, name)
         k = len(self.scene.grippers)
         if self.bases is not None:
             if k >= len(self.bases):
@@ -129,12 +142,20 @@ class Task:
             arm = UR5(base=self.bases[k], tool=tool)
         else:
             arm = _arm_beside(point, np.asarray(side, dtype=np.float64), self.table_height + self.arm_height)
-        q0 = arm.ik(down_pose(point), q0=_DOWN_GUESS)
-        trajectory = JointTrajectory.from_path(arm, q0, path_of(point))
+        try:
+            q0 = arm.ik(down_pose(point), q0=_DOWN_GUESS)
+        except UnreachableTarget as error:
+            raise _unreachable(error, f"{type(self).__name__}: {name}={grasp!r} at {np.round(point, 3).tolist()} m "
+                                      "is out of the arm's reach (move it with bases= or arm_height=)") from None
+        try:
+            trajectory = JointTrajectory.from_path(arm, q0, path_of(point))
+        except UnreachableTarget as error:
+            raise _unreachable(error, f"{type(self).__name__}: {path} from {name}={grasp!r} leaves the arm's reach "
+                                      "(shorten it, or move the arm with bases= or arm_height=)") from None
         self.duration = max(self.duration, trajectory.duration + self.hold)
         if open_at is not None:
             open_at = max(open_at, trajectory.duration)  # release only once the path is done
-        gripper = Gripper(arm, trajectory, particles=[int(self.cloth.indices(grasp)[0])], open_at=open_at)
+        gripper = Gripper(arm, trajectory, particles=[self._index(grasp, name)], open_at=open_at)
         self.scene.add_gripper(gripper)
         if self.arm_colliders:
             from .colliders import robot_links
@@ -161,6 +182,19 @@ class Task:
                          progress=progress, keep_frames=keep_frames)
         result.metrics.update(self.metrics(sim))
         return result
+
+
+def _unreachable(error: UnreachableTarget, message: str) -> UnreachableTarget:
+    """The IK error with the task argument that caused it named first."""
+    return UnreachableTarget(f"{message}: {error}", position_error=error.position_error,
+                             rotation_error=error.rotation_error, best_q=error.best_q)
+
+
+def _pair(name: str, value) -> tuple:
+    """Two grasps (point names or indices) as a tuple, refusing other lengths."""
+    if isinstance(value, (str, bytes)) or not hasattr(value, "__len__") or len(value) != 2:
+        raise ConfigurationError(f"{name} must be two grasp points (names or indices), got {value!r}")
+    return tuple(value)
 
 
 def _with_step(dt, options: dict) -> dict:
@@ -192,9 +226,13 @@ class Hang(Task):
     """
 
     def __init__(self, cloth: Cloth, *, grasp="bottom_right", height: float = 0.6, speed: float = 0.5, **options):
+        # A lift ends above where it starts, on the table: height <= 0 would drive the cloth into it.
+        height = check_number("height", height, 0.0, low_open=True, unit="m")
+        speed = check_number("speed", speed, 0.0, low_open=True, unit="m/s")
         super().__init__(cloth, **options)
         self.gripper = self._gripper(grasp, (0.0, -1.0, 0.0),
-                                     lambda p: [Line(tuple(p + [0.0, 0.0, height]), speed)])
+                                     lambda p: [Line(tuple(p + [0.0, 0.0, height]), speed)],
+                                     path=f"the lift by height={height:g} m")
 
     def metrics(self, sim: Simulator, world: int = 0) -> dict:
         x = sim.positions(world).astype(np.float64)
@@ -213,17 +251,27 @@ class Spread(Task):
 
     def __init__(self, cloth: Cloth, *, grasps=("bottom_left", "bottom_right"), span: float | None = None,
                  speed: float = 0.3, **options):
+        grasps = _pair("grasps", grasps)
+        span = None if span is None else check_number("span", span, 0.0, low_open=True, unit="m")
+        speed = check_number("speed", speed, 0.0, low_open=True, unit="m/s")
         super().__init__(cloth, **options)
-        a, b = self._point(grasps[0]), self._point(grasps[1])
+        first, second = self._index(grasps[0], "grasps[0]"), self._index(grasps[1], "grasps[1]")
+        if first == second:
+            raise ConfigurationError(f"grasps must be two different particles, got {grasps!r} (both particle {first})")
+        a, b = self.start_positions[first], self.start_positions[second]
         direction = (b - a) / np.linalg.norm(b - a)
         flat = self.cloth.positions.astype(np.float64)
-        span = span or float(np.linalg.norm(flat[cloth.indices(grasps[1])[0]] - flat[cloth.indices(grasps[0])[0]]))
+        span = span or float(np.linalg.norm(flat[second] - flat[first]))
         pull = 0.5 * (span - np.linalg.norm(b - a))
         if pull <= 1e-6:  # float32 rest positions against float64 start: a micrometre of slack
-            raise ConfigurationError(f"the grasp points are already {np.linalg.norm(b - a):.3g} m apart (span {span})")
+            raise ConfigurationError(f"span ({span:g} m) must exceed how far apart the grasps are already "
+                                     f"({np.linalg.norm(b - a):.3g} m): the arms pull them apart")
         self.flat_area = coverage(self.cloth, flat)
-        self._gripper(grasps[0], -direction, lambda p: [Line(tuple(p - pull * direction), speed)])
-        self._gripper(grasps[1], direction, lambda p: [Line(tuple(p + pull * direction), speed)])
+        path = f"the pull to span={span:g} m"
+        self._gripper(first, -direction, lambda p: [Line(tuple(p - pull * direction), speed)], name="grasps[0]",
+                      path=path)
+        self._gripper(second, direction, lambda p: [Line(tuple(p + pull * direction), speed)], name="grasps[1]",
+                      path=path)
 
     def metrics(self, sim: Simulator, world: int = 0) -> dict:
         return {"coverage": coverage(self.cloth, sim.positions(world)) / self.flat_area}
@@ -242,16 +290,23 @@ class Fold(Task):
                  speed: float = 0.4, **options):
         if cloth.lattice is None:
             raise ConfigurationError("Fold needs a lattice cloth (Cloth.grid or garments.towel)")
+        grasps, targets = _pair("grasps", grasps), _pair("targets", targets)
+        speed = check_number("speed", speed, 0.0, low_open=True, unit="m/s")
         super().__init__(cloth, **options)
-        for grasp, target in zip(grasps, targets, strict=True):
-            start, end = self._point(grasp), self._point(target)
+        for name, pair in (("grasps", grasps), ("targets", targets)):
+            if self._index(pair[0], f"{name}[0]") == self._index(pair[1], f"{name}[1]"):
+                raise ConfigurationError(f"{name} must be two different particles, got {pair!r}")
+        for k, (grasp, target) in enumerate(zip(grasps, targets, strict=True)):
+            if self._index(grasp, f"grasps[{k}]") == self._index(target, f"targets[{k}]"):
+                raise ConfigurationError(f"targets[{k}] ({target!r}) is the grasp itself: fold it onto another point")
+            start, end = self._point(grasp, f"grasps[{k}]"), self._point(target, f"targets[{k}]")
             center = 0.5 * (start + end)
             side = np.array([np.sign(start[0] - self.center[0]) or -1.0, 0.0, 0.0])
             normal = np.cross([0.0, 0.0, 1.0], end - start)  # so the arc rises over the cloth
             self._gripper(grasp, side, lambda p, c=center, e=end, n=normal: [
                 Line(tuple(p + [0.0, 0.0, 0.01]), speed),
                 Arc(tuple(c + [0.0, 0.0, 0.01]), tuple(e + [0.0, 0.0, 0.01]), speed, turn=np.pi, normal=tuple(n)),
-            ], open_at=self._fold_time(start, end, speed))
+            ], open_at=self._fold_time(start, end, speed), name=f"grasps[{k}]", path=f"the fold onto targets[{k}]")
         self.duration = max(g.open_at for g in self.scene.grippers) + self.hold
 
     @staticmethod
