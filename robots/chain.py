@@ -42,6 +42,23 @@ class UnreachableTarget(KinematicsError):
         self.best_q = best_q
 
 
+def _holds_bool(value) -> bool:
+    """Whether a value, or a nested list or tuple, holds a bool (numpy would read True as 1)."""
+    if isinstance(value, (bool, np.bool_)):
+        return True
+    return isinstance(value, (list, tuple)) and any(_holds_bool(v) for v in value)
+
+
+def _number(name: str, value, *, low: float | None = None, strict: bool = False, integer: bool = False):
+    """A finite number (an int where ``integer``) >= low (> low where ``strict``); never a bool or a string."""
+    kinds = (int, np.integer) if integer else (int, float, np.integer, np.floating)
+    if isinstance(value, (bool, np.bool_)) or not isinstance(value, kinds) or not np.isfinite(value):
+        raise KinematicsError(f"{name} must be a finite {'integer' if integer else 'number'}, got {value!r}")
+    if low is not None and (value <= low if strict else value < low):
+        raise KinematicsError(f"{name} must be {'>' if strict else '>='} {low:g}, got {value!r}")
+    return int(value) if integer else float(value)
+
+
 def rot_x(angle: float) -> np.ndarray:
     c, s = np.cos(angle), np.sin(angle)
     return np.array([[1, 0, 0, 0], [0, c, -s, 0], [0, s, c, 0], [0, 0, 0, 1]], dtype=np.float64)
@@ -99,7 +116,14 @@ def rotation_error(current: np.ndarray, target: np.ndarray) -> np.ndarray:
 
 
 def _finite(name: str, value, shape) -> np.ndarray:
-    array = np.asarray(value, dtype=np.float64)
+    """``value`` as a finite float64 array of ``shape`` (None: any); strings and booleans are refused."""
+    try:
+        raw = np.asarray(value)
+    except (TypeError, ValueError):
+        raise KinematicsError(f"{name} must be an array of numbers, got {value!r}") from None
+    if raw.dtype.kind not in "iuf" or _holds_bool(value):
+        raise KinematicsError(f"{name} must hold numbers (not strings, booleans or None), got {value!r}")
+    array = raw.astype(np.float64)
     if shape is not None and array.shape != shape:
         raise KinematicsError(f"{name} must have shape {shape}, got {array.shape}")
     if not np.all(np.isfinite(array)):
@@ -255,7 +279,7 @@ class KinematicChain:
         then ``restarts`` random starts within the limits. Raises UnreachableTarget with the best
         solution's distance when no start reaches the tolerances.
         """
-        target = np.asarray(target, dtype=np.float64)
+        target = _finite("target", target, None)
         if target.shape not in ((4, 4), (3,)):
             raise KinematicsError(f"target must be a 4x4 pose or a position (3,), got shape {target.shape}")
         _finite("target", target, None)
@@ -276,6 +300,12 @@ class KinematicChain:
         the CPU walks all targets (the solves are sequential). Raises UnreachableTarget for the first
         target no start reaches, with the best solution's distance.
         """
+        _number("restarts", restarts, low=0, integer=True)
+        _number("iterations", iterations, low=1, integer=True)
+        _number("position_tolerance", position_tolerance, low=0.0, strict=True)
+        _number("rotation_tolerance", rotation_tolerance, low=0.0, strict=True)
+        _number("damping", damping, low=0.0)
+        _number("seed", seed, low=0, integer=True)
         positions = _finite("positions", positions, None)
         if positions.ndim != 2 or positions.shape[1] != 3 or len(positions) == 0:
             raise KinematicsError(f"positions must have shape (S, 3) with S >= 1, got {positions.shape}")

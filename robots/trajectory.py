@@ -14,7 +14,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .chain import KinematicChain, KinematicsError, _finite
+from .chain import KinematicChain, KinematicsError, _finite, _number
 
 __all__ = ["Arc", "JointTrajectory", "Line"]
 
@@ -25,6 +25,10 @@ class Line:
 
     end: tuple
     speed: float
+
+    def __post_init__(self):
+        _finite("Line end", self.end, (3,))
+        _number("Line speed", self.speed, low=0.0, strict=True)
 
     def points(self, start: np.ndarray, count: int) -> np.ndarray:
         t = np.linspace(0.0, 1.0, count + 1)[1:, None]
@@ -48,6 +52,15 @@ class Arc:
     speed: float
     turn: float | None = None
     normal: tuple | None = None
+
+    def __post_init__(self):
+        _finite("Arc center", self.center, (3,))
+        _finite("Arc end", self.end, (3,))
+        _number("Arc speed", self.speed, low=0.0, strict=True)
+        if self.turn is not None and not 0.0 < _number("Arc turn", self.turn) < 2.0 * np.pi:
+            raise KinematicsError(f"Arc turn must be in (0, 2 pi) rad, got {self.turn!r}")
+        if self.normal is not None:
+            _finite("Arc normal", self.normal, (3,))
 
     def _geometry(self, start: np.ndarray):
         c = np.asarray(self.center, dtype=np.float64)
@@ -80,8 +93,10 @@ class JointTrajectory:
     """Joint values ``q`` (k, dof) at times ``t`` (k,) [s]; ``q(t)`` interpolates linearly, holding the ends."""
 
     def __init__(self, times, joint_values, arm: KinematicChain | None = None):
-        self.times = np.asarray(times, dtype=np.float64)
-        self.joint_values = np.asarray(joint_values, dtype=np.float64)
+        self.times = _finite("times", times, None)
+        self.joint_values = _finite("joint_values", joint_values, None)
+        if self.joint_values.ndim != 2:
+            raise KinematicsError(f"joint_values must have shape (k, dof), got {self.joint_values.shape}")
         self.arm = arm
         if self.times.ndim != 1 or np.any(np.diff(self.times) <= 0) or len(self.times) != len(self.joint_values):
             raise KinematicsError("a trajectory needs strictly increasing times, one per joint vector")
@@ -112,6 +127,7 @@ class JointTrajectory:
         ``orientation=False`` follows the position only (the default for arms with fewer than 6 joints).
         """
         q = _finite("q_start", q_start, (arm.dof,))
+        _number("sample_length", sample_length, low=0.0, strict=True)
         if not segments:
             raise KinematicsError("a path needs at least one segment")
         keep_orientation = orientation and arm.dof >= 6

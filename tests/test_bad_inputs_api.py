@@ -278,3 +278,47 @@ def test_valid_inputs_still_build():
     assert scene.ground is True
     hang = wc.tasks.Hang(TOWEL, height=0.3, speed=1)
     assert hang.gripper.particles == [TOWEL.points["bottom_right"]]
+
+
+def robot_cases():
+    from warp_cloth.robots import Arc, Line
+
+    out = []
+
+    def add(label, call, name):
+        out.append(pytest.param(call, name, id=label))
+
+    for value in (0.0, -0.1, NAN, "0.5", True, None):
+        add(f"line-speed-{value!r}", lambda v=value: Line((0, 0, 1), v), "Line speed")
+        add(f"arc-speed-{value!r}", lambda v=value: Arc((0, 0, 0), (1, 0, 0), v), "Arc speed")
+    for value in ((0, 0), (NAN, 0, 0), ("0", "0", "1"), (True, 0, 0), "up"):
+        add(f"line-end-{value!r}", lambda v=value: Line(v, 0.5), "Line end")
+        add(f"arc-center-{value!r}", lambda v=value: Arc(v, (1, 0, 0), 0.5), "Arc center")
+    for value in (0.0, 7.0, NAN, "pi"):
+        add(f"arc-turn-{value!r}", lambda v=value: Arc((0, 0, 0), (1, 0, 0), 0.5, turn=v), "Arc turn")
+    add("arc-normal", lambda: Arc((0, 0, 0), (1, 0, 0), 0.5, normal=(0, 1)), "Arc normal")
+    add("trajectory-times-str", lambda: JointTrajectory(["0", "1"], np.zeros((2, 6))), "times")
+    add("trajectory-values-1d", lambda: JointTrajectory([0, 1], [0.0, 1.0]), "joint_values")
+    add("trajectory-values-nan", lambda: JointTrajectory([0, 1], np.full((2, 6), NAN)), "joint_values")
+    add("trajectory-sample_length", lambda: JointTrajectory.from_path(ARM, np.zeros(6), [Line((0, 0, 1), 0.5)],
+                                                                      sample_length=0.0), "sample_length")
+    add("trajectory-q_start", lambda: JointTrajectory.from_path(ARM, np.zeros(5), [Line((0, 0, 1), 0.5)]), "q_start")
+    for field, value in (("restarts", -1), ("restarts", 1.5), ("iterations", 0), ("iterations", True),
+                         ("position_tolerance", 0.0), ("rotation_tolerance", NAN), ("damping", -1.0),
+                         ("seed", "0")):
+        add(f"ik-{field}-{value!r}", lambda f=field, v=value: ARM.ik((0.3, 0.1, 0.3), **{f: v}), field)
+    add("ik-target-str", lambda: ARM.ik("home"), "target")
+    add("ik-target-shape", lambda: ARM.ik((0.3, 0.1)), "target")
+    add("chain-base", lambda: UR5(base=np.eye(3)), "base")
+    add("chain-tool-str", lambda: UR5(tool="long"), "tool")
+    return out
+
+
+@pytest.mark.parametrize(("call", "name"), robot_cases())
+def test_robot_arguments_refused_naming_them(call, name):
+    """robots/ cannot import warp_cloth's errors (it sits below); it raises its own KinematicsError, by name."""
+    from warp_cloth.robots import KinematicsError
+
+    with pytest.raises(KinematicsError) as caught:
+        call()
+    assert name in str(caught.value), f"message {str(caught.value)!r} does not name {name!r}"
