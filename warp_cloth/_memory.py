@@ -10,6 +10,10 @@ States), masses, inverse masses, drag areas, pin velocities and scratch (``DEVIC
 and per spring every layout: the pair list, the CSR adjacency (both directions), the forward CSR, the
 strain-limit set, each with rest length, stiffness and damping (``DEVICE_BYTES_PER_SPRING``).
 
+Measured on the CPU for a 1000 x 1000 grid: building the cloth peaks at 244 MB of numpy arrays
+(the estimate says 783 MB); building its Model peaks at 657 MB of numpy arrays on the host, and a
+Model is checked against host plus device estimates together (1662 MB) when its device is the CPU.
+
 The available memory is the host's physical RAM that is free (``psutil`` when installed, else
 ``os.sysconf``), and for CUDA the device's free memory (``wp.get_device(...).free_memory``). Where it
 cannot be read nothing is refused.
@@ -87,11 +91,22 @@ def check_cloth_fits(what: str, particles: int, springs: int | None = None, *, a
 
 
 def check_model_fits(particles: int, springs: int, worlds: int, device, *, available: int | None = -1) -> None:
-    """Refuse, before allocating, a Model whose device memory estimate exceeds the device's (or host's) free memory."""
-    if available == -1:
-        free = available_device_bytes(device) if getattr(device, "is_cuda", False) else available_host_bytes()
+    """Refuse, before allocating, a Model that its device (or the host) cannot hold.
+
+    Building a Model makes numpy copies of every world on the host (``host_bytes``) and Warp arrays
+    on the device (``device_bytes``). On the CPU both live in RAM and are compared, summed, with the
+    available RAM; on CUDA the device part is compared with the device's free memory. ``particles``
+    and ``springs`` are one world's; ``available`` [B] overrides the measured memory (tests), -1 measures.
+    """
+    cuda = getattr(device, "is_cuda", False)
+    what = f"a Model of {worlds} world(s) x {particles} particles and {springs} springs"
+    on_device = device_bytes(particles, springs, worlds)
+    on_host = host_bytes(particles * worlds, springs * worlds)
+    if cuda:
+        free = available_device_bytes(device) if available == -1 else available
+        _refuse(what, on_device, free, "device", "use fewer worlds or particles, or another device")
+        _refuse(what, on_host, available_host_bytes() if available == -1 else None, "host",
+                "use fewer worlds or particles")
     else:
-        free = available
-    where = "device" if getattr(device, "is_cuda", False) else "host"
-    _refuse(f"a Model of {worlds} world(s) x {particles} particles and {springs} springs",
-            device_bytes(particles, springs, worlds), free, where, "use fewer worlds or particles")
+        free = available_host_bytes() if available == -1 else available
+        _refuse(what, on_host + on_device, free, "host", "use fewer worlds or particles")
