@@ -217,6 +217,11 @@ def cases():
         add(f"fold-grasps-{value!r}", lambda v=value: wc.tasks.Fold(TOWEL, grasps=v), "grasps")
     for value in (-0.1, NAN, "1", 0.01):
         add(f"spread-span-{value!r}", lambda v=value: wc.tasks.Spread(TOWEL, span=v), "span")
+    add("spread-span-too-long", lambda: wc.tasks.Spread(TOWEL, span=0.5), "span")
+    add("run_batch-empty", lambda: wc.tasks.run_batch([]), "tasks")
+    add("run_batch-task", lambda: wc.tasks.run_batch(wc.tasks.Hang(TOWEL)), "tasks")
+    add("cloth-masses-str", lambda: wc.Cloth(good, springs={}, masses=["1", "1"]), "masses")
+    add("cloth-areas-bool", lambda: wc.Cloth(good, springs={}, areas=[True, True]), "areas")
     add("fold-targets-short", lambda: wc.tasks.Fold(TOWEL, targets=("top_left",)), "targets")
     add("fold-targets-self", lambda: wc.tasks.Fold(TOWEL, targets=("bottom_left", "top_right")), "targets[0]")
     for value in (-0.1, NAN, "0.7", True):
@@ -257,7 +262,9 @@ def test_refused_naming_the_argument(call, name):
 
 @pytest.mark.parametrize(("task", "name"), [
     (lambda: wc.tasks.Hang(TOWEL, height=5.0), "height=5 m"),
-    (lambda: wc.tasks.Spread(TOWEL, span=6.0), "span=6 m"),
+    (lambda: wc.tasks.Spread(TOWEL, start_positions=TOWEL.positions * [0.6, 1.0, 1.0],
+                             bases=[[3.0, 3.0, 0.0, 0.0]] * 2), "grasps[0]='bottom_left'"),
+    (lambda: wc.tasks.Fold(TOWEL, arm_height=-0.6), "the fold onto targets[0]"),
     (lambda: wc.tasks.Hang(TOWEL, bases=[[3.0, 3.0, 0.0, 0.0]]), "grasp='bottom_right'"),
 ])
 def test_out_of_reach_names_the_task_argument(task, name):

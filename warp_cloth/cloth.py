@@ -7,7 +7,15 @@ from dataclasses import dataclass
 import numpy as np
 
 from ._memory import check_cloth_fits
-from ._validate import check_choice, check_identifier, check_int, finite_points, finite_vector, positive_float
+from ._validate import (
+    _numeric_array,
+    check_choice,
+    check_identifier,
+    check_int,
+    finite_points,
+    finite_vector,
+    positive_float,
+)
 from .errors import ConfigurationError
 from .materials import LATTICE_SPRING_TYPES, SEED_TABLE_I, SPRING_TYPES, Material
 
@@ -306,7 +314,7 @@ class Cloth:
     def _particle_areas_and_masses(self, areas, masses, n: int):
         density = self.material.density
         if masses is not None:
-            masses = np.asarray(masses, dtype=np.float64).reshape(-1)
+            masses = _numeric_array("masses", masses, "one number per particle").reshape(-1)
             if masses.shape != (n,):
                 raise ConfigurationError(f"masses must have one value per particle ({n}), got {masses.shape}")
             if not np.all(np.isfinite(masses)) or np.any(masses <= 0.0):
@@ -316,7 +324,7 @@ class Cloth:
                     f"particle {bad} has {masses[bad]}"
                 )
         if areas is not None:
-            areas = np.asarray(areas, dtype=np.float64).reshape(-1)
+            areas = _numeric_array("areas", areas, "one number per particle").reshape(-1)
             if areas.shape != (n,) or not np.all(np.isfinite(areas)) or np.any(areas < 0.0):
                 raise ConfigurationError(f"areas must be {n} finite values >= 0")
         elif masses is not None:

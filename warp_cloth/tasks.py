@@ -28,6 +28,7 @@ __all__ = ["ARM_CLEARANCE", "GRIPPER_LENGTH", "TABLE_MARGIN", "Fold", "Hang", "S
 GRIPPER_LENGTH = 0.1  # [m] from the UR5 flange to the gripper tip
 ARM_CLEARANCE = 0.35  # [m] from the cloth's edge to an arm's base
 TABLE_MARGIN = 0.1  # [m] a table="box" reaches this far beyond the cloth laid on it
+SPAN_STRETCH = 1.1  # a Spread's span is at most this times the grasps' rest distance (the default strain limit)
 # A UR5 with its tool pointing down, elbow up: a start for IK near the table.
 _DOWN_GUESS = np.array([0.0, -1.2, 1.6, -2.0, -1.57, 0.0])
 
@@ -211,6 +212,9 @@ def run_batch(tasks: list, *, dt=None, duration: float | None = None, fps: float
     (the divergence policy is always "freeze" here). ``dt`` as for ``Task.run``. ``duration``
     defaults to the longest task's. Returns ``(simulator, result, duration)``.
     """
+    if isinstance(tasks, Task) or not isinstance(tasks, (list, tuple)) or not tasks or not all(
+            isinstance(task, Task) for task in tasks):
+        raise ConfigurationError(f"tasks must be a non-empty list of tasks (Hang, Spread, Fold), got {tasks!r}")
     sim = Simulator([task.scene for task in tasks], on_divergence="freeze", **_with_step(dt, options))
     for world, task in enumerate(tasks):
         sim.set_positions(task.start_positions, world=world)
@@ -261,16 +265,20 @@ class Spread(Task):
         a, b = self.start_positions[first], self.start_positions[second]
         direction = (b - a) / np.linalg.norm(b - a)
         flat = self.cloth.positions.astype(np.float64)
-        span = span or float(np.linalg.norm(flat[second] - flat[first]))
+        rest = float(np.linalg.norm(flat[second] - flat[first]))
+        if span is not None and span > SPAN_STRETCH * rest:
+            raise ConfigurationError(f"span ({span:g} m) must fit the cloth: at most {SPAN_STRETCH:g} x the grasps' "
+                                     f"rest distance ({rest:.3g} m); farther would tear it (strain limit)")
+        span = span or rest
         pull = 0.5 * (span - np.linalg.norm(b - a))
         if pull <= 1e-6:  # float32 rest positions against float64 start: a micrometre of slack
             raise ConfigurationError(f"span ({span:g} m) must exceed how far apart the grasps are already "
                                      f"({np.linalg.norm(b - a):.3g} m): the arms pull them apart")
         self.flat_area = coverage(self.cloth, flat)
         path = f"the pull to span={span:g} m"
-        self._gripper(first, -direction, lambda p: [Line(tuple(p - pull * direction), speed)], name="grasps[0]",
+        self._gripper(grasps[0], -direction, lambda p: [Line(tuple(p - pull * direction), speed)], name="grasps[0]",
                       path=path)
-        self._gripper(second, direction, lambda p: [Line(tuple(p + pull * direction), speed)], name="grasps[1]",
+        self._gripper(grasps[1], direction, lambda p: [Line(tuple(p + pull * direction), speed)], name="grasps[1]",
                       path=path)
 
     def metrics(self, sim: Simulator, world: int = 0) -> dict:
