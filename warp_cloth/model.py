@@ -75,8 +75,8 @@ class Model:
         self.world_count = len(scenes)
         n = first.cloth.particle_count
         self.world_particles = n
-        check_model_fits(n, first.cloth.spring_count, len(scenes), device)  # before any device array
         """Particles per world."""
+        check_model_fits(n, first.cloth.spring_count, len(scenes), device)  # before any device array
         self.particle_count = n * self.world_count
         self.gravity = wp.vec3(*first.gravity)
         self.ground_enabled = int(first.ground)
