@@ -14,7 +14,7 @@ from .errors import ConfigurationError
 from .kernels import colliders, hashing, self_contact, triangle_contact
 from .meshes import triangles
 from .model import Control, Model, State
-from .spatial_hash import SpatialHashTable, hashed_pairs
+from .spatial_hash import SpatialHashTable, _named, hashed_pairs
 
 __all__ = ["ContactPasses", "hashed_pairs", "longest_edge", "triangle_bvh"]
 
@@ -214,16 +214,6 @@ class ContactPasses:
                            [model.particles, model.colliders, pose, control.inputs, *velocities, dt],
                            [state.x, state.v], device))
         return plan
-
-
-def _named(name: str, call):
-    """A host call in a recorded plan, with a name for ``Solver.launch_names``."""
-
-    def named():
-        call()
-
-    named.launch_name = name
-    return named
 
 
 def longest_edge(points: np.ndarray, faces: np.ndarray) -> float:
