@@ -199,7 +199,12 @@ class HealthMonitor:
                 for scene in self.sim.scenes]
 
     def frame(self) -> None:
-        """Measure the frame just simulated and act on any violation (after the divergence check)."""
+        """Measure the frame just simulated and act on any violation (after the divergence check).
+
+        Every world's running maxima are updated as arrays (one pass for all worlds, not a Python
+        loop per world: 200 ms a frame at 8192 worlds before); only worlds above a bound go through
+        ``_check``. ``np.fmax`` skips a NaN measure as the scalar ``max`` did.
+        """
         sim = self.sim
         frame_time = sim.time - self._time
         if frame_time <= 0.0:
@@ -207,37 +212,48 @@ class HealthMonitor:
         m = self._measure(frame_time)
         wp.copy(self._frame_start, sim.state.x)
         colliders_now = self._collider_heights(sim.time) if sim.model.colliders_moving else None
-        for world in range(sim.world_count):
-            if world in sim.failed:
-                self._frozen_at.setdefault(world, sim.steps)
-                continue
-            row = m[world]
-            best = self._max
-            best["max_strain"][world] = max(best["max_strain"][world], row[dk.HEALTH_STRAIN])
-            best["max_speed"][world] = max(best["max_speed"][world], row[dk.HEALTH_SPEED])
-            # sustained: a one-frame spike (a grasp, a strain-limit correction) is not jitter
-            sustained = min(row[dk.HEALTH_OSCILLATION], self._last_oscillation[world])
-            self._last_oscillation[world] = row[dk.HEALTH_OSCILLATION]
-            best["oscillation"][world] = max(best["oscillation"][world], sustained)
-            best["collider_penetration"][world] = max(best["collider_penetration"][world],
-                                                      row[dk.HEALTH_COLLIDER_DEPTH])
-            if row[dk.HEALTH_DRIVEN_Z] > -dk.NON_FINITE:
-                if not self._driver_z0[world] > -dk.NON_FINITE:  # the first frame with held particles
-                    self._driver_z0[world] = row[dk.HEALTH_DRIVEN_Z]
-                self._rise[world] = max(self._rise[world], row[dk.HEALTH_DRIVEN_Z] - self._driver_z0[world])
-                self._driver_speed[world] = max(self._driver_speed[world], row[dk.HEALTH_DRIVEN_SPEED])
-            if colliders_now is not None:
+        live = np.ones(sim.world_count, dtype=bool)
+        for world in sim.failed:
+            self._frozen_at.setdefault(world, sim.steps)
+            live[world] = False
+        best = self._max
+        for measure, slot in (("max_strain", dk.HEALTH_STRAIN), ("max_speed", dk.HEALTH_SPEED),
+                              ("collider_penetration", dk.HEALTH_COLLIDER_DEPTH)):
+            best[measure][live] = np.fmax(best[measure][live], m[live, slot])
+        # sustained: a one-frame spike (a grasp, a strain-limit correction) is not jitter
+        oscillation = m[:, dk.HEALTH_OSCILLATION]
+        sustained = np.minimum(oscillation, self._last_oscillation)
+        self._last_oscillation[live] = oscillation[live]
+        best["oscillation"][live] = np.fmax(best["oscillation"][live], sustained[live])
+        driven_z = m[:, dk.HEALTH_DRIVEN_Z]
+        driven = live & (driven_z > -dk.NON_FINITE)
+        first = driven & ~(self._driver_z0 > -dk.NON_FINITE)  # the first frame with held particles
+        self._driver_z0[first] = driven_z[first]
+        self._rise[driven] = np.fmax(self._rise[driven], driven_z[driven] - self._driver_z0[driven])
+        self._driver_speed[driven] = np.fmax(self._driver_speed[driven], m[driven, dk.HEALTH_DRIVEN_SPEED])
+        if colliders_now is not None:
+            for world in np.flatnonzero(live).tolist():
                 for before, now in zip(self._collider_z0[world], colliders_now[world], strict=True):
                     self._collider_rise[world] = max(self._collider_rise[world], now[2] - before[2])
                 for before, now in zip(self._collider_last[world], colliders_now[world], strict=True):
                     self._collider_speed[world] = max(self._collider_speed[world],
                                                       float(np.linalg.norm(now - before)) / frame_time)
-            gain = row[dk.HEALTH_ENERGY] - self._start[world, dk.HEALTH_ENERGY]
-            best["energy_gain"][world] = max(best["energy_gain"][world], gain)
-            self._budget[world] = self._energy_budget(world)
+        gain = m[:, dk.HEALTH_ENERGY] - self._start[:, dk.HEALTH_ENERGY]
+        best["energy_gain"][live] = np.fmax(best["energy_gain"][live], gain[live])
+        self._budget[live] = self._energy_budgets()[live]
+        for world in np.flatnonzero(live & self._over_a_bound()).tolist():
             self._check(world)
         self._collider_last = colliders_now if colliders_now is not None else self._collider_z0
         self._time = sim.time
+
+    def _over_a_bound(self) -> np.ndarray:
+        """Per world, whether a running measure is above its bound now (NaN is not above: as ``_check``)."""
+        bounds = self.bounds()
+        over = self._max["energy_gain"] > self._budget
+        for measure in ("max_strain", "oscillation", "collider_penetration"):
+            if bounds[measure] is not None:
+                over |= self._max[measure] > bounds[measure]
+        return over
 
     def _kinetic(self, measures: np.ndarray) -> np.ndarray:
         """Per world, the kinetic energy of the run's start [J] (the energy slot less its gravity part)."""
@@ -246,13 +262,13 @@ class HealthMonitor:
         g = np.asarray(self.sim.scene.gravity, dtype=np.float64)
         return measures[:, dk.HEALTH_ENERGY] + (mass * (x @ g)).sum(axis=1)
 
-    def _energy_budget(self, world: int) -> float:
-        mass, g = self.world_mass[world], self.gravity
-        wind = self._wind
-        speed = self._driver_speed[world] + wind + self._collider_speed[world]
-        tolerance = self.energy_tolerance * mass * max(g, 1.0) * self.world_size[world]
-        return mass * (g * (max(self._rise[world], 0.0) + max(self._collider_rise[world], 0.0)) + 2.0 * speed ** 2) \
-            + tolerance + INITIAL_ENERGY_FACTOR * max(self._initial[world], 0.0)
+    def _energy_budgets(self) -> np.ndarray:
+        """Per world, the energy [J] gravity, wind and the drivers may have added so far, plus the tolerance."""
+        mass, g = self.world_mass, self.gravity
+        speed = self._driver_speed + self._wind + self._collider_speed
+        tolerance = self.energy_tolerance * mass * max(g, 1.0) * self.world_size
+        return mass * (g * (np.maximum(self._rise, 0.0) + np.maximum(self._collider_rise, 0.0)) + 2.0 * speed ** 2) \
+            + tolerance + INITIAL_ENERGY_FACTOR * np.maximum(self._initial, 0.0)
 
     def bounds(self) -> dict:
         """Measure -> the bound above which it is a violation (None: not bounded in this run)."""
