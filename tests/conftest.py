@@ -1,4 +1,4 @@
-"""Shared test helpers: the cuda marker, one-spring scenes and the seed hanging scene."""
+"""Shared test helpers: the cuda marker, the `device` fixture, one-spring scenes and the seed hanging scene."""
 
 import numpy as np
 import pytest
@@ -9,6 +9,18 @@ import warp_cloth as wc
 wp.config.quiet = True
 wp.config.log_level = wp.LOG_WARNING
 wp.init()
+
+
+def _device_params() -> list:
+    """The CPU always; each CUDA device present, marked ``cuda`` so `pytest -m cuda` on a GPU selects it."""
+    cuda = [pytest.param(d.alias, marks=pytest.mark.cuda, id=d.alias) for d in wp.get_cuda_devices()]
+    return [pytest.param("cpu", id="cpu"), *cuda]
+
+
+@pytest.fixture(params=_device_params())
+def device(request) -> str:
+    """The device a device-agnostic test runs on: write the test once, it runs on every device present."""
+    return request.param
 
 
 def pytest_configure(config):
