@@ -19,19 +19,10 @@ from .options import FIELDS, GROUPS, SimOptions, assemble, lookup, parse_assignm
 
 # The command line steps with dt = auto unless the scene file or --dt says otherwise (the Python API's default
 # is the option's own, 1 ms).
-__all__ = ["CLI_DEFAULTS", "DEFAULT_TASK_METRICS", "TASK_METRICS", "USD_SUFFIXES", "WORLD_METRICS", "HelpFormatter",
+__all__ = ["CLI_DEFAULTS", "DEFAULT_TASK_METRICS", "TASK_METRICS", "USD_SUFFIXES", "WORLD_METRICS",
            "add_option_flags", "check_values", "grasp_candidates", "solver_options"]
 
 CLI_DEFAULTS = {"time.dt": "auto"}
-
-
-class HelpFormatter(argparse.ArgumentDefaultsHelpFormatter):
-    """Adds "(default: X)" only where there is one to show: not for None, nor where the help gives it."""
-
-    def _get_help_string(self, action):
-        if action.default is None or "(default" in (action.help or ""):
-            return action.help
-        return super()._get_help_string(action)
 
 
 class _OptionFlag(argparse.Action):
@@ -69,10 +60,11 @@ def add_option_flags(parser: argparse.ArgumentParser, exclude: dict | None = Non
             spec = option.spec
             default = spec.format(CLI_DEFAULTS.get(option.key, option.default))
             value = "" if spec.kind is str else f"{spec.describe()}; "  # choices: the metavar lists them
-            text = f"{spec.help} ({value}default {default}; --set {option.key})"
-            section.add_argument(option.flag, action=_OptionFlag, key=option.key, boolean=spec.kind is bool,
-                                 dest="option_flags", default=None, metavar=_metavar(spec),
-                                 help=text.replace("%", "%%"))
+            text = f"{spec.help} ({value}--set {option.key})"
+            flag = section.add_argument(option.flag, action=_OptionFlag, key=option.key, boolean=spec.kind is bool,
+                                        dest="option_flags", default=None, metavar=_metavar(spec),
+                                        help=text.replace("%", "%%"))
+            flag.shown = default  # the help formatter (cli_parser.HelpFormatter) ends the line with it
     parser.add_argument("--set", action="append", dest="set_options", default=None, metavar="GROUP.FIELD=VALUE",
                         help="set an option by its group and field, as self_contact.friction=0.5 or "
                              "strain_limiting.tau=none (repeatable; the value is written as for its flag)")

@@ -47,7 +47,8 @@ from .scenefile_keys import (
     toml_value,
 )
 
-__all__ = ["BUILTIN_DIRECTORY", "SceneFile", "builtin_scene_files", "check_task_value", "describe", "load_scene_file"]
+__all__ = ["BUILTIN_DIRECTORY", "SceneFile", "SceneTaskFactory", "builtin_scene_files", "check_task_value", "describe",
+           "load_scene_file"]
 
 if sys.version_info >= (3, 11):
     import tomllib
@@ -86,21 +87,50 @@ class SceneFile:
         """The [solver] table as a SimOptions (the defaults where the file is silent)."""
         return SimOptions.from_values(self.solver)
 
-    def task_factory(self):
+    cloth_table: dict = field(default_factory=dict)
+    """The [cloth] table as the cloth was built from it (overrides applied), for ``task_factory``."""
+
+    def task_factory(self) -> SceneTaskFactory:
         """A callable building this file's task afresh with some options changed (``grasp="top_left"``),
-        for ``wc.search``; each call gives a new task with its own arms and grippers."""
+        for ``wc.search``; each call gives a new task with its own arms and grippers. It holds only the
+        file's data, so it pickles (a Ray worker builds its tasks itself)."""
         if self.task is None:
             raise ConfigurationError(f"scene file {self.source} has no [task]: there is nothing to search over")
+        return SceneTaskFactory(self.source, self.cloth_table, self.task_table, self.colliders)
+
+
+class SceneTaskFactory:
+    """A scene file's task as a picklable callable: ``factory(**overrides)`` builds the [task] on the file's
+    cloth, with its [[colliders]], and ``overrides`` replacing [task] keys.
+
+    It holds the file's tables (plain TOML data) and its path (mesh paths are read relative to it);
+    the cloth is built at the first call in each process and shared by the tasks built there (a task
+    lays its own copy on the table), so a Ray worker never receives a built object.
+    """
+
+    def __init__(self, source: str, cloth_table: dict, task_table: dict, colliders: list):
+        self.source = str(source)
+        self.cloth_table = dict(cloth_table)
+        self.task_table = dict(task_table)
+        self.colliders = list(colliders)
+        self._cloth = None
+
+    def __getstate__(self) -> dict:
+        return {**self.__dict__, "_cloth": None}  # built where it is used
+
+    def __repr__(self) -> str:
+        return f"SceneTaskFactory({self.source!r})"
+
+    def __call__(self, **overrides):
         base = Path(self.source).parent
-
-        def make(**overrides):
-            with _InFile(self.source):
-                task = _task({**self.task_table, **overrides}, self.cloth)
-                for number, entry in enumerate(self.colliders, start=1):
-                    task.scene.add_collider(_collider(entry, base, number))
-            return task
-
-        return make
+        with _InFile(self.source):
+            if self._cloth is None:
+                # Overrides the loader dropped (a lay-flat plane on a mesh) are dropped again; the rest passed.
+                self._cloth = _cloth(dict(self.cloth_table), base, dict.fromkeys(self.cloth_table))
+            task = _task({**self.task_table, **overrides}, self._cloth)
+            for number, entry in enumerate(self.colliders, start=1):
+                task.scene.add_collider(_collider(entry, base, number))
+        return task
 
 
 class _InFile:
@@ -301,8 +331,8 @@ def _load(document: dict, path: Path, overrides: dict, labels: dict) -> SceneFil
         raise ConfigurationError("no [cloth] section: a scene file needs one")
     cloth_table = _check_keys("cloth", document["cloth"], set(document["cloth"]) if isinstance(
         document["cloth"], dict) else ())
-    cloth = _cloth({**cloth_table, **overrides}, path.parent,
-                   {key: labels.get(key) for key in overrides})
+    cloth_table = {**cloth_table, **overrides}
+    cloth = _cloth(dict(cloth_table), path.parent, {key: labels.get(key) for key in overrides})
     world = _check_keys("world", document.get("world", {}), WORLD_KEYS)
     solver = _solver(document.get("solver", {}))
     run = _checked("[run]", _check_keys("run", document.get("run", {}), RUN_KEYS), RUN_KEYS)
@@ -319,7 +349,7 @@ def _load(document: dict, path: Path, overrides: dict, labels: dict) -> SceneFil
         task = _task(task_table, cloth)
         for obstacle in obstacles:
             task.scene.add_collider(obstacle)
-        return SceneFile(task.scene, task, solver, run, str(path), task_table, list(entries), cloth)
+        return SceneFile(task.scene, task, solver, run, str(path), task_table, list(entries), cloth, cloth_table)
     world = _checked("[world]", world, WORLD_KEYS, cloth)
     pins = world.pop("pins", [])
     scene = _built("[world]", Scene, cloth, colliders=obstacles, **world)
