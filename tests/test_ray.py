@@ -2,6 +2,7 @@
 
 import dataclasses
 import functools
+import json
 
 import numpy as np
 import pytest
@@ -124,3 +125,65 @@ def test_material_fitting_on_ray_matches_in_process(cluster):
     assert sorted(here.trials) == sorted(there.trials)
     assert here.scale == there.scale
 
+
+
+# The command line on the same local cluster: `--ray local` joins the Ray this process already started.
+def cli_json(tmp_path, name, *extra):
+    from warp_cloth import cli
+
+    out = tmp_path / f"{name}.json"
+    code = cli.main(["search", "hang", "--grasp", "grid:3", "--duration", "0.3", "--batch-size", "4", "--device", "cpu",
+                     "--no-progress", "--out", str(tmp_path / f"{name}.usd"), "--json", str(out), *extra])
+    assert code == 0
+    return json.loads(out.read_text())["rows"]
+
+
+def test_the_command_line_search_of_a_scene_file_runs_on_ray_as_in_process(cluster, tmp_path):
+    # The hang scene's task factory crosses to the workers (it pickles: the file's tables, not built objects).
+    there = cli_json(tmp_path, "there", "--ray", "local")
+    here = cli_json(tmp_path, "here")
+    assert len(here) == 8 and not any(row["failed"] for row in here)  # grid:3 of the 10 x 5 cloth: 4 x 2 points
+    assert there == here  # the same candidates, ranks and scores to the bit (JSON floats round-trip)
+
+
+def test_the_command_line_dataset_runs_on_ray_as_in_process(cluster, tmp_path):
+    from warp_cloth import cli
+
+    for name, extra in (("here", []), ("there", ["--ray", "local"])):
+        assert cli.main(["dataset", "towel", "--grasp", "all-corners", "--height", "0.3", "--duration", "0.3",
+                         "--dt", "1e-3", "--batch-size", "2", "--device", "cpu", "--no-progress",
+                         "--out", str(tmp_path / name), *extra]) == 0
+    here = read_database(tmp_path / "here")
+    assert len(here) == 4
+    same_databases(here, read_database(tmp_path / "there"))
+
+
+def test_a_scene_file_task_factory_pickles_and_builds_the_same_task():
+    import pickle
+
+    from warp_cloth.scenefile import load_scene_file
+
+    for name in ("hang", "spread", "fold"):
+        scene_file = load_scene_file(name)
+        factory = pickle.loads(pickle.dumps(scene_file.task_factory()))
+        task = factory()
+        assert type(task) is type(scene_file.task) and task is not scene_file.task
+        assert np.array_equal(task.start_positions, scene_file.task.start_positions)
+        assert task.duration == scene_file.task.duration
+        assert factory(speed=0.25).duration > task.duration  # the override reaches the task
+
+
+def test_a_ray_client_address_without_ray_client_says_what_to_install(monkeypatch, capsys):
+    import sys
+
+    from warp_cloth import cli
+
+    monkeypatch.setitem(sys.modules, "grpc", None)  # as where ray[client] (grpcio) is not installed
+    with pytest.raises(wc.ConfigurationError, match=r"pip install 'warp-cloth\[ray\]'"):
+        executors.RayExecutor("ray://head:10001")
+    with pytest.raises(wc.ConfigurationError, match="Ray Client"):
+        wc.search(HANG, [{"cloth": TOWEL, "grasp": 0}], metric="hang_height", executor="ray://head:10001")
+    assert cli.main(["search", "hang", "--ray", "ray://head:10001", "--no-progress"]) == 1
+    error = capsys.readouterr().err
+    assert error.count("\n") == 1 and "--ray ray://head:10001 connects through Ray Client" in error
+    assert "pip install 'warp-cloth[ray]'" in error

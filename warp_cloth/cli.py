@@ -21,7 +21,7 @@ import importlib
 import sys
 
 from ._validate import did_you_mean
-from .cli_errors import UsageError, one_line
+from .cli_errors import UsageError, flag_words, one_line
 from .cli_options import _values, check_values, grasp_candidates, solver_options
 
 __all__ = ["EXTENSIONS", "main"]
@@ -44,14 +44,15 @@ def _parser(extensions=None) -> argparse.ArgumentParser:
     return build(_extensions() if extensions is None else extensions)
 
 
-def _warning(message, category, filename, lineno, file=None, line=None):
-    """Warnings as one line each (``warp-cloth: warning: ...``), not Python's two."""
-    print(f"warp-cloth: warning: {' '.join(str(message).split())}", file=sys.stderr)
+def _warning(message, category, filename, lineno, file=None, line=None, *, parser=None):
+    """Warnings as one line each (``warp-cloth: warning: ...``) in the command's flag words, not Python's two."""
+    print(f"warp-cloth: warning: {' '.join(flag_words(str(message), parser).split())}", file=sys.stderr)
 
 
 def main(argv=None) -> int:
     """Run the command line on ``argv`` (default sys.argv); returns the exit status: 0, 1 for an error or a
     run whose every job failed, 2 for a command line argparse refuses, 130 when interrupted."""
+    import functools
     import traceback
     import warnings
 
@@ -76,8 +77,9 @@ def main(argv=None) -> int:
         targets = {flag: getattr(args, dest) for flag, dest in
                    (("--out", "out"), ("--json", "json_path"), ("--depth-out", "depth_out"),
                     ("--silhouette-out", "silhouette_out")) if getattr(args, dest, None)}
+        args.command_parser = command  # handlers write library messages in its flag words
         with warnings.catch_warnings():
-            warnings.showwarning = _warning
+            warnings.showwarning = functools.partial(_warning, parser=command)
             return _command(args, extensions)
     except UsageError as error:
         print(error, file=sys.stderr)

@@ -10,7 +10,7 @@ from __future__ import annotations
 import json
 from pathlib import Path
 
-from .cli_errors import check_output
+from .cli_errors import check_output, flag_words
 from .cli_options import (
     DEFAULT_TASK_METRICS,
     TASK_METRICS,
@@ -158,7 +158,7 @@ def search_command(args) -> None:
     worlds = len(candidates)
     print(f"scene {path.stem}: {worlds} candidates in batches of up to {args.batch_size} worlds, "
           f"{result.wall_time_s:.2f} s")
-    print(result.format_table(args.top))
+    print(flag_words(result.format_table(args.top), getattr(args, "command_parser", None)))
     if all(row["failed"] for row in result.table):
         raise WarpClothError(f"every candidate failed ({worlds}); the first: {result.table[0]['reason']}")
     best = result.replay(usd=str(out))

@@ -25,7 +25,7 @@ __all__ = ["Parser", "UsageError", "check_output", "flag_words", "one_line"]
 
 # Library keywords that the command line spells differently (the rest follow from the parsers' own dest names
 # and warp_cloth.options' flat names).
-_ALIASES = {"usd": "--out", "out_dir": "--out", "grasps": "--grasp", "maximize": "--maximize"}
+_ALIASES = {"usd": "--out", "out_dir": "--out", "grasps": "--grasp", "maximize": "--maximize", "executor": "--ray"}
 _NEGATIONS = {"--maximize": "--minimize"}
 
 

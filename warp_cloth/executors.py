@@ -68,7 +68,10 @@ class RayExecutor:
             import ray
         except ImportError:
             raise ConfigurationError(
-                "executor='ray' needs Ray: pip install 'warp-cloth[ray]' (or pip install ray)") from None
+                f"executor={address or 'ray'!r} needs Ray: pip install 'warp-cloth[ray]' (or pip install ray)"
+            ) from None
+        if isinstance(address, str) and address.startswith("ray://"):
+            _check_ray_client(address)
         if isinstance(retries, bool) or not isinstance(retries, int) or retries < 0:
             raise ConfigurationError(f"retries must be an integer >= 0, got {retries!r}")
         self.ray = ray
@@ -102,6 +105,16 @@ class RayExecutor:
                     cause = getattr(error, "cause", None) or error
                     yield BatchOutcome(index, error=f"{type(cause).__name__}: {cause} "
                                                     f"(after {self.retries + 1} tries)")
+
+
+def _check_ray_client(address: str) -> None:
+    """A ray:// address goes through Ray Client, which needs grpcio (``ray[client]``): say what to install."""
+    try:
+        import grpc  # noqa: F401
+    except ImportError:
+        raise ConfigurationError(
+            f"executor={address!r} connects through Ray Client, which is not installed: "
+            "pip install 'warp-cloth[ray]' (or pip install 'ray[client]')") from None
 
 
 def _call(function, batch):
