@@ -72,6 +72,11 @@ def flag_words(message: str, parser=None) -> str:
             return flag if value == "True" else _NEGATIONS.get(flag, f"{flag} false")
         return f"{flag} {'none' if value == 'None' else value.lower() if value in ('True', 'False') else value}"
 
+    def either(match):  # "maximize=True or False": both ways of saying it
+        flag = names[match.group(1)][0]
+        return f"{flag} or {_NEGATIONS.get(flag, f'{flag} false')}"
+
+    message = re.sub(rf"(?<![\w.\-\[])({pattern})\s?=\s?True or False\b", either, message)
     message = re.sub(rf"(?<![\w.\-\[])({pattern})\s?=\s?({_VALUE})", assignment, message)
     options = {f.flat for f in FIELDS.values()}
 
