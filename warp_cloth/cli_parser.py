@@ -27,9 +27,22 @@ RAY_HELP = ("run the batches on a Ray cluster: 'local' starts one on this machin
             "RAY_ADDRESS or 'ray start' made, ray://HOST:10001 joins one through Ray Client")
 
 
-class HelpFormatter(argparse.RawDescriptionHelpFormatter):
+class HelpFormatter(argparse.HelpFormatter):
     """Ends each help line with one ``(default: X)``: the argument's ``shown`` text, else its default when
-    that says something (not None, False, an empty list or a suppressed value)."""
+    that says something (not None, False, an empty list or a suppressed value). Descriptions are wrapped
+    by paragraph; a line indented by two spaces (a command to type) is kept as written."""
+
+    def _fill_text(self, text, width, indent):
+        import textwrap
+
+        paragraphs = []
+        for paragraph in text.split("\n\n"):
+            lines = paragraph.splitlines()
+            prose = [line for line in lines if not line.startswith("  ")]
+            commands = [indent + line for line in lines if line.startswith("  ")]
+            filled = textwrap.fill(" ".join(prose), width, initial_indent=indent, subsequent_indent=indent)
+            paragraphs.append("\n".join(([filled] if prose else []) + commands))
+        return "\n\n".join(paragraphs)
 
     def _get_help_string(self, action):
         text = action.help or ""
@@ -80,7 +93,7 @@ def add_run(commands):
     add(run, "--no-progress", action="store_true", help="hide the progress bar")
     observation = run.add_argument_group(
         "observation images of the last frame (what 'warp-cloth lookup' reads)",
-        "The cloth of world 0, seen without noise by the camera 'warp-cloth dataset' uses for it\n"
+        "The cloth of world 0, seen without noise by the camera 'warp-cloth dataset' uses for it "
         "(or by a database's own: --camera DIR).")
     add(observation, "--depth-out", metavar="PNG", help="write the depth image (16-bit PNG, millimetres)")
     add(observation, "--silhouette-out", metavar="PNG", help="write the silhouette (8-bit PNG)")
