@@ -49,7 +49,7 @@ def test_a_default_is_shown_once_and_where_there_is_one(capsys):
     assert "(default: 1e-05)" in text  # an option field's default, from warp_cloth.options
     with pytest.raises(SystemExit):
         cli.main(["lookup", "--help"])
-    assert "warp-cloth run SCENE --depth-out obs.png" in capsys.readouterr().out  # how to make an observation
+    assert "warp-cloth run hang --depth-out obs.png" in capsys.readouterr().out  # how to make an observation
 
 
 def test_an_extension_module_adds_a_subcommand_and_a_flag():

@@ -38,8 +38,14 @@ material = "seed_table_i"
 kind = "hang"
 grasp = "{grasp}"
 height = 0.3
+speed = 0.6
+hold = 0.3
+
+[solver]
+dt = 0.001
 """
-SETTINGS = ["--dt", "1e-3", "--duration", "0.8", "--device", "cpu", "--no-progress"]
+# The dataset takes the scene's lift, speed, hold and dt as the run does: nothing more is said here.
+SETTINGS = ["--device", "cpu", "--no-progress"]
 
 
 @pytest.fixture(scope="module")
@@ -47,7 +53,7 @@ def database(tmp_path_factory):
     folder = tmp_path_factory.mktemp("lookup")
     (folder / "tiny.toml").write_text(TINY.format(grasp="bottom_left"))
     assert cli.main(["dataset", str(folder / "tiny.toml"), "--grasp", "bottom_left,bottom_right,top_left,8",
-                     "--height", "0.3", "--out", str(folder / "db"), *SETTINGS]) == 0
+                     "--out", str(folder / "db"), *SETTINGS]) == 0
     return folder
 
 

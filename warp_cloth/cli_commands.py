@@ -27,7 +27,7 @@ __all__ = ["HANDLERS", "dataset_command", "lookup_command", "run_command", "scen
            "search_command"]
 
 DATASET_HEIGHT = 0.6
-"""The dataset's lift height [m] when neither --height nor a hang task says (its camera follows it)."""
+"""The dataset's lift height [m] when neither --height nor the scene's hang task says (its camera follows it)."""
 
 
 def scene_path(name: str) -> Path:
@@ -76,7 +76,6 @@ def dataset_command(args) -> None:
     from .scenefile import load_scene_file
 
     check_output(args.out, "--out", folder=True)
-    dt = FIELDS["time.dt"].spec.parse("--dt", args.dt)
     names = [n.strip() for n in args.materials.split(",") if n.strip()]
     unknown = [n for n in names if n not in PRESETS]
     if unknown or not names:
@@ -84,11 +83,18 @@ def dataset_command(args) -> None:
                              f"preset; presets: {', '.join(sorted(PRESETS))}")
     path = _scene_or_file(args.garment)
     # A Hang task lifts the cloth off a table: lay the garment flat whatever its scene does with it.
-    cloth = load_scene_file(path, cloth_overrides={"plane": "xy", "origin": [0.0, 0.0, 0.0]}).cloth
+    scene_file = load_scene_file(path, cloth_overrides={"plane": "xy", "origin": [0.0, 0.0, 0.0]})
+    cloth = scene_file.cloth
+    dt = FIELDS["time.dt"].spec.parse("--dt", args.dt) if args.dt is not None else scene_file.solver.get("dt", "auto")
     grasps = grasp_candidates(cloth, args.grasp)
+    # A scene whose task is a hang gives its options (arm height, speed, hold...): its runs are the database's.
+    hang = _hang_options(scene_file)
+    height = args.height if args.height is not None else hang.pop("height", DATASET_HEIGHT)
+    hang.pop("height", None)
     entries = dataset.generate(cloth, args.out, grasps=grasps, materials={n: PRESETS[n] for n in names},
-                               height=args.height, duration=args.duration, dt=dt, batch_size=args.batch_size,
-                               device=args.device, progress=not args.no_progress, executor=_executor(args.ray))
+                               camera=_hang_camera(cloth, hang, height), height=height, duration=args.duration,
+                               dt=dt, batch_size=args.batch_size, device=args.device,
+                               progress=not args.no_progress, executor=_executor(args.ray), **hang)
     failed = json.loads((Path(args.out) / dataset.INDEX_NAME).read_text()).get("failed", [])
     if failed and not entries:
         first = failed[0]
@@ -223,10 +229,8 @@ def run_command(args):
 
 
 def _observation_camera(database, scene_file):
-    """``--camera DIR``'s database camera, else the one ``warp-cloth dataset`` makes for this cloth: its width
-    along x and the lift height (the hang task's, else the dataset's default)."""
-    import numpy as np
-
+    """``--camera DIR``'s database camera, else the one ``warp-cloth dataset`` makes for this scene's cloth and
+    hang task (its lift height, else the dataset's default)."""
     from . import dataset
 
     if database is not None:
@@ -239,9 +243,25 @@ def _observation_camera(database, scene_file):
         except (ValueError, KeyError, TypeError) as error:
             raise WarpClothError(f"--camera {database}: {index} holds no camera ({type(error).__name__}: "
                                  f"{error})") from None
-    hang = scene_file.task_table.get("kind") == "hang"
-    height = float(scene_file.task_table.get("height", DATASET_HEIGHT)) if hang else DATASET_HEIGHT
-    return dataset.default_camera(float(np.ptp(scene_file.cloth.positions[:, 0])), height=height)
+    hang = _hang_options(scene_file)
+    return _hang_camera(scene_file.cloth, hang, hang.get("height", DATASET_HEIGHT))
+
+
+def _hang_options(scene_file) -> dict:
+    """The scene's hang task options but its grasp (the dataset varies it), or none for another scene."""
+    table = scene_file.task_table
+    return {k: v for k, v in table.items() if k not in ("kind", "grasp")} if table.get("kind") == "hang" else {}
+
+
+def _hang_camera(cloth, hang: dict, height: float):
+    """The camera ``warp-cloth dataset`` renders a hang of ``cloth`` with: ``dataset.default_camera`` for its
+    width along x, the task's table height and the lift ``height`` [m]."""
+    import numpy as np
+
+    from . import dataset
+
+    return dataset.default_camera(float(np.ptp(cloth.positions[:, 0])), table_height=hang.get("table_height", 0.7),
+                                  height=height)
 
 
 def _write_observation(result, camera, images: dict, device) -> None:

@@ -139,15 +139,17 @@ def add_dataset(commands):
                        "and write each final state, depth image and silhouette as .npz files plus index.json.",
                        "dataset")
     add(dataset, "garment", nargs="?", default="towel",
-        help="a built-in scene (towel, shirt, pants, ...) or a TOML file; its [cloth] is laid flat")
+        help="a built-in scene (towel, shirt, pants, ...) or a TOML file; its [cloth] is laid flat, and a hang "
+             "[task] gives its options (arm_height, speed, hold, ...) but the grasp")
     add(dataset, "--grasp", default="all-corners", metavar="POINTS",
         help="as for 'search': all-corners, edges, grid, grid:K, or names/indices separated by commas")
     add(dataset, "--materials", default="seed_table_i", metavar="NAMES", help="material presets, separated by commas")
-    add(dataset, "--height", default=0.6, metavar="METRES", help="lift height [m]")
+    add(dataset, "--height", metavar="METRES", shown="the scene's hang task's, else 0.6", help="lift height [m]")
     add(dataset, "--duration", metavar="SECONDS", shown="the lift plus the task's hold", help="simulated time [s]")
     add(dataset, "--out", default="dataset", metavar="DIR", help="directory to write (a stopped run resumes there)")
     add(dataset, "--batch-size", default=256, metavar="WORLDS", help="worlds per batched run")
-    add(dataset, "--dt", default="auto", metavar="NUMBER|auto", help=f"substep: {FIELDS['time.dt'].spec.describe()}")
+    add(dataset, "--dt", metavar="NUMBER|auto", shown="the scene file's [solver] dt, else auto",
+        help=f"substep: {FIELDS['time.dt'].spec.describe()}")
     add(dataset, "--device", shown=DEVICE_SHOWN, help=DEVICE_HELP)
     add(dataset, "--no-progress", action="store_true", help="hide the progress bar")
     add(dataset, "--ray", metavar="ADDRESS", shown="in this process", help=RAY_HELP)
@@ -158,9 +160,10 @@ def add_lookup(commands):
     lookup = _command(commands, "lookup", "find the database states nearest to a depth or silhouette PNG",
                       "Nearest-neighbour lookup in a database written by 'dataset'.\n\n"
                       "An observation to look up: a real camera's image, or a run's last frame seen by the "
-                      "database's camera:\n"
-                      "  warp-cloth run SCENE --depth-out obs.png --camera DIR\n"
-                      "  warp-cloth lookup DIR obs.png", "lookup")
+                      "camera 'dataset' uses (or by a database's own: --camera DIR):\n"
+                      "  warp-cloth dataset hang --grasp all-corners --out db\n"
+                      "  warp-cloth run hang --depth-out obs.png\n"
+                      "  warp-cloth lookup db obs.png", "lookup")
     add(lookup, "database", help="the directory 'dataset' wrote")
     add(lookup, "image", help="a 16-bit depth PNG [mm] or an 8-bit silhouette PNG, as "
                                              "'warp-cloth run --depth-out/--silhouette-out' write")
