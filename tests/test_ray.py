@@ -20,7 +20,8 @@ GRASPS = ["bottom_left", "bottom_right", "top_left", "top_right", 3, 17]
 
 @pytest.fixture(scope="module")
 def cluster():
-    ray.init(num_cpus=2, include_dashboard=False, logging_level="ERROR")
+    # A cluster of its own ("local"), never one another process on this machine started.
+    ray.init(address="local", num_cpus=2, include_dashboard=False, logging_level="ERROR")
     yield executors.RayExecutor(retries=1)
     ray.shutdown()
 
@@ -187,3 +188,20 @@ def test_a_ray_client_address_without_ray_client_says_what_to_install(monkeypatc
     error = capsys.readouterr().err
     assert error.count("\n") == 1 and "--ray ray://head:10001 connects through Ray Client" in error
     assert "pip install 'warp-cloth[ray]'" in error
+
+
+def test_an_address_with_no_cluster_behind_it_says_what_to_do(monkeypatch, capsys):
+    from warp_cloth import cli
+
+    def no_cluster(**options):  # what ray.init(address="auto") raises when nothing runs
+        raise ConnectionError("Could not find any running Ray instance. Please specify the one to connect to by "
+                              "setting `--address` flag or `RAY_ADDRESS` environment variable.")
+
+    monkeypatch.setattr(ray, "is_initialized", lambda: False)
+    monkeypatch.setattr(ray, "init", no_cluster)
+    with pytest.raises(wc.ConfigurationError, match="ray start --head"):
+        executors.RayExecutor("auto")
+    assert cli.main(["search", "hang", "--ray", "auto", "--no-progress"]) == 1
+    error = capsys.readouterr().err
+    assert error.count("\n") == 1 and "--ray auto found no Ray cluster to join" in error
+    assert "--address" not in error and "--ray local" in error

@@ -53,8 +53,9 @@ class RayExecutor:
     """Runs each batch as a Ray task that owns one GPU (when the cluster has GPUs) or one CPU.
 
     Args:
-        address: None (``ray.init()`` with its usual discovery: RAY_ADDRESS or a new local
-            cluster), "local" (always start a local cluster on this machine), or a cluster address
+        address: None (``ray.init()`` with its usual discovery: RAY_ADDRESS, a cluster running on
+            this machine, or a new local one), "local" (always start a new local cluster on this
+            machine, even beside a running one), or a cluster address
             ("auto", "ray://head:10001"). Ignored when Ray is already initialised.
         retries: how often a batch that raises or whose worker dies is run again before it is
             reported as failed.
@@ -78,9 +79,16 @@ class RayExecutor:
         self.retries = retries
         if not ray.is_initialized():
             options = {"include_dashboard": False, "logging_level": "ERROR", **init_options}
-            if address not in (None, "local"):
+            if address is not None:  # "local" is Ray's own word for a new local cluster, even beside a running one
                 options["address"] = address
-            ray.init(**options)
+            try:
+                ray.init(**options)
+            except ConnectionError as error:  # Ray's message names its own --address flag
+                reason = str(error).split(". ")[0].rstrip(".")
+                raise ConfigurationError(
+                    f"executor={address or 'ray'!r} found no Ray cluster to join ({reason}): start one "
+                    "(ray start --head), give its address (RAY_ADDRESS, or ray://HOST:10001), or use "
+                    "executor='local' for a cluster of this machine only") from None
         gpus = ray.cluster_resources().get("GPU", 0.0)
         self.num_gpus = (1.0 if gpus >= 1.0 else 0.0) if num_gpus is None else float(num_gpus)
         self.device = "cuda" if self.num_gpus > 0 else "cpu"
