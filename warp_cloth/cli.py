@@ -21,6 +21,7 @@ from .cli_options import (
     grasp_candidates,
     solver_options,
 )
+from .envs import cli as envs_cli
 from .errors import WarpClothError
 from .options import FIELDS
 
@@ -114,6 +115,7 @@ def _parser() -> argparse.ArgumentParser:
     lookup.add_argument("image", help="a PNG: 16-bit depth [mm] or a silhouette")
     lookup.add_argument("-k", default=3, help="how many nearest states to print")
     parser.command_parsers = {"scenes": scenes, "run": run, "search": search, "dataset": dataset, "lookup": lookup}
+    parser.command_parsers["envs"] = envs_cli.register(commands)  # env20: warp_cloth/envs/cli.py
     parser.add_argument("--debug", action="store_true", help="show the traceback of an error")
     for command in parser.command_parsers.values():
         command.add_argument("--debug", action="store_true", default=argparse.SUPPRESS,
@@ -347,7 +349,8 @@ def _command(args) -> int:
             print(f"{name:8} {describe(path)}")
         print("\nwarp-cloth scenes --show NAME prints a scene file; warp-cloth run NAME (or FILE.toml) runs it.")
         return 0
-    commands = {"search": search_command, "dataset": dataset_command, "lookup": lookup_command}
+    commands = {"search": search_command, "dataset": dataset_command, "lookup": lookup_command,
+                "envs": envs_cli.handle}
     commands.get(args.command, run_command)(args)
     return 0
 

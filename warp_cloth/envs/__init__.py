@@ -1,0 +1,79 @@
+"""Gymnasium environments over batched worlds: SoftGym's cloth tasks on one Simulator per vector env.
+
+    import warp_cloth as wc
+    envs = wc.envs.make("ClothFlatten", num_envs=8, device="cpu", seed=0)
+    observations, infos = envs.reset(seed=0)           # (8, 4, 3): the towels' corners
+    observations, rewards, terminated, truncated, infos = envs.step(envs.action_space.sample())
+
+``make`` returns a ``gymnasium.vector.VectorEnv`` (Gymnasium 1.x, autoreset NEXT_STEP) whose
+environments are the worlds of one Simulator; ``make_env`` one ``gymnasium.Env``. Needs the
+``envs`` extra (``pip install warp-cloth[envs]``: gymnasium).
+
+| module | what lives there |
+|---|---|
+| ``tasks`` | ``ClothFlatten``, ``ClothFold``, ``ClothDrop`` (SoftGym's, cited per class), ``TASKS`` |
+| ``rewards`` | SoftGym's measures: ``covered_area``, ``fold_measures``, ``drop_distance`` |
+| ``actions`` | the "picker" and "pick_place" action modes |
+| ``observations`` | "keypoints", "positions", "pickers", "depth" |
+| ``picker`` | ``Pickers``: pick, carry and release particles per world through the Control |
+| ``vector``, ``single`` | ``ClothVectorEnv``, ``ClothEnv`` |
+| ``scripted`` | a scripted policy per task and ``evaluate`` (success rates over seeded episodes) |
+"""
+
+from __future__ import annotations
+
+from ..errors import ConfigurationError
+from .tasks import TASKS
+
+__all__ = ["TASKS", "make", "make_env", "task_names"]
+
+
+def task_names() -> list:
+    """The names ``make`` takes."""
+    return list(TASKS)
+
+
+def _task(name: str, task_options: dict):
+    if not isinstance(name, str) or name not in TASKS:
+        from .._validate import did_you_mean
+
+        hint = did_you_mean(name, list(TASKS)) if isinstance(name, str) else ""
+        raise ConfigurationError(f"name must be one of {list(TASKS)}, got {name!r}{hint}")
+    try:
+        return TASKS[name](**task_options)
+    except TypeError as error:  # an unknown keyword
+        raise ConfigurationError(f"{name}: {error}; see help(wc.envs.tasks.{name}) for its options") from None
+
+
+_ENV_KEYWORDS = ("render_mode", "sim_options", "image_size", "render_size")
+
+
+def _split(options: dict) -> tuple:
+    env = {k: options.pop(k) for k in _ENV_KEYWORDS if k in options}
+    return env, options
+
+
+def make(name: str, num_envs: int, *, device=None, observation="keypoints", action="picker", seed=None,
+         **task_options):
+    """A ``gymnasium.vector.VectorEnv`` of ``num_envs`` worlds of task ``name`` on one Simulator on ``device``.
+
+    observation: "keypoints", "positions", "pickers", "depth" or a list of them (a Dict space).
+    action: "picker" (SoftGym's PickerPickPlace: [x, y, z, pick] per picker) or "pick_place"
+    ([pick_x, pick_y, place_x, place_y] per picker). seed: the first ``reset``'s seed when it is given
+    none. Also ``render_mode`` ("rgb_array", "depth_array"), ``sim_options`` (Simulator keywords),
+    ``image_size``, ``render_size`` [px]; every other keyword is the task's (``help(wc.envs.tasks.<name>)``).
+    """
+    from .vector import ClothVectorEnv
+
+    env_options, task_options = _split(dict(task_options))
+    return ClothVectorEnv(_task(name, task_options), num_envs, device=device, observation=observation,
+                          action=action, seed=seed, **env_options)
+
+
+def make_env(name: str, *, device=None, observation="keypoints", action="picker", seed=None, **task_options):
+    """One environment of task ``name`` as a ``gymnasium.Env`` (a one-world ``make``, no autoreset)."""
+    from .single import ClothEnv
+
+    env_options, task_options = _split(dict(task_options))
+    return ClothEnv(_task(name, task_options), device=device, observation=observation, action=action, seed=seed,
+                    **env_options)

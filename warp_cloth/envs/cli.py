@@ -1,0 +1,69 @@
+"""``warp-cloth envs``: list the environments, run a task's scripted policy once, or measure its success rate.
+
+cli.py hooks this in with two lines: ``register(commands)`` adds the subcommand's parser and
+``handle(args)`` runs it. Nothing here imports gymnasium until a command needs it.
+"""
+
+from __future__ import annotations
+
+import argparse
+
+__all__ = ["handle", "register"]
+
+_ACTIONS = {"picker": "[x, y, z, pick] per picker (SoftGym's PickerPickPlace)",
+            "pick_place": "[pick_x, pick_y, place_x, place_y] per picker (after SoftGym's PickerQPG)"}
+
+
+def register(commands) -> argparse.ArgumentParser:
+    """Add the ``envs`` subcommand to ``commands`` (an argparse subparsers object); returns its parser."""
+    parser = commands.add_parser(
+        "envs", help="list the Gymnasium environments (wc.envs.make) and run their scripted baselines",
+        description="List the environments; --demo NAME runs a task's scripted policy on one seeded episode; "
+                    "--evaluate N measures its success rate over N seeded episodes.")
+    parser.add_argument("--demo", metavar="NAME", default=None, help="run NAME's scripted policy once")
+    parser.add_argument("--evaluate", metavar="EPISODES", type=int, default=None,
+                        help="with --demo: the success rate over this many seeded episodes")
+    parser.add_argument("--envs", metavar="N", type=int, default=4, help="worlds per batch (default 4)")
+    parser.add_argument("--seed", type=int, default=0, help="the first batch's seed (default 0)")
+    parser.add_argument("--device", default=None, help='Warp device ("cpu", "cuda:0"; default: Warp\'s)')
+    return parser
+
+
+def _listing() -> str:
+    from .scripted import POLICIES
+    from .tasks import TASKS
+
+    lines = ["environments (wc.envs.make(name, num_envs, ...), towel; scores after SoftGym):"]
+    for name, task in TASKS.items():
+        summary = " ".join((task.__doc__ or "").split(".")[0].split())
+        modes = "picker, pick_place" if task.supports_pick_place else "picker"
+        lines.append(f"  {name:13} {summary}. actions: {modes}; scripted: {POLICIES[name].__name__}")
+    lines.append("actions:")
+    lines += [f"  {name:13} {what}" for name, what in _ACTIONS.items()]
+    lines.append("observations: keypoints, positions, pickers, depth (or a list of them)")
+    lines.append("warp-cloth envs --demo NAME [--evaluate EPISODES] runs a task's scripted policy.")
+    return "\n".join(lines)
+
+
+def handle(args) -> int:
+    """Run ``warp-cloth envs`` with parsed ``args``; prints to stdout, returns the exit status."""
+    from ..errors import ConfigurationError
+
+    if args.demo is None:
+        if args.evaluate is not None:
+            raise ConfigurationError("--evaluate needs --demo NAME: the task whose scripted policy to measure")
+        print(_listing())
+        return 0
+    from .scripted import POLICIES, evaluate
+    from .tasks import TASKS
+
+    if args.demo not in TASKS:
+        raise ConfigurationError(f"--demo {args.demo}: no such environment; environments: {', '.join(TASKS)}")
+    episodes = 1 if args.evaluate is None else args.evaluate
+    if episodes < 1 or args.envs < 1:
+        raise ConfigurationError("--evaluate and --envs must be at least 1")
+    result = evaluate(args.demo, episodes, num_envs=min(args.envs, episodes), seed=args.seed, device=args.device)
+    print(f"{args.demo} with {POLICIES[args.demo].__name__}: {result['successes']}/{result['episodes']} episodes "
+          f"succeeded ({100 * result['success_rate']:.0f} %), mean normalized performance "
+          f"{result['normalized_performance']:.3f} (seeds from {args.seed})")
+    return 0

@@ -1,0 +1,146 @@
+"""Scripted baselines: one hand-written policy per task, and their success rates over seeded episodes.
+
+The policies read the towel's named corners from the environment (ground truth, as a scripted
+baseline may) and act through the environment's own action space:
+
+- ClothFlatten, ``CornerPulls`` (pick_place): each step the two corners farthest from where a flat
+  towel centred on the cloth would put them are picked and placed there.
+- ClothFold, ``HalfFold`` (pick_place): the left corners are carried onto the right ones (aimed a tenth
+  of the width short: the crease's bend carries the layer on).
+- ClothDrop, ``LayDown`` (picker): the held edge swings forward until the towel's lower edge
+  touches the floor at the target's far end, then is drawn back to x = 0 at the floor, then let go.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from .._validate import check_int
+
+__all__ = ["POLICIES", "CornerPulls", "HalfFold", "LayDown", "evaluate"]
+
+
+def _corners(env) -> np.ndarray:
+    """Every world's corners (W, 4, 3) [m]: bottom_left, top_left, bottom_right, top_right."""
+    x = env.sim.positions().astype(np.float64).reshape(env.num_envs, -1, 3)
+    return x[:, env.observer.keypoint_indices]
+
+
+class CornerPulls:
+    """ClothFlatten's baseline (action "pick_place")."""
+
+    action = "pick_place"
+
+    def __init__(self, env):
+        self.env = env
+
+    def __call__(self) -> np.ndarray:
+        env = self.env
+        corners = _corners(env)
+        actions = np.zeros(env.action_space.shape)
+        for w, cloth in enumerate(env.cloths):
+            x = env.sim.positions(w).astype(np.float64)
+            lattice = cloth.lattice
+            half = 0.5 * np.array([(lattice.nx - 1) * lattice.spacing_i, (lattice.ny - 1) * lattice.spacing_j])
+            center = x[:, :2].mean(axis=0)
+            signs = np.array([[-1, -1], [-1, 1], [1, -1], [1, 1]])
+            targets = center + signs * half
+            error = np.linalg.norm(corners[w, :, :2] - targets, axis=1)
+            # A corner under another layer cannot be picked from above: pull exposed corners first.
+            near = np.linalg.norm(x[None, :, :2] - corners[w, :, None, :2], axis=2) <= env.pickers.reach
+            exposed = corners[w, :, 2] >= np.where(near, x[None, :, 2], -np.inf).max(axis=1) - 1e-4
+            order = np.lexsort((-error, ~exposed))
+            worst = order[: env.task.pickers]
+            for k, corner in enumerate(worst):
+                actions[w, k] = [*corners[w, corner, :2], *targets[corner]]
+        return actions
+
+
+class HalfFold:
+    """ClothFold's baseline (action "pick_place"): bottom_left onto bottom_right, top_left onto top_right."""
+
+    action = "pick_place"
+    INSET = 0.1
+
+    def __init__(self, env):
+        self.env = env
+
+    def __call__(self) -> np.ndarray:
+        corners = _corners(self.env)
+        actions = np.zeros(self.env.action_space.shape)
+        for k, (moved, onto) in enumerate(((0, 2), (1, 3))):
+            # Aim INSET of the way short of the far corner: the crease's bend carries the layer on.
+            target = corners[:, onto, :2] + self.INSET * (corners[:, moved, :2] - corners[:, onto, :2])
+            actions[:, k] = np.concatenate([corners[:, moved, :2], target], axis=1)
+        return actions
+
+
+class LayDown:
+    """ClothDrop's baseline (action "picker"): swing forward over 3 steps, draw back over 4, let go."""
+
+    action = "picker"
+    FORWARD, BACK = 3, 4
+
+    def __init__(self, env):
+        self.env = env
+
+    def __call__(self) -> np.ndarray:
+        env = self.env
+        actions = np.zeros(env.action_space.shape)
+        for w, cloth in enumerate(env.cloths):
+            lattice = cloth.lattice
+            length = (lattice.nx - 1) * lattice.spacing_i
+            step = int(env.elapsed[w])
+            start = env.episodes[w]["pickers"]
+            floor = 0.5 * cloth.material.thickness + 0.005 * env.task.scale
+            forward = start.copy()
+            forward[:, 0], forward[:, 2] = length, length + floor
+            back = forward.copy()
+            back[:, 0], back[:, 2] = 0.0, floor
+            if step < self.FORWARD:
+                target, pick = start + (forward - start) * (step + 1) / self.FORWARD, 1.0
+            elif step < self.FORWARD + self.BACK:
+                target, pick = forward + (back - forward) * (step + 1 - self.FORWARD) / self.BACK, 1.0
+            else:
+                target, pick = back, 0.0
+            actions[w, :, :3] = target
+            actions[w, :, 3] = pick
+        return actions
+
+
+POLICIES = {"ClothFlatten": CornerPulls, "ClothFold": HalfFold, "ClothDrop": LayDown}
+"""The scripted policy of each task."""
+
+
+def evaluate(name: str, episodes: int = 8, *, num_envs: int = 4, steps: int | None = None, seed: int = 0,
+             device=None, **task_options) -> dict:
+    """Run ``name``'s scripted policy for ``episodes`` seeded episodes (batches of ``num_envs`` worlds, batch b
+    reset with seed ``seed + b``), ``steps`` actions each (default: the policy's own length).
+
+    Returns ``{"episodes", "successes", "success_rate", "normalized_performance"}`` (the mean of the last
+    step's), judged at each episode's last step.
+    """
+    from . import make
+
+    episodes = check_int("episodes", episodes, low=1)
+    num_envs = check_int("num_envs", num_envs, low=1)
+    policy_class = POLICIES[name]
+    steps = steps or {"ClothFlatten": 6, "ClothFold": 1, "ClothDrop": 9}[name]
+    steps = check_int("steps", steps, low=1)
+    env = make(name, num_envs, device=device, action=policy_class.action, max_episode_steps=steps, **task_options)
+    policy = policy_class(env)
+    successes, performance, done = 0, [], 0
+    batch = 0
+    while done < episodes:
+        env.reset(seed=seed + batch)
+        infos = {}
+        for _ in range(steps):
+            _, _, _, _, infos = env.step(policy())
+        take = min(num_envs, episodes - done)
+        successes += int(np.count_nonzero(infos["success"][:take]))
+        performance.extend(infos["normalized_performance"][:take].tolist())
+        done += take
+        batch += 1
+    env.close()
+    return {"episodes": episodes, "successes": successes, "success_rate": successes / episodes,
+            "normalized_performance": float(np.mean(performance))}
