@@ -28,8 +28,7 @@ PICK_PLACE_FRAMES = {"lift": 6, "carry": 18, "lower": 6, "settle": 20}
 def _picker(env, actions: np.ndarray) -> None:
     pickers = env.pickers
     wants = actions[..., 3] > 0.5
-    for world in range(env.num_envs):
-        pickers.release(world, ~wants[world])
+    pickers.release(~wants)
     pickers.move(actions[..., :3], PICKER_FRAMES, wants=wants)
 
 
@@ -46,8 +45,8 @@ def _highest_under(x: np.ndarray, point: np.ndarray, reach: float, taken) -> int
 def _pick_place(env, actions: np.ndarray) -> None:
     pickers, sim = env.pickers, env.sim
     n = sim.world_particles
-    for world in range(env.num_envs):
-        pickers.release(world, np.ones(pickers.count, dtype=bool))
+    everyone = np.ones(pickers.held.shape, dtype=bool)
+    pickers.release(everyone)
     x = sim.positions().astype(np.float64)
     picked_height = np.zeros((env.num_envs, pickers.count))
     for world in range(env.num_envs):
@@ -58,12 +57,16 @@ def _pick_place(env, actions: np.ndarray) -> None:
             taken = pickers.held[world][pickers.held[world] >= 0]
             particle = _highest_under(local, actions[world, k, :2], pickers.reach, taken)
             if particle >= 0:
-                pickers.pick(world, k, particle)
+                pickers.held[world, k] = particle  # the masses are set below, for every world at once
                 pickers.position[world, k] = local[particle]
                 picked_height[world, k] = local[particle, 2]
             else:  # idle: it stays where the pick point is, on the floor
                 pickers.position[world, k] = [*actions[world, k, :2], 0.0]
     idle = pickers.held < 0
+    worlds, which = np.nonzero(~idle)
+    particles = pickers.held[worlds, which]
+    pickers.held[worlds, which] = -1
+    pickers.hold(worlds, which, particles)
     lift = env.task.lift_height
     up = pickers.position.copy()
     up[..., 2] += lift
@@ -76,8 +79,7 @@ def _pick_place(env, actions: np.ndarray) -> None:
     pickers.move(up, PICK_PLACE_FRAMES["lift"])
     pickers.move(over, PICK_PLACE_FRAMES["carry"])
     pickers.move(down, PICK_PLACE_FRAMES["lower"])
-    for world in range(env.num_envs):
-        pickers.release(world, np.ones(pickers.count, dtype=bool))
+    pickers.release(everyone)
     pickers.settle(PICK_PLACE_FRAMES["settle"])
 
 

@@ -37,42 +37,46 @@ class Pickers:
     def worlds(self) -> int:
         return self.position.shape[0]
 
-    def reset_world(self, world: int, positions: np.ndarray) -> None:
-        """Let go of world ``world``'s particles and park its pickers at ``positions`` (P, 3) [m]."""
-        self.release(world, np.ones(self.count, dtype=bool))
-        self.position[world] = positions
-
-    def release(self, world: int, which: np.ndarray) -> None:
-        """Let go of the particles held by world ``world``'s pickers where ``which`` (P,) is True."""
+    def release(self, which: np.ndarray) -> None:
+        """Let go of the particles held by the pickers where ``which`` (W, P) is True (one Control update)."""
         sim = self.sim
-        n = sim.world_particles
-        for k in np.flatnonzero(which & (self.held[world] >= 0)):
-            particle = world * n + int(self.held[world, k])
-            self.held[world, k] = -1
-            if world not in sim.failed:  # a frozen world keeps its particles pinned
-                sim._set_inverse_mass(np.array([particle]), sim.model.free_inv_mass[particle])
+        letting_go = which & (self.held >= 0)
+        if not letting_go.any():
+            return
+        rows = np.arange(self.worlds)[:, None] * sim.world_particles
+        live = letting_go & self._live()  # a frozen world keeps its particles pinned
+        particles = (rows + self.held)[live]
+        self.held[letting_go] = -1
+        if particles.size:
+            sim._set_inverse_mass(particles, sim.model.free_inv_mass[particles])
 
-    def pick(self, world: int, picker: int, particle: int) -> None:
-        """Hold world-local ``particle`` with ``picker`` (inverse mass 0 from now on)."""
-        self.held[world, picker] = particle
-        self.sim._set_inverse_mass(np.array([world * self.sim.world_particles + particle]), 0.0)
+    def hold(self, worlds, pickers, particles) -> None:
+        """Picker ``pickers[i]`` of world ``worlds[i]`` holds its world-local ``particles[i]`` (inverse mass 0)."""
+        worlds, pickers, particles = (np.asarray(a, dtype=np.int64).reshape(-1) for a in (worlds, pickers, particles))
+        if worlds.size:
+            self.held[worlds, pickers] = particles
+            self.sim._set_inverse_mass(worlds * self.sim.world_particles + particles, 0.0)
 
     def pick_nearest(self, wants: np.ndarray, positions: np.ndarray) -> None:
         """Pickers that want to pick (W, P) and hold nothing take their nearest particle within reach.
 
-        As SoftGym's ``Picker.step``: a particle another picker of that world holds is not taken.
-        ``positions``: every world's particles (W n, 3) [m].
+        As SoftGym's ``Picker.step``, picker by picker: a particle another picker of that world
+        holds is not taken. ``positions``: every world's particles (W n, 3) [m].
         """
-        n = self.sim.world_particles
-        for world, k in zip(*np.nonzero(wants & (self.held < 0)), strict=True):
-            if world in self.sim.failed:
+        x = positions.reshape(self.worlds, -1, 3)
+        worlds = np.arange(self.worlds)
+        for k in range(self.count):
+            looking = wants[:, k] & (self.held[:, k] < 0) & self._live()[:, 0]
+            if not looking.any():
                 continue
-            x = positions[world * n:(world + 1) * n]
-            distance = np.linalg.norm(x - self.position[world, k], axis=1)
-            distance[self.held[world][self.held[world] >= 0]] = np.inf
-            nearest = int(np.argmin(distance))
-            if distance[nearest] <= self.reach:
-                self.pick(world, k, nearest)
+            distance = np.linalg.norm(x[looking] - self.position[looking, k][:, None, :], axis=2)
+            for other in range(self.count):  # not a particle another picker holds
+                held = self.held[looking, other]
+                mine = held >= 0
+                distance[np.flatnonzero(mine), held[mine]] = np.inf
+            nearest = np.argmin(distance, axis=1)
+            close = distance[np.arange(len(nearest)), nearest] <= self.reach
+            self.hold(worlds[looking][close], np.full(int(close.sum()), k), nearest[close])
 
     def move(self, end: np.ndarray, frames: int, wants: np.ndarray | None = None, on_frame=None) -> None:
         """Move every picker in a straight line to ``end`` (W, P, 3) [m] over ``frames`` frames, carrying

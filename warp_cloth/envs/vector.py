@@ -132,12 +132,11 @@ class ClothVectorEnv(VectorEnv):
         sim.state.v.zero_() if len(worlds) == self.num_envs else self._zero_rows(sim.state.v, rows)
         self._zero_rows(sim.control.pin_velocity, rows)
         sim._set_inverse_mass(rows, sim.model.free_inv_mass[rows])
+        holding = [(w, k, int(p)) for w in worlds for k, p in enumerate(self.episodes[w]["hold"]) if p >= 0]
+        if holding:
+            self.pickers.hold(*zip(*holding, strict=True))
         for w in worlds:
-            episode = self.episodes[w]
-            self.pickers.position[w] = episode["pickers"]
-            for k, particle in enumerate(episode["hold"]):
-                if particle >= 0:
-                    self.pickers.pick(w, k, int(particle))
+            self.pickers.position[w] = self.episodes[w]["pickers"]
             self.elapsed[w] = 0
             self._autoreset[w] = False
         measures = self._measure(worlds)
