@@ -20,7 +20,8 @@ def tiny(name, num_envs=2, device="cpu", **options):
 
 @pytest.mark.parametrize("name", wc.envs.task_names())
 def test_spaces_and_shapes(name, device):
-    env = tiny(name, 3, device, observation=["keypoints", "positions", "pickers", "depth"], image_size=16)
+    env = tiny(name, 3, device, observation=["keypoints", "positions", "pickers", "depth", "silhouette"],
+               image_size=16)
     assert env.metadata["autoreset_mode"] == AutoresetMode.NEXT_STEP
     observations, infos = env.reset(seed=1)
     assert observations["keypoints"].shape == (3, 4, 3) and observations["positions"].shape == (3, 16, 3)
@@ -34,6 +35,7 @@ def test_spaces_and_shapes(name, device):
     assert infos["normalized_performance"].shape == (3,) and infos["_success"].all()
     if name != "ClothDrop":  # a hanging towel is edge-on to the top-down camera
         assert (observations["depth"] > 0).any()
+        assert np.array_equal(observations["silhouette"], (observations["depth"] > 0).astype(np.uint8))
 
 
 def run_episode(env, seed, steps=3):

@@ -14,7 +14,7 @@ environments are the worlds of one Simulator; ``make_env`` one ``gymnasium.Env``
 | ``tasks`` | ``ClothFlatten``, ``ClothFold``, ``ClothDrop`` (SoftGym's, cited per class), ``TASKS`` |
 | ``rewards`` | SoftGym's measures: ``covered_area``, ``fold_measures``, ``drop_distance`` |
 | ``actions`` | the "picker" and "pick_place" action modes |
-| ``observations`` | "keypoints", "positions", "pickers", "depth" |
+| ``observations`` | "keypoints", "positions", "pickers", "depth", "silhouette" |
 | ``picker`` | ``Pickers``: pick, carry and release particles per world through the Control |
 | ``vector``, ``single`` | ``ClothVectorEnv``, ``ClothEnv`` |
 | ``scripted`` | a scripted policy per task and ``evaluate`` (success rates over seeded episodes) |
@@ -57,7 +57,7 @@ def make(name: str, num_envs: int, *, device=None, observation="keypoints", acti
          **task_options):
     """A ``gymnasium.vector.VectorEnv`` of ``num_envs`` worlds of task ``name`` on one Simulator on ``device``.
 
-    observation: "keypoints", "positions", "pickers", "depth" or a list of them (a Dict space).
+    observation: "keypoints", "positions", "pickers", "depth", "silhouette" or a list of them (a Dict space).
     action: "picker" (SoftGym's PickerPickPlace: [x, y, z, pick] per picker) or "pick_place"
     ([pick_x, pick_y, place_x, place_y] per picker). seed: the first ``reset``'s seed when it is given
     none. Also ``render_mode`` ("rgb_array", "depth_array"), ``sim_options`` (Simulator keywords),

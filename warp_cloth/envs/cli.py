@@ -40,7 +40,7 @@ def _listing() -> str:
         lines.append(f"  {name:13} {summary}. actions: {modes}; scripted: {POLICIES[name].__name__}")
     lines.append("actions:")
     lines += [f"  {name:13} {what}" for name, what in _ACTIONS.items()]
-    lines.append("observations: keypoints, positions, pickers, depth (or a list of them)")
+    lines.append("observations: keypoints, positions, pickers, depth, silhouette (or a list of them)")
     lines.append("warp-cloth envs --demo NAME [--evaluate EPISODES] runs a task's scripted policy.")
     return "\n".join(lines)
 

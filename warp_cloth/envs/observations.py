@@ -6,6 +6,7 @@
 | ``positions`` | (n, 3) float32 [m] | every particle |
 | ``pickers`` | (P, 4) float32 | each picker's position [m] and 1 while it holds a particle |
 | ``depth`` | (S, S) float32 [m] | the top-down camera's depth image (0: nothing seen), S = ``image_size`` |
+| ``silhouette`` | (S, S) uint8 | 1 where the camera sees the cloth |
 
 SoftGym's ``key_point`` observation appends the pickers' positions; ``observation=["keypoints",
 "pickers"]`` gives both (a Dict space).
@@ -22,7 +23,7 @@ from ..vision.rendering import render_depth
 
 __all__ = ["OBSERVATIONS", "Observer"]
 
-OBSERVATIONS = ("keypoints", "positions", "pickers", "depth")
+OBSERVATIONS = ("keypoints", "positions", "pickers", "depth", "silhouette")
 FOV_DEG = 58.5  # the library's default (a Kinect's horizontal field of view)
 
 
@@ -44,6 +45,7 @@ class Observer:
                                   np.tile(np.array([np.inf, np.inf, np.inf, 1.0], np.float32), (pickers, 1)),
                                   dtype=np.float32),
             "depth": spaces.Box(0.0, np.float32(self.far), (image_size, image_size), np.float32),
+            "silhouette": spaces.Box(0, 1, (image_size, image_size), np.uint8),
         }
         parts = {name: shapes[name] for name in self.names}
         self.space = parts[self.names[0]] if len(self.names) == 1 else spaces.Dict(parts)
@@ -66,6 +68,9 @@ class Observer:
         """The observations of every world, batched: an array (num_envs, ...) or a dict of them."""
         x = env.sim.positions().reshape(env.num_envs, -1, 3)
         parts = {}
+        depth = None
+        if "depth" in self.names or "silhouette" in self.names:
+            depth = np.stack(self.render_all(env, self.image_size)).astype(np.float32)
         for name in self.names:
             if name == "keypoints":
                 parts[name] = x[:, self.keypoint_indices].astype(np.float32)
@@ -74,6 +79,8 @@ class Observer:
             elif name == "pickers":
                 holding = (env.pickers.held >= 0).astype(np.float32)[..., None]
                 parts[name] = np.concatenate([env.pickers.position.astype(np.float32), holding], axis=-1)
+            elif name == "depth":
+                parts[name] = depth
             else:
-                parts[name] = np.stack(self.render_all(env, self.image_size)).astype(np.float32)
+                parts[name] = (depth > 0.0).astype(np.uint8)
         return parts[self.names[0]] if len(self.names) == 1 else parts
