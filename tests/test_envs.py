@@ -61,6 +61,15 @@ def test_same_seed_same_episode_bitwise_on_the_cpu(name):
     assert env.cloths[0].lattice.spacing_i != env.cloths[1].lattice.spacing_i
 
 
+def test_a_seeded_reset_repeats_the_episode_on_the_same_env():
+    # The Simulator is kept between resets when the towels are the same: history must not leak in.
+    env = tiny("ClothFold", action="pick_place")
+    first = run_episode(env, 5, steps=2)
+    run_episode(env, 9, steps=2)
+    again = run_episode(env, 5, steps=2)
+    assert all(np.array_equal(a, b) for a, b in zip(first, again, strict=True))
+
+
 def test_autoreset_is_next_step():
     env = tiny("ClothFold", 2, action="pick_place", rotation=0.0, max_episode_steps=2)
     flat_corners = np.array([[-0.06, -0.06], [-0.06, 0.06], [0.06, -0.06], [0.06, 0.06]])
