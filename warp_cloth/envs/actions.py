@@ -6,6 +6,9 @@ then every picker moves in a straight line to (x, y, z), and one with ``pick > 0
 nothing takes the nearest particle within reach at the start of each frame, carrying it by its own
 displacement (``Picker.step``). SoftGym moves 0.01 m per FleX step and so takes a varying number of
 steps; here every action lasts ``PICKER_FRAMES`` frames so all worlds stay in step and independent.
+Reach is two lattice spacings of the world's towel (SoftGym's picker threshold + picker radius +
+particle radius, 0.061 m, is about ten of its 0.00625 m spacings: on our coarser lattice two
+spacings keep a pick on the point asked for).
 
 "pick_place", a primitive after SoftGym's ``PickerQPG.step`` (same file) in world coordinates:
 each picker's action is ``[pick_x, pick_y, place_x, place_y]`` [m]; the picker takes the highest
@@ -32,36 +35,32 @@ def _picker(env, actions: np.ndarray) -> None:
     pickers.move(actions[..., :3], PICKER_FRAMES, wants=wants)
 
 
-def _highest_under(x: np.ndarray, point: np.ndarray, reach: float, taken) -> int:
-    """World-local index of the highest particle within ``reach`` [m] of the vertical line through ``point`` (2,)."""
-    horizontal = np.linalg.norm(x[:, :2] - point, axis=1)
-    candidates = np.flatnonzero(horizontal <= reach)
-    candidates = candidates[~np.isin(candidates, list(taken))]
-    if candidates.size == 0:
-        return -1
-    return int(candidates[np.argmax(x[candidates, 2])])
+def _highest_under(x: np.ndarray, points: np.ndarray, reach: float, taken: np.ndarray) -> np.ndarray:
+    """Per world, the world-local index of the highest particle within ``reach`` [m] of the vertical line
+    through ``points`` (W, 2) and not ``taken`` (W, n) bool, or -1 where there is none; ``x`` (W, n, 3) [m]."""
+    horizontal = np.linalg.norm(x[:, :, :2] - points[:, None, :], axis=2)
+    height = np.where((horizontal <= reach) & ~taken, x[:, :, 2], -np.inf)
+    highest = np.argmax(height, axis=1)
+    return np.where(np.isfinite(height[np.arange(len(x)), highest]), highest, -1)
 
 
 def _pick_place(env, actions: np.ndarray) -> None:
     pickers, sim = env.pickers, env.sim
-    n = sim.world_particles
     everyone = np.ones(pickers.held.shape, dtype=bool)
     pickers.release(everyone)
-    x = sim.positions().astype(np.float64)
-    picked_height = np.zeros((env.num_envs, pickers.count))
-    for world in range(env.num_envs):
-        if world in sim.failed:
-            continue
-        local = x[world * n:(world + 1) * n]
-        for k in range(pickers.count):
-            taken = pickers.held[world][pickers.held[world] >= 0]
-            particle = _highest_under(local, actions[world, k, :2], pickers.reach, taken)
-            if particle >= 0:
-                pickers.held[world, k] = particle  # the masses are set below, for every world at once
-                pickers.position[world, k] = local[particle]
-                picked_height[world, k] = local[particle, 2]
-            else:  # idle: it stays where the pick point is, on the floor
-                pickers.position[world, k] = [*actions[world, k, :2], 0.0]
+    x = sim.positions().astype(np.float64).reshape(env.num_envs, -1, 3)
+    worlds = np.arange(env.num_envs)
+    taken = np.zeros(x.shape[:2], dtype=bool)
+    live = pickers._live()[:, 0]
+    for k in range(pickers.count):  # picker by picker: one does not take what another took
+        particle = np.where(live, _highest_under(x, actions[:, k, :2], pickers.reach, taken), -1)
+        found = particle >= 0
+        pickers.held[:, k] = particle  # the masses are set below, for every world at once
+        taken[worlds[found], particle[found]] = True
+        pickers.position[found, k] = x[worlds[found], particle[found]]
+        pickers.position[~found, k, :2] = actions[~found, k, :2]  # idle: it stays at the pick point, on the floor
+        pickers.position[~found, k, 2] = 0.0
+    picked_height = pickers.position[..., 2].copy()
     idle = pickers.held < 0
     worlds, which = np.nonzero(~idle)
     particles = pickers.held[worlds, which]
