@@ -25,15 +25,16 @@ def test_spaces_and_shapes(name, device):
     assert env.metadata["autoreset_mode"] == AutoresetMode.NEXT_STEP
     observations, infos = env.reset(seed=1)
     assert observations["keypoints"].shape == (3, 4, 3) and observations["positions"].shape == (3, 16, 3)
-    assert observations["pickers"].shape == (3, 2, 4) and observations["depth"].shape == (3, 16, 16)
+    pickers = 1 if name == "Hang" else 2  # SoftGym's cloth tasks have two; the paper's hang one arm
+    assert observations["pickers"].shape == (3, pickers, 4) and observations["depth"].shape == (3, 16, 16)
     assert env.observation_space.contains(observations)
-    assert env.action_space.shape == (3, 2, 4) and env.single_action_space.shape == (2, 4)
+    assert env.action_space.shape == (3, pickers, 4) and env.single_action_space.shape == (pickers, 4)
     env.action_space.seed(0)
     observations, rewards, terminated, truncated, infos = env.step(env.action_space.sample())
     assert env.observation_space.contains(observations)
     assert rewards.shape == (3,) and terminated.dtype == bool and truncated.shape == (3,)
     assert infos["normalized_performance"].shape == (3,) and infos["_success"].all()
-    if name != "ClothDrop":  # a hanging towel is edge-on to the top-down camera
+    if name not in ("ClothDrop", "Hang"):  # a hanging towel may be edge-on to the top-down camera
         assert (observations["depth"] > 0).any()
         assert np.array_equal(observations["silhouette"], (observations["depth"] > 0).astype(np.uint8))
 
@@ -169,6 +170,21 @@ def test_scripted_lay_down_succeeds_on_clothdrop():
 
     result = evaluate("ClothDrop", 2, num_envs=2, device="cpu", **TINY)
     assert result["success_rate"] == 1.0 and result["normalized_performance"] > 0.8
+
+
+def test_scripted_lift_hangs_the_towel_clear_of_the_floor():
+    from warp_cloth.envs.scripted import evaluate
+
+    assert evaluate("Hang", 2, num_envs=2, device="cpu", **TINY)["success_rate"] == 1.0
+    env = tiny("Hang", 1, observation="positions")
+    positions, infos = env.reset(seed=0)
+    clearance = wc.materials.COTTON.thickness + 1e-3
+    assert infos["performance"][0] == pytest.approx(positions[0, :, 2].min() - clearance)  # lying: below clearing
+    held = np.concatenate([env.episodes[0]["pickers"] + [0.0, 0.0, 0.05], [[1.0]]], axis=1)
+    positions, rewards, *_ = env.step(held[None])
+    # Lifted 0.05 m by one corner: the corner is up, the far side still on the floor, the reward as defined.
+    assert positions[0, :, 2].max() == pytest.approx(0.05 + 0.00015, abs=1e-5)
+    assert rewards[0] == pytest.approx(min(positions[0, :, 2].min() - clearance, 0.0))
 
 
 def test_bad_inputs_name_the_argument():

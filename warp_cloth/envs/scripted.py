@@ -9,6 +9,7 @@ baseline may) and act through the environment's own action space:
   of the width short: the crease's bend carries the layer on).
 - ClothDrop, ``LayDown`` (picker): the held edge swings forward until the towel's lower edge
   touches the floor at the target's far end, then is drawn back to x = 0 at the floor, then let go.
+- Hang, ``Lift`` (picker): the held corner goes straight up to 1.3 x the towel's diagonal and stays.
 """
 
 from __future__ import annotations
@@ -17,7 +18,7 @@ import numpy as np
 
 from .._validate import check_int
 
-__all__ = ["POLICIES", "CornerPulls", "HalfFold", "LayDown", "evaluate"]
+__all__ = ["POLICIES", "CornerPulls", "HalfFold", "LayDown", "Lift", "evaluate"]
 
 
 def _corners(env) -> np.ndarray:
@@ -108,7 +109,31 @@ class LayDown:
         return actions
 
 
-POLICIES = {"ClothFlatten": CornerPulls, "ClothFold": HalfFold, "ClothDrop": LayDown}
+class Lift:
+    """Hang's baseline (action "picker"): lift the held corner straight up to 1.3 x the towel's diagonal over 4
+    steps, then hold it there."""
+
+    action = "picker"
+    STEPS = 4
+
+    def __init__(self, env):
+        self.env = env
+
+    def __call__(self) -> np.ndarray:
+        env = self.env
+        actions = np.zeros(env.action_space.shape)
+        for w, cloth in enumerate(env.cloths):
+            start = env.episodes[w]["pickers"]
+            extent = np.ptp(cloth.positions[:, :2], axis=0)
+            top = start.copy()
+            top[:, 2] = 1.3 * float(np.hypot(*extent))
+            fraction = min(int(env.elapsed[w]) + 1, self.STEPS) / self.STEPS
+            actions[w, :, :3] = start + (top - start) * fraction
+            actions[w, :, 3] = 1.0
+        return actions
+
+
+POLICIES = {"ClothFlatten": CornerPulls, "ClothFold": HalfFold, "ClothDrop": LayDown, "Hang": Lift}
 """The scripted policy of each task."""
 
 
@@ -125,7 +150,7 @@ def evaluate(name: str, episodes: int = 8, *, num_envs: int = 4, steps: int | No
     episodes = check_int("episodes", episodes, low=1)
     num_envs = check_int("num_envs", num_envs, low=1)
     policy_class = POLICIES[name]
-    steps = steps or {"ClothFlatten": 6, "ClothFold": 1, "ClothDrop": 9}[name]
+    steps = steps or {"ClothFlatten": 6, "ClothFold": 1, "ClothDrop": 9, "Hang": 6}[name]
     steps = check_int("steps", steps, low=1)
     env = make(name, num_envs, device=device, action=policy_class.action, max_episode_steps=steps, **task_options)
     policy = policy_class(env)

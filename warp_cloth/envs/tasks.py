@@ -1,4 +1,4 @@
-"""The environments' tasks on a towel: ClothFlatten, ClothFold and ClothDrop, after SoftGym's.
+"""The environments' tasks on a towel: ClothFlatten, ClothFold and ClothDrop after SoftGym's, and the paper's Hang.
 
 A task says what each world's towel is (size and material drawn per world from its own random
 stream), where an episode starts, and how it is scored. Scores follow SoftGym's functions (cited
@@ -21,7 +21,7 @@ from ..scene import Scene
 from ..tasks import coverage
 from . import rewards
 
-__all__ = ["TASKS", "ClothDrop", "ClothFlatten", "ClothFold", "Task"]
+__all__ = ["TASKS", "ClothDrop", "ClothFlatten", "ClothFold", "Hang", "Task"]
 
 SOFTGYM_WIDTH = 0.6  # [m] SoftGym's default cloth is int(0.6 / 0.00625) particles of 0.00625 m
 
@@ -281,5 +281,53 @@ class ClothDrop(Task):
         return {"performance": -distance, "distance": distance}
 
 
-TASKS = {task.name: task for task in (ClothFlatten, ClothFold, ClothDrop)}
+class Hang(Task):
+    """The source paper's handling: one picker holds a corner of the towel lying flat and lifts it clear.
+
+    No SoftGym task; the measures are ``wc.tasks.Hang``'s: ``hang_height`` (top to bottom [m]),
+    ``hang_width`` (largest horizontal extent [m]) and ``cleared`` (the lowest particle more than a
+    thickness + 1 mm above the floor, its ``cleared_table``). Start: flat and centred, the picker
+    holding ``grasp`` (default the bottom_right corner, as ``wc.tasks.Hang``). Reward: how far the
+    lowest particle is below clearing, ``min(z_min - clearance, 0)`` [m] (0 once it hangs clear).
+    Success: cleared. Picker actions only (the picker holds from the start).
+    """
+
+    name = "Hang"
+    pickers = 1
+    supports_pick_place = False
+
+    def __init__(self, *, grasp: str = "bottom_right", **options):
+        super().__init__(**options)
+        if grasp not in ("bottom_left", "bottom_right", "top_left", "top_right"):
+            raise ConfigurationError(f'grasp must be a corner ("bottom_left", ...), got {grasp!r}')
+        self.grasp = grasp
+
+    def workspace(self) -> tuple:
+        low, high = super().workspace()
+        high[2] = 1.6 * np.hypot(self.width, self.height) * self.size_range[1]
+        return low, high
+
+    def camera_height(self) -> float:
+        return super().camera_height() + self.workspace()[1][2]
+
+    def episode(self, world, cloth, rng) -> dict:
+        start = cloth.positions.astype(np.float64)
+        corner = int(cloth.indices(self.grasp)[0])
+        return {"positions": start, "pickers": start[[corner]].copy(), "hold": np.array([corner]),
+                "clearance": cloth.material.thickness + 1e-3}
+
+    def measure(self, positions, episode) -> dict:
+        x = np.asarray(positions, dtype=np.float64)
+        horizontal = x[:, :2] - x[:, :2].mean(axis=0)
+        _, _, axes = np.linalg.svd(horizontal, full_matrices=False)
+        along = horizontal @ axes[0]
+        lowest = float(x[:, 2].min())
+        return {"performance": min(lowest - episode["clearance"], 0.0), "hang_height": float(np.ptp(x[:, 2])),
+                "hang_width": float(along.max() - along.min()), "cleared": float(lowest > episode["clearance"])}
+
+    def success(self, measures, normalized) -> bool:
+        return measures["cleared"] > 0.5
+
+
+TASKS = {task.name: task for task in (ClothFlatten, ClothFold, ClothDrop, Hang)}
 """The tasks ``wc.envs.make`` knows, by name."""
