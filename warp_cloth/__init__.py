@@ -26,7 +26,7 @@ public modules (each lists its names in ``__all__``):
 | ``vision`` | camera, calibration, rendering, PNG images, comparison, material fitting |
 | ``dataset`` | the database of simulated states: ``generate``, ``lookup`` |
 | ``executors`` | where batches run (in process, Ray) and the shared ``BatchDriver`` |
-| ``envs`` | Gymnasium vector environments over batched worlds (``make``: ClothFlatten, ClothFold, ClothDrop) |
+| ``envs`` | Gymnasium vector environments over batched worlds (``make``: ClothFlatten, ClothFold, ClothDrop, Hang) |
 | ``scenefile`` | TOML scene files |
 | ``experiments`` | built-in scenes (the seed paper's hanging experiment) |
 | ``usd`` | USD export |

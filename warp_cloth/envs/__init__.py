@@ -11,7 +11,7 @@ environments are the worlds of one Simulator; ``make_env`` one ``gymnasium.Env``
 
 | module | what lives there |
 |---|---|
-| ``tasks`` | ``ClothFlatten``, ``ClothFold``, ``ClothDrop`` (SoftGym's, cited per class), ``TASKS`` |
+| ``tasks`` | ``ClothFlatten``, ``ClothFold``, ``ClothDrop`` (SoftGym's, cited), ``Hang`` (the paper's), ``TASKS`` |
 | ``rewards`` | SoftGym's measures: ``covered_area``, ``fold_measures``, ``drop_distance`` |
 | ``actions`` | the "picker" and "pick_place" action modes |
 | ``observations`` | "keypoints", "positions", "pickers", "depth", "silhouette" |
