@@ -46,6 +46,11 @@ if _os.path.isfile(_os.path.join(_checkout, "pyproject.toml")) and _os.path.isfi
 ) and not _os.path.isdir(_os.path.join(_os.path.dirname(__file__), "kernels")):
     __path__.append(_checkout)
 
+# Warp started quietly (its banner, module-load lines and CUDA-driver warning held back): the rule is in _output.
+from . import _output  # noqa: E402
+
+_output.start_warp()
+
 from . import (  # noqa: E402
     colliders,
     collision,
@@ -63,6 +68,7 @@ from . import (  # noqa: E402
     usd,
     vision,
 )
+from ._output import set_verbose  # noqa: E402
 from .cloth import Cloth  # noqa: E402
 from .errors import ConfigurationError, SimulationDiverged, WarpClothError  # noqa: E402
 from .grasp_search import SearchResult, search  # noqa: E402
@@ -116,5 +122,6 @@ __all__ = [
     "XPBDSolver",
     "make_solver",
     "search",
+    "set_verbose",
     "stable_dt",
 ]

@@ -7,6 +7,7 @@ import json
 import sys
 from pathlib import Path
 
+from ._output import add_cli_flags
 from ._validate import did_you_mean
 from .cli_errors import Parser, UsageError, check_output, one_line
 from .cli_options import (
@@ -115,6 +116,7 @@ def _parser() -> argparse.ArgumentParser:
     lookup.add_argument("-k", default=3, help="how many nearest states to print")
     parser.command_parsers = {"scenes": scenes, "run": run, "search": search, "dataset": dataset, "lookup": lookup}
     parser.add_argument("--debug", action="store_true", help="show the traceback of an error")
+    add_cli_flags(parser, parser.command_parsers)
     for command in parser.command_parsers.values():
         command.add_argument("--debug", action="store_true", default=argparse.SUPPRESS,
                              help="show the traceback of an error")
@@ -296,7 +298,7 @@ def main(argv=None) -> int:
     parser = _parser()
     argv = list(sys.argv[1:] if argv is None else argv)
     debug = "--debug" in argv
-    if not [a for a in argv if a != "--debug"]:
+    if not [a for a in argv if a not in ("--debug", "--verbose")]:
         argv = [*argv, "run"]
     command, targets = parser, {}
     try:
@@ -329,11 +331,9 @@ def main(argv=None) -> int:
 
 
 def _command(args) -> int:
-    if args.command != "scenes":
-        import warp as wp  # here, to keep `--help` and `scenes` fast
+    from ._output import cli_start
 
-        wp.config.quiet = True
-        wp.config.log_level = wp.LOG_WARNING  # no per-module load timings in the output
+    cli_start(args)  # --verbose, --device checked, the compile notice
     if args.command == "scenes":
         from .scenefile import builtin_scene_files, describe
 

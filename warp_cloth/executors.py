@@ -89,8 +89,11 @@ class RayExecutor:
 
     def map(self, function: Callable, batches: list) -> Iterator[BatchOutcome]:
         ray = self.ray
+        from ._output import worker_environment  # workers follow the caller's verbosity, print no compile notice
+
         remote = ray.remote(_call).options(num_gpus=self.num_gpus, num_cpus=0 if self.num_gpus else 1,
-                                           max_retries=self.retries, retry_exceptions=True)
+                                           max_retries=self.retries, retry_exceptions=True,
+                                           runtime_env={"env_vars": worker_environment()})
         pending = {remote.remote(function, batch): index for index, batch in enumerate(batches)}
         while pending:
             done, _ = ray.wait(list(pending), num_returns=1)

@@ -12,6 +12,7 @@ import time
 import numpy as np
 import warp as wp
 
+from ._output import check_device, compile_notice
 from ._validate import finite_points, particle_indices
 from .colliders import set_collider_motion
 from .collision import ContactPasses
@@ -87,10 +88,7 @@ class Simulator:
         self.dt = 1.0 if auto_dt else stepping.dt
         self.max_speed = options.divergence.max_speed
         self.max_distance = options.divergence.max_distance
-        try:
-            self.device = wp.get_device(device)
-        except Exception as error:  # Warp raises plain RuntimeError/ValueError for unknown devices
-            raise ConfigurationError(f"device {device!r} is not available: {error}") from None
+        self.device = check_device(device)
         self.scenes = scenes
         self.scene = scenes[0]
         """The first world's scene (the only one unless a batch was given)."""
@@ -336,5 +334,6 @@ class Simulator:
 
         needed = {"rk4": rk4, "implicit_euler": implicit, "xpbd": xpbd}.get(self.solver.integrator, integrate)
         modules = (needed, strain_limit, diagnostics) + self.contacts.kernel_modules
+        compile_notice(modules, self.device)
         for module in modules:
             wp.load_module(module, device=self.device)

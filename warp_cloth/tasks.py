@@ -12,11 +12,14 @@ from __future__ import annotations
 
 import numpy as np
 
+from ._output import compile_notice
 from ._validate import check_bool, check_number, finite_points
 from .cloth import Cloth
 from .colliders import Box, Collider
 from .errors import ConfigurationError
 from .grippers import Gripper
+from .kernels import colliders as collider_kernels
+from .kernels import diagnostics, integrate, kinematics, strain_limit
 from .poses import base_pose as _base_pose
 from .poses import down_pose
 from .robots import UR5, Arc, JointTrajectory, Line, UnreachableTarget
@@ -143,6 +146,8 @@ class Task:
             arm = UR5(base=self.bases[k], tool=tool)
         else:
             arm = _arm_beside(point, np.asarray(side, dtype=np.float64), self.table_height + self.arm_height)
+        # The IK kernel compiles before any Simulator does: count what the task's run will compile too.
+        compile_notice((kinematics, integrate, strain_limit, diagnostics, collider_kernels), "cpu")
         try:
             q0 = arm.ik(down_pose(point), q0=_DOWN_GUESS)
         except UnreachableTarget as error:
