@@ -226,7 +226,7 @@ def search_command(args) -> None:
     print(result.format_table(args.top))
     if all(row["failed"] for row in result.table):
         raise WarpClothError(f"every candidate failed ({worlds}); the first: {result.table[0]['reason']}")
-    best = result.replay(usd=str(out))
+    best = result.replay(usd=str(out), progress=not args.no_progress)
     print(f"best {result.best['candidate']}: {metric} {result.best['score']:.5g} "
           f"(replayed alone: {best.metrics[metric]:.5g}); wrote {out}")
     if args.json_path:

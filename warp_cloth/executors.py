@@ -14,6 +14,7 @@ others go on.
 
 from __future__ import annotations
 
+import functools
 from collections.abc import Callable, Iterator
 from dataclasses import dataclass
 
@@ -158,15 +159,18 @@ class BatchDriver:
 
         ``results`` is what ``work`` returned, or, for a batch that failed as a whole,
         ``[failed(job, reason) for job in batch]`` with reason "its batch failed: <why>".
-        ``progress``: None, or ``(description, unit)`` for a bar over the jobs; ``done`` jobs
-        count as finished before the first batch (a resumed run).
+        ``progress``: None, ``(description, unit)`` for a bar over the jobs, or a ``_progress.JobBar``
+        that several calls share (closed by its owner); ``done`` jobs count as finished before the
+        first batch (a resumed run). In this process a batch's frames move the bar as they finish.
         """
-        bar = None
-        if progress is not None:
-            from tqdm import tqdm
+        from . import _progress
 
+        bar, own_bar = (progress, False) if isinstance(progress, _progress.JobBar) else (None, True)
+        if progress is not None and bar is None:
             description, unit = progress
-            bar = tqdm(total=done + sum(len(b) for b in batches), initial=done, unit=unit, desc=description)
+            bar = _progress.job_bar(done + sum(len(b) for b in batches), description, unit, initial=done)
+        if bar is not None and isinstance(self.executor, InProcessExecutor):
+            work = functools.partial(bar.call, work)
         try:
             for outcome in self.executor.map(work, batches):
                 batch = batches[outcome.index]
@@ -175,9 +179,9 @@ class BatchDriver:
                 else:
                     yield batch, [failed(job, f"its batch failed: {outcome.error}") for job in batch]
                 if bar is not None:
-                    bar.update(len(batch))
+                    bar.done(len(batch))
         finally:
-            if bar is not None:
+            if bar is not None and own_bar:
                 bar.close()
 
 

@@ -53,8 +53,10 @@ class SearchResult:
             raise WarpClothError(f"every candidate failed ({reasons})")
         return self.table[0]
 
-    def replay(self, row: dict | None = None, *, usd=None, device=None, fps: float = 30.0) -> RunResult:
-        """Simulate one candidate (default the best) alone, as it ran in the batch, optionally to USD.
+    def replay(self, row: dict | None = None, *, usd=None, device=None, fps: float = 30.0,
+               progress: bool = False) -> RunResult:
+        """Simulate one candidate (default the best) alone, as it ran in the batch, optionally to USD
+        (``progress``: a bar over its frames).
 
         Returns the run's RunResult with the task's metrics added; on the CPU its score equals the
         batch's to the bit.
@@ -63,7 +65,8 @@ class SearchResult:
         options = dict(self.options)
         default_device = options.pop("device", None)
         return self.task(**row["candidate"]).run(dt=row["dt"], fps=fps, usd=usd, duration=row["duration"],
-                                                 device=device if device is not None else default_device, **options)
+                                                 device=device if device is not None else default_device,
+                                                 progress=progress, **options)
 
     def format_table(self, top: int | None = None) -> str:
         """The ranking as text: rank, score, the candidate, or the failure's reason."""
@@ -94,7 +97,7 @@ def search(task: Callable, candidates, *, metric, maximize: bool | None = None, 
         duration: simulated time [s]; default the longest task's duration in each chunk.
         dt, fps, options: as for ``tasks.run_batch`` and the Simulator (dt None: the options' dt,
             else "auto"; ``self_collision=True``...).
-        progress: show a progress bar over the chunks.
+        progress: show a progress bar over the candidates (in this process it moves frame by frame).
         executor: None (this process), "ray", a Ray address ("local", "ray://head:10001") or a
             ``warp_cloth.executors`` executor: each chunk is then a Ray task on one GPU (or CPU).
             The chunks are the same either way, so are the scores and the ranking.

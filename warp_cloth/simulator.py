@@ -13,6 +13,7 @@ import numpy as np
 import warp as wp
 
 from ._output import check_device, compile_notice
+from ._progress import frame_ticker
 from ._validate import finite_points, particle_indices
 from .colliders import set_collider_motion
 from .collision import ContactPasses
@@ -294,6 +295,7 @@ class Simulator:
             from tqdm import tqdm
 
             bar = tqdm(total=recorder.frame_count, unit="frame", desc="simulating")
+        ticker = None if progress else frame_ticker(recorder.frame_count)  # a batch loop's bar, if any
         wall_start = time.perf_counter()
         for target in targets:
             if has_grippers:
@@ -307,6 +309,8 @@ class Simulator:
             recorder.frame_done()
             if bar is not None:
                 bar.update(1)
+            elif ticker is not None:
+                ticker()
         wp.synchronize_device(self.device)
         wall = time.perf_counter() - wall_start
         self.health.finish()

@@ -14,6 +14,7 @@ from pathlib import Path
 
 import numpy as np
 
+from .._progress import job_bar
 from ..errors import ConfigurationError
 from ..executors import BatchDriver
 from .camera import Camera, point_cloud
@@ -86,7 +87,8 @@ class MaterialFit:
 
 def fit_material(make_scene, material, observed, *, camera: Camera | None = None, parameter: str = "stiffness",
                  duration: float = 2.0, dt: float = 1e-3, rounds: int = 3, points: int = 9, span: float = 4.0,
-                 device=None, executor=None, batch_size: int | None = None, **sim_options) -> MaterialFit:
+                 device=None, executor=None, batch_size: int | None = None, progress: bool = False,
+                 **sim_options) -> MaterialFit:
     """Fit a material parameter so a simulation matches an observation of the cloth, all candidates in one batch.
 
     Args:
@@ -103,6 +105,7 @@ def fit_material(make_scene, material, observed, *, camera: Camera | None = None
             three (log scale) gives the answer.
         executor, batch_size: run each round's candidates in batches of ``batch_size`` (default:
             one batch) through an executor ("ray", an address, ``warp_cloth.executors``).
+        progress: show one progress bar over every round's candidate scales (``rounds * points + 1``).
     Returns a MaterialFit: ``material``, ``scale``, the remaining ``score`` (Chamfer [m] or
     dissimilarity [%]) and every trial (scale, score).
     """
@@ -121,8 +124,10 @@ def fit_material(make_scene, material, observed, *, camera: Camera | None = None
                              observed=observed, camera=camera, duration=duration, dt=dt, device=driver.device,
                              sim_options=sim_options)
 
+    bar = job_bar(rounds * points + 1, "fitting", "scale") if progress else None
+
     def simulate(scales):
-        for _, results in driver.run(work, driver.chunk(scales, batch_size), failed=_refuse):
+        for _, results in driver.run(work, driver.chunk(scales, batch_size), failed=_refuse, progress=bar):
             trials.extend(results)
 
     center, step = 1.0, np.log(span)
@@ -142,6 +147,8 @@ def fit_material(make_scene, material, observed, *, camera: Camera | None = None
         if a > 0:
             estimate = float(scales[k] * np.exp(np.clip(-b / (2 * a), x[0], x[2])))
     simulate([estimate])
+    if bar is not None:
+        bar.close()
     fitted = _scaled(material, parameter, estimate)
     return MaterialFit(material=fitted, scale=float(estimate), score=trials[-1][1], score_name=score_name,
                        trials=trials)
