@@ -216,3 +216,26 @@ def test_a_batch_run_in_process_moves_its_bar_frame_by_frame():
     finally:
         bar.close()
     assert _progress.frame_ticker(10) is None  # outside a batch, a run moves no bar
+
+
+def test_ray_workers_follow_the_callers_verbosity():
+    result = _python("""
+        import os
+        import warp_cloth as wc
+        from warp_cloth.executors import RayExecutor
+
+        def probe(batch):
+            import warp as wp
+            import warp_cloth as wc
+            return wp.config.log_level, wc._output.is_verbose(), os.environ.get("WARP_CLOTH_RAY_WORKER")
+
+        executor = RayExecutor("local", num_cpus=1)
+        print("quiet", [o.value or o.error for o in executor.map(probe, [0])])
+        wc.set_verbose(True)
+        print("verbose", [o.value or o.error for o in executor.map(probe, [0])])
+        executor.ray.shutdown()
+    """)
+    import warp as wp
+
+    assert f"quiet [({wp.LOG_WARNING}, False, '1')]" in result.stdout, result.stdout + result.stderr
+    assert f"verbose [({wp.LOG_INFO}, True, '1')]" in result.stdout, result.stdout + result.stderr
