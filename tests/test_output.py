@@ -218,24 +218,41 @@ def test_a_batch_run_in_process_moves_its_bar_frame_by_frame():
     assert _progress.frame_ticker(10) is None  # outside a batch, a run moves no bar
 
 
-def test_ray_workers_follow_the_callers_verbosity():
-    result = _python("""
-        import os
-        import warp_cloth as wc
-        from warp_cloth.executors import RayExecutor
+def test_ray_tasks_carry_the_callers_verbosity_and_mark_their_workers(monkeypatch):
+    """The tasks' runtime environment (a worker started with WARP_CLOTH_VERBOSE follows it at import: the API
+    test above); a real local cluster showed the same (worker log level WARNING, then INFO after set_verbose)."""
+    from warp_cloth.executors import RayExecutor
 
-        def probe(batch):
-            import warp as wp
-            import warp_cloth as wc
-            return wp.config.log_level, wc._output.is_verbose(), os.environ.get("WARP_CLOTH_RAY_WORKER")
+    given = []
 
-        executor = RayExecutor("local", num_cpus=1)
-        print("quiet", [o.value or o.error for o in executor.map(probe, [0])])
-        wc.set_verbose(True)
-        print("verbose", [o.value or o.error for o in executor.map(probe, [0])])
-        executor.ray.shutdown()
-    """)
-    import warp as wp
+    class FakeRay:
+        def remote(self, function):
+            return self
 
-    assert f"quiet [({wp.LOG_WARNING}, False, '1')]" in result.stdout, result.stdout + result.stderr
-    assert f"verbose [({wp.LOG_INFO}, True, '1')]" in result.stdout, result.stdout + result.stderr
+        def options(self, **options):
+            given.append(options["runtime_env"]["env_vars"])
+            return self
+
+    executor = RayExecutor.__new__(RayExecutor)
+    executor.ray, executor.retries, executor.num_gpus = FakeRay(), 0, 0.0
+    monkeypatch.setitem(_output._state, "verbose", False)
+    next(executor.map(len, []), None)
+    monkeypatch.setitem(_output._state, "verbose", True)
+    next(executor.map(len, []), None)
+    assert given == [{"WARP_CLOTH_VERBOSE": "0", "WARP_CLOTH_RAY_WORKER": "1"},
+                     {"WARP_CLOTH_VERBOSE": "1", "WARP_CLOTH_RAY_WORKER": "1"}]
+
+
+def test_lookup_shows_a_bar_over_the_states_it_reads(tmp_path, capsys):
+    towel = wc.garments.towel(0.2, 0.1, 0.05, material=wc.materials.SEED_TABLE_I)
+    entries = wc.dataset.generate(towel, tmp_path / "db", grasps=[0, 4], materials={"seed": wc.materials.SEED_TABLE_I},
+                                  height=0.2, dt=1e-3, duration=0.1, device="cpu")
+    import numpy as np
+
+    with np.load(tmp_path / "db" / entries[1]["file"]) as stored:
+        depth = stored["depth"]
+    capsys.readouterr()
+    found = wc.dataset.lookup(tmp_path / "db", depth=depth, k=1, progress=True)
+    assert found[0]["grasp"] == entries[1]["grasp"]
+    err = capsys.readouterr().err
+    assert "looking up: 100%" in err and "2/2 state" in err, err

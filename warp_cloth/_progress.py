@@ -23,11 +23,9 @@ class JobBar:
     """A bar over ``total`` jobs that batches of them move, in whole jobs or (from their frames) in parts."""
 
     def __init__(self, total: int, description: str, unit: str, initial: int = 0):
-        from tqdm import tqdm
-
-        self.bar = tqdm(total=total, initial=initial, unit=unit, desc=description, file=sys.stderr,
-                        bar_format="{desc}: {percentage:3.0f}%|{bar}| {n:.0f}/{total_fmt} {unit} "
-                                   "[{elapsed}<{remaining}]")
+        self.bar = _bar_class()(total=total, initial=initial, unit=unit, desc=description, file=sys.stderr,
+                                bar_format="{desc}: {percentage:3.0f}%|{bar}| {done}/{total_fmt} {unit} "
+                                           "[{elapsed}<{remaining}]")
         self._jobs = 0
         self._shown = 0.0
 
@@ -54,6 +52,20 @@ class JobBar:
 
     def close(self) -> None:
         self.bar.close()
+
+
+def _bar_class():
+    """tqdm counting whole jobs done (``{done}``) while the bar itself moves in parts of a job."""
+    from tqdm import tqdm
+
+    class Bar(tqdm):
+        @property
+        def format_dict(self):
+            values = super().format_dict
+            values["done"] = int(values["n"] + 1e-9)
+            return values
+
+    return Bar
 
 
 def job_bar(total: int, description: str, unit: str, initial: int = 0) -> JobBar:

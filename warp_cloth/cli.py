@@ -114,6 +114,7 @@ def _parser() -> argparse.ArgumentParser:
     lookup.add_argument("database", help="the directory 'dataset' wrote")
     lookup.add_argument("image", help="a PNG: 16-bit depth [mm] or a silhouette")
     lookup.add_argument("-k", default=3, help="how many nearest states to print")
+    lookup.add_argument("--no-progress", action="store_true", help="hide the progress bar")
     parser.command_parsers = {"scenes": scenes, "run": run, "search": search, "dataset": dataset, "lookup": lookup}
     parser.add_argument("--debug", action="store_true", help="show the traceback of an error")
     add_cli_flags(parser, parser.command_parsers)
@@ -168,7 +169,7 @@ def lookup_command(args) -> None:
 
     image = read_png(args.image)
     found = dataset.lookup(args.database, **({"silhouette": image} if image.dtype == bool else {"depth": image}),
-                           k=args.k)
+                           k=args.k, progress=not args.no_progress)
     for rank, entry in enumerate(found, start=1):
         print(f"{rank}: grasp {entry['grasp']}, material {entry['material']}, distance {entry['distance']:.4g} "
               f"({entry['file']})")

@@ -20,6 +20,7 @@ from pathlib import Path
 import numpy as np
 
 from ._atomic import atomic_path, stale_temporaries_in, write_text
+from ._progress import job_bar
 from .errors import ConfigurationError
 from .executors import BatchDriver, build_each, run_separable
 from .vision import Camera, dissimilarity, render_depth
@@ -268,8 +269,10 @@ def load_camera(out_dir) -> Camera:
                   data["height"], k1=data["k1"], k2=data["k2"])
 
 
-def lookup(out_dir, *, depth=None, silhouette=None, k: int = 1) -> list:
+def lookup(out_dir, *, depth=None, silhouette=None, k: int = 1, progress: bool = False) -> list:
     """The ``k`` database entries nearest to an observation, best first, each with its ``distance``.
+
+    ``progress``: a bar over the entries read (each about 10-20 ms on one CPU core: long for big databases).
 
     With a silhouette the distance is the dissimilarity [%]; with a depth image it is the mean
     absolute depth difference [m] over pixels either image sees (a missing return counts as 0 m).
@@ -282,6 +285,7 @@ def lookup(out_dir, *, depth=None, silhouette=None, k: int = 1) -> list:
         raise ConfigurationError("lookup takes one observation: depth= or silhouette=")
     observed = np.asarray(depth if depth is not None else silhouette)
     scored = []
+    bar = job_bar(len(entries), "looking up", "state") if progress else None
     for entry in entries:
         with np.load(_entry_path(out, entry, str(out / INDEX_NAME)), allow_pickle=False) as data:
             stored = data["depth"] if depth is not None else data["silhouette"]
@@ -293,4 +297,8 @@ def lookup(out_dir, *, depth=None, silhouette=None, k: int = 1) -> list:
         else:
             distance = dissimilarity(stored, observed)
         scored.append({**entry, "distance": distance})
+        if bar is not None:
+            bar.done(1)
+    if bar is not None:
+        bar.close()
     return sorted(scored, key=lambda e: e["distance"])[:k]
