@@ -103,3 +103,8 @@ def test_every_subpackage_is_installed():
     found |= {".".join(("warp_cloth", *init.parent.relative_to(package).parts)) for init in package.rglob("__init__.py")
               if init.parent != package}
     assert found <= listed, f"pyproject.toml's [tool.setuptools] packages lacks {sorted(found - listed)}"
+
+
+def test_set_verbose_is_a_top_level_name():
+    assert "set_verbose" in wc.__all__ and wc.set_verbose.__module__ == "warp_cloth._output"
+    assert inspect.signature(wc.set_verbose).parameters["verbose"].default is True
