@@ -223,7 +223,10 @@ def cli_start(args) -> None:
     if getattr(args, "verbose", False):
         set_verbose(True)
     if args.command in ("run", "search", "dataset"):
-        from .kernels import diagnostics, integrate, strain_limit
+        from .kernels import colliders, diagnostics, integrate, kinematics, strain_limit
 
         device = check_device(getattr(args, "device", None), "device")
-        compile_notice((integrate, strain_limit, diagnostics), device)
+        modules = (integrate, strain_limit, diagnostics)
+        if args.command != "run":  # tasks: arms (IK) and a table; a run's scene may be either
+            modules += (kinematics, colliders)
+        compile_notice(modules, device)
