@@ -43,6 +43,7 @@ WORKER_VARIABLE = "WARP_CLOTH_RAY_WORKER"
 SECONDS_PER_MODULE = {"cpu": 4.0, "cuda": 3.0}
 _DRIVER_WARNING = "Could not find or load the NVIDIA CUDA driver"
 
+_cached: set = set()  # (module name, device alias) found compiled in the kernel cache
 _state = {"verbose": False, "held_out": "", "held_err": "", "no_driver": False, "noticed": False}
 
 
@@ -192,9 +193,13 @@ def compile_notice(modules, device=None) -> bool:
         return False
     try:
         device = wp.get_device(device)
-        missing = _missing_from_cache(modules, device)
+        unknown = [m for m in modules if (m.__name__, device.alias) not in _cached]
+        if not unknown:  # found in the cache before: a task built per candidate checks once
+            return False
+        missing = _missing_from_cache(unknown, device)
     except Exception:  # a Warp whose cache layout we do not know: say nothing rather than something wrong
         return False
+    _cached.update((m.__name__, device.alias) for m in unknown if m not in missing)
     if not missing:
         return False
     _state["noticed"] = True
