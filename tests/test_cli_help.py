@@ -62,11 +62,11 @@ def test_an_extension_module_adds_a_subcommand_and_a_flag():
         @staticmethod
         def add_flags(parsers):
             parsers["run"].add_argument("--preview", help="write a preview")
-            parsers[""].add_argument("--verbose", action="store_true", help="Warp's log lines")
+            parsers[""].add_argument("--trace", action="store_true", help="trace every step")
 
     parser = cli._parser([Extension])
     assert parser.parse_args(["envs"]).command == "envs"
-    assert parser.parse_args(["--verbose", "run", "--preview", "x.gif"]).preview == "x.gif"
+    assert parser.parse_args(["--trace", "run", "--preview", "x.gif"]).preview == "x.gif"
 
 
 def test_version_comes_from_the_package_metadata_else_the_source_tree(monkeypatch, capsys):

@@ -60,7 +60,7 @@ def main(argv=None) -> int:
     parser = _parser(extensions)
     argv = list(sys.argv[1:] if argv is None else argv)
     debug = "--debug" in argv
-    if not [a for a in argv if a != "--debug"]:
+    if not [a for a in argv if a not in ("--debug", "--verbose")]:
         argv = [*argv, "run"]
     command, targets = parser, {}
     try:
@@ -95,13 +95,10 @@ def main(argv=None) -> int:
 
 
 def _command(args, extensions) -> int:
+    from ._output import cli_start
     from .cli_commands import HANDLERS
 
-    if args.command != "scenes":
-        import warp as wp  # here, to keep `--help` and `scenes` fast
-
-        wp.config.quiet = True
-        wp.config.log_level = wp.LOG_WARNING  # no per-module load timings in the output
+    cli_start(args)  # --verbose, --device checked, the compile notice
     for extension in extensions:
         if hasattr(extension, "before_command"):
             extension.before_command(args)

@@ -112,7 +112,7 @@ def lookup_command(args) -> None:
 
     image = read_png(args.image)
     found = dataset.lookup(args.database, **({"silhouette": image} if image.dtype == bool else {"depth": image}),
-                           k=args.k)
+                           k=args.k, progress=not args.no_progress)
     for rank, entry in enumerate(found, start=1):
         print(f"{rank}: grasp {entry['grasp']}, material {entry['material']}, distance {entry['distance']:.4g} "
               f"({entry['file']})")
@@ -167,7 +167,7 @@ def search_command(args) -> None:
     print(flag_words(result.format_table(args.top), getattr(args, "command_parser", None)))
     if all(row["failed"] for row in result.table):
         raise WarpClothError(f"every candidate failed ({worlds}); the first: {result.table[0]['reason']}")
-    best = result.replay(usd=str(out))
+    best = result.replay(usd=str(out), progress=not args.no_progress)
     print(f"best {result.best['candidate']}: {metric} {result.best['score']:.5g} "
           f"(replayed alone: {best.metrics[metric]:.5g}); wrote {out}")
     if args.json_path:

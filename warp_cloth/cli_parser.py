@@ -15,6 +15,7 @@ from __future__ import annotations
 import argparse
 import sys
 
+from ._output import add_cli_flags
 from .cli_errors import Parser
 from .cli_options import add_option_flags
 from .options import FIELDS
@@ -168,6 +169,7 @@ def add_lookup(commands):
     add(lookup, "image", help="a 16-bit depth PNG [mm] or an 8-bit silhouette PNG, as "
                                              "'warp-cloth run --depth-out/--silhouette-out' write")
     add(lookup, "-k", default=3, metavar="COUNT", help="how many nearest states to print")
+    add(lookup, "--no-progress", action="store_true", help="hide the progress bar")
     return lookup
 
 
@@ -194,6 +196,7 @@ def build(extensions=()) -> argparse.ArgumentParser:
     for extension in extensions:
         if hasattr(extension, "add_flags"):
             extension.add_flags(parser.command_parsers)
+    add_cli_flags(parser, parser.command_parsers)
     add(parser, "--version", action="version", version=f"%(prog)s {_version()}",
         help="print warp-cloth's version and exit")
     for command in parser.command_parsers.values():

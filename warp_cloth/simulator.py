@@ -12,6 +12,8 @@ import time
 import numpy as np
 import warp as wp
 
+from ._output import check_device, compile_notice
+from ._progress import frame_ticker
 from ._validate import finite_points, particle_indices
 from .colliders import set_collider_motion
 from .collision import ContactPasses
@@ -87,10 +89,7 @@ class Simulator:
         self.dt = 1.0 if auto_dt else stepping.dt
         self.max_speed = options.divergence.max_speed
         self.max_distance = options.divergence.max_distance
-        try:
-            self.device = wp.get_device(device)
-        except Exception as error:  # Warp raises plain RuntimeError/ValueError for unknown devices
-            raise ConfigurationError(f"device {device!r} is not available: {error}") from None
+        self.device = check_device(device)
         self.scenes = scenes
         self.scene = scenes[0]
         """The first world's scene (the only one unless a batch was given)."""
@@ -296,6 +295,7 @@ class Simulator:
             from tqdm import tqdm
 
             bar = tqdm(total=recorder.frame_count, unit="frame", desc="simulating")
+        ticker = None if progress else frame_ticker(recorder.frame_count)  # a batch loop's bar, if any
         wall_start = time.perf_counter()
         for target in targets:
             if has_grippers:
@@ -309,6 +309,8 @@ class Simulator:
             recorder.frame_done()
             if bar is not None:
                 bar.update(1)
+            elif ticker is not None:
+                ticker()
         wp.synchronize_device(self.device)
         wall = time.perf_counter() - wall_start
         self.health.finish()
@@ -336,5 +338,6 @@ class Simulator:
 
         needed = {"rk4": rk4, "implicit_euler": implicit, "xpbd": xpbd}.get(self.solver.integrator, integrate)
         modules = (needed, strain_limit, diagnostics) + self.contacts.kernel_modules
+        compile_notice(modules, self.device)
         for module in modules:
             wp.load_module(module, device=self.device)
