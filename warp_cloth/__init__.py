@@ -14,6 +14,7 @@ public modules (each lists its names in ``__all__``):
 
 | module | what lives there |
 |---|---|
+| ``assets`` | small example meshes shipped with the package (``path("bowl.obj")``, ``names()``) |
 | ``options`` | the option groups (``TimeOptions``, ``SelfContactOptions`` ...) that ``wc.SimOptions`` holds |
 | ``materials`` | material presets (``SEED_TABLE_I``, ``COTTON``, ``DENIM``, ``SILK``, ``PRESETS``) |
 | ``garments`` | towel, shirt and pants patterns (``towel``, ``shirt``, ``pants``, outlines) |
@@ -30,7 +31,7 @@ public modules (each lists its names in ``__all__``):
 | ``experiments`` | built-in scenes (the seed paper's hanging experiment) |
 | ``usd`` | USD export |
 
-The other modules (``cloth``, ``errors``, ``grippers``, ``grasp_search``, ``model``, ``scene``,
+The other modules (``cloth``, ``devices``, ``errors``, ``grippers``, ``grasp_search``, ``model``, ``scene``,
 ``simulator``, ``solver``, ``stability``) hold the names of ``wc.__all__``: use those as ``wc.<name>``.
 One deliberate second path: ``wc.UnreachableTarget`` is ``wc.robots.UnreachableTarget`` (the robots
 package stands alone and raises it; users catch it from ``wc`` with the other errors).
@@ -47,6 +48,7 @@ if _os.path.isfile(_os.path.join(_checkout, "pyproject.toml")) and _os.path.isfi
     __path__.append(_checkout)
 
 from . import (  # noqa: E402
+    assets,
     colliders,
     collision,
     dataset,
@@ -64,6 +66,7 @@ from . import (  # noqa: E402
     vision,
 )
 from .cloth import Cloth  # noqa: E402
+from .devices import default_device  # noqa: E402
 from .errors import ConfigurationError, SimulationDiverged, WarpClothError  # noqa: E402
 from .grasp_search import SearchResult, search  # noqa: E402
 from .grippers import Gripper  # noqa: E402
@@ -88,8 +91,8 @@ __version__ = "0.1.0"
 
 # The public modules of the table above, reachable as attributes (wc.vision.Camera, wc.tasks.Hang ...);
 # tests/test_public_api.py checks their __all__.
-_PUBLIC_MODULES = (colliders, collision, dataset, executors, experiments, garments, materials, meshes, options, poses,
-                   robots, scenefile, tasks, usd, vision)
+_PUBLIC_MODULES = (assets, colliders, collision, dataset, executors, experiments, garments, materials, meshes, options,
+                   poses, robots, scenefile, tasks, usd, vision)
 
 __all__ = [
     "INTEGRATORS",
@@ -114,6 +117,7 @@ __all__ = [
     "UnreachableTarget",
     "WarpClothError",
     "XPBDSolver",
+    "default_device",
     "make_solver",
     "search",
     "stable_dt",
