@@ -99,8 +99,8 @@ __version__ = "0.1.0"
 
 # The public modules of the table above, reachable as attributes (wc.vision.Camera, wc.tasks.Hang ...);
 # tests/test_public_api.py checks their __all__.
-_PUBLIC_MODULES = (assets, colliders, collision, dataset, envs, executors, experiments, garments, materials, meshes, options,
-                   poses, robots, scenefile, tasks, usd, vision)
+_PUBLIC_MODULES = (assets, colliders, collision, dataset, envs, executors, experiments, garments, materials, meshes,
+                   options, poses, robots, scenefile, tasks, usd, vision)
 
 __all__ = [
     "INTEGRATORS",
