@@ -31,6 +31,17 @@ class RunResult:
     cloth: object = None
     world_metrics: list = field(default_factory=list)
     failed: dict = field(default_factory=dict)
+    scene_frames: object = None  # with keep_frames=True: what ``preview`` draws (vision.shading.SceneFrames)
+
+    def preview(self, path, **options):
+        """Draw the run (kept with ``keep_frames=True``) as ``path``: .gif or .mp4, or a .png contact sheet.
+
+        The options (``frames``, ``camera``, ``width``, ``height``, ``fps``, ...) are those of
+        ``warp_cloth.vision.write_preview``. Returns the path written.
+        """
+        from .vision.preview import write_preview
+
+        return write_preview(self, path, **options)
 
     def export_mesh(self, path, frame: int = -1, world: int = 0) -> None:
         """Write frame ``frame`` (default the last) of world ``world`` as a mesh file (.obj, .ply, .glb, ...)."""
@@ -70,8 +81,9 @@ class FrameRecorder:
         self.arms = {}  # distinct arms carrying grippers -> their joint frames at every video frame
         for gripper in sim._grippers.grippers[usd_world]:
             self.arms.setdefault(id(gripper.arm), (gripper, []))
-        self.collider_poses = [[] for _ in self.scene.colliders] if usd is not None else []
-        if usd is not None:
+        self.poses = usd is not None or keep_frames  # the arms' and colliders' too (USD, preview)
+        self.collider_poses = [[] for _ in self.scene.colliders] if self.poses else []
+        if self.poses:
             self._record_poses(every_collider=True)
         self.start_step = sim.steps
         self.targets = [self.start_step + round(frame / (fps * sim.dt)) for frame in range(1, self.frame_count + 1)]
@@ -96,7 +108,7 @@ class FrameRecorder:
         """Keep what this run keeps of the frame just simulated."""
         if self.record:
             self.frames.append(self.sim.positions())
-        if self.usd is not None:
+        if self.poses:
             self._record_poses(every_collider=False)
 
     def result(self, wall: float) -> RunResult:
@@ -124,10 +136,22 @@ class FrameRecorder:
                       for k, (gripper, arm_frames) in enumerate(self.arms.values())}
             write_cloth_usd(self.usd, name=cloth.name, faces=cloth.faces, frames=[f[self.shown] for f in self.frames],
                             fps=self.fps, thickness=cloth.material.thickness, robots=robots,
-                            colliders=list(zip(self.scene.colliders, self.collider_poses, strict=True)))
+                            colliders=list(zip(self.scene.colliders, self.collider_poses, strict=True)),
+                            ground=self.scene.ground_height if self.scene.ground else None)
         return RunResult(metrics=metrics, frames=self.frame_count, usd=None if self.usd is None else str(self.usd),
                          positions=self.frames if self.keep_frames else [], cloth=cloth, world_metrics=world_metrics,
-                         failed=dict(sim.failed))
+                         failed=dict(sim.failed), scene_frames=self._scene_frames() if self.keep_frames else None)
+
+    def _scene_frames(self):
+        """The shown world's frames, arms and colliders for ``RunResult.preview``."""
+        from .vision.shading import SceneFrames, arm_names
+
+        scene = self.scene
+        return SceneFrames(faces=scene.cloth.faces, positions=[f[self.shown] for f in self.frames],
+                           arms=arm_names(list(self.arms.values())),
+                           colliders=list(zip(scene.colliders, self.collider_poses, strict=True)),
+                           ground=scene.ground_height if scene.ground else None, fps=self.fps,
+                           cloth_name=scene.cloth.name)
 
 
 def _fit_dt_to_run(sim, duration: float, fps: float) -> None:

@@ -7,6 +7,9 @@ Every name below is used as ``wc.vision.<name>`` (its home); the modules are whe
 | ``camera`` | ``Camera`` (pinhole, radial distortion), ``calibrate``, ``paper_calibration_layout``, |
 | | ``point_cloud``, ``KINECT_RANGE``, ``KINECT_NOISE`` |
 | ``rendering`` | the ray caster: ``render_depth``, ``render_silhouette`` |
+| ``shading`` | shaded, labelled images of a scene's frames: ``SceneFrames``, ``ShadedRenderer`` |
+| ``preview`` | pictures of a run: ``write_preview`` (GIF, MP4, PNG contact sheet), ``render_image``, |
+| | ``default_camera`` (``RunResult.preview`` calls ``write_preview``) |
 | ``images`` | PNG I/O: ``write_png``, ``read_png`` (silhouettes 8-bit, depth 16-bit mm) |
 | ``comparison`` | ``compare``, ``dissimilarity``, ``chamfer`` |
 | ``fitting`` | ``fit_material``, ``MaterialFit``, ``FIT_PARAMETERS`` |
@@ -24,7 +27,9 @@ from .camera import KINECT_NOISE, KINECT_RANGE, Camera, calibrate, paper_calibra
 from .comparison import chamfer, compare, dissimilarity
 from .fitting import FIT_PARAMETERS, MaterialFit, fit_material
 from .images import read_png, write_png
+from .preview import default_camera, render_image, write_preview
 from .rendering import render_depth, render_silhouette
+from .shading import SceneFrames
 
 __all__ = [
     "FIT_PARAMETERS",
@@ -32,15 +37,19 @@ __all__ = [
     "KINECT_RANGE",
     "Camera",
     "MaterialFit",
+    "SceneFrames",
     "calibrate",
     "chamfer",
     "compare",
+    "default_camera",
     "dissimilarity",
     "fit_material",
     "paper_calibration_layout",
     "point_cloud",
     "read_png",
     "render_depth",
+    "render_image",
     "render_silhouette",
     "write_png",
+    "write_preview",
 ]

@@ -1,0 +1,216 @@
+"""Pictures of a run: a shaded animation (GIF, or MP4 with the ``video`` extra) or a PNG contact sheet.
+
+    result = task.run(keep_frames=True)      # or sim.run(..., keep_frames=True)
+    result.preview("hang.gif")               # every frame, 640 x 480, at the run's fps
+    result.preview("sheet.png", frames=[0, 30, 60])
+
+The frames are drawn by ``shading.ShadedRenderer`` (the ray caster of ``kernels/camera.py``) through
+``default_camera`` (the bounding box of everything drawn, over every frame, seen from the front and
+above) unless a ``Camera`` is given. A GIF needs only Pillow; an MP4 needs ``imageio`` and
+``imageio-ffmpeg`` (``pip install warp-cloth[video]``).
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+
+from .._atomic import atomic_path
+from .._validate import check_int, check_number
+from ..errors import ConfigurationError
+from .camera import Camera
+from .shading import DEFAULT_LIGHT, SceneFrames, ShadedRenderer
+
+__all__ = ["PREVIEW_SUFFIXES", "default_camera", "render_image", "write_preview"]
+
+PREVIEW_SUFFIXES = (".gif", ".mp4", ".png")
+_VIEW = np.array([0.45, -1.0, 0.6])  # from the camera towards the scene's centre, reversed: front, right, above
+
+
+def _frames_of(source) -> SceneFrames:
+    """The SceneFrames of a RunResult (kept with keep_frames=True), a Simulator's current state, or itself."""
+    from ..recording import RunResult
+    from ..simulator import Simulator
+
+    if isinstance(source, SceneFrames):
+        return source
+    if isinstance(source, Simulator):
+        return SceneFrames.from_simulator(source)
+    if isinstance(source, RunResult):
+        if source.scene_frames is None:
+            raise ConfigurationError("this run kept no frames to draw: run it with keep_frames=True "
+                                     "(Task.run or Simulator.run), then call preview")
+        return source.scene_frames
+    raise ConfigurationError(f"a preview draws a RunResult, a Simulator or SceneFrames, got {type(source).__name__}")
+
+
+def default_camera(frames, *, width: int = 640, height: int = 480, fov_deg: float = 50.0) -> Camera:
+    """A camera that sees everything ``frames`` draws at every frame (a RunResult, Simulator or SceneFrames).
+
+    It looks at the centre of the bounding box of the cloth, arms and colliders over the whole
+    run, from the front (-y), to the right and above, as near as it can with every corner of that
+    box inside the middle 90 % of the image.
+    """
+    frames = _frames_of(frames)
+    width, height = check_int("width", width, low=1), check_int("height", height, low=1)
+    fov_deg = check_number("fov_deg", fov_deg, 0.0, 180.0, low_open=True, high_open=True, unit="deg")
+    low, high = frames.bounds()
+    center = 0.5 * (low + high)
+    corners = np.array([[x, y, z] for x in (low[0], high[0]) for y in (low[1], high[1]) for z in (low[2], high[2])])
+    view = _VIEW / np.linalg.norm(_VIEW)
+    radius = max(0.5 * float(np.linalg.norm(high - low)), 0.05)
+
+    def fits(distance: float) -> bool:  # every corner in front of the camera and inside the middle 90 %
+        camera = Camera.looking_at(eye=center + distance * view, target=center, width=width, height=height,
+                                   fov_deg=fov_deg)
+        pixels = camera.project(corners)
+        inside = (pixels[:, 0] >= 0.05 * width) & (pixels[:, 0] <= 0.95 * width) \
+            & (pixels[:, 1] >= 0.05 * height) & (pixels[:, 1] <= 0.95 * height)
+        return bool(np.all(np.isfinite(pixels)) and np.all(inside))
+
+    near, far = 0.0, 1.0e-3 + radius / np.sin(0.5 * np.deg2rad(min(fov_deg, 179.0)) * min(1.0, height / width))
+    while not fits(far):  # the bounding sphere fits; grow anyway for a camera model it does not
+        far *= 2.0
+    for _ in range(30):
+        middle = 0.5 * (near + far)
+        near, far = (near, middle) if fits(middle) else (middle, far)
+    eye = center + far * view
+    return Camera.looking_at(eye=eye, target=center, width=width, height=height, fov_deg=fov_deg)
+
+
+def _renderer(frames: SceneFrames, camera, width, height, light, ambient, shadows, device) -> ShadedRenderer:
+    if camera is None:
+        camera = default_camera(frames, width=width, height=height)
+    elif not isinstance(camera, Camera):
+        raise ConfigurationError(f"camera must be a warp_cloth.vision.Camera, got {type(camera).__name__}")
+    return ShadedRenderer(frames, camera, light=light, ambient=ambient, shadows=shadows, device=device)
+
+
+def render_image(source, camera: Camera | None = None, *, frame: int = -1, width: int = 640, height: int = 480,
+                 light=DEFAULT_LIGHT, ambient: float = 0.3, shadows: bool = True, labels: bool = False,
+                 device=None):
+    """A shaded picture of one frame: (height, width, 3) uint8 linear RGB.
+
+    ``source``: a Simulator (its current state, world 0), a RunResult kept with ``keep_frames=True``
+    (``frame`` picks the video frame, default the last) or a SceneFrames. ``camera``: default
+    ``default_camera``. ``light``: the direction towards the light; ``ambient``: 0..1. With
+    ``labels=True`` returns ``(rgb, labels, names)``: ``labels`` (height, width) int32 indexes
+    ``names`` ("ground", the cloth's name, each arm's and collider's), -1 where nothing is hit.
+    """
+    frames = _frames_of(source)
+    index = _frame_indices("frame", [frame], frames.count)[0]
+    renderer = _renderer(frames, camera, width, height, light, ambient, shadows, device)
+    rgb, label = renderer.image(index)
+    return (rgb, label, list(renderer.names)) if labels else rgb
+
+
+def _frame_indices(name: str, frames, count: int) -> list:
+    """Frame indices in 0..count-1 (negative ones count from the end), each checked."""
+    if isinstance(frames, (str, bytes)) or not hasattr(frames, "__iter__"):
+        raise ConfigurationError(f"{name} must be a list of frame indices, got {frames!r}")
+    indices = []
+    for k in frames:
+        k = check_int(name, k)
+        if not -count <= k < count:
+            raise ConfigurationError(f"{name}: frame {k} is out of range; this run has frames 0..{count - 1} "
+                                     f"(or -{count}..-1 from the end)")
+        indices.append(k % count)
+    if not indices:
+        raise ConfigurationError(f"{name} is empty: give at least one frame index")
+    return indices
+
+
+def write_preview(source, path, *, frames=None, camera: Camera | None = None, width: int = 640, height: int = 480,
+                  fps: float | None = None, columns: int | None = None, light=DEFAULT_LIGHT, ambient: float = 0.3,
+                  shadows: bool = True, device=None) -> Path:
+    """Draw a run and write it to ``path``, whole or not at all; returns the path.
+
+    ``.gif`` (Pillow) or ``.mp4`` (imageio + imageio-ffmpeg): an animation of ``frames`` (default every
+    frame) at ``fps`` (default the run's). ``.png``: a contact sheet of ``frames`` (default 6 spread over
+    the run) in ``columns`` columns (default up to 3), each labelled with its frame and time.
+    ``source``: a RunResult kept with ``keep_frames=True``, a Simulator or a SceneFrames.
+    """
+    target = Path(path)
+    suffix = target.suffix.lower()
+    if suffix not in PREVIEW_SUFFIXES:
+        raise ConfigurationError(f"preview path {path}: the file type {target.suffix or '(none)'} is not one a "
+                                 "preview writes; use .gif or .mp4 (an animation) or .png (a contact sheet)")
+    if not target.parent.is_dir():
+        raise ConfigurationError(f"preview path {path}: folder {target.parent} does not exist")
+    scene_frames = _frames_of(source)
+    count = scene_frames.count
+    if frames is None:
+        frames = list(range(count)) if suffix != ".png" else sorted(set(np.linspace(0, count - 1, min(count, 6))
+                                                                        .round().astype(int).tolist()))
+    indices = _frame_indices("frames", frames, count)
+    fps = scene_frames.fps if fps is None else check_number("fps", fps, 0.0, low_open=True)
+    if columns is not None:
+        columns = check_int("columns", columns, low=1)
+    if suffix == ".mp4":
+        _video_writer()  # before the rendering: a missing extra fails at once
+    renderer = _renderer(scene_frames, camera, width, height, light, ambient, shadows, device)
+    images = [renderer.image(k)[0] for k in indices]
+    if suffix == ".png":
+        _write_sheet(target, images, indices, scene_frames.fps, columns)
+    elif suffix == ".gif":
+        _write_gif(target, images, fps)
+    else:
+        _write_mp4(target, images, fps)
+    return target
+
+
+def _write_gif(path: Path, images: list, fps: float) -> None:
+    from PIL import Image
+
+    pictures = [Image.fromarray(image).quantize(colors=256, method=Image.Quantize.MEDIANCUT) for image in images]
+    with atomic_path(path) as temporary:
+        pictures[0].save(temporary, format="GIF", save_all=True, append_images=pictures[1:],
+                         duration=max(round(1000.0 / fps), 20), loop=0, disposal=1)
+
+
+def _video_writer():
+    try:
+        import imageio.v2 as imageio
+        import imageio_ffmpeg  # noqa: F401  (the ffmpeg binary imageio writes MP4 with)
+    except ImportError:
+        raise ConfigurationError("an .mp4 preview needs imageio and imageio-ffmpeg: pip install "
+                                 "'warp-cloth[video]' (or write a .gif, which needs only Pillow)") from None
+    return imageio
+
+
+def _write_mp4(path: Path, images: list, fps: float) -> None:
+    imageio = _video_writer()
+    with atomic_path(path) as temporary:
+        writer = imageio.get_writer(temporary, format="FFMPEG", fps=fps, codec="libx264", quality=8,
+                                    macro_block_size=2, ffmpeg_log_level="error")
+        try:
+            for image in images:
+                writer.append_data(_even(image))
+        finally:
+            writer.close()
+
+
+def _even(image: np.ndarray) -> np.ndarray:
+    """The image padded to even width and height (H.264 in yuv420p needs them) with its edge pixels."""
+    rows, columns = image.shape[0] % 2, image.shape[1] % 2
+    return np.pad(image, ((0, rows), (0, columns), (0, 0)), mode="edge") if rows or columns else image
+
+
+def _write_sheet(path: Path, images: list, indices: list, fps: float, columns: int | None) -> None:
+    """A grid of the frames, each with a caption strip ("frame k, t = s") under it."""
+    from PIL import Image, ImageDraw
+
+    columns = columns or min(len(images), 3)
+    rows = -(-len(images) // columns)
+    height, width = images[0].shape[:2]
+    caption = 20
+    sheet = Image.new("RGB", (columns * width, rows * (height + caption)), (255, 255, 255))
+    draw = ImageDraw.Draw(sheet)
+    for n, (image, k) in enumerate(zip(images, indices, strict=True)):
+        x, y = (n % columns) * width, (n // columns) * (height + caption)
+        sheet.paste(Image.fromarray(image), (x, y))
+        draw.text((x + 6, y + height + 4), f"frame {k}, t = {k / fps:.2f} s", fill=(0, 0, 0))
+    with atomic_path(path) as temporary:
+        sheet.save(temporary, format="PNG")
+
