@@ -7,6 +7,7 @@ import json
 import sys
 from pathlib import Path
 
+from . import cli_preview
 from ._validate import did_you_mean
 from .cli_errors import Parser, UsageError, check_output, one_line
 from .cli_options import (
@@ -59,6 +60,7 @@ def _parser() -> argparse.ArgumentParser:
     run.add_argument("--device", default=None, help="Warp device: cpu, cuda, cuda:0 (default: Warp's default)")
     run.add_argument("--json", dest="json_path", default=None, metavar="PATH", help="also write the metrics as JSON")
     run.add_argument("--no-progress", action="store_true", help="hide the progress bar")
+    cli_preview.add_arguments(run)
     add_option_flags(run)
     search = commands.add_parser(
         "search", help="rank candidate grasps (or other task options) of a task scene",
@@ -250,6 +252,7 @@ def run_command(args) -> dict:
     out = str(check_output(args.out or f"{path.stem}.usd", "--out", suffixes=USD_SUFFIXES))
     if args.json_path:
         check_output(args.json_path, "--json")
+    keep_frames = cli_preview.check(args)
     overrides = {k: v for k, v in (("spacing", args.spacing), ("layers", args.layers)) if v is not None}
     scene_file = load_scene_file(path, cloth_overrides=overrides,
                                  override_labels={"spacing": "--spacing", "layers": "--layers"})
@@ -258,11 +261,12 @@ def run_command(args) -> dict:
     duration = args.duration if args.duration is not None else scene_file.run.get("duration")
     if scene_file.task is not None:
         result = scene_file.task.run(dt=options.time.dt, fps=fps, usd=out, duration=duration,
-                                     progress=not args.no_progress, device=args.device, options=options)
+                                     progress=not args.no_progress, device=args.device, options=options,
+                                     keep_frames=keep_frames)
     else:
         sim = Simulator(scene_file.scene, options=options, device=args.device)
         result = sim.run(duration=duration if duration is not None else 4.0, fps=fps, usd=out,
-                         progress=not args.no_progress)
+                         progress=not args.no_progress, keep_frames=keep_frames)
     m = result.metrics
     if result.failed:  # the one world stopped (on_divergence freeze): nothing of this run is worth keeping
         raise WarpClothError(f"the run failed: {'; '.join(str(r) for r in result.failed.values())}")
@@ -276,6 +280,7 @@ def run_command(args) -> dict:
         print("task: " + ", ".join(f"{k} {v:.4g}" if isinstance(v, float) else f"{k} {v}"
                                    for k, v in task_metrics.items()))
     print(f"wrote {result.frames + 1} frames to {out}")
+    cli_preview.handle(args, result)
     if args.json_path:
         write_text(args.json_path, json.dumps(m, indent=2, sort_keys=True) + "\n")
         print(f"wrote metrics to {args.json_path}")
@@ -310,7 +315,8 @@ def main(argv=None) -> int:
             parser.print_help()
             return 2
         check_values(command, args)
-        targets = {flag: getattr(args, dest) for flag, dest in (("--out", "out"), ("--json", "json_path"))
+        targets = {flag: getattr(args, dest) for flag, dest in (("--out", "out"), ("--json", "json_path"),
+                                                                ("--preview", "preview"))
                    if getattr(args, dest, None)}
         with warnings.catch_warnings():
             warnings.showwarning = _warning

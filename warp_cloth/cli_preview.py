@@ -1,0 +1,57 @@
+"""``warp-cloth run --preview PATH``: a picture of the run (GIF, MP4 or a PNG contact sheet) beside its USD.
+
+cli.py calls ``add_arguments(run_parser)`` when it builds the parser, ``check(args)`` before the run
+(a bad path fails before any simulation; true means the run must keep its frames), and
+``handle(args, result)`` after it.
+"""
+
+from __future__ import annotations
+
+__all__ = ["add_arguments", "check", "handle"]
+
+
+def add_arguments(parser) -> None:
+    """Add ``--preview PATH`` and its size to the ``run`` parser."""
+    parser.add_argument("--preview", default=None, metavar="PATH",
+                        help="also draw the run: an animation (.gif; .mp4 with pip install 'warp-cloth[video]') "
+                             "or a contact sheet of 6 frames (.png), through a camera that frames the whole scene")
+    parser.add_argument("--preview-size", default="640x480", metavar="WxH",
+                        help="the preview's frame size in pixels (default 640x480)")
+
+
+def _size(text: str) -> tuple:
+    from .errors import WarpClothError
+
+    width, _, height = str(text).lower().partition("x")
+    if not (width.isdigit() and height.isdigit()) or int(width) < 1 or int(height) < 1:
+        raise WarpClothError(f"--preview-size {text}: give the width and height in pixels, as 640x480")
+    return int(width), int(height)
+
+
+def check(args) -> bool:
+    """Check ``--preview`` and ``--preview-size`` before the run; true when a preview is asked for."""
+    if getattr(args, "preview", None) is None:
+        return False
+    from .cli_errors import check_output
+    from .vision.preview import PREVIEW_SUFFIXES
+
+    check_output(args.preview, "--preview", suffixes=PREVIEW_SUFFIXES)
+    _size(args.preview_size)
+    if args.preview.lower().endswith(".mp4"):
+        from .vision.preview import _video_writer
+
+        _video_writer()  # a missing extra is said now, not after the run
+    return True
+
+
+def handle(args, result) -> None:
+    """Write the preview of ``result`` (a run kept with keep_frames=True) if ``--preview`` was given."""
+    if getattr(args, "preview", None) is None:
+        return
+    import time
+
+    width, height = _size(args.preview_size)
+    start = time.perf_counter()
+    path = result.preview(args.preview, width=width, height=height)
+    kind = "contact sheet" if path.suffix.lower() == ".png" else f"{result.frames + 1} frames"
+    print(f"wrote the preview ({kind}, {width}x{height}) to {path} in {time.perf_counter() - start:.1f} s")
