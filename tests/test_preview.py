@@ -169,7 +169,7 @@ def test_a_run_that_kept_no_frames_says_how_to_keep_them(tmp_path):
     assert result.scene_frames is None
     with pytest.raises(wc.ConfigurationError, match="keep_frames=True"):
         result.preview(tmp_path / "x.gif")
-    with pytest.raises(wc.ConfigurationError, match="folder .* does not exist"):
+    with pytest.raises(wc.ConfigurationError, match=r"folder .* does not exist"):
         wc.Simulator(scene_file.scene, **scene_file.solver, device="cpu").run(0.05, keep_frames=True).preview(
             tmp_path / "nowhere" / "x.gif")
 

@@ -62,3 +62,130 @@ def test_written_files_get_the_users_usual_permissions(tmp_path):
     finally:
         os.umask(umask)
     assert (tmp_path / "m.json").stat().st_mode & 0o777 == 0o644
+
+
+# --- what the stage shows: ground, arms, colliders, names, validity ---------------------------------------------
+
+def _run_scene(name, path, **run):
+    from warp_cloth.scenefile import load_scene_file
+
+    scene_file = load_scene_file(name)
+    if scene_file.task is not None:
+        return scene_file, scene_file.task.run(duration=0.1, usd=path, device="cpu", **scene_file.solver, **run)
+    sim = wc.Simulator(scene_file.scene, **scene_file.solver, device="cpu")
+    return scene_file, sim.run(0.1, fps=30, usd=path, **run)
+
+
+def _world_box(prim, time=0.0) -> np.ndarray:
+    """A prim's world-space bounding box (2, 3) [m] at a time code, as USD computes it from its schema."""
+    cache = UsdGeom.BBoxCache(time, [UsdGeom.Tokens.default_])
+    box = cache.ComputeWorldBound(prim).ComputeAlignedRange()
+    return np.array([box.GetMin(), box.GetMax()])
+
+
+def test_the_hang_stage_has_the_table_plane_the_towel_and_the_arm_where_the_kinematics_put_it(tmp_path):
+    from warp_cloth.colliders import ROBOT_LINK_RADIUS
+    from warp_cloth.poses import segment_frame
+
+    path = tmp_path / "hang.usda"
+    scene_file, _ = _run_scene("hang", path)
+    task = scene_file.task
+    stage = Usd.Stage.Open(str(path))
+    cloth = UsdGeom.Mesh(stage.GetPrimAtPath(f"/World/{task.cloth.name}"))
+    assert task.cloth.name == "towel" and cloth  # named after the scene's cloth ([cloth] name)
+    ground = UsdGeom.Mesh(stage.GetPrimAtPath("/World/ground"))
+    assert ground
+    corners = np.asarray(ground.GetPointsAttr().Get())
+    np.testing.assert_allclose(corners[:, 2], task.table_height)  # the table top the cloth lies on
+    footprint = np.asarray(cloth.GetPointsAttr().Get(0))[:, :2]
+    assert np.all(corners[:, :2].min(0) < footprint.min(0) - 0.9) and np.all(corners[:, :2].max(0) > footprint.max(0)
+                                                                             + 0.9)
+    np.testing.assert_allclose(np.asarray(ground.GetExtentAttr().Get()), [corners.min(0), corners.max(0)], atol=1e-6)
+    assert ground.GetDisplayColorAttr().Get() and cloth.GetDisplayColorAttr().Get()
+    # the arm: link k joins joint origins k, k + 1 of the UR5's own forward kinematics at each frame's time
+    gripper = task.scene.grippers[0]
+    dt = scene_file.solver["dt"]
+    for code in (0, 1, 3):
+        time = round(code / (30 * dt)) * dt  # frame k ends at the substep nearest k / fps
+        origins = [f[:3, 3] for f in gripper.arm.frames(gripper.trajectory.q(time))]
+        link = UsdGeom.Capsule(stage.GetPrimAtPath("/World/UR5/link1"))
+        matrix = np.asarray(link.GetPrim().GetAttribute("xformOp:transform").Get(code)).T
+        np.testing.assert_allclose(matrix, segment_frame(origins[1], origins[2]), atol=1e-6)
+        assert link.GetHeightAttr().Get() == pytest.approx(np.linalg.norm(origins[2] - origins[1]))
+        box = _world_box(link.GetPrim(), code)  # the capsule's extent, moved: both joint origins within it
+        assert np.all(box[0] <= np.minimum(origins[1], origins[2]) + 1e-6)
+        assert np.all(box[1] >= np.maximum(origins[1], origins[2]) - 1e-6)
+        half = [ROBOT_LINK_RADIUS, ROBOT_LINK_RADIUS, 0.5 * np.linalg.norm(origins[2] - origins[1]) + ROBOT_LINK_RADIUS]
+        np.testing.assert_allclose(np.asarray(link.GetExtentAttr().Get()), [np.negative(half), half], rtol=1e-6)
+
+
+def test_the_drape_stage_has_the_table_box_the_ball_and_the_floor_at_their_places(tmp_path):
+    path = tmp_path / "drape.usda"
+    _run_scene("drape", path)
+    stage = Usd.Stage.Open(str(path))
+    table = stage.GetPrimAtPath("/World/colliders/table")
+    ball = stage.GetPrimAtPath("/World/colliders/ball")
+    assert table.IsA(UsdGeom.Cube) and ball.IsA(UsdGeom.Sphere)
+    # the scene file: box centre (0, 0, 0.35), half extents (0.4, 0.4, 0.35); ball at (0.62, 0, 0.55), radius 0.12
+    np.testing.assert_allclose(_world_box(table), [[-0.4, -0.4, 0.0], [0.4, 0.4, 0.7]], atol=1e-6)
+    np.testing.assert_allclose(_world_box(ball), [[0.50, -0.12, 0.43], [0.74, 0.12, 0.67]], atol=1e-6)
+    assert not table.GetAttribute("xformOp:transform").GetTimeSamples()  # still: one value, not samples
+    floor = UsdGeom.Mesh(stage.GetPrimAtPath("/World/ground"))
+    np.testing.assert_allclose(np.asarray(floor.GetPointsAttr().Get())[:, 2], 0.0)
+
+
+def test_a_moving_collider_is_time_sampled_at_every_frame(tmp_path):
+    cloth = wc.Cloth.grid(3, 3, 0.1, plane="xy", origin=(0.0, 0.0, 1.0))
+    ball = wc.colliders.Sphere(center=(0, 0, 0), radius=0.05, name="ball",  # along x at 1 m/s, 0.5 m up
+                               trajectory=lambda t: np.array([[1, 0, 0, t], [0, 1, 0, 0], [0, 0, 1, 0.5],
+                                                              [0, 0, 0, 1]]))
+    sim = wc.Simulator(wc.Scene(cloth, colliders=[ball]), dt=1e-3, device="cpu")
+    path = tmp_path / "ball.usda"
+    sim.run(0.1, fps=30, usd=path)
+    stage = Usd.Stage.Open(str(path))
+    prim = stage.GetPrimAtPath("/World/colliders/ball")
+    attribute = prim.GetAttribute("xformOp:transform")
+    assert attribute.GetTimeSamples() == [0.0, 1.0, 2.0, 3.0]
+    for code in range(4):
+        time = round(code / (30 * 1e-3)) * 1e-3  # frame k ends at the substep nearest k / fps
+        np.testing.assert_allclose(_world_box(prim, code), [[time - 0.05, -0.05, 0.45], [time + 0.05, 0.05, 0.55]],
+                                   atol=1e-6)
+    assert not stage.GetPrimAtPath("/World/ground").IsValid()  # no ground in this scene
+
+
+@pytest.mark.parametrize(("name", "prim"), [("towel", "towel"), ("UR5", "UR5_"), ("ground", "ground_"),
+                                            ("colliders", "colliders_")])
+def test_the_cloth_prim_is_named_after_the_cloth_and_meets_no_other_prim(tmp_path, name, prim):
+    from warp_cloth.tasks import Hang
+
+    cloth = wc.Cloth.grid(4, 3, 0.08, plane="xy", name=name)
+    path = tmp_path / "named.usda"
+    Hang(cloth, height=0.2).run(duration=0.05, usd=path, device="cpu")
+    stage = Usd.Stage.Open(str(path))
+    assert stage.GetPrimAtPath(f"/World/{prim}").IsA(UsdGeom.Mesh)
+    assert stage.GetPrimAtPath("/World/UR5").IsA(UsdGeom.Xform) and stage.GetPrimAtPath("/World/ground").IsA(
+        UsdGeom.Mesh)
+
+
+def test_every_built_in_scene_writes_a_stage_every_usd_validator_passes(tmp_path):
+    from pxr import UsdValidation
+
+    from warp_cloth.scenefile import builtin_scene_files
+
+    validators = UsdValidation.ValidationRegistry().GetOrLoadAllValidators()
+    assert len(validators) >= 30  # usd-core 24+ ships 30 (stage metadata, geometry, shading, physics, ...)
+    for name in builtin_scene_files():
+        path = tmp_path / f"{name}.usda"
+        scene_file, _ = _run_scene(name, path)
+        stage = Usd.Stage.Open(str(path))
+        errors = UsdValidation.ValidationContext(validators).Validate(stage)
+        assert not errors, (name, [e.GetMessage() for e in errors])
+        scene = scene_file.task.scene if scene_file.task is not None else scene_file.scene
+        assert stage.GetPrimAtPath(f"/World/{scene.cloth.name}").IsA(UsdGeom.Mesh), name
+        assert stage.GetPrimAtPath("/World/ground").IsValid() == scene.ground, name
+        for collider in scene.colliders:
+            assert stage.GetPrimAtPath(f"/World/colliders/{collider.name}").IsValid(), (name, collider.name)
+        for prim in stage.Traverse():
+            if prim.IsA(UsdGeom.Gprim):  # every shape has its extent and a colour a viewer can show
+                assert UsdGeom.Gprim(prim).GetDisplayColorAttr().HasAuthoredValue(), prim.GetPath()
+                assert prim.GetAttribute("extent").HasAuthoredValue(), prim.GetPath()
