@@ -161,9 +161,12 @@ def write_preview(source, path, *, frames=None, camera: Camera | None = None, wi
 
 
 def _write_gif(path: Path, images: list, fps: float) -> None:
+    """One 256-colour palette for every frame (median cut over up to 4 of them), so colours do not flicker."""
     from PIL import Image
 
-    pictures = [Image.fromarray(image).quantize(colors=256, method=Image.Quantize.MEDIANCUT) for image in images]
+    samples = [images[k] for k in sorted(set(np.linspace(0, len(images) - 1, min(len(images), 4)).astype(int)))]
+    palette = Image.fromarray(np.concatenate(samples)).quantize(colors=256, method=Image.Quantize.MEDIANCUT)
+    pictures = [Image.fromarray(image).quantize(palette=palette, dither=Image.Dither.NONE) for image in images]
     with atomic_path(path) as temporary:
         pictures[0].save(temporary, format="GIF", save_all=True, append_images=pictures[1:],
                          duration=max(round(1000.0 / fps), 20), loop=0, disposal=1)
