@@ -141,6 +141,18 @@ def test_an_mp4_has_every_frame(tmp_path, pinned_run):
     assert len(frames) == 7 and frames[0].shape == (120, 160, 3)
 
 
+def test_an_mp4_without_the_video_extra_says_how_to_get_it_before_drawing(tmp_path, pinned_run, monkeypatch):
+    import sys
+
+    from warp_cloth.vision import shading
+
+    monkeypatch.setitem(sys.modules, "imageio_ffmpeg", None)  # as if not installed: its import fails
+    monkeypatch.setattr(shading.ShadedRenderer, "image", lambda *a: pytest.fail("drew before refusing"))
+    with pytest.raises(wc.ConfigurationError, match=r"warp-cloth\[video\]"):
+        pinned_run.preview(tmp_path / "pinned.mp4")
+    assert not list(tmp_path.iterdir())
+
+
 @pytest.mark.parametrize(("options", "message"), [
     ({"path": "run.bmp"}, r"\.bmp is not one a preview writes; use \.gif or \.mp4"),
     ({"path": "run"}, r"\(none\)"),
