@@ -20,7 +20,6 @@ import tempfile
 import time
 
 sys.path.insert(0, os.path.join(os.path.dirname(__file__), ".."))  # run from a checkout too
-import warp_cloth as wc
 from warp_cloth.scenefile import load_scene_file
 
 __all__ = ["main", "measure"]

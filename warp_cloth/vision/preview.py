@@ -25,7 +25,6 @@ from .shading import DEFAULT_LIGHT, SceneFrames, ShadedRenderer
 __all__ = ["PREVIEW_SUFFIXES", "default_camera", "render_image", "write_preview"]
 
 PREVIEW_SUFFIXES = (".gif", ".mp4", ".png")
-_VIEW = np.array([0.45, -1.0, 0.6])  # from the camera towards the scene's centre, reversed: front, right, above
 
 
 def _frames_of(source) -> SceneFrames:
@@ -49,34 +48,51 @@ def default_camera(frames, *, width: int = 640, height: int = 480, fov_deg: floa
     """A camera that sees everything ``frames`` draws at every frame (a RunResult, Simulator or SceneFrames).
 
     It looks at the centre of the bounding box of the cloth, arms and colliders over the whole
-    run, from the front (-y), to the right and above, as near as it can with every corner of that
-    box inside the middle 90 % of the image.
+    run, from 30 degrees above, as near as it can with every corner of that box inside the middle
+    90 % of the image. Of eight directions around the scene it takes the first (front-right, from
+    -y, then around) that sees at least 85 % of the most cloth any of them sees in three frames
+    (first, middle, last), so an arm does not hide the cloth it holds.
     """
     frames = _frames_of(frames)
     width, height = check_int("width", width, low=1), check_int("height", height, low=1)
     fov_deg = check_number("fov_deg", fov_deg, 0.0, 180.0, low_open=True, high_open=True, unit="deg")
+    cameras = [_framing(frames, _view(azimuth), width, height, fov_deg) for azimuth in _AZIMUTHS]
+    if len(cameras) == 1 or (not frames.arms and not frames.colliders):
+        return cameras[0]
+    samples = sorted({0, frames.count // 2, frames.count - 1})
+    seen = []
+    for camera in cameras:  # a small image of each is enough to count the cloth's pixels
+        scale = min(1.0, 64.0 / camera.width)
+        small = Camera(camera.fx * scale, camera.fy * scale, camera.cx * scale, camera.cy * scale, camera.pose,
+                       max(1, round(camera.width * scale)), max(1, round(camera.height * scale)))
+        renderer = ShadedRenderer(frames, small, shadows=False)
+        seen.append(sum(int((renderer.image(k)[1] == 1).sum()) for k in samples))
+    best = max(seen)
+    return next(c for c, n in zip(cameras, seen, strict=True) if n >= 0.85 * best)
+
+
+_AZIMUTHS = (-65.0, -115.0, -25.0, -155.0, 25.0, 155.0, 65.0, 115.0)  # [deg] about z; -90 looks along +y
+
+
+def _view(azimuth_deg: float) -> np.ndarray:
+    """The unit direction from the scene's centre to the camera: at ``azimuth_deg`` about z, 30 deg up."""
+    a, e = np.deg2rad(azimuth_deg), np.deg2rad(30.0)
+    return np.array([np.cos(e) * np.cos(a), np.cos(e) * np.sin(a), np.sin(e)])
+
+
+def _framing(frames: SceneFrames, view: np.ndarray, width: int, height: int, fov_deg: float) -> Camera:
+    """The camera looking along -``view`` at the bounding box's centre, as near as keeps its corners in frame."""
     low, high = frames.bounds()
     center = 0.5 * (low + high)
     corners = np.array([[x, y, z] for x in (low[0], high[0]) for y in (low[1], high[1]) for z in (low[2], high[2])])
-    view = _VIEW / np.linalg.norm(_VIEW)
-    radius = max(0.5 * float(np.linalg.norm(high - low)), 0.05)
-
-    def fits(distance: float) -> bool:  # every corner in front of the camera and inside the middle 90 %
-        camera = Camera.looking_at(eye=center + distance * view, target=center, width=width, height=height,
-                                   fov_deg=fov_deg)
-        pixels = camera.project(corners)
-        inside = (pixels[:, 0] >= 0.05 * width) & (pixels[:, 0] <= 0.95 * width) \
-            & (pixels[:, 1] >= 0.05 * height) & (pixels[:, 1] <= 0.95 * height)
-        return bool(np.all(np.isfinite(pixels)) and np.all(inside))
-
-    near, far = 0.0, 1.0e-3 + radius / np.sin(0.5 * np.deg2rad(min(fov_deg, 179.0)) * min(1.0, height / width))
-    while not fits(far):  # the bounding sphere fits; grow anyway for a camera model it does not
-        far *= 2.0
-    for _ in range(30):
-        middle = 0.5 * (near + far)
-        near, far = (near, middle) if fits(middle) else (middle, far)
-    eye = center + far * view
-    return Camera.looking_at(eye=eye, target=center, width=width, height=height, fov_deg=fov_deg)
+    probe = Camera.looking_at(eye=center + view, target=center, width=width, height=height, fov_deg=fov_deg)
+    right, down, forward = probe.pose[:3, 0], probe.pose[:3, 1], probe.pose[:3, 2]
+    offset = corners - center
+    # corner i at distance d: camera z = offset . forward + d, and |x| f / z <= 0.45 width (likewise y)
+    needed = np.maximum(np.abs(offset @ right) * probe.fx / (0.45 * width),
+                        np.abs(offset @ down) * probe.fy / (0.45 * height)) - offset @ forward
+    distance = max(float(needed.max()), float((-(offset @ forward)).max()) + 1e-3, 1e-3)
+    return Camera.looking_at(eye=center + distance * view, target=center, width=width, height=height, fov_deg=fov_deg)
 
 
 def _renderer(frames: SceneFrames, camera, width, height, light, ambient, shadows, device) -> ShadedRenderer:

@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import re
 from dataclasses import dataclass, field
+from functools import cached_property
 
 import numpy as np
 import warp as wp
@@ -32,6 +33,7 @@ COLORS = {
     "ground": ((0.80, 0.80, 0.78), (0.64, 0.64, 0.62)),
     "background": (0.93, 0.95, 0.98),
 }
+TOOL_RADIUS = 0.015  # [m] the gripper drawn from an arm's flange to its tool point (the grasp)
 DEFAULT_LIGHT = (0.35, -0.55, 1.0)  # towards the light: above, in front of the default camera, to its right
 
 
@@ -47,7 +49,8 @@ class SceneFrames:
     """What a picture of a run draws at each video frame.
 
     ``faces``: the cloth's (f, 3) or (f, 4) particle indices; ``positions``: per frame its (n, 3)
-    positions [m]; ``arms``: (name, per frame the chain's joint frames, 4x4 each, base first) per arm;
+    positions [m]; ``arms``: (name, per frame the chain's joint frames, 4x4 each, base first, and
+    optionally the flange-to-tool 4x4, drawn as a thin gripper) per arm;
     ``colliders``: (collider, per frame its shape-to-world 4x4, or one pose for a still one);
     ``ground``: the ground plane's height [m] or None; ``fps``: frames per second.
     """
@@ -77,10 +80,17 @@ class SceneFrames:
         return cls(faces=scene.cloth.faces, positions=[sim.positions(world)], arms=arms, colliders=colliders,
                    ground=scene.ground_height if scene.ground else None, cloth_name=scene.cloth.name)
 
+    @cached_property
+    def _bounds(self) -> np.ndarray:
+        return self._measure_bounds()
+
     def bounds(self) -> np.ndarray:
         """The (2, 3) low and high corners [m] of everything drawn over every frame (the ground aside)."""
+        return self._bounds.copy()
+
+    def _measure_bounds(self) -> np.ndarray:
         points = [np.asarray(p, dtype=np.float64).reshape(-1, 3) for p in self.positions]
-        for _, frames in self.arms:
+        for _, frames, *_ in self.arms:
             origins = np.array([[f[:3, 3] for f in joints] for joints in frames]).reshape(-1, 3)
             points.append(origins - ROBOT_LINK_RADIUS)
             points.append(origins + ROBOT_LINK_RADIUS)
@@ -93,8 +103,10 @@ class SceneFrames:
 
 
 def arm_names(arms: list) -> list:
-    """(gripper, joint frames) per distinct arm as (name, joint frames): the arm's name, numbered if several."""
-    return [(g.arm.name if len(arms) == 1 else f"{g.arm.name}_{k}", frames) for k, (g, frames) in enumerate(arms)]
+    """(gripper, joint frames) per distinct arm as (name, joint frames, tool): the arm's name, numbered if
+    several, and its flange-to-tool transform."""
+    return [(g.arm.name if len(arms) == 1 else f"{g.arm.name}_{k}", frames, np.asarray(g.arm.tool))
+            for k, (g, frames) in enumerate(arms)]
 
 
 def _sphere(radius: float, half_length: float = 0.0, rings: int = 8, segments: int = 16) -> tuple:
@@ -190,24 +202,31 @@ class ShadedRenderer:
         cloth_triangles = split(np.asarray(frames.faces))
         self._cloth_triangles = cloth_triangles
         parts = [(cloth_triangles, 1)]  # (triangles, label); vertices and normals come per frame
-        self._solids = []  # (local vertices, local normals, per-frame 4x4 list)
+        self._solids = []  # (local vertices, local normals, frame -> its 4x4 pose)
         offset = len(frames.positions[0])
-        for name, joint_frames in frames.arms:
+        for name, joint_frames, *tool in frames.arms:
             self.names.append(name)
             colors.append(COLORS["arm"])
             first = [f[:3, 3] for f in joint_frames[0]]
-            for a, b in link_segments(first):
+            links = [(a, b, ROBOT_LINK_RADIUS) for a, b in link_segments(first)]
+            if tool and np.linalg.norm(np.asarray(tool[0])[:3, 3]) > 1e-3:  # the gripper: flange to tool point
+                tip = np.asarray(tool[0])
+                joint_frames = [[*joints, joints[-1] @ tip] for joints in joint_frames]
+                links.append((len(first) - 1, len(first), TOOL_RADIUS))
+                first = [*first, joint_frames[0][-1][:3, 3]]
+            for a, b, radius in links:
                 length = float(np.linalg.norm(np.asarray(first[b]) - first[a]))
-                vertices, triangles, normals = _sphere(ROBOT_LINK_RADIUS, 0.5 * length)
-                poses = [segment_frame(joints[a][:3, 3], joints[b][:3, 3]) for joints in joint_frames]
-                self._solids.append((vertices, normals, poses))
+                vertices, triangles, normals = _sphere(radius, 0.5 * length)
+                self._solids.append((vertices, normals, lambda k, j=joint_frames, a=a, b=b: segment_frame(
+                    j[k][a][:3, 3], j[k][b][:3, 3])))
                 parts.append((triangles + offset, len(self.names) - 1))
                 offset += len(vertices)
         for collider, poses in frames.colliders:
             vertices, triangles, normals = _collider_mesh(collider)
             self.names.append(collider.name)
             colors.append(COLORS[collider_color(collider)])
-            self._solids.append((vertices, normals, [np.asarray(p, dtype=np.float64) for p in poses]))
+            self._solids.append((vertices, normals, lambda k, p=poses: np.asarray(p[k] if len(p) > 1 else p[0],
+                                                                                 dtype=np.float64)))
             parts.append((triangles + offset, len(self.names) - 1))
             offset += len(vertices)
         triangles = np.concatenate([t for t, _ in parts]).astype(np.int32)
@@ -234,8 +253,8 @@ class ShadedRenderer:
         """Move the mesh's points to frame ``k``."""
         cloth = np.asarray(self.frames.positions[k], dtype=np.float64)
         vertices, normals = [cloth], [vertex_normals(cloth, self._cloth_triangles)]
-        for local, local_normals, poses in self._solids:
-            pose = poses[k] if len(poses) > 1 else poses[0]
+        for local, local_normals, pose_at in self._solids:
+            pose = pose_at(k)
             vertices.append(local @ pose[:3, :3].T + pose[:3, 3])
             normals.append(local_normals @ pose[:3, :3].T)
         vertices = np.concatenate(vertices)
