@@ -7,7 +7,9 @@ The run is the paper's hanging task (a UR5 lifts the 10 x 5 Table I cloth by a c
 29 / 30 s at 30 fps: 30 frames (0..29). Each repeat runs it with ``keep_frames=True`` (its wall time is
 the peer: ``metrics["wall_time_s"]``, the simulation loop), then writes the GIF and a 3-frame PNG contact
 sheet; the first repeat (Warp's kernel compile and load) is left out. Prints the median and spread
-(min..max) of each, per frame, and the preview's cost over the run's.
+(min..max) of each, per frame, and the preview's cost over the run's: wall time, and the process's CPU
+time (``time.process_time``: on a shared machine, near what a quiet core takes, Warp's CPU kernels being
+single-threaded).
 """
 
 from __future__ import annotations
@@ -26,17 +28,20 @@ __all__ = ["main", "measure"]
 
 
 def measure(device: str, repeats: int, width: int, height: int, shadows: bool) -> dict:
-    """Seconds of each repeat: "run" (the simulation loop), "gif" (30 frames) and "sheet" (3 frames)."""
+    """Seconds of each repeat: "run" (the simulation loop), "gif" (30 frames) and "sheet" (3 frames), and
+    "run_cpu", "gif_cpu": the process's CPU seconds of the run and the GIF."""
     scene_file = load_scene_file("hang")
-    times = {"run": [], "gif": [], "sheet": []}
+    times = {"run": [], "gif": [], "sheet": [], "run_cpu": [], "gif_cpu": []}
     folder = tempfile.mkdtemp(prefix="preview_cost_")
     for repeat in range(repeats + 1):
+        cpu = time.process_time()
         result = scene_file.task.run(duration=29.0 / 30.0, fps=30.0, keep_frames=True, device=device,
                                      **scene_file.solver)
+        run_cpu = time.process_time() - cpu
         assert result.frames + 1 == 30
-        start = time.perf_counter()
+        start, cpu = time.perf_counter(), time.process_time()
         result.preview(os.path.join(folder, "hang.gif"), width=width, height=height, shadows=shadows, device=device)
-        gif = time.perf_counter() - start
+        gif, gif_cpu = time.perf_counter() - start, time.process_time() - cpu
         start = time.perf_counter()
         result.preview(os.path.join(folder, "hang.png"), frames=[0, 15, 29], width=width, height=height,
                        shadows=shadows, device=device)
@@ -45,6 +50,8 @@ def measure(device: str, repeats: int, width: int, height: int, shadows: bool) -
             times["run"].append(result.metrics["wall_time_s"])
             times["gif"].append(gif)
             times["sheet"].append(sheet)
+            times["run_cpu"].append(run_cpu)  # the whole Task.run: building the simulator, IK, the loop
+            times["gif_cpu"].append(gif_cpu)
     return times
 
 
@@ -72,6 +79,7 @@ def main(argv=None) -> None:
     print(f"PNG sheet of 3 frames:             {_spread(times['sheet'])}")
     ratios = [g / r for g, r in zip(times["gif"], times["run"], strict=True)]
     print(f"GIF / simulation: {statistics.median(ratios):.1f}x ({min(ratios):.1f}..{max(ratios):.1f})")
+    print(f"CPU time: Task.run {_spread(times['run_cpu'])}, GIF {_spread(times['gif_cpu'])}")
 
 
 if __name__ == "__main__":
