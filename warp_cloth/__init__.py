@@ -23,12 +23,12 @@ public modules (each lists its names in ``__all__``):
 | ``robots`` | kinematic chains, ``UR5``, ``RVM1``, URDF, trajectories |
 | ``poses`` | rotation and pose helpers (quaternions, rotation vectors, ``down_pose``) |
 | ``tasks`` | ``Hang``, ``Spread``, ``Fold``, ``coverage``, ``run_batch`` |
-| ``vision`` | camera, calibration, rendering, PNG images, comparison, material fitting |
+| ``vision`` | camera, calibration, rendering, run previews, PNG images, comparison, material fitting |
 | ``dataset`` | the database of simulated states: ``generate``, ``lookup`` |
 | ``executors`` | where batches run (in process, Ray) and the shared ``BatchDriver`` |
 | ``scenefile`` | TOML scene files |
 | ``experiments`` | built-in scenes (the seed paper's hanging experiment) |
-| ``usd`` | USD export |
+| ``usd`` | USD export (cloth, arms, colliders, ground) |
 
 The other modules (``cloth``, ``errors``, ``grippers``, ``grasp_search``, ``model``, ``scene``,
 ``simulator``, ``solver``, ``stability``) hold the names of ``wc.__all__``: use those as ``wc.<name>``.
