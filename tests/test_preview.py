@@ -186,6 +186,12 @@ def test_a_run_that_kept_no_frames_says_how_to_keep_them(tmp_path):
             tmp_path / "nowhere" / "x.gif")
 
 
+def test_a_cloth_without_faces_is_refused_by_name():
+    with pytest.raises(wc.ConfigurationError, match="cloth 'dots' has no faces"):
+        render_image(SceneFrames(faces=None, positions=[np.zeros((3, 3))], cloth_name="dots"),
+                     Camera.looking_at(eye=(0, -1, 0), target=(0, 0, 0), **SMALL))
+
+
 def test_a_simulator_is_drawn_as_its_current_state():
     scene_file = load_scene_file("pinned")
     sim = wc.Simulator(scene_file.scene, **scene_file.solver, device="cpu")

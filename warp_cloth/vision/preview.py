@@ -145,7 +145,8 @@ def write_preview(source, path, *, frames=None, camera: Camera | None = None, wi
     ``.gif`` (Pillow) or ``.mp4`` (imageio + imageio-ffmpeg): an animation of ``frames`` (default every
     frame) at ``fps`` (default the run's). ``.png``: a contact sheet of ``frames`` (default 6 spread over
     the run) in ``columns`` columns (default up to 3), each labelled with its frame and time.
-    ``source``: a RunResult kept with ``keep_frames=True``, a Simulator or a SceneFrames.
+    ``source``: a RunResult kept with ``keep_frames=True``, a Simulator or a SceneFrames. ``device``:
+    where the rays are cast (default Warp's default device: CUDA when present, else the CPU).
     """
     target = Path(path)
     suffix = target.suffix.lower()

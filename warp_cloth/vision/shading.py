@@ -188,15 +188,19 @@ class ShadedRenderer:
 
     ``labels``: per pixel an index into ``names`` ("ground", the cloth's name, each arm's and
     collider's name), -1 for the background. ``light``: direction towards the light; ``ambient``:
-    the share of light every surface gets (0..1); ``shadows``: cast them.
+    the share of light every surface gets (0..1); ``shadows``: cast them; ``device``: where the rays
+    are cast (default Warp's default device).
     """
 
     def __init__(self, frames: SceneFrames, camera: Camera, *, light=DEFAULT_LIGHT, ambient: float = 0.3,
                  shadows: bool = True, device=None):
         from ..meshes import triangles as split
 
+        if frames.faces is None:
+            raise ConfigurationError(f"cloth {frames.cloth_name!r} has no faces to draw: a preview draws a cloth "
+                                     "with faces (a grid, a garment, a mesh)")
         self.frames, self.camera = frames, camera
-        self.device = wp.get_device(device if device is not None else "cpu")
+        self.device = wp.get_device(device)  # None: Warp's default device (CUDA when present)
         self.names = ["ground", frames.cloth_name]
         colors = [COLORS["ground"][0], COLORS["cloth"]]
         cloth_triangles = split(np.asarray(frames.faces))
