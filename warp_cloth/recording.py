@@ -37,7 +37,8 @@ class RunResult:
         """Draw the run (kept with ``keep_frames=True``) as ``path``: .gif or .mp4, or a .png contact sheet.
 
         The options (``frames``, ``camera``, ``width``, ``height``, ``fps``, ...) are those of
-        ``warp_cloth.vision.write_preview``. Returns the path written.
+        ``warp_cloth.vision.write_preview``. With several worlds it draws world ``usd_world`` of the run.
+        Returns the path written.
         """
         from .vision.preview import write_preview
 
