@@ -26,7 +26,7 @@ from .cli_options import _values, check_values, grasp_candidates, solver_options
 
 __all__ = ["EXTENSIONS", "main"]
 
-EXTENSIONS: list[str] = ["warp_cloth.envs.cli"]
+EXTENSIONS: list[str] = ["warp_cloth.envs.cli", "warp_cloth.cli_preview"]
 """Modules (dotted names, imported when the command line starts) that extend the command line."""
 
 # Kept importable from here (older tests and scripts use them).
@@ -76,7 +76,7 @@ def main(argv=None) -> int:
         check_values(command, args)
         targets = {flag: getattr(args, dest) for flag, dest in
                    (("--out", "out"), ("--json", "json_path"), ("--depth-out", "depth_out"),
-                    ("--silhouette-out", "silhouette_out")) if getattr(args, dest, None)}
+                    ("--silhouette-out", "silhouette_out"), ("--preview", "preview")) if getattr(args, dest, None)}
         args.command_parser = command  # handlers write library messages in its flag words
         with warnings.catch_warnings():
             warnings.showwarning = functools.partial(_warning, parser=command)
