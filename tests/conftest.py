@@ -17,7 +17,10 @@ def _device_params() -> list:
     return [pytest.param("cpu", id="cpu"), *cuda]
 
 
-@pytest.fixture(params=_device_params())
+DEVICE_PARAMS = _device_params()
+
+
+@pytest.fixture(params=DEVICE_PARAMS)
 def device(request) -> str:
     """The device a device-agnostic test runs on: write the test once, it runs on every device present."""
     return request.param
@@ -25,6 +28,34 @@ def device(request) -> str:
 
 def pytest_configure(config):
     config.addinivalue_line("markers", "cuda: needs a CUDA device (run with `pytest -m cuda` on a GPU machine)")
+
+
+def devices_missing(items, cuda_aliases) -> list:
+    """The CUDA aliases no collected test runs on (``items``: pytest items; a test on ``device`` has it in
+    its callspec). Empty when the fixture covers every CUDA device present."""
+    seen = {item.callspec.params.get("device") for item in items if hasattr(item, "callspec")}
+    return [alias for alias in cuda_aliases if alias not in seen]
+
+
+@pytest.hookimpl(tryfirst=True)
+def pytest_collection_modifyitems(config, items):
+    """Before `-m` deselects anything: with CUDA present, every CUDA device must have device tests, or the
+    GPU run would silently test nothing the CPU run did not."""
+    if not any(hasattr(item, "callspec") and "device" in item.callspec.params for item in items):
+        return  # a selection without device tests (one file, one test)
+    missing = devices_missing(items, [d.alias for d in wp.get_cuda_devices()])
+    if missing:
+        raise pytest.UsageError(f"CUDA devices {missing} are present but the device fixture offers no test on "
+                                "them: tests/conftest.py's _device_params must list every CUDA device")
+
+
+def assert_same_run(actual, expected, device, *, contact_sums: bool = False) -> None:
+    """Two runs that must agree: to the bit, except on CUDA with ``contact_sums`` (self-collision), where
+    atomic sums of contact pushes may add in another order (within 1e-4 m, as test_batch's CUDA test)."""
+    if contact_sums and wp.get_device(device).is_cuda:
+        np.testing.assert_allclose(actual, expected, atol=1e-4)
+    else:
+        np.testing.assert_array_equal(actual, expected)
 
 
 def spring_material(k=10.0, d=0.0, density=1.0, air_damping=0.0):

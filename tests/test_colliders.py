@@ -16,11 +16,11 @@ FREE_AIR = dataclasses.replace(wc.materials.SEED_TABLE_I, air_damping=0.0)
 FREE_AIR = dataclasses.replace(wc.materials.SEED_TABLE_I, air_damping=0.0)
 
 
-def test_cloth_drapes_over_a_sphere_without_entering_it():
+def test_cloth_drapes_over_a_sphere_without_entering_it(device):
     sphere = colliders.Sphere(center=(0.0, 0.0, 0.3), radius=0.1, friction=0.5)
     cloth = wc.Cloth.grid(nx=15, ny=15, spacing=0.025, origin=(-0.175, -0.175, 0.45), plane="xy")
     scene = wc.Scene(cloth, ground=True, colliders=[sphere])
-    sim = wc.Simulator(scene, dt=1.0e-3, device="cpu")
+    sim = wc.Simulator(scene, dt=1.0e-3, device=device)
     result = sim.run(1.2, fps=30, keep_frames=True)
     radius = 0.5 * cloth.material.thickness
     for frame in result.positions:
@@ -31,13 +31,13 @@ def test_cloth_drapes_over_a_sphere_without_entering_it():
     assert x[:, 2].min() < 0.3  # and the rest hangs down around it
 
 
-def test_cloth_hangs_over_the_table_edge_and_stays_out_of_the_box():
+def test_cloth_hangs_over_the_table_edge_and_stays_out_of_the_box(device):
     table = colliders.Box(center=(0.0, 0.0, 0.35), half_extents=(0.3, 0.3, 0.35), friction=0.6)
     assert table.top == pytest.approx(0.7)
     cloth = wc.Cloth.grid(nx=12, ny=6, spacing=0.03, origin=(0.15, -0.075, 0.72), plane="xy")
     scene = wc.Scene(cloth, table=table)
     assert scene.colliders == [table]
-    sim = wc.Simulator(scene, dt=1.0e-3, device="cpu")
+    sim = wc.Simulator(scene, dt=1.0e-3, device=device)
     result = sim.run(1.5, fps=30, keep_frames=True)
     radius = 0.5 * cloth.material.thickness
     for frame in result.positions:
@@ -49,7 +49,7 @@ def test_cloth_hangs_over_the_table_edge_and_stays_out_of_the_box():
 
 
 @pytest.mark.parametrize(("slope_degrees", "slides"), [(20.0, False), (35.0, True)])
-def test_cloth_on_a_tilted_box_slides_only_past_the_friction_angle(slope_degrees, slides):
+def test_cloth_on_a_tilted_box_slides_only_past_the_friction_angle(device, slope_degrees, slides):
     mu = 0.5  # friction angle atan(0.5) = 26.6 degrees
     theta = np.deg2rad(slope_degrees)
     rotation = np.array([[1.0, 0.0, 0.0], [0.0, np.cos(theta), -np.sin(theta)], [0.0, np.sin(theta), np.cos(theta)]])
@@ -59,7 +59,7 @@ def test_cloth_on_a_tilted_box_slides_only_past_the_friction_angle(slope_degrees
     on_slope = (cloth.positions + [0.0, 0.0, 0.05 + radius]) @ rotation.T
     downhill = rotation @ np.array([0.0, -1.0, 0.0])
     scene = wc.Scene(cloth, colliders=[box])
-    sim = wc.Simulator(scene, dt=1.0e-3, device="cpu")
+    sim = wc.Simulator(scene, dt=1.0e-3, device=device)
     sim.set_positions(on_slope)
     duration = 0.5
     sim.run(duration, fps=30)
@@ -72,7 +72,7 @@ def test_cloth_on_a_tilted_box_slides_only_past_the_friction_angle(slope_degrees
     assert box.signed_distance(sim.positions()).min() >= radius - 1e-4
 
 
-def test_a_moving_capsule_pushes_a_hanging_cloth_without_entering_it():
+def test_a_moving_capsule_pushes_a_hanging_cloth_without_entering_it(device):
     # A bar sweeping through a cloth pinned along its top edge, at 0.3 m/s along +y.
     def sweep(t):
         pose = np.eye(4)
@@ -83,7 +83,7 @@ def test_a_moving_capsule_pushes_a_hanging_cloth_without_entering_it():
     cloth = wc.Cloth.grid(nx=9, ny=7, spacing=0.03, origin=(-0.12, 0.0, 1.0), plane="xz")
     scene = wc.Scene(cloth, colliders=[bar])
     scene.pin(range(9))
-    sim = wc.Simulator(scene, dt=1.0e-3, device="cpu")
+    sim = wc.Simulator(scene, dt=1.0e-3, device=device)
     fps = 30
     result = sim.run(0.6, fps=fps, keep_frames=True)
     radius = 0.5 * cloth.material.thickness
@@ -92,12 +92,12 @@ def test_a_moving_capsule_pushes_a_hanging_cloth_without_entering_it():
     assert result.positions[-1][:, 1].max() > 0.05  # it was pushed along
 
 
-def test_cloth_drapes_over_a_triangle_mesh():
+def test_cloth_drapes_over_a_triangle_mesh(device):
     import trimesh
 
     ball = colliders.Mesh(trimesh.creation.icosphere(subdivisions=2, radius=0.1), pose=np.eye(4), friction=0.5)
     cloth = wc.Cloth.grid(nx=10, ny=10, spacing=0.03, origin=(-0.135, -0.135, 0.15), plane="xy")
-    sim = wc.Simulator(wc.Scene(cloth, colliders=[ball], ground=True, ground_height=-0.1), dt=1.0e-3, device="cpu")
+    sim = wc.Simulator(wc.Scene(cloth, colliders=[ball], ground=True, ground_height=-0.1), dt=1.0e-3, device=device)
     sim.run(0.8, fps=30)
     x = sim.positions()
     # The faceted sphere's flat faces lie inside the true sphere: test against the mesh itself.
@@ -162,19 +162,19 @@ def test_a_scene_file_describes_colliders_and_self_collision(tmp_path):
         load_scene_file(path)
 
 
-def test_a_task_on_a_box_table_lifts_the_towel_off_it():
+def test_a_task_on_a_box_table_lifts_the_towel_off_it(device):
     towel = wc.garments.towel(0.3, 0.2, 0.05, material=wc.materials.SEED_TABLE_I)
     task = wc.tasks.Hang(towel, height=0.5, table="box")
     table = task.scene.table
     assert isinstance(table, colliders.Box) and not task.scene.ground
     assert table.top == pytest.approx(task.table_height)
-    result = task.run(device="cpu", dt=1e-3)
+    result = task.run(device=device, dt=1e-3)
     assert result.metrics["cleared_table"] is True
     with pytest.raises(wc.ConfigurationError, match="table must be"):
         wc.tasks.Hang(towel, table="desk")
 
 
-def test_usd_holds_the_colliders_and_a_moving_ones_poses(tmp_path):
+def test_usd_holds_the_colliders_and_a_moving_ones_poses(device, tmp_path):
     from pxr import Usd, UsdGeom
 
     def rise(t):
@@ -185,7 +185,7 @@ def test_usd_holds_the_colliders_and_a_moving_ones_poses(tmp_path):
     cloth = wc.Cloth.grid(nx=3, ny=3, spacing=0.05, origin=(0, 0, 0.5), plane="xy")
     box = colliders.Box((0.0, 0.0, 0.2), (0.2, 0.1, 0.05), name="table")
     ball = colliders.Sphere((0.0, 0.0, 0.0), 0.05, trajectory=rise, name="ball")
-    sim = wc.Simulator(wc.Scene(cloth, table=box, colliders=[ball]), device="cpu")
+    sim = wc.Simulator(wc.Scene(cloth, table=box, colliders=[ball]), device=device)
     path = tmp_path / "scene.usda"
     sim.run(0.2, fps=10, usd=path)
     stage = Usd.Stage.Open(str(path))
@@ -232,12 +232,12 @@ def test_cuda_collisions_match_the_cpu_and_graphs_match_plain_launches():
 
 
 @pytest.mark.parametrize("integrator", ["symplectic_euler", "explicit_euler", "rk4", "implicit_euler", "xpbd"])
-def test_every_integrator_keeps_contacts(integrator):
+def test_every_integrator_keeps_contacts(device, integrator):
     sphere = colliders.Sphere(center=(0.0, 0.0, 0.3), radius=0.06)
     cloth = wc.Cloth.grid(nx=8, ny=8, spacing=0.025, origin=(-0.0875, -0.0875, 0.38), plane="xy")
     scene = wc.Scene(cloth, ground=True, colliders=[sphere]).pin([0])
     dt = 2e-4 if integrator == "explicit_euler" else 1e-3
-    sim = wc.Simulator(scene, integrator=integrator, dt=dt, device="cpu", self_collision=True,
+    sim = wc.Simulator(scene, integrator=integrator, dt=dt, device=device, self_collision=True,
                        force=integrator == "explicit_euler")
     result = sim.run(0.4, fps=30, keep_frames=True)
     for frame in result.positions:
@@ -247,11 +247,11 @@ def test_every_integrator_keeps_contacts(integrator):
     assert sim.positions()[:, 2].min() < 0.3  # it fell past the ball's centre around it
 
 
-def test_a_task_can_make_its_arms_colliders():
+def test_a_task_can_make_its_arms_colliders(device):
     task = wc.tasks.Hang(TOWEL_FOR_ARMS, height=0.3, arm_colliders=True)
     links = [c for c in task.scene.colliders if isinstance(c, colliders.Capsule)]
     assert len(links) >= 3 and all(link.moving for link in links)
-    sim = wc.Simulator(task.scene, device="cpu", dt=1e-3)
+    sim = wc.Simulator(task.scene, device=device, dt=1e-3)
     sim.set_positions(task.start_positions)
     result = sim.run(0.5, fps=30, keep_frames=True)
     assert result.metrics["max_strain"] < 0.2
@@ -264,11 +264,11 @@ def test_a_task_can_make_its_arms_colliders():
 TOWEL_FOR_ARMS = wc.garments.towel(0.3, 0.2, 0.05, material=wc.materials.SEED_TABLE_I)
 
 
-def test_auto_steps_keep_contact_discrete_steps_within_half_a_thickness():
+def test_auto_steps_keep_contact_discrete_steps_within_half_a_thickness(device):
     cloth = wc.Cloth.grid(nx=6, ny=6, spacing=0.05, origin=(-0.125, -0.125, 0.5), plane="xy")
     ball = colliders.Sphere((0.0, 0.0, 0.3), 0.1)
-    bare = wc.Simulator(wc.Scene(cloth), integrator="xpbd", dt="auto", device="cpu")
-    with_ball = wc.Simulator(wc.Scene(cloth, colliders=[ball]), integrator="xpbd", dt="auto", device="cpu")
+    bare = wc.Simulator(wc.Scene(cloth), integrator="xpbd", dt="auto", device=device)
+    with_ball = wc.Simulator(wc.Scene(cloth, colliders=[ball]), integrator="xpbd", dt="auto", device=device)
     assert bare.dt > 0.5 * cloth.material.thickness  # XPBD alone takes 10x the symplectic estimate
     assert with_ball.dt == pytest.approx(0.5 * cloth.material.thickness / 1.0)
     result = with_ball.run(1.0, keep_frames=True)
@@ -276,7 +276,7 @@ def test_auto_steps_keep_contact_discrete_steps_within_half_a_thickness():
                for frame in result.positions)
 
 
-def test_a_moving_colliders_pose_is_run_state_and_the_model_stays_as_built():
+def test_a_moving_colliders_pose_is_run_state_and_the_model_stays_as_built(device):
     # A capsule that slides and turns: its pose lives in the State (advanced every substep from the
     # frame's twist), its twist in the Control, and the Model's collider arrays never change.
     def slide_and_turn(t):
@@ -288,7 +288,7 @@ def test_a_moving_colliders_pose_is_run_state_and_the_model_stays_as_built():
 
     bar = colliders.Capsule((-0.3, 0.0, 0.0), (0.3, 0.0, 0.0), radius=0.02, trajectory=slide_and_turn)
     cloth = wc.Cloth.grid(nx=6, ny=5, spacing=0.03, origin=(-0.075, 0.05, 1.0), plane="xz")
-    sim = wc.Simulator(wc.Scene(cloth, colliders=[bar]).pin(range(6)), dt=1e-3, device="cpu")
+    sim = wc.Simulator(wc.Scene(cloth, colliders=[bar]).pin(range(6)), dt=1e-3, device=device)
     model = sim.model
     assert not hasattr(model.colliders, "pose")
     before = {name: getattr(model.colliders, name).numpy().copy() for name in ("kind", "size", "friction")}

@@ -125,14 +125,14 @@ def test_lookup_reads_a_symlink_that_stays_inside_its_folder(tmp_path):
         assert dataset.lookup(db, depth=data["depth"])[0]["distance"] == 0.0
 
 
-def test_a_dataset_grasp_that_cannot_be_built_fails_alone(tmp_path):
-    entries = dataset.generate(TOWEL, tmp_path / "db", grasps=[0, 10**6, 3], **OPTIONS)
+def test_a_dataset_grasp_that_cannot_be_built_fails_alone(device, tmp_path):
+    entries = dataset.generate(TOWEL, tmp_path / "db", grasps=[0, 10**6, 3], **{**OPTIONS, "device": device})
     assert sorted(e["grasp"] for e in entries) == [0, 3]
     failed = json.loads((tmp_path / "db" / dataset.INDEX_NAME).read_text())["failed"]
     assert [f["grasp"] for f in failed] == [10**6] and "1000000" in failed[0]["reason"]
 
 
-def test_a_search_with_broken_candidates_ranks_the_others_and_reports_each_broken_one():
+def test_a_search_with_broken_candidates_ranks_the_others_and_reports_each_broken_one(device):
     brittle = wc.garments.towel(0.2, 0.1, 0.05, material=dataclasses.replace(SEED, k_structural=1e6))
     good = [{"cloth": TOWEL, "grasp": g} for g in (0, 3, 14)]
     broken = {1: ({"cloth": TOWEL, "grasp": "nowhere"}, "no point named 'nowhere'"),  # ConfigurationError
@@ -140,7 +140,7 @@ def test_a_search_with_broken_candidates_ranks_the_others_and_reports_each_broke
               4: ({"cloth": TOWEL, "grasp": 10**6}, "1000000"),  # a raw error of the factory
               5: ({"cloth": brittle, "grasp": 0}, "stable step")}  # its world alone is refused
     candidates = [good[0], broken[1][0], good[1], broken[3][0], broken[4][0], broken[5][0], good[2]]
-    options = {"metric": "hang_height", "device": "cpu", "dt": 1e-3, "duration": 0.05}
+    options = {"metric": "hang_height", "device": device, "dt": 1e-3, "duration": 0.05}
     result = wc.search(HANG, candidates, **options)  # the default batch size: one chunk for all
     failed = {row["index"]: row["reason"] for row in result.table if row["failed"]}
     assert failed.keys() == broken.keys()
@@ -152,10 +152,10 @@ def test_a_search_with_broken_candidates_ranks_the_others_and_reports_each_broke
     assert sorted(row["score"] for row in ranked) == sorted(row["score"] for row in alone.table)
 
 
-def test_candidates_that_cannot_share_a_simulator_run_in_batches_of_their_own():
+def test_candidates_that_cannot_share_a_simulator_run_in_batches_of_their_own(device):
     thick = wc.garments.towel(0.2, 0.1, 0.05, material=dataclasses.replace(SEED, thickness=0.004))
     candidates = [{"cloth": TOWEL, "grasp": 0}, {"cloth": thick, "grasp": 0}, {"cloth": TOWEL, "grasp": 3}]
-    result = wc.search(HANG, candidates, metric="hang_height", device="cpu", dt=1e-3, duration=0.05)
+    result = wc.search(HANG, candidates, metric="hang_height", device=device, dt=1e-3, duration=0.05)
     assert not any(row["failed"] for row in result.table)
 
 

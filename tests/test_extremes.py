@@ -32,12 +32,12 @@ def _scene(k, mass):
     return scene
 
 
-def _outcome(integrator, k, mass, dt, strain_limit):
+def _outcome(integrator, k, mass, dt, strain_limit, device="cpu"):
     """'ok', or the name of the library's error that reported the run."""
     fps, duration = STEPS[dt]
     scene = _scene(k, mass)
     try:
-        sim = wc.Simulator(scene, device="cpu", integrator=integrator, dt=dt, force=True, strain_limit=strain_limit,
+        sim = wc.Simulator(scene, device=device, integrator=integrator, dt=dt, force=True, strain_limit=strain_limit,
                            on_violation="raise")
         result = sim.run(duration, fps)
     except (HealthViolation, wc.SimulationDiverged, wc.ConfigurationError) as error:
@@ -58,10 +58,10 @@ def _outcome(integrator, k, mass, dt, strain_limit):
 
 
 @pytest.mark.parametrize("integrator", INTEGRATORS)
-def test_no_silent_outcome(integrator):
+def test_no_silent_outcome(device, integrator):
     outcomes = {}
     for k, mass, dt, tau in itertools.product(STIFFNESS, MASS, STEPS, (TAU, None)):
-        outcomes[(k, mass, dt, tau)] = _outcome(integrator, k, mass, dt, tau)
+        outcomes[(k, mass, dt, tau)] = _outcome(integrator, k, mass, dt, tau, device)
     # the sweep reaches both kinds of outcome: gentle corners run clean, harsh ones are reported
     assert outcomes[(1e2, 1e-2, 1e-5, TAU)] == "ok"
     assert set(outcomes.values()) - {"ok"}, f"{integrator}: nothing reported anywhere in the sweep"

@@ -141,11 +141,11 @@ def test_pants_are_sewn_along_outseams_and_inseams():
     assert set(cloth.seams) == {"left_outseam", "right_outseam", "left_inseam", "right_inseam"}
 
 
-def test_a_two_layer_shirt_hung_by_the_shoulders_keeps_its_seams_closed():
+def test_a_two_layer_shirt_hung_by_the_shoulders_keeps_its_seams_closed(device):
     from warp_cloth.experiments import garment_hanging_scene
 
     scene = garment_hanging_scene("shirt", spacing=0.06)
-    sim = wc.Simulator(scene, dt="auto", strain_limit=0.1, device="cpu")
+    sim = wc.Simulator(scene, dt="auto", strain_limit=0.1, device=device)
     sim.run(duration=0.3, fps=30)
     x = sim.positions()
     cloth = scene.cloth
@@ -165,9 +165,9 @@ def test_pin_by_name_and_a_clear_error_for_an_unknown_name():
         scene.pin("collar")
 
 
-def test_towel_keeps_the_lattice_fast_path():
+def test_towel_keeps_the_lattice_fast_path(device):
     sim = wc.Simulator(wc.Scene(wc.garments.towel(0.3, 0.2, 0.05, material=wc.materials.SEED_TABLE_I)),
-                       device="cpu")
+                       device=device)
     assert sim.solver.use_lattice
 
 

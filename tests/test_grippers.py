@@ -26,11 +26,11 @@ def _lifting_scene(close_radius=0.02, open_at=1.3):
     return scene, gripper, trajectory
 
 
-def test_held_particles_follow_the_tool_and_released_ones_fall():
+def test_held_particles_follow_the_tool_and_released_ones_fall(device):
     scene, gripper, trajectory = _lifting_scene()
     assert trajectory.duration >= 1.0  # 0.6 m at 0.6 m/s, or slower if a joint limits it
     dt, fps = 1e-3, 30
-    sim = wc.Simulator(scene, dt=dt, strain_limit=0.1, device="cpu")
+    sim = wc.Simulator(scene, dt=dt, strain_limit=0.1, device=device)
     result = sim.run(duration=1.6, fps=fps, keep_frames=True)
     corner = scene.cloth.points["bottom_right"]
     frame_times = [round(k / (fps * dt)) * dt for k in range(len(result.positions))]  # the substep nearest k/fps
@@ -55,12 +55,12 @@ def test_held_particles_follow_the_tool_and_released_ones_fall():
         gripper.held  # noqa: B018  (the run state is the Simulator's, not the description's)
 
 
-def test_a_gripper_that_closes_on_nothing_says_how_far_the_cloth_is():
+def test_a_gripper_that_closes_on_nothing_says_how_far_the_cloth_is(device):
     scene, gripper, _ = _lifting_scene()
     gripper.radius = 1e-4
     gripper.trajectory = JointTrajectory(gripper.trajectory.times, gripper.trajectory.joint_values)
     scene.cloth.positions[scene.cloth.points["bottom_right"]] += np.float32(0.01)  # move the corner away
-    sim = wc.Simulator(scene, dt=1e-3, device="cpu")
+    sim = wc.Simulator(scene, dt=1e-3, device=device)
     with pytest.raises(ValueError, match="closes on no particle: the nearest is"):
         sim.run(duration=0.1, fps=30)
 
@@ -75,12 +75,12 @@ def test_gripper_arguments_are_checked():
         scene.add_gripper("gripper")
 
 
-def test_the_arm_is_written_to_usd_as_capsules_that_follow_its_joints(tmp_path):
+def test_the_arm_is_written_to_usd_as_capsules_that_follow_its_joints(device, tmp_path):
     from pxr import Usd, UsdGeom
 
     scene, gripper, _ = _lifting_scene()
     path = tmp_path / "lift.usd"
-    sim = wc.Simulator(scene, dt=1e-3, strain_limit=0.1, device="cpu")
+    sim = wc.Simulator(scene, dt=1e-3, strain_limit=0.1, device=device)
     sim.run(duration=0.5, fps=10, usd=path)
     stage = Usd.Stage.Open(str(path))
     links = [p for p in stage.GetPrimAtPath("/World/UR5").GetChildren() if p.IsA(UsdGeom.Capsule)]

@@ -95,10 +95,10 @@ def _pairs_of_rows(array):
     return {tuple(row) for row in array.tolist()}
 
 
-def test_any_frame_of_a_run_exports_as_a_mesh(tmp_path):
+def test_any_frame_of_a_run_exports_as_a_mesh(device, tmp_path):
     cloth = wc.garments.towel(0.2, 0.2, 0.05, material=wc.materials.SEED_TABLE_I)
     scene = wc.Scene(cloth).pin(["top_left", "top_right"])
-    sim = wc.Simulator(scene, dt=1e-3, device="cpu")
+    sim = wc.Simulator(scene, dt=1e-3, device=device)
     result = sim.run(duration=0.2, fps=10, keep_frames=True)
     assert len(result.positions) == 3
     result.export_mesh(tmp_path / "first.ply", frame=0)

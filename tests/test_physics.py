@@ -5,7 +5,7 @@ import math
 import numpy as np
 import pytest
 from conftest import single_spring_scene, spring_material
-from reference64 import DoublePrecisionReference, devices_present
+from reference64 import DoublePrecisionReference
 
 import warp_cloth as wc
 
@@ -19,11 +19,11 @@ def _displacement_history(sim, steps, every):
 
 
 @pytest.mark.parametrize("integrator", ["symplectic_euler", "explicit_euler"])
-def test_single_spring_period(integrator):
+def test_single_spring_period(device, integrator):
     mass, k, rest, dt = 0.1, 10.0, 0.5, 1.0e-4
     scene, x0 = single_spring_scene(mass=mass, k=k, rest=rest)
     # undamped forward Euler is unstable at any step (slowly, here): force it past the refusal
-    sim = wc.Simulator(scene, integrator=integrator, dt=dt, strain_limit=None, device="cpu", force=True)
+    sim = wc.Simulator(scene, integrator=integrator, dt=dt, strain_limit=None, device=device, force=True)
     sim.set_positions(x0)
     expected = 2.0 * math.pi * math.sqrt(mass / k)
     every = 5
@@ -38,12 +38,12 @@ def test_single_spring_period(integrator):
 
 
 @pytest.mark.parametrize("integrator", ["symplectic_euler", "explicit_euler"])
-def test_free_fall(integrator):
+def test_free_fall(device, integrator):
     g, dt, steps = 9.81, 1.0e-3, 500
     cloth = wc.Cloth([[0.0, 0.0, 10.0], [1.0, 0.0, 10.0]], springs={}, masses=[1.0, 1.0],
                      material=spring_material())  # no air drag
     sim = wc.Simulator(wc.Scene(cloth, gravity=(0.0, 0.0, -g)), integrator=integrator, dt=dt,
-                       strain_limit=None, device="cpu")
+                       strain_limit=None, device=device)
     sim.step(steps)
     t = steps * dt
     drop = 10.0 - sim.positions()[:, 2]
@@ -52,11 +52,11 @@ def test_free_fall(integrator):
     np.testing.assert_allclose(sim.velocities()[:, 2], -g * t, rtol=1e-4)
 
 
-def test_pinned_particles_are_bit_identical_after_1000_steps(seed_hanging_scene):
+def test_pinned_particles_are_bit_identical_after_1000_steps(device, seed_hanging_scene):
     scene = seed_hanging_scene
     scene.pin([9])
     before = scene.cloth.positions[scene.pinned].copy()
-    sim = wc.Simulator(scene, dt=1.0e-3, strain_limit=0.1, device="cpu")
+    sim = wc.Simulator(scene, dt=1.0e-3, strain_limit=0.1, device=device)
     sim.step(1000)
     after = sim.positions()[scene.pinned]
     assert np.array_equal(before, after)
@@ -71,12 +71,12 @@ def _spring_energy(sim, mass, k, rest):
 
 
 @pytest.mark.parametrize(("integrator", "bounded"), [("symplectic_euler", True), ("explicit_euler", False)])
-def test_energy_of_undamped_spring(integrator, bounded):
+def test_energy_of_undamped_spring(device, integrator, bounded):
     mass, k, rest = 0.1, 10.0, 0.5
     omega = math.sqrt(k / mass)
     dt = 0.01 / omega  # omega dt = 0.01
     scene, x0 = single_spring_scene(mass=mass, k=k, rest=rest)
-    sim = wc.Simulator(scene, integrator=integrator, dt=dt, strain_limit=None, device="cpu", force=True)
+    sim = wc.Simulator(scene, integrator=integrator, dt=dt, strain_limit=None, device=device, force=True)
     sim.set_positions(x0)
     e0 = _spring_energy(sim, mass, k, rest)
     ratios = []
@@ -92,13 +92,13 @@ def test_energy_of_undamped_spring(integrator, bounded):
         assert np.all(np.diff(ratios) > 0.0)
 
 
-def test_air_drag_relaxes_to_wind_speed():
+def test_air_drag_relaxes_to_wind_speed(device):
     mass, drag_per_area, area = 0.01, 0.5, 0.02
     wind = np.array([2.0, 0.0, 0.0])
     cloth = wc.Cloth([[0, 0, 0], [1, 0, 0]], springs={}, masses=[mass, mass],
                      areas=[area, area], material=spring_material(air_damping=drag_per_area))
     sim = wc.Simulator(wc.Scene(cloth, gravity=(0, 0, 0), wind=wind), dt=1.0e-4, strain_limit=None,
-                       device="cpu")
+                       device=device)
     t = 0.5
     sim.step(round(t / 1.0e-4))
     rate = drag_per_area * area / mass
@@ -106,12 +106,12 @@ def test_air_drag_relaxes_to_wind_speed():
     np.testing.assert_allclose(sim.velocities()[:, 0], expected, rtol=2e-3)
 
 
-def test_ground_friction_stops_a_sliding_particle_at_the_coulomb_distance():
+def test_ground_friction_stops_a_sliding_particle_at_the_coulomb_distance(device):
     mu, g, v0, dt = 0.4, 9.81, 1.0, 1.0e-4
     material = spring_material()
     cloth = wc.Cloth([[0, 0, 0.001], [0, 1, 0.001]], springs={}, masses=[1.0, 1.0], material=material)
     sim = wc.Simulator(wc.Scene(cloth, ground=True, ground_friction=mu), dt=dt, strain_limit=None,
-                       device="cpu")
+                       device=device)
     sim.set_velocities([[v0, 0, 0], [v0, 0, 0]])
     sim.step(round(0.5 / dt))
     distance = sim.positions()[:, 0]
@@ -120,10 +120,10 @@ def test_ground_friction_stops_a_sliding_particle_at_the_coulomb_distance():
     np.testing.assert_allclose(sim.positions()[:, 2], 0.5 * material.thickness, atol=1e-7)
 
 
-def test_a_driven_pin_moves_at_its_velocity_and_drags_the_cloth():
+def test_a_driven_pin_moves_at_its_velocity_and_drags_the_cloth(device):
     cloth = wc.Cloth.grid(nx=4, ny=4, spacing=0.05, material=wc.materials.SEED_TABLE_I)
     scene = wc.Scene(cloth, ground=True, ground_height=-0.001).pin([0, 3])
-    sim = wc.Simulator(scene, dt=1e-3, strain_limit=0.1, device="cpu")
+    sim = wc.Simulator(scene, dt=1e-3, strain_limit=0.1, device=device)
     sim.set_pin_velocity([0], (0.0, 0.0, 0.5))  # a gripper lifts corner 0 at 0.5 m/s
     sim.step(400)
     x = sim.positions()
@@ -135,10 +135,10 @@ def test_a_driven_pin_moves_at_its_velocity_and_drags_the_cloth():
         sim.set_pin_velocity([5], (0, 0, 1))
 
 
-def test_wind_can_change_during_a_run():
+def test_wind_can_change_during_a_run(device):
     cloth = wc.Cloth([[0, 0, 0], [1, 0, 0]], springs={}, masses=[0.01, 0.01], areas=[0.02, 0.02],
                      material=spring_material(air_damping=0.5))
-    sim = wc.Simulator(wc.Scene(cloth, gravity=(0, 0, 0)), dt=1e-3, strain_limit=None, device="cpu")
+    sim = wc.Simulator(wc.Scene(cloth, gravity=(0, 0, 0)), dt=1e-3, strain_limit=None, device=device)
     sim.step(100)
     assert np.allclose(sim.velocities(), 0.0)  # still air
     sim.control.set_wind((0.0, 3.0, 0.0))
@@ -148,7 +148,6 @@ def test_wind_can_change_during_a_run():
         sim.control.set_wind((0.0, math.nan, 0.0))
 
 
-@pytest.mark.parametrize("device", devices_present())
 @pytest.mark.parametrize("serial", [True, False])
 def test_a_lattice_with_unequal_spacings_uses_each_springs_own_rest_length(device, serial):
     a, b, nx, ny = 0.04, 0.07, 6, 5  # 6 x 5: interior particles (the branch-free paths) and edges

@@ -12,9 +12,9 @@ DURING_FALL_TOLERANCE = 1.0e-2  # [m], max over particles and steps
 AT_REST_TOLERANCE = 5.0e-4  # [m], max over particles after 4 s
 
 
-def test_float32_simulator_stays_within_tolerance_of_a_float64_twin():
+def test_float32_simulator_stays_within_tolerance_of_a_float64_twin(device):
     scene = seed_hanging_scene()
-    sim = wc.Simulator(scene, dt=1e-3, strain_limit=0.1, device="cpu")
+    sim = wc.Simulator(scene, dt=1e-3, strain_limit=0.1, device=device)
     reference = DoublePrecisionReference(sim.model, scene.cloth.positions, dt=1e-3, strain_limit=0.1,
                                          iterations=sim.solver.strain_limit_iterations)
     worst = 0.0

@@ -11,7 +11,7 @@ density 5 % higher by 2 cm (measured, largest particle); float32 rounding moves 
 
 import numpy as np
 import pytest
-from reference64 import DoublePrecisionReference, devices_present
+from reference64 import DoublePrecisionReference
 
 import warp_cloth as wc
 
@@ -67,7 +67,6 @@ def _paper_physics(model):
                   "damping": [PAPER_TABLE_I[f"d_{t}"] for t in kind]}
 
 
-@pytest.mark.parametrize("device", devices_present())
 def test_the_table_i_hang_matches_a_float64_reference_from_the_paper(device):
     cloth = wc.Cloth.grid(nx=NX, ny=NY, spacing=SPACING, material=wc.materials.SEED_TABLE_I,
                           origin=(0, 0, TOP), plane="xz")

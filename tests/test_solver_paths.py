@@ -23,10 +23,10 @@ def _run(scene, steps=400, **options):
 
 
 @pytest.mark.parametrize(("spring_kernel", "serial"), [("lattice", False), ("csr", True), ("csr", False)])
-def test_every_spring_pass_matches_the_serial_lattice_pass(spring_kernel, serial):
+def test_every_spring_pass_matches_the_serial_lattice_pass(device, spring_kernel, serial):
     scene = _windy_hanging_scene()
-    x_ref, v_ref = _run(scene, device="cpu", spring_kernel="lattice", serial=True)
-    x, v = _run(scene, device="cpu", spring_kernel=spring_kernel, serial=serial)
+    x_ref, v_ref = _run(scene, device=device, spring_kernel="lattice", serial=True)
+    x, v = _run(scene, device=device, spring_kernel=spring_kernel, serial=serial)
     assert np.abs(x_ref - scene.cloth.positions).max() > 0.02  # the cloth moved
     np.testing.assert_allclose(x, x_ref, atol=1e-4)
     np.testing.assert_allclose(v, v_ref, atol=1e-2)
@@ -92,15 +92,15 @@ def test_cuda_graph_replay_matches_plain_launches_and_pins_hold():
     assert result.metrics["max_strain"] <= 0.1 + 1e-3
 
 
-def test_an_edited_lattice_falls_back_to_the_csr_pass():
+def test_an_edited_lattice_falls_back_to_the_csr_pass(device):
     cloth = wc.Cloth.grid(nx=4, ny=4, spacing=0.1)
     cloth.springs["bending"] = cloth.springs["bending"][:0]  # a user removes the bending springs
     scene = wc.Scene(cloth)
-    auto = wc.Simulator(scene, device="cpu")
+    auto = wc.Simulator(scene, device=device)
     assert not auto.solver.use_lattice
     with pytest.raises(ValueError, match="spring_kernel='lattice'"):
-        wc.Simulator(scene, device="cpu", spring_kernel="lattice")
-    assert wc.Simulator(wc.Scene(wc.Cloth.grid(nx=4, ny=4, spacing=0.1)), device="cpu").solver.use_lattice
+        wc.Simulator(scene, device=device, spring_kernel="lattice")
+    assert wc.Simulator(wc.Scene(wc.Cloth.grid(nx=4, ny=4, spacing=0.1)), device=device).solver.use_lattice
 
 
 @pytest.mark.cuda

@@ -1,5 +1,5 @@
 """A solver's recorded plans replay only what they were recorded with: alternating dt values, and new
-State objects, give bitwise the results of fresh solvers (CPU)."""
+State objects, give bitwise the results of fresh solvers (on every device present)."""
 
 import gc
 import weakref
@@ -32,9 +32,9 @@ def _solver(model, integrator, options):
 
 
 @pytest.mark.parametrize(("integrator", "options"), CASES, ids=[f"{i}-{o}" for i, o in CASES])
-def test_alternating_dt_on_one_solver_matches_a_fresh_solver_per_dt(integrator, options):
+def test_alternating_dt_on_one_solver_matches_a_fresh_solver_per_dt(device, integrator, options):
     scene = _scene()
-    model = wc.Model.from_scenes([scene], "cpu")
+    model = wc.Model.from_scenes([scene], device)
     control = model.control(scene.wind)
     shared = _solver(model, integrator, options)
     fresh = {DT_A: _solver(model, integrator, options), DT_B: _solver(model, integrator, options)}
@@ -51,11 +51,11 @@ def test_alternating_dt_on_one_solver_matches_a_fresh_solver_per_dt(integrator, 
     np.testing.assert_array_equal(runs["shared"][0].v.numpy(), runs["fresh"][0].v.numpy())
 
 
-def test_a_cached_plan_holds_its_states_and_control_so_their_ids_cannot_be_reused():
+def test_a_cached_plan_holds_its_states_and_control_so_their_ids_cannot_be_reused(device):
     # Plans were keyed by id(): once a State was dropped, CPython could give its id to a new State,
     # and the new one would replay the old plan into the old arrays. Keys now hold the objects.
     scene = _scene()
-    model = wc.Model.from_scenes([scene], "cpu")
+    model = wc.Model.from_scenes([scene], device)
     solver = _solver(model, "symplectic_euler", {})
     state_in, state_out, control = model.state(), model.state(), model.control(scene.wind)
     solver.step(state_in, state_out, control, DT_A)

@@ -12,8 +12,8 @@ def _towel():
     return wc.garments.towel(0.3, 0.3, 0.05, material=wc.materials.SEED_TABLE_I)
 
 
-def test_hang_lifts_a_corner_clear_of_the_table():
-    result = wc.tasks.Hang(_towel(), height=0.5).run(dt=1e-3, device="cpu")
+def test_hang_lifts_a_corner_clear_of_the_table(device):
+    result = wc.tasks.Hang(_towel(), height=0.5).run(dt=1e-3, device=device)
     m = result.metrics
     assert m["cleared_table"] is True
     # hung by a corner, the towel is about a (limited) diagonal tall and narrow
@@ -22,19 +22,19 @@ def test_hang_lifts_a_corner_clear_of_the_table():
     assert m["max_strain"] <= 0.1 + 1e-3
 
 
-def test_spread_pulls_a_slack_towel_out_flat():
+def test_spread_pulls_a_slack_towel_out_flat(device):
     towel = _towel()
     slack = towel.positions * np.array([0.6, 1.0, 1.0], dtype=np.float32) + np.float32([0.06, 0.0, 0.0])
     task = wc.tasks.Spread(towel, start_positions=slack)
     before = wc.tasks.coverage(task.cloth, task.start_positions) / task.flat_area
-    result = task.run(dt=1e-3, device="cpu")
+    result = task.run(dt=1e-3, device=device)
     assert before == pytest.approx(0.6, abs=0.05)
     assert result.metrics["coverage"] > 0.8
     assert result.metrics["coverage"] > before + 0.2
 
 
-def test_fold_brings_the_matched_particles_within_ten_percent_of_the_side():
-    result = wc.tasks.Fold(_towel()).run(dt=1e-3, device="cpu")
+def test_fold_brings_the_matched_particles_within_ten_percent_of_the_side(device):
+    result = wc.tasks.Fold(_towel()).run(dt=1e-3, device=device)
     assert result.metrics["fold_error"] < 0.10
 
 
