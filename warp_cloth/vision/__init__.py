@@ -9,7 +9,7 @@ Every name below is used as ``wc.vision.<name>`` (its home); the modules are whe
 | ``rendering`` | the ray caster: ``render_depth``, ``render_silhouette`` |
 | ``images`` | PNG I/O: ``write_png``, ``read_png`` (silhouettes 8-bit, depth 16-bit mm) |
 | ``comparison`` | ``compare``, ``dissimilarity``, ``chamfer`` |
-| ``fitting`` | ``fit_material``, ``MaterialFit``, ``FIT_PARAMETERS`` |
+| ``fitting`` | ``fit_material``, ``MaterialFit``, ``FitFailed``, ``FIT_PARAMETERS`` |
 
 The kernels (one ray per pixel, nearest points) are in ``warp_cloth.kernels.camera``.
 
@@ -22,7 +22,7 @@ The kernels (one ray per pixel, nearest points) are in ``warp_cloth.kernels.came
 
 from .camera import KINECT_NOISE, KINECT_RANGE, Camera, calibrate, paper_calibration_layout, point_cloud
 from .comparison import chamfer, compare, dissimilarity
-from .fitting import FIT_PARAMETERS, MaterialFit, fit_material
+from .fitting import FIT_PARAMETERS, FitFailed, MaterialFit, fit_material
 from .images import read_png, write_png
 from .rendering import render_depth, render_silhouette
 
@@ -31,6 +31,7 @@ __all__ = [
     "KINECT_NOISE",
     "KINECT_RANGE",
     "Camera",
+    "FitFailed",
     "MaterialFit",
     "calibrate",
     "chamfer",

@@ -2,7 +2,10 @@
 
 Each round simulates candidate scales as worlds of one batched run (through an executor, so a
 round can spread over a Ray cluster) and scores each against the observation; a parabola
-through the best three gives the answer.
+through the best three gives the answer. A scale that fails (its scene cannot be built, the
+Simulator refuses it, its world diverges, its score cannot be taken) fails alone: it is listed in
+``MaterialFit.failed`` with its reason and the fit goes on with the others; only when every scale
+fails does the fit raise ``FitFailed``.
 """
 
 from __future__ import annotations
@@ -14,14 +17,14 @@ from pathlib import Path
 
 import numpy as np
 
-from ..errors import ConfigurationError
-from ..executors import BatchDriver
+from ..errors import ConfigurationError, WarpClothError
+from ..executors import BatchDriver, build_each, failure_reason, run_separable
 from .camera import Camera, point_cloud
 from .comparison import _is_point_cloud, chamfer, dissimilarity
 from .images import read_png
 from .rendering import render_depth
 
-__all__ = ["FIT_PARAMETERS", "MaterialFit", "fit_material"]
+__all__ = ["FIT_PARAMETERS", "FitFailed", "MaterialFit", "fit_material"]
 
 
 FIT_PARAMETERS = {
@@ -53,24 +56,49 @@ def _score(positions, faces, observed, camera) -> float:
 
 def _fit_batch(scales, *, make_scene, material, parameter, observed, camera, duration, dt, device,
                sim_options) -> list:
-    """(scale, score) for each candidate scale, simulated as worlds of one batch."""
+    """(scale, score, reason) for each candidate scale, simulated as worlds of one batch; a scale that
+    fails alone has score inf and its reason (the reason is empty for a scale that ran)."""
     from ..simulator import Simulator
 
-    built = [make_scene(_scaled(material, parameter, s)) for s in scales]
-    scenes = [b[0] if isinstance(b, tuple) else b for b in built]
-    sim = Simulator(scenes, dt=dt, device=device, on_divergence="freeze", **sim_options)
-    for world, b in enumerate(built):
-        if isinstance(b, tuple) and b[1] is not None:
-            sim.set_positions(b[1], world=world)
-    sim.run(duration, fps=max(1.0, 2.0 / duration))
-    faces = scenes[0].cloth.faces
-    return [(float(s), float("inf") if world in sim.failed else _score(sim.positions(world), faces, observed, camera))
-            for world, s in enumerate(scales)]
+    def split(built):
+        return (built[0], built[1]) if isinstance(built, tuple) else (built, None)
+
+    built, refused = build_each(scales, lambda s: split(make_scene(_scaled(material, parameter, s))))
+    reasons = {s: f"make_scene: {reason}" for s, reason in refused}
+
+    def simulate(items):
+        sim = Simulator([scene for _, (scene, _) in items], dt=dt, device=device, on_divergence="freeze",
+                        **sim_options)
+        for world, (_, (_, start)) in enumerate(items):
+            if start is not None:
+                sim.set_positions(start, world=world)
+        sim.run(duration, fps=max(1.0, 2.0 / duration))
+        return sim
+
+    def probe(item):  # this scale's Simulator alone: does it refuse the scale?
+        Simulator(item[1][0], dt=dt, device=device, on_divergence="freeze", **sim_options)
+
+    ran, alone = run_separable(simulate, built, probe) if built else (None, [])
+    reasons.update({s: reason for (s, _), reason in alone})
+    scores = {}
+    items, sim = ran if ran is not None else ([], None)
+    for world, (s, (scene, _)) in enumerate(items):
+        if world in sim.failed:
+            reasons[s] = f"the run failed: {sim.failed[world]}"
+            continue
+        try:
+            scores[s] = _score(sim.positions(world), scene.cloth.faces, observed, camera)
+        except Exception as error:  # the scale's own failure (a render, a comparison), reported in its row
+            reasons[s] = f"scoring: {failure_reason(error)}"
+    return [(float(s), float(scores.get(s, float("inf"))), reasons.get(s, "")) for s in scales]
 
 
-def _refuse(scale, reason: str):
-    """A fit needs every candidate's score: a failed batch stops it."""
-    raise ConfigurationError(f"material fitting: {reason}")
+class FitFailed(WarpClothError, RuntimeError):
+    """Every scale a material fit tried failed; ``failed`` lists each one's (scale, reason)."""
+
+    def __init__(self, message: str, failed: list):
+        super().__init__(message)
+        self.failed = failed
 
 
 @dataclass
@@ -82,6 +110,8 @@ class MaterialFit:
     score: float
     score_name: str
     trials: list
+    failed: list = dataclasses.field(default_factory=list)
+    """(scale, reason) of each scale that failed alone (its score in ``trials`` is inf)."""
 
 
 def fit_material(make_scene, material, observed, *, camera: Camera | None = None, parameter: str = "stiffness",
@@ -104,7 +134,8 @@ def fit_material(make_scene, material, observed, *, camera: Camera | None = None
         executor, batch_size: run each round's candidates in batches of ``batch_size`` (default:
             one batch) through an executor ("ray", an address, ``warp_cloth.executors``).
     Returns a MaterialFit: ``material``, ``scale``, the remaining ``score`` (Chamfer [m] or
-    dissimilarity [%]) and every trial (scale, score).
+    dissimilarity [%]), every trial (scale, score; inf for a scale that failed) and ``failed``,
+    (scale, reason) for each scale that failed alone. Raises FitFailed when every scale failed.
     """
     if parameter not in FIT_PARAMETERS:
         raise ConfigurationError(f"parameter must be one of {sorted(FIT_PARAMETERS)}, got {parameter!r}")
@@ -115,15 +146,24 @@ def fit_material(make_scene, material, observed, *, camera: Camera | None = None
     if not is_points and camera is None:
         raise ConfigurationError("fitting to an image needs the camera that took it: pass camera=")
     score_name = "chamfer_m" if is_points or observed.dtype != bool else "dissimilarity_percent"
-    trials = []
+    trials, failed = [], []
     driver = BatchDriver(executor, device)
     work = functools.partial(_fit_batch, make_scene=make_scene, material=material, parameter=parameter,
                              observed=observed, camera=camera, duration=duration, dt=dt, device=driver.device,
                              sim_options=sim_options)
 
+    def whole_batch_failed(scale, reason):  # an executor's failure (a crashed worker): each scale of it
+        return float(scale), float("inf"), reason
+
     def simulate(scales):
-        for _, results in driver.run(work, driver.chunk(scales, batch_size), failed=_refuse):
-            trials.extend(results)
+        for _, results in driver.run(work, driver.chunk(scales, batch_size), failed=whole_batch_failed):
+            for scale, score, reason in results:
+                trials.append((scale, score))
+                if reason:
+                    failed.append((scale, reason))
+        if not any(np.isfinite(score) for _, score in trials):
+            raise FitFailed(f"material fitting: every {parameter} scale tried failed ({len(failed)} of them); the "
+                            f"first, scale {failed[0][0]:.4g}: {failed[0][1]}", failed)
 
     center, step = 1.0, np.log(span)
     for _ in range(rounds):
@@ -142,6 +182,9 @@ def fit_material(make_scene, material, observed, *, camera: Camera | None = None
         if a > 0:
             estimate = float(scales[k] * np.exp(np.clip(-b / (2 * a), x[0], x[2])))
     simulate([estimate])
+    score = trials[-1][1]
+    if not np.isfinite(score):  # the interpolated scale failed (listed in failed): the best that ran stands
+        estimate, score = float(scales[k]), float(scores[k])
     fitted = _scaled(material, parameter, estimate)
-    return MaterialFit(material=fitted, scale=float(estimate), score=trials[-1][1], score_name=score_name,
-                       trials=trials)
+    return MaterialFit(material=fitted, scale=float(estimate), score=score, score_name=score_name,
+                       trials=trials, failed=failed)
