@@ -8,14 +8,8 @@ precision, so the difference from the float32 Simulator is float32's rounding an
 import itertools
 
 import numpy as np
-import warp as wp
 
-__all__ = ["DoublePrecisionReference", "devices_present"]
-
-
-def devices_present() -> list:
-    """The devices a device-agnostic test runs on: the CPU always, every CUDA device present."""
-    return ["cpu", *(d.alias for d in wp.get_cuda_devices())] if wp.is_cuda_available() else ["cpu"]
+__all__ = ["DoublePrecisionReference"]
 
 
 def _distances(points: np.ndarray, pairs: np.ndarray) -> np.ndarray:
