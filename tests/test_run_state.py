@@ -189,5 +189,6 @@ def test_a_task_takes_its_step_from_an_options_object_unless_dt_is_given(device)
     assert result.metrics["dt"] == 2.5e-4
     sim, _, _ = wc.tasks.run_batch([task, task], duration=0.05, options=opts, device=device)
     assert sim.dt == 2.5e-4
-    assert task.run(duration=0.05, dt=5e-4, options=opts, device=device).metrics["dt"] == 5e-4
+    # 0.4 ms: at 0.5 ms this towel is past its stable step and health rightly warns (tests/test_health_grasp.py)
+    assert task.run(duration=0.05, dt=4e-4, options=opts, device=device).metrics["dt"] == 4e-4
     assert task.run(duration=0.05, device=device).metrics["dt"] == wc.Simulator(task.scene, dt="auto").dt
