@@ -4,7 +4,8 @@ tool's speed) is no violation, and a real instability at the same step is still 
 The case once read as a false "gripper snap" warning (a 0.3 x 0.2 m towel, 5 cm lattice, lifted by a
 corner at dt = 0.5 ms with symplectic Euler) is a real instability: the same towel hung from a fixed
 pin blows up the same way, the cloth flies above the point it hangs from (impossible for a hanging
-cloth), and at dt = 0.4 ms both are clean.
+cloth), and at dt = 0.4 ms both are clean. A strain warning from the first frame of a grasp with
+arm_colliders=True is real too: an arm's link capsule lies across the cloth beside the grasp.
 """
 
 import warnings
@@ -79,3 +80,29 @@ def test_a_real_instability_at_half_a_millisecond_is_still_reported(device, how)
     assert not ok and {"world 0: energy_gain", "world 0: oscillation"} <= set(warned)
     warned, ok, gain = outcomes[4e-4]
     assert gain <= allowed and ok and warned == []
+
+
+@pytest.mark.parametrize("arm_colliders", [False, True])
+def test_an_arm_link_lying_across_the_cloth_is_a_real_strain_violation_and_says_so(device, arm_colliders):
+    # Fold's first arm, as placed, lays its forearm capsule (4 cm) across the towel beside the grasp:
+    # with arm_colliders the collider pass shoves those particles out while the gripper holds the
+    # corner, and springs stretch far past tau from the first frame. Health's strain is true; its
+    # advice names the collider.
+    towel = wc.garments.towel(0.3, 0.2, 0.05, material=wc.materials.SEED_TABLE_I)
+    task = wc.tasks.Fold(towel, arm_colliders=arm_colliders)
+    sim = wc.Simulator(task.scene, dt=1e-3, device=device)
+    sim.set_positions(task.start_positions)
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always")
+        result = sim.run(0.1, fps=30, keep_frames=True)
+    pairs = sim.model.spring_pairs_host
+    rest = np.linalg.norm(towel.positions[pairs[:, 1]] - towel.positions[pairs[:, 0]], axis=1)
+    x = np.asarray(result.positions[1], dtype=np.float64)
+    first_frame_strain = float((np.linalg.norm(x[pairs[:, 1]] - x[pairs[:, 0]], axis=1) / rest - 1.0).max())
+    messages = [str(w.message) for w in caught if w.category is HealthWarning]
+    if not arm_colliders:
+        assert first_frame_strain < 0.15 and messages == [] and result.metrics["health"]["ok"]
+        return
+    assert first_frame_strain > 0.5  # measured 0.61 here, against tau = 0.1
+    assert [v["measure"] for v in result.metrics["health"]["violations"]] == ["max_strain"]
+    assert len(messages) == 1 and "check that no collider (an arm's link capsules) overlaps the cloth" in messages[0]

@@ -104,6 +104,12 @@ _ADVICE = {
     "collider_penetration": "particles tunnel into a collider: use a smaller dt or a thicker cloth",
     "self_penetration": "the cloth passes through itself: use a smaller dt or more self_collision_iterations",
 }
+# A collider pushing the cloth against what holds it stretches springs no limiter can shorten: an arm's
+# link capsules (arm_colliders=True) lying across the cloth near a grasp do it from the first frame.
+_COLLIDER_ADVICE = {
+    "max_strain": "; or a collider pushes the cloth against what holds it: check that no collider (an arm's "
+                  "link capsules) overlaps the cloth near a grasp or pin at the start",
+}
 
 
 class HealthMonitor:
@@ -305,7 +311,7 @@ class HealthMonitor:
         unit = {"max_strain": "", "oscillation": " m/s", "energy_gain": " J"}.get(measure, " m")
         message = (f"world {world}: {measure} = {value:.4g}{unit} is above its bound {bound:.4g}{unit} at step "
                    f"{sim.steps} (t = {sim.time:.6g} s, dt = {sim.dt:g} s, {sim.solver.integrator}); "
-                   f"{_ADVICE[measure]}")
+                   f"{_ADVICE[measure]}{_COLLIDER_ADVICE.get(measure, '') if sim.model.colliders is not None else ''}")
         self._violations[world].append({"measure": measure, "value": value, "bound": bound, "step": sim.steps})
         if self.on_violation == "raise":
             raise HealthViolation(message, world=world, measure=measure, value=value, bound=bound, step=sim.steps)
