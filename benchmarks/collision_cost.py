@@ -174,13 +174,18 @@ SWEEP_RATIOS = (  # (label, spacing [m], thickness [m])
     ("1/40", 0.02, 0.0005),
     ("2mm/80mm", 0.08, 0.002),
 )
-SWEEP_CONFIGURATIONS = {
-    "bare": {},
-    "pairs": {"self_collision": True, "self_collision_triangles": False},
-    "triangles_grid": {"self_collision": True, "self_collision_triangles": True,
-                       "self_collision_triangle_search": "grid"},
-    "triangles_bvh": {"self_collision": True, "self_collision_triangles": True,
-                      "self_collision_triangle_search": "bvh"},
+SWEEP_CONFIGURATIONS = {  # name: (Simulator options, neighbour lists)
+    "bare": ({}, True),
+    "pairs": ({"self_collision": True, "self_collision_triangles": False}, True),
+    "triangles_grid": ({"self_collision": True, "self_collision_triangles": True,
+                        "self_collision_triangle_search": "grid"}, True),
+    # The hash search in full every substep (the "grid" search before the neighbour lists): the same
+    # contacts, timed in the same run, so the lists' gain is measured against it under the same load.
+    "pairs_full": ({"self_collision": True, "self_collision_triangles": False}, False),
+    "triangles_full": ({"self_collision": True, "self_collision_triangles": True,
+                        "self_collision_triangle_search": "grid"}, False),
+    "triangles_bvh": ({"self_collision": True, "self_collision_triangles": True,
+                       "self_collision_triangle_search": "bvh"}, True),
 }
 
 
@@ -207,7 +212,7 @@ def sweep_scene(dim: int, spacing: float, thickness: float, shape: str) -> tuple
     return wc.Scene(cloth, ground=True), np.asarray(x)
 
 
-def sweep(dim: int, device, substeps: int, repeats: int, shapes=("hanging", "folded")) -> list:
+def sweep(dim: int, device, substeps: int, repeats: int, shapes=("hanging", "folded"), names=None) -> list:
     import statistics
 
     import warp as wp
@@ -216,15 +221,20 @@ def sweep(dim: int, device, substeps: int, repeats: int, shapes=("hanging", "fol
     for shape in shapes:
         for label, spacing, thickness in SWEEP_RATIOS:
             sims = {}
-            for name, options in SWEEP_CONFIGURATIONS.items():
+            for name, (options, lists) in SWEEP_CONFIGURATIONS.items():
+                if names and name not in names and name != "bare":
+                    continue
                 scene, start = sweep_scene(dim, spacing, thickness, shape)
+                collision.USE_NEIGHBOUR_LISTS = lists
                 sim = wc.Simulator(scene, dt=1e-3, device=device, **options)
+                collision.USE_NEIGHBOUR_LISTS = True
                 sim.set_positions(start)
                 for _ in range(10):  # 0.1 s: hang, or settle the fold, so contacts exist
                     sim.step(substeps)
                 sim.check()
                 sims[name] = sim
             times = {name: [] for name in sims}
+            builds = {name: sim.contacts.neighbour_counts() for name, sim in sims.items()}
             for _ in range(repeats):  # each repeat times every configuration once, in turn
                 for name, sim in sims.items():
                     wp.synchronize_device(sim.device)
@@ -234,16 +244,22 @@ def sweep(dim: int, device, substeps: int, repeats: int, shapes=("hanging", "fol
                     times[name].append((time.perf_counter() - start_time) / substeps)
             for name, sim in sims.items():
                 ratios = [t / b for t, b in zip(times[name], times["bare"], strict=True)]
+                before, after = builds[name], sim.contacts.neighbour_counts()
+                timed = repeats * substeps
+                rebuilds = "" if after is None else round((after["builds"] - before["builds"]) / timed, 3)
                 row = {"shape": shape, "ratio": label, "spacing_m": spacing, "thickness_m": thickness, "dim": dim,
                        "configuration": name, "us_per_substep": round(statistics.median(times[name]) * 1e6, 2),
                        "ratio_to_bare": round(statistics.median(ratios), 3), "ratio_min": round(min(ratios), 3),
                        "ratio_max": round(max(ratios), 3), "repeats": repeats,
-                       "cell_m": round(sim.contacts.cell_size, 5) if sim.contacts.self_collision else ""}
+                       "cell_m": round(sim.contacts.cell_size, 5) if sim.contacts.self_collision else "",
+                       "list_builds_per_substep": rebuilds,
+                       "overflowed_particles": "" if after is None else int(after["overflowed"].sum())}
                 rows.append(row)
                 key = f"collision_sweep.{dim}.{shape}.{label.replace('/', '_')}.{name}"
                 emit(key, "ratio_to_bare", row["ratio_to_bare"])
                 print(f"  {dim}² {shape:>7} {label:>8} {name:>14}: {row['us_per_substep']:9.1f} us/substep, "
-                      f"{row['ratio_to_bare']:.2f}x bare ({row['ratio_min']:.2f}..{row['ratio_max']:.2f})",
+                      f"{row['ratio_to_bare']:.2f}x bare ({row['ratio_min']:.2f}..{row['ratio_max']:.2f})"
+                      + (f", list builds/substep {rebuilds}" if rebuilds != "" else ""),
                       file=sys.stderr, flush=True)
     return rows
 

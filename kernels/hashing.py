@@ -8,6 +8,10 @@ costs a comparison, never a wrong or a repeated candidate. The hash mixes the th
 coordinates, so a sheet lying in an axis plane spreads over the whole table (a modulo grid folds
 it onto a slice).
 
+Every build reads a gate (an int array of one): it rebuilds only where gate[0] != 0, so the
+neighbour lists (neighbours.py) rebuild the table inside a recorded plan or captured graph only
+when a particle has moved far enough; an always-open gate rebuilds every time.
+
 Two builds give the same table: on the CPU one serial counting sort (``build_spatial_hash_serial``:
 Warp's ``HashGrid.build`` spends ~140 us per build in a 65536-bucket radix sort whatever the
 count, half a 30 x 30 cloth's bare step); on CUDA keys (``hash_particles``), a stable radix sort
@@ -113,6 +117,7 @@ def build_spatial_hash_serial(
     inv_cell: float,
     mask: int,
     world_particles: int,
+    gate: wp.array(dtype=int),  # [1]: build only if gate[0] != 0 (the neighbour lists' rebuild flag)
     # Scratch:
     keys: wp.array(dtype=int),
     # Out:
@@ -123,6 +128,8 @@ def build_spatial_hash_serial(
     points: wp.array(dtype=wp.vec3),
 ):
     """The whole table in one thread: a counting sort of the particles by slot (launch dim 1; for the CPU)."""
+    if gate[0] == 0:
+        return
     n = x.shape[0]
     for s in range(mask + 1):
         slot_end[s] = 0
@@ -151,12 +158,15 @@ def hash_particles(
     inv_cell: float,
     mask: int,
     world_particles: int,
+    gate: wp.array(dtype=int),  # [1]: only if gate[0] != 0; else the sort gets the sorted keys back, unchanged
     # Out:
     keys: wp.array(dtype=int),
     ids: wp.array(dtype=int),
 ):
     """Each particle's slot and index, to be sorted by slot (the parallel build's first step)."""
     i = wp.tid()
+    if gate[0] == 0:
+        return
     keys[i] = slot_of(cell_of(inv_cell, x[i]), i / world_particles, mask)
     ids[i] = i
 
@@ -169,14 +179,17 @@ def find_slot_ranges(
     ids: wp.array(dtype=int),
     inv_cell: float,
     count: int,
+    gate: wp.array(dtype=int),  # [1]: only if gate[0] != 0
     # Out:
     slot_start: wp.array(dtype=int),
     slot_end: wp.array(dtype=int),
     cells: wp.array(dtype=wp.vec3i),
     points: wp.array(dtype=wp.vec3),
 ):
-    """Each slot's range in the sorted ``keys`` (zero both first), each sorted entry's cell and position."""
+    """Each slot's range in the sorted ``keys`` (clear_slots first), each sorted entry's cell and position."""
     k = wp.tid()
+    if gate[0] == 0:
+        return
     slot = keys[k]
     if k == 0 or keys[k - 1] != slot:
         slot_start[slot] = k
@@ -185,6 +198,22 @@ def find_slot_ranges(
     point = x[ids[k]]
     cells[k] = cell_of(inv_cell, point)
     points[k] = point
+
+
+@wp.kernel
+def clear_slots(
+    # In:
+    gate: wp.array(dtype=int),  # [1]: only if gate[0] != 0
+    # Out:
+    slot_start: wp.array(dtype=int),
+    slot_end: wp.array(dtype=int),
+):
+    """Empty every slot before the parallel build (launch one thread a slot)."""
+    s = wp.tid()
+    if gate[0] == 0:
+        return
+    slot_start[s] = 0
+    slot_end[s] = 0
 
 
 @wp.struct

@@ -92,12 +92,38 @@ def particle_triangle(
                   wp.min(wp.length_sq(rest_p - contact.rest[b]), wp.length_sq(rest_p - contact.rest[c])))
     if near < contact.exclusion * contact.exclusion:
         return
+    triangle_response(contact, inv_mass, x, v, dt, p, tri, xp, xa, xb, xc, dx, dv, count)
+
+
+@wp.func
+def triangle_response(
+    contact: SelfContact,
+    inv_mass: wp.array(dtype=float),
+    x: wp.array(dtype=wp.vec3),
+    v: wp.array(dtype=wp.vec3),
+    dt: float,
+    p: int,
+    tri: wp.vec3i,
+    xp: wp.vec3,
+    xa: wp.vec3,
+    xb: wp.vec3,
+    xc: wp.vec3,
+    dx: wp.array(dtype=wp.vec3),
+    dv: wp.array(dtype=wp.vec3),
+    count: wp.array(dtype=float),
+):
+    """The contact of p (at xp) with triangle ``tri`` (corners at xa, xb, xc) if closer than the thickness,
+    p neither a corner nor excluded at rest (the caller has checked): the shares, added to dx, dv, count."""
+    h = contact.thickness
     weights = closest_on_triangle(xp, xa, xb, xc)
     closest = weights[0] * xa + weights[1] * xb + weights[2] * xc
     offset = xp - closest
     distance = wp.length(offset)
     if distance >= h:
         return
+    a = tri[0]
+    b = tri[1]
+    c = tri[2]
     n = wp.vec3(0.0)
     if distance > 1.0e-9:
         n = offset / distance
@@ -193,8 +219,9 @@ def triangle_reach(
     x: wp.array(dtype=wp.vec3),
     # In:
     threads: int,
+    gate: wp.array(dtype=int),  # [1]: only if gate[0] != 0 (the neighbour lists' rebuild flag)
     # Out:
-    reach: wp.array(dtype=float),  # zero it first
+    reach: wp.array(dtype=float),  # zero it first (zero_reach)
 ):
     """reach[0] = max over triangles of the distance [m] from any of its points to its nearest corner
     (``corner_reach_sq``), a hair over for rounding: a triangle within h of p has a corner within h + reach.
@@ -204,11 +231,25 @@ def triangle_reach(
     one address queue up for tens of us.
     """
     tid = wp.tid()
+    if gate[0] == 0:
+        return
     largest = float(0.0)
     for t in range(tid, triangles.shape[0], threads):
         tri = triangles[t]
         largest = wp.max(largest, corner_reach_sq(x[tri[0]], x[tri[1]], x[tri[2]]))
     wp.atomic_max(reach, 0, wp.sqrt(largest) * 1.0001)
+
+
+@wp.kernel
+def zero_reach(
+    # In:
+    gate: wp.array(dtype=int),  # [1]: only if gate[0] != 0
+    # Out:
+    reach: wp.array(dtype=float),
+):
+    """reach[0] = 0 before triangle_reach (launch one thread)."""
+    if gate[0] != 0:
+        reach[0] = 0.0
 
 
 # Threads of a triangle_reach launch on CUDA (at most): enough to read the triangles at full bandwidth.
@@ -220,6 +261,7 @@ def triangles_through(
     contact: SelfContact,
     inv_mass: wp.array(dtype=float),
     x: wp.array(dtype=wp.vec3),
+    x_search: wp.array(dtype=wp.vec3),
     v: wp.array(dtype=wp.vec3),
     dt: float,
     p: int,
@@ -230,10 +272,15 @@ def triangles_through(
     count: wp.array(dtype=float),
 ):
     """Test p against the triangles at corner j (within ``radius`` of p) whose first corner within
-    ``radius`` of p is j, so each triangle near p is tested once, from one corner; p's own are skipped."""
+    ``radius`` of p is j, so each triangle near p is tested once, from one corner; p's own are skipped.
+
+    ``x_search``: the positions the hash was built over and queried with (``x`` itself, or the
+    neighbour lists' build-time positions), so "first corner within the radius" means what the search saw.
+    """
     if wp.length_sq(contact.rest[p] - contact.rest[j]) < contact.exclusion * contact.exclusion:
         return  # every triangle at j is excluded for p
     xp = x[p]
+    sp = x_search[p]
     radius_sq = radius * radius
     for k in range(contact.corner_offsets[j], contact.corner_offsets[j + 1]):
         face = contact.corner_triangles[k]
@@ -243,9 +290,9 @@ def triangles_through(
             xb = x[tri[1]]
             if not outside_grown_box(xp, xa, xb, x[tri[2]], contact.thickness):
                 first = tri[2]
-                if wp.length_sq(xa - xp) < radius_sq:
+                if wp.length_sq(x_search[tri[0]] - sp) < radius_sq:
                     first = tri[0]
-                elif wp.length_sq(xb - xp) < radius_sq:
+                elif wp.length_sq(x_search[tri[1]] - sp) < radius_sq:
                     first = tri[1]
                 if first == j:
                     particle_triangle(contact, inv_mass, x, v, dt, p, face, dx, dv, count)
@@ -258,9 +305,9 @@ class NearbyPass:
     contact: SelfContact
     inv_mass: wp.array(dtype=float)
     x: wp.array(dtype=wp.vec3)
+    x_search: wp.array(dtype=wp.vec3)  # the positions the table was built over (see triangles_through)
     v: wp.array(dtype=wp.vec3)
     dt: float
-    xi: wp.vec3  # the querying particle's position
     radius: float
     dx: wp.array(dtype=wp.vec3)
     dv: wp.array(dtype=wp.vec3)
@@ -273,7 +320,7 @@ def visit_nearby(args: NearbyPass, i: int, j: int):
     i's share of their pair contact (returned, as ``particle_pair``; none for a pinned i)."""
     if j == i:
         return wp.vec3(0.0), wp.vec3(0.0), 0.0
-    triangles_through(args.contact, args.inv_mass, args.x, args.v, args.dt, i, j, args.radius,
+    triangles_through(args.contact, args.inv_mass, args.x, args.x_search, args.v, args.dt, i, j, args.radius,
                       args.dx, args.dv, args.count)
     if args.inv_mass[i] == 0.0:
         return wp.vec3(0.0), wp.vec3(0.0), 0.0
@@ -312,14 +359,14 @@ def self_contact_nearby(
     args.contact = contact
     args.inv_mass = inv_mass
     args.x = x
+    args.x_search = x
     args.v = v
     args.dt = dt
-    args.xi = x[i]
     args.radius = contact.thickness + reach[0]
     args.dx = dx
     args.dv = dv
     args.count = count
-    sum_dx, sum_dv, touching = contacts_near(table, args.xi, args.radius, i, args)
+    sum_dx, sum_dv, touching = contacts_near(table, x[i], args.radius, i, args)
     if touching > 0.0:
         wp.atomic_add(dx, i, sum_dx)
         wp.atomic_add(dv, i, sum_dv)

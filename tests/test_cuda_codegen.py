@@ -10,6 +10,7 @@ from warp_cloth.kernels import (
     hashing,
     implicit,
     integrate,
+    neighbours,
     rk4,
     self_contact,
     strain_limit,
@@ -18,7 +19,7 @@ from warp_cloth.kernels import (
 )
 
 
-@pytest.mark.parametrize("module", [camera, colliders, diagnostics, hashing, implicit, integrate, rk4, self_contact,
+@pytest.mark.parametrize("module", [camera, colliders, diagnostics, hashing, implicit, integrate, neighbours, rk4, self_contact,
                                     strain_limit, triangle_contact, xpbd],
                          ids=lambda m: m.__name__.rsplit(".", 1)[-1])
 def test_kernel_module_compiles_for_cuda(module, tmp_path):

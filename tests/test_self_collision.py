@@ -132,7 +132,9 @@ def test_only_the_passes_a_scene_needs_are_launched():
     with_ball = names(wc.Scene(cloth, colliders=[colliders.Sphere((0, 0, -1), 0.1)]))
     assert with_ball == [*bare, "collide_with_colliders"]
     particles_only = names(wc.Scene(cloth), self_collision=True, self_collision_triangles=False)
-    assert particles_only == [*bare, "build_spatial_hash_serial", "self_contact_particles", "apply_self_contact"]
+    listed = [*bare, "neighbour_check", "neighbour_rebuild", "self_contact_listed", "apply_self_contact"]
+    assert particles_only == listed
+    assert names(wc.Scene(cloth), self_collision=True, self_collision_triangles=True) == listed
 
 
 def test_the_triangle_tree_is_built_over_the_rest_shape():
@@ -284,7 +286,8 @@ def test_triangle_reach_bounds_every_point_of_a_triangle_with_few_threads(acute)
         tris = rng.integers(0, 40, size=(57, 3)).astype(np.int32)
     x = wp.array(points, dtype=wp.vec3, device="cpu")
     reach = wp.zeros(1, dtype=float, device="cpu")
-    wp.launch(triangle_contact.triangle_reach, 7, [wp.array(tris, dtype=wp.vec3i, device="cpu"), x, 7], [reach],
+    gate = wp.ones(1, dtype=int, device="cpu")
+    wp.launch(triangle_contact.triangle_reach, 7, [wp.array(tris, dtype=wp.vec3i, device="cpu"), x, 7, gate], [reach],
               device="cpu")
     reached = reach.numpy()[0]
     sampled = _sampled_reach(points, tris)

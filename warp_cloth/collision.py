@@ -11,7 +11,7 @@ import warp as wp
 
 from ._validate import positive_float
 from .errors import ConfigurationError
-from .kernels import colliders, hashing, self_contact, triangle_contact
+from .kernels import colliders, hashing, neighbours, self_contact, triangle_contact
 from .meshes import triangles
 from .model import Control, Model, State
 from .spatial_hash import SpatialHashTable, _named, hashed_pairs
@@ -37,6 +37,18 @@ TRIANGLE_BVH_LEAF_SIZE = 1
 # visited cell a query pays a hash and a slot lookup, per candidate one contiguous read: on the
 # CPU (collision_cost.py --sweep, 30 x 30) 3 beat 2 by 2-10 % and 1 by 30-60 %; 4 was as good as 3.
 CELL_RADII = 3.0
+# Neighbour lists (kernels/neighbours.py): the hash search runs only when some particle has moved
+# NEIGHBOUR_TRIGGER x the margin since the last one (a hair under the 1/2 that completeness needs, for
+# rounding); between, each substep tests only the listed candidates. The margin [m] is the larger of
+# MARGIN_THICKNESSES x the thickness and MARGIN_EDGES x the shortest rest edge: wider lists, rarer builds.
+# False: the full search every substep (the triangle search "grid" before the lists; for comparison).
+USE_NEIGHBOUR_LISTS = True
+# On the CPU the flag is host memory: read it and skip the build's launches (~35 us a substep at 30 x 30)
+# instead of launching them to find it down. False: the CUDA way (each launch reads the flag), for tests.
+HOST_GATED_REBUILD = True
+NEIGHBOUR_TRIGGER = 0.45
+MARGIN_THICKNESSES = 1.0
+MARGIN_EDGES = 0.5
 
 
 class ContactPasses:
@@ -82,6 +94,8 @@ class ContactPasses:
         self.grid = None
         """The particles' SpatialHashTable (None without self-collision)."""
         self.bvh = None
+        self.lists = None
+        """The NeighbourLists struct (kernels/neighbours.py), or None where each substep searches in full."""
         if triangles == "auto":
             triangles = (model.faces is not None
                          and longest_edge(model.rest_positions, model.world_faces) > self.thickness)
@@ -141,6 +155,57 @@ class ContactPasses:
                 self._build_corner_lists(tris)
             self.use_triangles = True
         contact.triangles = wp.array(tris, dtype=wp.vec3i, device=device)
+        if USE_NEIGHBOUR_LISTS and (self.triangle_search == "grid" or not self.use_triangles):
+            self._build_neighbour_lists(tris)
+
+    def _build_neighbour_lists(self, tris: np.ndarray) -> None:
+        """Lists, margin and capacities, sized from the rest shape; cells sized for the build's query."""
+        model, device, h = self.model, self.model.device, self.thickness
+        n = model.particle_count
+        rest = model.rest_positions[:model.world_particles]
+        world_tris = triangles(model.world_faces) if model.world_faces is not None else tris[:0]
+        shortest = shortest_edge(rest, world_tris) if len(world_tris) else 0.0
+        margin = max(MARGIN_THICKNESSES * h, MARGIN_EDGES * shortest)
+        reach = corner_reach(model.rest_positions, tris) if self.use_triangles else 0.0
+        # Capacity: the candidates of three layers at the rest density (area per particle); more
+        # only where the cloth piles up, and those particles search again instead (never miss).
+        if len(world_tris):
+            corners = rest[world_tris]
+            area = 0.5 * np.linalg.norm(np.cross(corners[:, 1] - corners[:, 0], corners[:, 2] - corners[:, 0]),
+                                        axis=1).sum() / max(len(rest), 1)
+        else:
+            area = (2.0 * h) ** 2
+        within = h + margin
+        pair_capacity = int(np.clip(np.ceil(3.0 * np.pi * within ** 2 / area) + 8, 16, 128))
+        face_capacity = int(np.clip(np.ceil(6.0 * np.pi * (within + 0.5 * np.sqrt(area)) ** 2 / area) + 8, 24, 256))
+        lists = neighbours.NeighbourLists()
+        lists.margin = margin
+        lists.trigger = NEIGHBOUR_TRIGGER * margin
+        lists.pair_capacity = pair_capacity
+        lists.face_capacity = face_capacity if self.use_triangles else 0
+        lists.pairs = wp.zeros(n * pair_capacity, dtype=int, device=device)
+        lists.pair_count = wp.zeros(n, dtype=int, device=device)
+        lists.faces = wp.zeros(max(n * lists.face_capacity, 1), dtype=int, device=device)
+        lists.face_count = wp.zeros(n, dtype=int, device=device)
+        lists.pair_distance = wp.zeros(n * pair_capacity, dtype=float, device=device)
+        lists.face_distance = wp.zeros(max(n * lists.face_capacity, 1), dtype=float, device=device)
+        lists.moved = wp.zeros(1, dtype=float, device=device)
+        lists.x_build = wp.full(n, wp.vec3(1.0e18), dtype=wp.vec3, device=device)  # far: the first pass builds
+        lists.reach = wp.zeros(1, dtype=float, device=device)
+        lists.rebuild = wp.ones(1, dtype=int, device=device)
+        lists.builds = wp.zeros(1, dtype=int, device=device)
+        self.lists = lists
+        self.grid.cell_width = CELL_RADII * (within + 1.1 * reach)
+
+    def neighbour_counts(self) -> dict:
+        """The lists as of their last build (numpy, per particle): "pairs", "faces" (true counts),
+        "overflowed" (a particle that searches again each substep), and "builds" (how many builds
+        have run since the Simulator was made); None without neighbour lists."""
+        if self.lists is None:
+            return None
+        pairs, faces = self.lists.pair_count.numpy(), self.lists.face_count.numpy()
+        return {"pairs": pairs, "faces": faces, "builds": int(self.lists.builds.numpy()[0]),
+                "overflowed": (pairs > self.lists.pair_capacity) | (faces > self.lists.face_capacity)}
 
     def _build_triangle_bvh(self, tris: np.ndarray) -> None:
         # The tree is built once, here, and only refitted after: build it over the rest shape,
@@ -174,8 +239,36 @@ class ContactPasses:
             plan += self._record_colliders(state_in, state, control, dt, record)
         return plan
 
+    def _record_listed_contact(self, state: State, control: Control, dt: float, record) -> list:
+        """One self-contact pass through the neighbour lists: check how far particles moved; if too far
+        (a device flag, so no readback), measure the reach, rebuild the hash and the lists; test; apply."""
+        model, contact, lists, device = self.model, self.contact, self.lists, self.model.device
+        n = model.particle_count
+        gate = lists.rebuild
+        rebuild = []
+        if self.use_triangles:
+            threads = min(len(contact.triangles), triangle_contact.REACH_THREADS if device.is_cuda else 1)
+            rebuild.append(record(triangle_contact.zero_reach, 1, [gate], [self.reach], device))
+            rebuild.append(record(triangle_contact.triangle_reach, threads,
+                                  [contact.triangles, state.x, threads, gate], [self.reach], device))
+        rebuild += self.grid.build_stages(state.x, record, gate=gate)
+        rebuild.append(record(neighbours.build_neighbour_lists, n, [contact, state.x, self.grid.table, self.reach],
+                              [lists], device))
+        plan = [record(neighbours.neighbour_check, n, [state.x], [lists], device)]
+        if device.is_cpu and HOST_GATED_REBUILD:
+            plan.append(_named("neighbour_rebuild", _run_if(gate.numpy(), rebuild)))
+        else:
+            plan += rebuild  # every launch reads the flag itself: no readback, graph-safe
+        sums = [self.dx, self.dv, self.count]
+        plan.append(record(neighbours.self_contact_listed, n,
+                           [contact, state.x, state.v, control.inv_mass, self.grid.table, dt], [lists, *sums], device))
+        plan.append(record(self_contact.apply_self_contact, n, sums, [state.x, state.v], device))
+        return plan
+
     def _record_self_contact(self, state: State, control: Control, dt: float, record) -> list:
         """One self-contact pass over ``state``: measure the reach, rebuild the hash, find, apply."""
+        if self.lists is not None:
+            return self._record_listed_contact(state, control, dt, record)
         model, contact, device = self.model, self.contact, self.model.device
         n = model.particle_count
         sums = [self.dx, self.dv, self.count]
@@ -185,15 +278,15 @@ class ContactPasses:
         if grid_triangles:
             threads = min(len(contact.triangles), triangle_contact.REACH_THREADS if device.is_cuda else 1)
             plan.append(_named("reach_zero", self.reach.zero_))
-            plan.append(record(triangle_contact.triangle_reach, threads, [contact.triangles, state.x, threads],
-                               [self.reach], device))
+            plan.append(record(triangle_contact.triangle_reach, threads,
+                               [contact.triangles, state.x, threads, self.grid.open_gate], [self.reach], device))
         plan += self.grid.build_stages(state.x, record)
         if grid_triangles:
             plan.append(record(triangle_contact.self_contact_nearby, n, [*inputs, self.grid.table, self.reach, dt],
                                sums, device))
         else:
             plan.append(record(self_contact.self_contact_particles, n, [*inputs, self.grid.table, dt], sums, device))
-        if self.use_triangles and not grid_triangles:
+        if self.use_triangles and not grid_triangles:  # the BVH
             plan.append(record(triangle_contact.triangle_bounds, len(contact.triangles),
                                [contact.triangles, state.x], [self._triangle_lowers, self._triangle_uppers], device))
             plan.append(_named("bvh_refit", self.bvh.refit))
@@ -216,10 +309,27 @@ class ContactPasses:
         return plan
 
 
+def _run_if(flag: np.ndarray, stages: list):
+    """A host call that runs ``stages`` only while flag[0] != 0 (``flag``: a view of a CPU array)."""
+
+    def run():
+        if flag[0]:
+            for stage in stages:
+                stage()
+
+    return run
+
+
 def longest_edge(points: np.ndarray, faces: np.ndarray) -> float:
     """The longest edge [m] of the polygons ``faces`` (k, corners) over ``points`` (n, 3)."""
     corners = points[faces]
     return float(np.linalg.norm(corners - np.roll(corners, 1, axis=1), axis=2).max())
+
+
+def shortest_edge(points: np.ndarray, tris: np.ndarray) -> float:
+    """The shortest edge [m] of the triangles ``tris`` (k, 3) over ``points`` (n, 3)."""
+    corners = points[tris]
+    return float(np.linalg.norm(corners - np.roll(corners, 1, axis=1), axis=2).min())
 
 
 def corner_reach(points: np.ndarray, tris: np.ndarray) -> float:

@@ -37,6 +37,8 @@ class SpatialHashTable:
         self._ids = wp.zeros(2 * n, dtype=int, device=self.device)
         self.table.ids = self._ids[:n]
         self.cell_width = cell_width
+        self.open_gate = wp.ones(1, dtype=int, device=self.device)
+        """[1] = 1: the gate of a build that always runs."""
         if self.device.is_cuda:  # the sort's scratch, allocated now and not inside a captured graph
             wp.utils.radix_sort_pairs(self._keys, self._ids, n)
 
@@ -48,25 +50,28 @@ class SpatialHashTable:
     def cell_width(self, width: float) -> None:
         self.table.inv_cell = 1.0 / float(width)
 
-    def build_stages(self, x: wp.array, record, parallel: bool | None = None) -> list:
+    def build_stages(self, x: wp.array, record, parallel: bool | None = None, gate: wp.array | None = None) -> list:
         """The launches that rebuild the table over positions ``x``, as zero-argument callables
         (``record(kernel, dim, inputs, outputs, device)`` records one launch). ``parallel``: the
-        keys + radix sort + ranges build (default on CUDA) instead of the serial counting sort."""
+        keys + radix sort + ranges build (default on CUDA) instead of the serial counting sort.
+        ``gate``: an int array [1]; the launches rebuild only while gate[0] != 0 (default: always)."""
         n, device, table = self.count, self.device, self.table
         if n == 0:
             return []
-        params = [x, table.inv_cell, table.mask, table.world_particles]
+        gate = self.open_gate if gate is None else gate
+        params = [x, table.inv_cell, table.mask, table.world_particles, gate]
         if not (device.is_cuda if parallel is None else parallel):  # serial: no 65536-bucket histogram
             outputs = [self._keys, table.slot_start, table.slot_end, table.ids, table.cells, table.points]
             return [record(hashing.build_spatial_hash_serial, 1, params, outputs, device)]
         keys, ids = self._keys, self._ids
         bits = max(1, int(table.mask).bit_length())
         return [
-            _named("hash_clear", lambda: (table.slot_start.zero_(), table.slot_end.zero_())),
+            record(hashing.clear_slots, table.mask + 1, [gate], [table.slot_start, table.slot_end], device),
             record(hashing.hash_particles, n, params, [keys, ids], device),
-            # Slots are below 2^bits: sorting only those bits saves the radix passes above them.
+            # Slots are below 2^bits: sorting only those bits saves the radix passes above them. With the
+            # gate shut the keys are already sorted, and a stable sort leaves them and the ids as they are.
             _named("hash_sort", lambda: wp.utils.radix_sort_pairs(keys, ids, n, end_bit=bits)),
-            record(hashing.find_slot_ranges, n, [x, keys, ids, table.inv_cell, n],
+            record(hashing.find_slot_ranges, n, [x, keys, ids, table.inv_cell, n, gate],
                    [table.slot_start, table.slot_end, table.cells, table.points], device),
         ]
 
