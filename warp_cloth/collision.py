@@ -16,7 +16,7 @@ from .meshes import triangles
 from .model import Control, Model, State
 from .spatial_hash import SpatialHashTable, _named, hashed_pairs
 
-__all__ = ["ContactPasses", "hashed_pairs", "longest_edge", "triangle_bvh"]
+__all__ = ["ContactPasses", "hashed_pairs", "list_capacities", "longest_edge", "shortest_edge", "triangle_bvh"]
 
 # Pairs closer than this many thicknesses in the rest shape never collide, so the lattice does not fight itself.
 REST_EXCLUSION_THICKNESSES = 2.0
@@ -176,8 +176,7 @@ class ContactPasses:
         else:
             area = (2.0 * h) ** 2
         within = h + margin
-        pair_capacity = int(np.clip(np.ceil(3.0 * np.pi * within ** 2 / area) + 8, 16, 128))
-        face_capacity = int(np.clip(np.ceil(6.0 * np.pi * (within + 0.5 * np.sqrt(area)) ** 2 / area) + 8, 24, 256))
+        pair_capacity, face_capacity = list_capacities(within, area)
         lists = neighbours.NeighbourLists()
         lists.margin = margin
         lists.trigger = NEIGHBOUR_TRIGGER * margin
@@ -307,6 +306,14 @@ class ContactPasses:
                            [model.particles, model.colliders, pose, control.inputs, *velocities, dt],
                            [state.x, state.v], device))
         return plan
+
+
+def list_capacities(within: float, area: float) -> tuple:
+    """(pair, face) list slots per particle for candidates within ``within`` [m] on cloth of ``area``
+    [m^2] per particle: three layers' worth (a fold and a bit), bounded; a fuller particle searches again."""
+    pairs = int(np.clip(np.ceil(3.0 * np.pi * within ** 2 / area) + 8, 16, 128))
+    faces = int(np.clip(np.ceil(6.0 * np.pi * (within + 0.5 * np.sqrt(area)) ** 2 / area) + 8, 24, 256))
+    return pairs, faces
 
 
 def _run_if(flag: np.ndarray, stages: list):
