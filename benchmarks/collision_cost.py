@@ -3,12 +3,14 @@
 ``--sweep``: real cloth is thin on a coarse lattice. An N x N cloth (30 by default) hanging by two
 corners, and folded flat onto itself on the ground (the top layer a third of a cell off), at
 thickness/spacing 1/2, 1/10 and 1/40 (2 cm lattice) and the paper's 2 mm on 80 mm; for each, the
-bare step, particle pairs only, and triangles through the spatial hash and through the BVH. Every
+bare step, particle pairs only, and triangles through the spatial hash (neighbour lists) and through
+the BVH, and pairs and triangles with the full hash search every substep (``*_full``: the search
+before the neighbour lists, so their gain is measured in the same run). Every
 repeat times each configuration once, in turn, so each ratio to the bare step comes from one
 stretch of the machine's load; the median ratio and its spread (min..max) over the repeats are
 printed and written to collision_sweep_<device>.csv/json.
 
-    python benchmarks/collision_cost.py --device cpu --sweep --repeats 7
+    python benchmarks/collision_cost.py --device cpu --sweep --repeats 7 --clock thread
     python benchmarks/collision_cost.py --device cuda --sweep --sizes 256 --repeats 7
 
 A square cloth of N x N particles, 1 m across, is dropped 3 mm above a ball on a box table, and
@@ -212,7 +214,8 @@ def sweep_scene(dim: int, spacing: float, thickness: float, shape: str) -> tuple
     return wc.Scene(cloth, ground=True), np.asarray(x)
 
 
-def sweep(dim: int, device, substeps: int, repeats: int, shapes=("hanging", "folded"), names=None) -> list:
+def sweep(dim: int, device, substeps: int, repeats: int, shapes=("hanging", "folded"), names=None,
+          clock=time.perf_counter) -> list:
     import statistics
 
     import warp as wp
@@ -238,10 +241,10 @@ def sweep(dim: int, device, substeps: int, repeats: int, shapes=("hanging", "fol
             for _ in range(repeats):  # each repeat times every configuration once, in turn
                 for name, sim in sims.items():
                     wp.synchronize_device(sim.device)
-                    start_time = time.perf_counter()
+                    start_time = clock()
                     sim.step(substeps)
                     wp.synchronize_device(sim.device)
-                    times[name].append((time.perf_counter() - start_time) / substeps)
+                    times[name].append((clock() - start_time) / substeps)
             for name, sim in sims.items():
                 ratios = [t / b for t, b in zip(times[name], times["bare"], strict=True)]
                 before, after = builds[name], sim.contacts.neighbour_counts()
@@ -275,6 +278,9 @@ def main():
                         help="time hanging and folded cloth over the thickness/spacing ratios (see above)")
     parser.add_argument("--substeps", type=int, default=10, help="substeps per timed frame")
     parser.add_argument("--repeats", type=int, default=7)
+    parser.add_argument("--clock", choices=["wall", "thread"], default="wall",
+                        help="--sweep's clock: wall, or thread (this thread's CPU time: on the CPU, where Warp runs "
+                             "kernels in the calling thread, other jobs sharing the cores then cost no configuration)")
     parser.add_argument("--out", default="bench_out")
     parser.add_argument("--profile", action="store_true",
                         help="on CUDA, also print each launch's GPU time per substep (one frame without a graph)")
@@ -288,12 +294,14 @@ def main():
         collision.CELL_RADII = args.cell_radii
     machine = describe_machine(args.device)
     machine["load_average_at_start"] = [round(v, 2) for v in os.getloadavg()]  # other jobs sharing the cores
+    machine["clock"] = args.clock
     print(f"machine: {machine}")
     rows, tree_rows = [], []
     device_tag = "cuda" if "cuda" in args.device else "cpu"
     if args.sweep:
         for dim in args.sizes or [30]:
-            rows += sweep(dim, args.device, args.substeps, args.repeats)
+            rows += sweep(dim, args.device, args.substeps, args.repeats,
+                          clock=time.thread_time if args.clock == "thread" else time.perf_counter)
             write_results(args.out, f"collision_sweep_{device_tag}", rows, machine)
         print(f"{'N':>5} {'shape':>8} {'h/s':>9} {'configuration':>15} {'us/substep':>11} {'x bare':>7} {'spread':>12}")
         for row in rows:
