@@ -21,13 +21,14 @@ __all__ = ["ContactPasses", "hashed_pairs", "list_capacities", "longest_edge", "
 # Pairs closer than this many thicknesses in the rest shape never collide, so the lattice does not fight itself.
 REST_EXCLUSION_THICKNESSES = 2.0
 # "auto" triangle search: the hash on the CPU (and on CUDA up to this many particles), the BVH beyond.
-# CPU, 30 x 30, ratio to the bare step, hash against BVH (collision_cost.py --sweep, 7 repeats,
-# 2-core CPU loaded by parallel work, Warp 1.20.1, benchmarks/results/collision_sweep_cpu.csv):
-# hanging 2.58/2.65 (h = s/2), 1.84/2.67 (s/10), 1.73/2.62 (s/40), 1.79/2.72 (2 mm on 80 mm);
-# folded 5.11/5.01, 3.24/3.95, 3.18/3.86, 3.11/3.87: the hash wins or ties everywhere.
+# CPU, 30 x 30, ratio to the bare step, hash (neighbour lists) / hash (full search every substep) / BVH
+# (collision_cost.py --sweep --clock thread, 5 repeats, 2-core CPU loaded by other jobs, Warp 1.20.1,
+# benchmarks/results/collision_sweep_cpu.csv): hanging 1.66/2.35/2.53 (h = s/2), 1.41/1.75/2.42 (s/10),
+# 1.42/1.67/2.43 (s/40), 1.32/1.75/3.42 (2 mm on 80 mm); folded 1.75/5.83/5.23, 1.68/3.57/4.30,
+# 1.63/3.46/4.40, 1.72/3.47/4.59: the hash with lists wins everywhere.
 # CUDA: measured on an H200 with the earlier wp.HashGrid search (grid 1.28/1.81/1.79x the bare step
 # at 64^2/128^2/256^2 against the BVH's 1.69/1.96/2.02x; at 512^2 the grid's 2.86x lost to 2.51x);
-# re-measure with `collision_cost.py --device cuda --sweep --sizes 256`.
+# re-measure with `collision_cost.py --device cuda --sweep --sizes 256` (the lists not yet measured there).
 GRID_TRIANGLE_SEARCH_MAX_PARTICLES = 1 << 17
 TRIANGLE_SEARCHES = ("auto", "grid", "bvh")
 # The triangle BVH: Warp's builder (None: SAH on the CPU, LBVH on CUDA) and triangles per leaf.
