@@ -11,23 +11,24 @@ import warp as wp
 
 from ._validate import positive_float
 from .errors import ConfigurationError
-from .kernels import colliders, hashing, self_contact, triangle_contact
+from .kernels import colliders, hashing, neighbours, self_contact, triangle_contact
 from .meshes import triangles
 from .model import Control, Model, State
 from .spatial_hash import SpatialHashTable, _named, hashed_pairs
 
-__all__ = ["ContactPasses", "hashed_pairs", "longest_edge", "triangle_bvh"]
+__all__ = ["ContactPasses", "hashed_pairs", "list_capacities", "longest_edge", "shortest_edge", "triangle_bvh"]
 
 # Pairs closer than this many thicknesses in the rest shape never collide, so the lattice does not fight itself.
 REST_EXCLUSION_THICKNESSES = 2.0
 # "auto" triangle search: the hash on the CPU (and on CUDA up to this many particles), the BVH beyond.
-# CPU, 30 x 30, ratio to the bare step, hash against BVH (collision_cost.py --sweep, 7 repeats,
-# 2-core CPU loaded by parallel work, Warp 1.20.1, benchmarks/results/collision_sweep_cpu.csv):
-# hanging 2.58/2.65 (h = s/2), 1.84/2.67 (s/10), 1.73/2.62 (s/40), 1.79/2.72 (2 mm on 80 mm);
-# folded 5.11/5.01, 3.24/3.95, 3.18/3.86, 3.11/3.87: the hash wins or ties everywhere.
+# CPU, 30 x 30, ratio to the bare step, hash (neighbour lists) / hash (full search every substep) / BVH
+# (collision_cost.py --sweep --clock thread, 5 repeats, 2-core CPU loaded by other jobs, Warp 1.20.1,
+# benchmarks/results/collision_sweep_cpu.csv): hanging 1.66/2.35/2.53 (h = s/2), 1.41/1.75/2.42 (s/10),
+# 1.42/1.67/2.43 (s/40), 1.32/1.75/3.42 (2 mm on 80 mm); folded 1.75/5.83/5.23, 1.68/3.57/4.30,
+# 1.63/3.46/4.40, 1.72/3.47/4.59: the hash with lists wins everywhere.
 # CUDA: measured on an H200 with the earlier wp.HashGrid search (grid 1.28/1.81/1.79x the bare step
 # at 64^2/128^2/256^2 against the BVH's 1.69/1.96/2.02x; at 512^2 the grid's 2.86x lost to 2.51x);
-# re-measure with `collision_cost.py --device cuda --sweep --sizes 256`.
+# re-measure with `collision_cost.py --device cuda --sweep --sizes 256` (the lists not yet measured there).
 GRID_TRIANGLE_SEARCH_MAX_PARTICLES = 1 << 17
 TRIANGLE_SEARCHES = ("auto", "grid", "bvh")
 # The triangle BVH: Warp's builder (None: SAH on the CPU, LBVH on CUDA) and triangles per leaf.
@@ -37,6 +38,18 @@ TRIANGLE_BVH_LEAF_SIZE = 1
 # visited cell a query pays a hash and a slot lookup, per candidate one contiguous read: on the
 # CPU (collision_cost.py --sweep, 30 x 30) 3 beat 2 by 2-10 % and 1 by 30-60 %; 4 was as good as 3.
 CELL_RADII = 3.0
+# Neighbour lists (kernels/neighbours.py): the hash search runs only when some particle has moved
+# NEIGHBOUR_TRIGGER x the margin since the last one (a hair under the 1/2 that completeness needs, for
+# rounding); between, each substep tests only the listed candidates. The margin [m] is the larger of
+# MARGIN_THICKNESSES x the thickness and MARGIN_EDGES x the shortest rest edge: wider lists, rarer builds.
+# False: the full search every substep (the triangle search "grid" before the lists; for comparison).
+USE_NEIGHBOUR_LISTS = True
+# On the CPU the flag is host memory: read it and skip the build's launches (~35 us a substep at 30 x 30)
+# instead of launching them to find it down. False: the CUDA way (each launch reads the flag), for tests.
+HOST_GATED_REBUILD = True
+NEIGHBOUR_TRIGGER = 0.45
+MARGIN_THICKNESSES = 1.0
+MARGIN_EDGES = 0.5
 
 
 class ContactPasses:
@@ -82,6 +95,8 @@ class ContactPasses:
         self.grid = None
         """The particles' SpatialHashTable (None without self-collision)."""
         self.bvh = None
+        self.lists = None
+        """The NeighbourLists struct (kernels/neighbours.py), or None where each substep searches in full."""
         if triangles == "auto":
             triangles = (model.faces is not None
                          and longest_edge(model.rest_positions, model.world_faces) > self.thickness)
@@ -141,6 +156,56 @@ class ContactPasses:
                 self._build_corner_lists(tris)
             self.use_triangles = True
         contact.triangles = wp.array(tris, dtype=wp.vec3i, device=device)
+        if USE_NEIGHBOUR_LISTS and (self.triangle_search == "grid" or not self.use_triangles):
+            self._build_neighbour_lists(tris)
+
+    def _build_neighbour_lists(self, tris: np.ndarray) -> None:
+        """Lists, margin and capacities, sized from the rest shape; cells sized for the build's query."""
+        model, device, h = self.model, self.model.device, self.thickness
+        n = model.particle_count
+        rest = model.rest_positions[:model.world_particles]
+        world_tris = triangles(model.world_faces) if model.world_faces is not None else tris[:0]
+        shortest = shortest_edge(rest, world_tris) if len(world_tris) else 0.0
+        margin = max(MARGIN_THICKNESSES * h, MARGIN_EDGES * shortest)
+        reach = corner_reach(model.rest_positions, tris) if self.use_triangles else 0.0
+        # Capacity: the candidates of three layers at the rest density (area per particle); more
+        # only where the cloth piles up, and those particles search again instead (never miss).
+        if len(world_tris):
+            corners = rest[world_tris]
+            area = 0.5 * np.linalg.norm(np.cross(corners[:, 1] - corners[:, 0], corners[:, 2] - corners[:, 0]),
+                                        axis=1).sum() / max(len(rest), 1)
+        else:
+            area = (2.0 * h) ** 2
+        within = h + margin
+        pair_capacity, face_capacity = list_capacities(within, area)
+        lists = neighbours.NeighbourLists()
+        lists.margin = margin
+        lists.trigger = NEIGHBOUR_TRIGGER * margin
+        lists.pair_capacity = pair_capacity
+        lists.face_capacity = face_capacity if self.use_triangles else 0
+        lists.pairs = wp.zeros(n * pair_capacity, dtype=int, device=device)
+        lists.pair_count = wp.zeros(n, dtype=int, device=device)
+        lists.faces = wp.zeros(max(n * lists.face_capacity, 1), dtype=int, device=device)
+        lists.face_count = wp.zeros(n, dtype=int, device=device)
+        lists.pair_distance = wp.zeros(n * pair_capacity, dtype=float, device=device)
+        lists.face_distance = wp.zeros(max(n * lists.face_capacity, 1), dtype=float, device=device)
+        lists.moved = wp.zeros(1, dtype=float, device=device)
+        lists.x_build = wp.full(n, wp.vec3(1.0e18), dtype=wp.vec3, device=device)  # far: the first pass builds
+        lists.reach = wp.zeros(1, dtype=float, device=device)
+        lists.rebuild = wp.ones(1, dtype=int, device=device)
+        lists.builds = wp.zeros(1, dtype=int, device=device)
+        self.lists = lists
+        self.grid.cell_width = CELL_RADII * (within + 1.1 * reach)
+
+    def neighbour_counts(self) -> dict:
+        """The lists as of their last build (numpy, per particle): "pairs", "faces" (true counts),
+        "overflowed" (a particle that searches again each substep), and "builds" (how many builds
+        have run since the Simulator was made); None without neighbour lists."""
+        if self.lists is None:
+            return None
+        pairs, faces = self.lists.pair_count.numpy(), self.lists.face_count.numpy()
+        return {"pairs": pairs, "faces": faces, "builds": int(self.lists.builds.numpy()[0]),
+                "overflowed": (pairs > self.lists.pair_capacity) | (faces > self.lists.face_capacity)}
 
     def _build_triangle_bvh(self, tris: np.ndarray) -> None:
         # The tree is built once, here, and only refitted after: build it over the rest shape,
@@ -174,8 +239,36 @@ class ContactPasses:
             plan += self._record_colliders(state_in, state, control, dt, record)
         return plan
 
+    def _record_listed_contact(self, state: State, control: Control, dt: float, record) -> list:
+        """One self-contact pass through the neighbour lists: check how far particles moved; if too far
+        (a device flag, so no readback), measure the reach, rebuild the hash and the lists; test; apply."""
+        model, contact, lists, device = self.model, self.contact, self.lists, self.model.device
+        n = model.particle_count
+        gate = lists.rebuild
+        rebuild = []
+        if self.use_triangles:
+            threads = min(len(contact.triangles), triangle_contact.REACH_THREADS if device.is_cuda else 1)
+            rebuild.append(record(triangle_contact.zero_reach, 1, [gate], [self.reach], device))
+            rebuild.append(record(triangle_contact.triangle_reach, threads,
+                                  [contact.triangles, state.x, threads, gate], [self.reach], device))
+        rebuild += self.grid.build_stages(state.x, record, gate=gate)
+        rebuild.append(record(neighbours.build_neighbour_lists, n, [contact, state.x, self.grid.table, self.reach],
+                              [lists], device))
+        plan = [record(neighbours.neighbour_check, n, [state.x], [lists], device)]
+        if device.is_cpu and HOST_GATED_REBUILD:
+            plan.append(_named("neighbour_rebuild", _run_if(gate.numpy(), rebuild)))
+        else:
+            plan += rebuild  # every launch reads the flag itself: no readback, graph-safe
+        sums = [self.dx, self.dv, self.count]
+        plan.append(record(neighbours.self_contact_listed, n,
+                           [contact, state.x, state.v, control.inv_mass, self.grid.table, dt], [lists, *sums], device))
+        plan.append(record(self_contact.apply_self_contact, n, sums, [state.x, state.v], device))
+        return plan
+
     def _record_self_contact(self, state: State, control: Control, dt: float, record) -> list:
         """One self-contact pass over ``state``: measure the reach, rebuild the hash, find, apply."""
+        if self.lists is not None:
+            return self._record_listed_contact(state, control, dt, record)
         model, contact, device = self.model, self.contact, self.model.device
         n = model.particle_count
         sums = [self.dx, self.dv, self.count]
@@ -185,15 +278,15 @@ class ContactPasses:
         if grid_triangles:
             threads = min(len(contact.triangles), triangle_contact.REACH_THREADS if device.is_cuda else 1)
             plan.append(_named("reach_zero", self.reach.zero_))
-            plan.append(record(triangle_contact.triangle_reach, threads, [contact.triangles, state.x, threads],
-                               [self.reach], device))
+            plan.append(record(triangle_contact.triangle_reach, threads,
+                               [contact.triangles, state.x, threads, self.grid.open_gate], [self.reach], device))
         plan += self.grid.build_stages(state.x, record)
         if grid_triangles:
             plan.append(record(triangle_contact.self_contact_nearby, n, [*inputs, self.grid.table, self.reach, dt],
                                sums, device))
         else:
             plan.append(record(self_contact.self_contact_particles, n, [*inputs, self.grid.table, dt], sums, device))
-        if self.use_triangles and not grid_triangles:
+        if self.use_triangles and not grid_triangles:  # the BVH
             plan.append(record(triangle_contact.triangle_bounds, len(contact.triangles),
                                [contact.triangles, state.x], [self._triangle_lowers, self._triangle_uppers], device))
             plan.append(_named("bvh_refit", self.bvh.refit))
@@ -216,10 +309,35 @@ class ContactPasses:
         return plan
 
 
+def list_capacities(within: float, area: float) -> tuple:
+    """(pair, face) list slots per particle for candidates within ``within`` [m] on cloth of ``area``
+    [m^2] per particle: three layers' worth (a fold and a bit), bounded; a fuller particle searches again."""
+    pairs = int(np.clip(np.ceil(3.0 * np.pi * within ** 2 / area) + 8, 16, 128))
+    faces = int(np.clip(np.ceil(6.0 * np.pi * (within + 0.5 * np.sqrt(area)) ** 2 / area) + 8, 24, 256))
+    return pairs, faces
+
+
+def _run_if(flag: np.ndarray, stages: list):
+    """A host call that runs ``stages`` only while flag[0] != 0 (``flag``: a view of a CPU array)."""
+
+    def run():
+        if flag[0]:
+            for stage in stages:
+                stage()
+
+    return run
+
+
 def longest_edge(points: np.ndarray, faces: np.ndarray) -> float:
     """The longest edge [m] of the polygons ``faces`` (k, corners) over ``points`` (n, 3)."""
     corners = points[faces]
     return float(np.linalg.norm(corners - np.roll(corners, 1, axis=1), axis=2).max())
+
+
+def shortest_edge(points: np.ndarray, tris: np.ndarray) -> float:
+    """The shortest edge [m] of the triangles ``tris`` (k, 3) over ``points`` (n, 3)."""
+    corners = points[tris]
+    return float(np.linalg.norm(corners - np.roll(corners, 1, axis=1), axis=2).min())
 
 
 def corner_reach(points: np.ndarray, tris: np.ndarray) -> float:
