@@ -25,6 +25,7 @@ public modules (each lists its names in ``__all__``):
 | ``tasks`` | ``Hang``, ``Spread``, ``Fold``, ``coverage``, ``run_batch`` |
 | ``vision`` | camera, calibration, rendering, PNG images, comparison, material fitting |
 | ``dataset`` | the database of simulated states: ``generate``, ``lookup`` |
+| ``diff`` | gradients through a run: ``value_and_grad``, ``PositionLoss``, ``ChamferLoss``, ``KeypointLoss`` |
 | ``executors`` | where batches run (in process, Ray) and the shared ``BatchDriver`` |
 | ``scenefile`` | TOML scene files |
 | ``experiments`` | built-in scenes (the seed paper's hanging experiment) |
@@ -50,6 +51,7 @@ from . import (  # noqa: E402
     colliders,
     collision,
     dataset,
+    diff,
     executors,
     experiments,
     garments,
@@ -88,8 +90,8 @@ __version__ = "0.1.0"
 
 # The public modules of the table above, reachable as attributes (wc.vision.Camera, wc.tasks.Hang ...);
 # tests/test_public_api.py checks their __all__.
-_PUBLIC_MODULES = (colliders, collision, dataset, executors, experiments, garments, materials, meshes, options, poses,
-                   robots, scenefile, tasks, usd, vision)
+_PUBLIC_MODULES = (colliders, collision, dataset, diff, executors, experiments, garments, materials, meshes, options,
+                   poses, robots, scenefile, tasks, usd, vision)
 
 __all__ = [
     "INTEGRATORS",

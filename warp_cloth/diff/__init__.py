@@ -1,0 +1,20 @@
+"""Gradients through a whole run: ``value_and_grad`` (reverse mode on ``wp.Tape``), its losses and its memory.
+
+    import warp_cloth as wc
+    loss, grads = wc.diff.value_and_grad(scene, wc.diff.PositionLoss(target), ["k_structural", "density"],
+                                         duration=0.2, dt=1e-3)
+
+Differentiable: symplectic Euler with springs, air drag, gravity, wind, pins, the ground plane with
+Coulomb friction and Provot strain limiting, with respect to ``PARAMETERS`` (every Material field,
+ground friction, initial positions and velocities, wind). Grippers, colliders and self-collision
+are not differentiated yet (a scene with them is refused). At the non-smooth points (ground
+projection, friction's stick/slip switch, the strain limiter's active set) the derivative is that
+of the branch taken: see kernels/diff_step.py.
+"""
+
+from .losses import ChamferLoss, KeypointLoss, Loss, PositionLoss
+from .problem import MATERIAL_FIELDS, PARAMETERS
+from .run import DIFFERENTIABLE_INTEGRATORS, memory_estimate, value_and_grad
+
+__all__ = ["DIFFERENTIABLE_INTEGRATORS", "MATERIAL_FIELDS", "PARAMETERS", "ChamferLoss", "KeypointLoss", "Loss",
+           "PositionLoss", "memory_estimate", "value_and_grad"]

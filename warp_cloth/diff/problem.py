@@ -1,0 +1,221 @@
+"""A differentiable run's fixed data and parameters: the Model's topology, per-world parameter arrays, one step.
+
+``Problem`` takes the topology, masses and strain-limit colouring from ``Model.from_scenes`` (so
+the physics is the Simulator's) and adds what a tape needs: every differentiable quantity as its
+own array with ``requires_grad`` (one entry per world), the colour sets as per-particle maps
+(``shorten_colour`` writes each particle once), and ``step``, which reads one State and writes
+fresh arrays (``StepArrays``) that a tape keeps for the backward pass.
+"""
+
+from __future__ import annotations
+
+import itertools
+
+import numpy as np
+import warp as wp
+
+from ..errors import ConfigurationError
+from ..kernels import diff_step
+from ..materials import SPRING_TYPES
+from ..model import Model
+from ..scene import Scene
+
+__all__ = ["MATERIAL_FIELDS", "PARAMETERS", "Problem", "StepArrays"]
+
+# Per-spring-type material coefficients, in the kernels' type order (stitches use the structural ones).
+_TYPES = ("structural", "shear", "bending")
+_COEFFICIENT_OF_TYPE = {"structural": 0, "shear": 1, "bending": 2, "stitch": 0}
+MATERIAL_FIELDS = ("k_structural", "k_shear", "k_bending", "d_structural", "d_shear", "d_bending", "density",
+                   "air_damping", "thickness")
+PARAMETERS = (*MATERIAL_FIELDS, "ground_friction", "initial_positions", "initial_velocities", "wind")
+"""The names ``value_and_grad`` differentiates with respect to."""
+
+
+class StepArrays:
+    """The arrays one step writes (each element once), as rows of one (rows, N) array of vec3.
+
+    Rows: 0 spring forces [N], 1 velocities and 2 positions after the Euler update, then one row of
+    positions per strain-limit sweep and colour, then the step's end positions and velocities.
+    Without strain limiting the end is rows 2 and 1. With ``requires_grad`` a gradient array of
+    the same size comes with it (what a tape needs).
+    """
+
+    def __init__(self, count: int, sweeps: int, device, requires_grad: bool):
+        self.sweeps = sweeps
+        self.rows = wp.zeros((self.row_count(sweeps), count), dtype=wp.vec3, device=device,
+                             requires_grad=requires_grad)
+        self.force, self.v_predicted, self.x_predicted = self.rows[0], self.rows[1], self.rows[2]
+        self.x_limited = self.rows[2 + sweeps]
+        self.x, self.v = (self.rows[3 + sweeps], self.rows[4 + sweeps]) if sweeps else (self.x_predicted,
+                                                                                      self.v_predicted)
+
+    @staticmethod
+    def row_count(sweeps: int) -> int:
+        return 3 + (sweeps + 2 if sweeps else 0)
+
+    @staticmethod
+    def nbytes(count: int, sweeps: int, requires_grad: bool) -> int:
+        """Bytes one step's arrays hold (values and, with ``requires_grad``, gradients)."""
+        return StepArrays.row_count(sweeps) * count * 12 * (2 if requires_grad else 1)
+
+
+class Problem:
+    """W scenes of one topology as one differentiable system on ``device``.
+
+    Args:
+        scenes: the worlds (no grippers, no colliders).
+        dt: step [s]; strain_limit: Provot's tau or None; iterations: strain-limit sweeps per step.
+        initial_velocities: (W n, 3) [m s^-1] or None (at rest).
+    """
+
+    def __init__(self, scenes: list, *, dt: float, strain_limit: float | None, iterations: int, device,
+                 initial_velocities=None):
+        for w, scene in enumerate(scenes):
+            if scene.grippers or scene.colliders:
+                what = "grippers" if scene.grippers else "colliders"
+                raise ConfigurationError(
+                    f"scene{'' if len(scenes) == 1 else f' {w}'} has {what}: value_and_grad differentiates cloth, "
+                    "pins, ground and wind only so far; remove them (pin the held particles instead)")
+        model = Model.from_scenes(scenes, device)
+        self.model = model
+        self.scenes = scenes
+        self.device = model.device
+        self.dt = float(dt)
+        self.world_count, self.world_particles = model.world_count, model.world_particles
+        count = self.count = model.particle_count
+        self.free = wp.array((model.inv_mass_host > 0).astype(np.int32), dtype=int, device=self.device)
+        self.free_host = model.inv_mass_host > 0
+        self.scene_mass = wp.array(np.concatenate([sc.cloth.masses for sc in scenes]), dtype=float, device=self.device)
+        self.area = wp.array(np.concatenate([sc.cloth.areas for sc in scenes]), dtype=float, device=self.device)
+        self.scene_density = wp.array([sc.cloth.material.density for sc in scenes], dtype=float, device=self.device)
+        self._spring_arrays(scenes)
+        self._strain_limit_maps(strain_limit, iterations)
+        self.parameters = self._parameter_arrays(scenes, initial_velocities)
+        self.pin_velocity = wp.zeros(count, dtype=wp.vec3, device=self.device)
+        self.inv_mass = self._zeros(count, float)
+        self.drag = self._zeros(count, float)
+        self.floor = self._zeros(self.world_count, float)
+
+    # --- construction -------------------------------------------------------------------------
+    def _zeros(self, count, dtype):
+        return wp.zeros(count, dtype=dtype, device=self.device, requires_grad=True)
+
+    def _spring_arrays(self, scenes):
+        model = self.model
+        counts = [c // self.world_count for c in model.spring_type_counts]
+        kinds = np.concatenate([np.full(c, _COEFFICIENT_OF_TYPE[t]) for c, t in zip(counts, SPRING_TYPES, strict=True)])
+        world = np.repeat(np.arange(self.world_count), model.world_springs)
+        self.spring_count = model.spring_count
+        self.spring_coefficient = wp.array((3 * world + np.tile(kinds, self.world_count)).astype(np.int32),
+                                           dtype=int, device=self.device)
+
+    def _strain_limit_maps(self, strain_limit, iterations):
+        """Colour c's spring at particle p is ``colour_spring[c * N + p]`` (-1: none), an index into limit_indices."""
+        model = self.model
+        self.max_stretch = None if strain_limit is None else 1.0 + float(strain_limit)
+        starts = model.limit_color_starts if self.max_stretch is not None and model.limit_count else [0]
+        self.colour_count = len(starts) - 1
+        self.iterations = int(iterations) if self.colour_count else 0
+        pairs = model.limit_indices.numpy() if self.colour_count else np.zeros((0, 2), dtype=np.int32)
+        maps = np.full((max(self.colour_count, 1), self.count), -1, dtype=np.int32)
+        for c, (begin, end) in enumerate(itertools.pairwise(starts)):
+            rows = np.arange(begin, end, dtype=np.int32)
+            maps[c, pairs[begin:end, 0]] = rows
+            maps[c, pairs[begin:end, 1]] = rows
+        self.colour_spring = wp.array(maps.reshape(-1), dtype=int, device=self.device)
+        self.sweeps = self.colour_count * self.iterations
+
+    def _parameter_arrays(self, scenes, initial_velocities) -> dict:
+        """name -> array with requires_grad: per world (scalars), (W, 3) per type, or per particle."""
+        def array(values, dtype=float):
+            return wp.array(values, dtype=dtype, device=self.device, requires_grad=True)
+
+        materials = [sc.cloth.material for sc in scenes]
+        velocities = np.zeros((self.count, 3), dtype=np.float32) if initial_velocities is None \
+            else np.asarray(initial_velocities, dtype=np.float32)
+        return {
+            "stiffness": array(np.array([[m.stiffness(t) for t in _TYPES] for m in materials]).reshape(-1)),
+            "damping": array(np.array([[m.damping(t) for t in _TYPES] for m in materials]).reshape(-1)),
+            "density": array([m.density for m in materials]),
+            "air_damping": array([m.air_damping for m in materials]),
+            "thickness": array([m.thickness for m in materials]),
+            "ground_friction": array([sc.ground_friction for sc in scenes]),
+            "wind": array(np.array([sc.wind for sc in scenes], dtype=np.float32), wp.vec3),
+            "initial_positions": array(self.model.initial_positions, wp.vec3),
+            "initial_velocities": array(velocities, wp.vec3),
+        }
+
+    # --- running ------------------------------------------------------------------------------
+    def derive(self, x0: wp.array, v0: wp.array) -> None:
+        """Per-particle inverse mass and drag and per-world floor from the parameters; the first State into x0, v0."""
+        p = self.parameters
+        model = self.model
+        wp.launch(diff_step.derive_particle_parameters, self.count,
+                  [self.world_particles, self.scene_mass, self.scene_density, self.area, self.free,
+                   float(model.ground_height), p["density"], p["air_damping"], p["thickness"]],
+                  [self.inv_mass, self.drag, self.floor], device=self.device)
+        wp.launch(diff_step.start_state, self.count, [self.free, p["initial_positions"], p["initial_velocities"]],
+                  [x0, v0], device=self.device)
+
+    def step_arrays(self, requires_grad: bool) -> StepArrays:
+        return StepArrays(self.count, self.sweeps, self.device, requires_grad)
+
+    def step(self, x: wp.array, v: wp.array, out: StepArrays) -> StepArrays:
+        """One symplectic-Euler step from (x, v) into ``out`` (its force array must be zero). Returns ``out``."""
+        p = self.parameters
+        model, device, count = self.model, self.device, self.count
+        wp.launch(diff_step.spring_forces, self.spring_count,
+                  [model.spring_indices, model.spring_rest_length, self.spring_coefficient, x, v,
+                   p["stiffness"], p["damping"]], [out.force], device=device)
+        wp.launch(diff_step.integrate_particles, count,
+                  [self.world_particles, self.free, model.gravity, model.ground_enabled, x, v, p["wind"],
+                   self.pin_velocity, out.force, self.inv_mass, self.drag, self.floor, p["ground_friction"], self.dt],
+                  [out.x_predicted, out.v_predicted], device=device)
+        if not self.sweeps:
+            return out
+        limit = [model.limit_indices, model.limit_rest_length, self.colour_spring]
+        if device.is_cpu:
+            wp.launch(diff_step.shorten_all_colours, 1,
+                      [*limit, self.colour_count, self.inv_mass, self.max_stretch, 2, self.sweeps], [out.rows],
+                      device=device)
+        else:
+            for k in range(self.sweeps):
+                wp.launch(diff_step.shorten_colour, count,
+                          [*limit, (k % self.colour_count) * count, out.rows[2 + k], self.inv_mass, self.max_stretch],
+                          [out.rows[3 + k]], device=device)
+        wp.launch(diff_step.correct_velocities, count,
+                  [self.world_particles, self.free, model.ground_enabled, out.x_predicted, out.v_predicted,
+                   out.x_limited, self.floor, p["ground_friction"], 1.0 / self.dt], [out.x, out.v], device=device)
+        return out
+
+    def copy_state(self, x_in, v_in, x_out, v_out) -> None:
+        """x_out, v_out = x_in, v_in (a checkpoint), recorded on a tape if one is active."""
+        wp.launch(diff_step.copy_state, self.count, [x_in, v_in], [x_out, v_out], device=self.device)
+
+    def gradients(self, names, world_axis: bool) -> dict:
+        """name -> the parameter's gradient, shaped as the field: a float per world (W,) or scalar, (n, 3), (3,)."""
+        p = self.parameters
+        W, n = self.world_count, self.world_particles
+        out = {}
+        for name in names:
+            if name in ("initial_positions", "initial_velocities"):
+                grad = p[name].grad.numpy().reshape(W, n, 3)
+            elif name == "wind":
+                grad = p[name].grad.numpy().reshape(W, 3)
+            elif name[:2] in ("k_", "d_"):
+                table = p["stiffness" if name[0] == "k" else "damping"].grad.numpy().reshape(W, 3)
+                grad = table[:, _TYPES.index(name[2:])]
+            else:
+                grad = p[name].grad.numpy().reshape(W)
+            grad = np.array(grad, dtype=np.float64 if grad.ndim == 1 else np.float32)
+            out[name] = grad if world_axis else (float(grad[0]) if grad.ndim == 1 else grad[0])
+        return out
+
+
+def scenes_of(scene, name: str = "scene") -> list:
+    """A Scene or a non-empty list of Scenes as a list, else ConfigurationError naming ``name``."""
+    scenes = [scene] if isinstance(scene, Scene) else list(scene) if isinstance(scene, (list, tuple)) else None
+    if not scenes or not all(isinstance(sc, Scene) for sc in scenes):
+        raise ConfigurationError(f"{name} must be a warp_cloth.Scene or a non-empty list of them, "
+                                 f"got {type(scene).__name__}")
+    return scenes
