@@ -192,6 +192,31 @@ class Problem:
         """x_out, v_out = x_in, v_in (a checkpoint), recorded on a tape if one is active."""
         wp.launch(diff_step.copy_state, self.count, [x_in, v_in], [x_out, v_out], device=self.device)
 
+    def _slot(self, name: str):
+        """(array, indices of that name's entries): a scalar field is one entry per world."""
+        W = self.world_count
+        if name[:2] in ("k_", "d_") and name in MATERIAL_FIELDS:
+            table = self.parameters["stiffness" if name[0] == "k" else "damping"]
+            return table, np.arange(W) * 3 + _TYPES.index(name[2:])
+        return self.parameters[name], np.arange(W)
+
+    def value(self, name: str) -> np.ndarray:
+        """A scalar parameter's current value per world, (W,)."""
+        array, rows = self._slot(name)
+        return array.numpy()[rows].astype(np.float64)
+
+    def set_value(self, name: str, values) -> None:
+        """Set a scalar parameter (a float for every world, or one per world) for the next run."""
+        array, rows = self._slot(name)
+        current = array.numpy().copy()
+        current[rows] = values
+        array.assign(current)
+
+    def zero_gradients(self) -> None:
+        """Zero every parameter's and derived array's gradient (before a run that reuses this Problem)."""
+        for array in (*self.parameters.values(), self.inv_mass, self.drag, self.floor):
+            array.grad.zero_()
+
     def gradients(self, names, world_axis: bool) -> dict:
         """name -> the parameter's gradient, shaped as the field: a float per world (W,) or scalar, (n, 3), (3,)."""
         p = self.parameters
