@@ -12,7 +12,7 @@ projection, friction's stick/slip switch, the strain limiter's active set) the d
 of the branch taken: see kernels/diff_step.py.
 """
 
-from .fit import FITTABLE, FitResult, fit
+from .fitting import FITTABLE, FitResult, fit
 from .losses import ChamferLoss, KeypointLoss, Loss, PositionLoss
 from .problem import MATERIAL_FIELDS, PARAMETERS
 from .run import DIFFERENTIABLE_INTEGRATORS, memory_estimate, value_and_grad
