@@ -148,3 +148,19 @@ def test_scenes_with_colliders_or_grippers_are_refused_by_name():
 def test_differentiable_kernels_compile_for_cuda(module, tmp_path):
     paths = wp.compile_aot_module(module, arch=90, module_dir=str(tmp_path))
     assert paths and all(path.stat().st_size > 0 for path in paths)
+
+
+def test_the_gpus_launch_per_colour_gives_the_cpus_gradients(monkeypatch):
+    """The CUDA path (one shorten_colour launch per sweep and colour) run on the CPU against the serial sweep."""
+    scene = hanging_scene()
+    velocities = moving_velocities(scene, 0.2)
+    loss = wc.diff.PositionLoss(scene.cloth.positions + 0.01, times=[0.02, 0.04])
+    run = {"duration": 0.04, "dt": DT, "device": "cpu", "initial_velocities": velocities}
+    serial_value, serial = wc.diff.value_and_grad(scene, loss, ALL, **run)
+    # Problem sets serial_strain_limit = device.is_cpu; a property that ignores that and says False.
+    monkeypatch.setattr(diff_problem.Problem, "serial_strain_limit", property(lambda self: False, lambda self, v: None),
+                        raising=False)
+    value, grads = wc.diff.value_and_grad(scene, loss, ALL, **run)
+    assert value == pytest.approx(serial_value, rel=1e-6)
+    for name in ALL:
+        np.testing.assert_allclose(grads[name], serial[name], rtol=1e-4, atol=1e-9, err_msg=name)

@@ -19,6 +19,7 @@ from ..kernels import diff_step
 from ..materials import SPRING_TYPES
 from ..model import Model
 from ..scene import Scene
+from .replay import Replayed
 
 __all__ = ["MATERIAL_FIELDS", "PARAMETERS", "Problem", "StepArrays"]
 
@@ -95,6 +96,9 @@ class Problem:
         self.inv_mass = self._zeros(count, float)
         self.drag = self._zeros(count, float)
         self.floor = self._zeros(self.world_count, float)
+        self._replays = None  # the step's launches, recorded on its first call
+        self.serial_strain_limit = self.device.is_cpu
+        """Strain-limit sweeps in one thread (the CPU's way) or one launch per colour (the GPU's); same arithmetic."""
 
     # --- construction -------------------------------------------------------------------------
     def _zeros(self, count, dtype):
@@ -160,33 +164,57 @@ class Problem:
     def step_arrays(self, requires_grad: bool) -> StepArrays:
         return StepArrays(self.count, self.sweeps, self.device, requires_grad)
 
-    def step(self, x: wp.array, v: wp.array, out: StepArrays) -> StepArrays:
-        """One symplectic-Euler step from (x, v) into ``out`` (its force array must be zero). Returns ``out``."""
-        p = self.parameters
-        model, device, count = self.model, self.device, self.count
-        wp.launch(diff_step.spring_forces, self.spring_count,
-                  [model.spring_indices, model.spring_rest_length, self.spring_coefficient, x, v,
-                   p["stiffness"], p["damping"]], [out.force], device=device)
-        wp.launch(diff_step.integrate_particles, count,
-                  [self.world_particles, self.free, model.gravity, model.ground_enabled, x, v, p["wind"],
-                   self.pin_velocity, out.force, self.inv_mass, self.drag, self.floor, p["ground_friction"], self.dt],
-                  [out.x_predicted, out.v_predicted], device=device)
+    def step(self, x: wp.array, v: wp.array, out: StepArrays, tape=None) -> StepArrays:
+        """One symplectic-Euler step from (x, v) into ``out`` (its force row must be zero). Returns ``out``.
+
+        With ``tape`` each launch's adjoint is recorded on it (``replay.Replayed``).
+        """
+        if self._replays is None:
+            self._replays = self._record_step(x, v, out)
+        kernels = self._replays
+        kernels["springs"](tape, x=x, v=v, force=out.force)
+        kernels["integrate"](tape, x_in=x, v_in=v, force=out.force, x_out=out.x_predicted, v_out=out.v_predicted)
         if not self.sweeps:
             return out
-        limit = [model.limit_indices, model.limit_rest_length, self.colour_spring]
-        if device.is_cpu:
-            wp.launch(diff_step.shorten_all_colours, 1,
-                      [*limit, self.colour_count, self.inv_mass, self.max_stretch, 2, self.sweeps], [out.rows],
-                      device=device)
+        if "limit" in kernels:
+            kernels["limit"](tape, rows=out.rows)
         else:
             for k in range(self.sweeps):
-                wp.launch(diff_step.shorten_colour, count,
-                          [*limit, (k % self.colour_count) * count, out.rows[2 + k], self.inv_mass, self.max_stretch],
-                          [out.rows[3 + k]], device=device)
-        wp.launch(diff_step.correct_velocities, count,
-                  [self.world_particles, self.free, model.ground_enabled, out.x_predicted, out.v_predicted,
-                   out.x_limited, self.floor, p["ground_friction"], 1.0 / self.dt], [out.x, out.v], device=device)
+                kernels[k](tape, x_in=out.rows[2 + k], x_out=out.rows[3 + k])
+        kernels["correct"](tape, x_predicted=out.x_predicted, v_predicted=out.v_predicted, x_limited=out.x_limited,
+                           x_out=out.x, v_out=out.v)
         return out
+
+    def _record_step(self, x, v, out) -> dict:
+        """The step's launches, recorded once with this step's arrays (later steps change only those)."""
+        p = self.parameters
+        model, device, count = self.model, self.device, self.count
+        kernels = {
+            "springs": Replayed(diff_step.spring_forces, self.spring_count,
+                                [model.spring_indices, model.spring_rest_length, self.spring_coefficient, x, v,
+                                 p["stiffness"], p["damping"]], [out.force], device),
+            "integrate": Replayed(diff_step.integrate_particles, count,
+                                  [self.world_particles, self.free, model.gravity, model.ground_enabled, x, v,
+                                   p["wind"], self.pin_velocity, out.force, self.inv_mass, self.drag, self.floor,
+                                   p["ground_friction"], self.dt], [out.x_predicted, out.v_predicted], device),
+        }
+        if not self.sweeps:
+            return kernels
+        limit = [model.limit_indices, model.limit_rest_length, self.colour_spring]
+        if self.serial_strain_limit:  # every sweep in one thread: one launch instead of one per colour and sweep
+            kernels["limit"] = Replayed(diff_step.shorten_all_colours, 1,
+                                        [*limit, self.colour_count, self.inv_mass, self.max_stretch, 2, self.sweeps],
+                                        [out.rows], device)
+        else:
+            for k in range(self.sweeps):
+                kernels[k] = Replayed(diff_step.shorten_colour, count,
+                                      [*limit, (k % self.colour_count) * count, out.rows[2 + k], self.inv_mass,
+                                       self.max_stretch], [out.rows[3 + k]], device)
+        kernels["correct"] = Replayed(diff_step.correct_velocities, count,
+                                      [self.world_particles, self.free, model.ground_enabled, out.x_predicted,
+                                       out.v_predicted, out.x_limited, self.floor, p["ground_friction"],
+                                       1.0 / self.dt], [out.x, out.v], device)
+        return kernels
 
     def copy_state(self, x_in, v_in, x_out, v_out) -> None:
         """x_out, v_out = x_in, v_in (a checkpoint), recorded on a tape if one is active."""

@@ -133,7 +133,7 @@ def _run_and_differentiate(problem: Problem, plan: LossPlan, steps: int, every: 
                 plan.apply(0, x, loss)
             end_x, end_v = x, v
             for t in range(a + 1, b + 1):
-                out = problem.step(end_x, end_v, problem.step_arrays(requires_grad=True))
+                out = problem.step(end_x, end_v, problem.step_arrays(requires_grad=True), tape)
                 end_x, end_v = out.x, out.v
                 if t in plan.steps:
                     plan.apply(t, end_x, loss)

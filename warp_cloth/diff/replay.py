@@ -1,0 +1,60 @@
+"""Kernels launched once per step with a few arguments changing: packed once, replayed, adjoints on the tape.
+
+``wp.launch`` packs every argument of every launch, and a tape packs them again (with their
+gradients) for the backward pass; for a small cloth that Python work is most of a step. A
+``Replayed`` kernel records its forward and adjoint launches once (``record_cmd``) and, per call,
+sets only the arguments that change (the step's State arrays); the backward launch is recorded on
+the tape as one callable that sets the same arrays and their gradients, then launches the adjoint.
+"""
+
+from __future__ import annotations
+
+import warp as wp
+
+__all__ = ["Replayed"]
+
+
+def _gradient(value):
+    return value.grad if isinstance(value, wp.array) else None
+
+
+class Replayed:
+    """``kernel`` over ``dim`` threads with ``inputs`` and ``outputs`` (the first call's), to be replayed.
+
+    Args of ``__call__``: ``tape`` (a wp.Tape to record the adjoint on, or None) and the changed
+    arguments by name; every other argument keeps its recorded value. Arrays named in a call must
+    carry gradients when ``tape`` is given.
+    """
+
+    def __init__(self, kernel, dim, inputs: list, outputs: list, device):
+        self.index = {arg.label: i for i, arg in enumerate(kernel.adj.args)}
+        self.forward = wp.launch(kernel, dim, inputs, outputs, device=device, record_cmd=True)
+        self._inputs, self._outputs, self._device, self._dim, self._kernel = inputs, outputs, device, dim, kernel
+        self._adjoint = None
+
+    def _adjoint_launch(self):
+        """The adjoint launch, recorded on first use with the fixed arguments' gradients."""
+        if self._adjoint is None:
+            self._adjoint = wp.launch(
+                self._kernel, self._dim, self._inputs, self._outputs,
+                adj_inputs=[_gradient(a) for a in self._inputs], adj_outputs=[_gradient(a) for a in self._outputs],
+                adjoint=True, device=self._device, record_cmd=True)
+        return self._adjoint
+
+    def __call__(self, tape, **changed) -> None:
+        index = self.index
+        for name, value in changed.items():
+            self.forward.set_param_at_index(index[name], value)
+        self.forward.launch()
+        if tape is None:
+            return
+        adjoint = self._adjoint_launch()
+
+        def backward():
+            for name, value in changed.items():
+                adjoint.set_param_at_index(index[name], value)
+                if isinstance(value, wp.array):
+                    adjoint.set_param_at_index(index[name], value.grad, adjoint=True)
+            adjoint.launch()
+
+        tape.record_func(backward, [v for v in changed.values() if isinstance(v, wp.array)])
