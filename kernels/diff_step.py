@@ -6,7 +6,8 @@ without adjoints; these are their twins for ``wp.Tape``. One step is
 ``spring_forces`` (one thread per spring, atomic sums: the adjoint of an atomic add is a read)
 -> ``integrate_particles`` (drag towards the wind, gravity, pins, ground contact)
 -> for each strain-limit sweep and colour, ``shorten_colour`` (x_in -> x_out, one thread per particle;
-   on the CPU ``shorten_all_colours`` runs every sweep in one launch, each into its own row)
+   on the CPU ``shorten_all_colours`` runs every sweep in one launch, each into its own row of a scratch
+   array that the backward pass fills again, step by step, before it differentiates the sweeps)
 -> ``correct_velocities`` (v += (x - x_predicted) / dt, ground contact again).
 
 The arithmetic per particle and spring is the forward kernels' (Provot's correction, the ground's
@@ -263,30 +264,44 @@ def shorten_all_colours(
     limit_rest_length: wp.array(dtype=float),
     colour_spring: wp.array(dtype=int),
     colour_count: int,
+    # State in: positions after the Euler update
+    x_predicted: wp.array(dtype=wp.vec3),
     # In:
     inv_mass: wp.array(dtype=float),
     max_stretch: float,
-    first: int,
     sweeps: int,
-    # State out: row first holds the positions to limit; rows first + 1 .. first + sweeps get each colour's result
+    # State out: row 0 a copy of x_predicted, row k + 1 = colour (k mod C) applied to row k
     rows: wp.array2d(dtype=wp.vec3),
 ):
-    """Every sweep and colour in one thread (launch dim 1, the CPU's way): row k + 1 = colour (k mod C) of row k.
+    """Every sweep and colour in one thread (launch dim 1, the CPU's way), each row written once.
 
-    The same arithmetic as ``shorten_colour`` launched once per colour, each row written once.
+    The same arithmetic as ``copy_positions`` then ``shorten_colour`` launched once per colour.
     """
     count = rows.shape[1]
+    for p in range(count):
+        rows[0, p] = x_predicted[p]
     for k in range(sweeps):
-        source = first + k
         offset = (k % colour_count) * count
         for p in range(count):
-            xp = rows[source, p]
+            xp = rows[k, p]
             s = colour_spring[offset + p]
             if s >= 0:
                 ij = limit_indices[s]
                 xp = provot_position(limit_indices, limit_rest_length, inv_mass, max_stretch, s, p, xp,
-                                     rows[source, ij[0]], rows[source, ij[1]])
-            rows[source + 1, p] = xp
+                                     rows[k, ij[0]], rows[k, ij[1]])
+            rows[k + 1, p] = xp
+
+
+@wp.kernel
+def copy_positions(
+    # State in:
+    x_in: wp.array(dtype=wp.vec3),
+    # State out:
+    x_out: wp.array(dtype=wp.vec3),
+):
+    """x_out = x_in (the strain limiter's first row, on the GPU's path)."""
+    p = wp.tid()
+    x_out[p] = x_in[p]
 
 
 @wp.kernel

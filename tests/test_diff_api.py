@@ -96,13 +96,14 @@ def test_memory_estimate_is_what_a_taped_segment_holds(monkeypatch):
         assert estimate["steps"] == 30
         assert sum(held) == 30 * estimate["bytes_per_step"]  # every taped step allocated once
         assert held[0] == estimate["bytes_per_step"]
-    # 12 particles x 8 colours x 8 sweeps: 69 rows of vec3 and their gradients per step.
-    assert estimate["bytes_per_step"] == (5 + 8 * 8) * 12 * 12 * 2
+    # 12 particles: 5 rows of vec3 and their gradients per step; the 8 x 8 sweep rows once, shared.
+    assert estimate["bytes_per_step"] == 5 * 12 * 12 * 2
+    assert estimate["scratch_bytes"] == (8 * 8 + 1) * 12 * 12 * 2
     whole = wc.diff.memory_estimate(scene, **run)
-    assert whole["peak_bytes"] == 30 * whole["bytes_per_step"]
-    assert estimate["peak_bytes"] < whole["peak_bytes"] / 2
+    assert whole["peak_bytes"] == 30 * whole["bytes_per_step"] + whole["scratch_bytes"]
+    assert estimate["peak_bytes"] < whole["peak_bytes"]
     unlimited = wc.diff.memory_estimate(scene, strain_limit=None, **run)
-    assert unlimited["bytes_per_step"] == 3 * 12 * 12 * 2
+    assert unlimited["bytes_per_step"] == 3 * 12 * 12 * 2 and unlimited["scratch_bytes"] == 0
 
 
 @pytest.mark.parametrize("arguments, words", [

@@ -33,31 +33,29 @@ PARAMETERS = (*MATERIAL_FIELDS, "ground_friction", "initial_positions", "initial
 
 
 class StepArrays:
-    """The arrays one step writes (each element once), as rows of one (rows, N) array of vec3.
+    """The arrays one step keeps (each element written once), as rows of one (rows, N) array of vec3.
 
-    Rows: 0 spring forces [N], 1 velocities and 2 positions after the Euler update, then one row of
-    positions per strain-limit sweep and colour, then the step's end positions and velocities.
-    Without strain limiting the end is rows 2 and 1. With ``requires_grad`` a gradient array of
-    the same size comes with it (what a tape needs).
+    Rows: 0 spring forces [N], 1 velocities and 2 positions after the Euler update, 3 and 4 the
+    step's end positions and velocities (without strain limiting the end is rows 2 and 1). The
+    strain limiter's sweeps are not kept: they go to the Problem's one scratch array, which the
+    backward pass fills again for each step before differentiating them. With ``requires_grad`` a
+    gradient array of the same size comes with it (what a tape needs).
     """
 
-    def __init__(self, count: int, sweeps: int, device, requires_grad: bool):
-        self.sweeps = sweeps
-        self.rows = wp.zeros((self.row_count(sweeps), count), dtype=wp.vec3, device=device,
+    def __init__(self, count: int, limiting: bool, device, requires_grad: bool):
+        self.rows = wp.zeros((self.row_count(limiting), count), dtype=wp.vec3, device=device,
                              requires_grad=requires_grad)
         self.force, self.v_predicted, self.x_predicted = self.rows[0], self.rows[1], self.rows[2]
-        self.x_limited = self.rows[2 + sweeps]
-        self.x, self.v = (self.rows[3 + sweeps], self.rows[4 + sweeps]) if sweeps else (self.x_predicted,
-                                                                                      self.v_predicted)
+        self.x, self.v = (self.rows[3], self.rows[4]) if limiting else (self.x_predicted, self.v_predicted)
 
     @staticmethod
-    def row_count(sweeps: int) -> int:
-        return 3 + (sweeps + 2 if sweeps else 0)
+    def row_count(limiting: bool) -> int:
+        return 5 if limiting else 3
 
     @staticmethod
-    def nbytes(count: int, sweeps: int, requires_grad: bool) -> int:
+    def nbytes(count: int, limiting: bool, requires_grad: bool) -> int:
         """Bytes one step's arrays hold (values and, with ``requires_grad``, gradients)."""
-        return StepArrays.row_count(sweeps) * count * 12 * (2 if requires_grad else 1)
+        return StepArrays.row_count(limiting) * count * 12 * (2 if requires_grad else 1)
 
 
 class Problem:
@@ -128,6 +126,10 @@ class Problem:
             maps[c, pairs[begin:end, 1]] = rows
         self.colour_spring = wp.array(maps.reshape(-1), dtype=int, device=self.device)
         self.sweeps = self.colour_count * self.iterations
+        # Row 0 the positions to limit, row k + 1 those after sweep-colour k; shared by every step.
+        self.sweep_rows = wp.zeros((self.sweeps + 1, self.count), dtype=wp.vec3, device=self.device,
+                                   requires_grad=True) if self.sweeps else None
+        self.x_limited = self.sweep_rows[self.sweeps] if self.sweeps else None
 
     def _parameter_arrays(self, scenes, initial_velocities) -> dict:
         """name -> array with requires_grad: per world (scalars), (W, 3) per type, or per particle."""
@@ -162,7 +164,7 @@ class Problem:
                   [x0, v0], device=self.device)
 
     def step_arrays(self, requires_grad: bool) -> StepArrays:
-        return StepArrays(self.count, self.sweeps, self.device, requires_grad)
+        return StepArrays(self.count, bool(self.sweeps), self.device, requires_grad)
 
     def step(self, x: wp.array, v: wp.array, out: StepArrays, tape=None) -> StepArrays:
         """One symplectic-Euler step from (x, v) into ``out`` (its force row must be zero). Returns ``out``.
@@ -176,13 +178,18 @@ class Problem:
         kernels["integrate"](tape, x_in=x, v_in=v, force=out.force, x_out=out.x_predicted, v_out=out.v_predicted)
         if not self.sweeps:
             return out
-        if "limit" in kernels:
-            kernels["limit"](tape, rows=out.rows)
-        else:
-            for k in range(self.sweeps):
-                kernels[k](tape, x_in=out.rows[2 + k], x_out=out.rows[3 + k])
-        kernels["correct"](tape, x_predicted=out.x_predicted, v_predicted=out.v_predicted, x_limited=out.x_limited,
-                           x_out=out.x, v_out=out.v)
+        kernels["limit"](tape, x_predicted=out.x_predicted)
+        if tape is None:
+            kernels["correct"](None, x_predicted=out.x_predicted, v_predicted=out.v_predicted, x_out=out.x, v_out=out.v)
+            return out
+
+        def sweep_again():
+            # The scratch rows hold a later step's sweeps: run this step's again, with zero gradients.
+            kernels["limit"](None, x_predicted=out.x_predicted)
+            self.sweep_rows.grad.zero_()
+
+        kernels["correct"](tape, before_backward=sweep_again, x_predicted=out.x_predicted,
+                           v_predicted=out.v_predicted, x_out=out.x, v_out=out.v)
         return out
 
     def _record_step(self, x, v, out) -> dict:
@@ -201,18 +208,20 @@ class Problem:
         if not self.sweeps:
             return kernels
         limit = [model.limit_indices, model.limit_rest_length, self.colour_spring]
+        rows = self.sweep_rows
         if self.serial_strain_limit:  # every sweep in one thread: one launch instead of one per colour and sweep
             kernels["limit"] = Replayed(diff_step.shorten_all_colours, 1,
-                                        [*limit, self.colour_count, self.inv_mass, self.max_stretch, 2, self.sweeps],
-                                        [out.rows], device)
+                                        [*limit, self.colour_count, out.x_predicted, self.inv_mass, self.max_stretch,
+                                         self.sweeps], [rows], device)
         else:
-            for k in range(self.sweeps):
-                kernels[k] = Replayed(diff_step.shorten_colour, count,
-                                      [*limit, (k % self.colour_count) * count, out.rows[2 + k], self.inv_mass,
-                                       self.max_stretch], [out.rows[3 + k]], device)
+            first = Replayed(diff_step.copy_positions, count, [out.x_predicted], [rows[0]], device)
+            colours = [Replayed(diff_step.shorten_colour, count,
+                                [*limit, (k % self.colour_count) * count, rows[k], self.inv_mass, self.max_stretch],
+                                [rows[k + 1]], device) for k in range(self.sweeps)]
+            kernels["limit"] = _Sequence(first, colours)
         kernels["correct"] = Replayed(diff_step.correct_velocities, count,
                                       [self.world_particles, self.free, model.ground_enabled, out.x_predicted,
-                                       out.v_predicted, out.x_limited, self.floor, p["ground_friction"],
+                                       out.v_predicted, self.x_limited, self.floor, p["ground_friction"],
                                        1.0 / self.dt], [out.x, out.v], device)
         return kernels
 
@@ -263,6 +272,18 @@ class Problem:
             grad = np.array(grad, dtype=np.float64 if grad.ndim == 1 else np.float32)
             out[name] = grad if world_axis else (float(grad[0]) if grad.ndim == 1 else grad[0])
         return out
+
+
+class _Sequence:
+    """The GPU's strain limiter: the first row's copy, then one launch per sweep and colour (fixed rows)."""
+
+    def __init__(self, first: Replayed, colours: list):
+        self.first, self.colours = first, colours
+
+    def __call__(self, tape, x_predicted) -> None:
+        self.first(tape, x_in=x_predicted)
+        for colour in self.colours:
+            colour(tape)
 
 
 def scenes_of(scene, name: str = "scene") -> list:

@@ -21,8 +21,9 @@ def _gradient(value):
 class Replayed:
     """``kernel`` over ``dim`` threads with ``inputs`` and ``outputs`` (the first call's), to be replayed.
 
-    Args of ``__call__``: ``tape`` (a wp.Tape to record the adjoint on, or None) and the changed
-    arguments by name; every other argument keeps its recorded value. Arrays named in a call must
+    Args of ``__call__``: ``tape`` (a wp.Tape to record the adjoint on, or None), ``before_backward``
+    (called first when the adjoint runs: to refill scratch inputs), and the changed arguments by
+    name; every other argument keeps its recorded value. Arrays named in a call must
     carry gradients when ``tape`` is given.
     """
 
@@ -41,7 +42,7 @@ class Replayed:
                 adjoint=True, device=self._device, record_cmd=True)
         return self._adjoint
 
-    def __call__(self, tape, **changed) -> None:
+    def __call__(self, tape, before_backward=None, **changed) -> None:
         index = self.index
         for name, value in changed.items():
             self.forward.set_param_at_index(index[name], value)
@@ -51,6 +52,8 @@ class Replayed:
         adjoint = self._adjoint_launch()
 
         def backward():
+            if before_backward is not None:
+                before_backward()
             for name, value in changed.items():
                 adjoint.set_param_at_index(index[name], value)
                 if isinstance(value, wp.array):

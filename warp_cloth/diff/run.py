@@ -185,20 +185,23 @@ def memory_estimate(scene, *, duration: float, dt: float, strain_limit: float | 
                     strain_limit_iterations: int = _DEFAULT_ITERATIONS, checkpoint_every: int | None = None) -> dict:
     """Device bytes a ``value_and_grad`` run holds for its tape, from the arrays it allocates per step.
 
-    Returns ``bytes_per_step`` (one taped step: forces, Euler update, one position array per
-    strain-limit sweep and colour, the end State, each with its gradient), ``steps``,
-    ``taped_steps`` (steps alive at once: all, or ``checkpoint_every``), ``checkpoint_bytes``
-    (saved States) and ``peak_bytes`` (taped steps plus checkpoints; the Model and loss arrays,
-    a few arrays of the cloth's size, come on top).
+    Returns ``bytes_per_step`` (one taped step: forces, the Euler update and the end State, each
+    with its gradient), ``steps``, ``taped_steps`` (steps alive at once: all, or
+    ``checkpoint_every``), ``checkpoint_bytes`` (saved States), ``scratch_bytes`` (the strain
+    limiter's rows, one per sweep and colour, shared by all steps) and ``peak_bytes`` (all of
+    these; the Model and loss arrays, a few arrays of the cloth's size, come on top).
     """
     steps = _steps(duration, dt)
     if checkpoint_every is not None:
         checkpoint_every = check_int("checkpoint_every", checkpoint_every, low=1)
     _, problem = _setup(scene, dt, "symplectic_euler", strain_limit, strain_limit_iterations, "cpu", None)
-    per_step = StepArrays.nbytes(problem.count, problem.sweeps, requires_grad=True)
+    limiting = bool(problem.sweeps)
+    per_step = StepArrays.nbytes(problem.count, limiting, requires_grad=True)
     taped = steps if checkpoint_every is None else min(checkpoint_every, steps)
     saved = 0 if checkpoint_every is None else ((steps - 1) // checkpoint_every) * problem.count * 24
-    # Checkpointing also keeps two untaped step buffers for its first run.
-    buffers = 0 if checkpoint_every is None else 2 * StepArrays.nbytes(problem.count, problem.sweeps, False)
+    # The strain limiter's sweep rows (one scratch for all steps) and, with checkpointing, the
+    # two untaped step buffers of its first run.
+    scratch = (problem.sweeps + 1) * problem.count * 24 if limiting else 0
+    buffers = 0 if checkpoint_every is None else 2 * StepArrays.nbytes(problem.count, limiting, False)
     return {"bytes_per_step": per_step, "steps": steps, "taped_steps": taped, "checkpoint_bytes": saved,
-            "peak_bytes": taped * per_step + saved + buffers}
+            "scratch_bytes": scratch, "peak_bytes": taped * per_step + saved + scratch + buffers}
