@@ -96,7 +96,10 @@ def value_and_grad(scene, loss, wrt, *, duration: float, dt: float, integrator: 
         ``{name: gradient}`` shaped as the field (a float, (n, 3) for positions and velocities, (3,)
         for wind; for a list of scenes each with a leading world axis W).
 
-    Scenes may not have grippers or colliders yet. Each world feels its own scene's wind.
+    Scenes may not have grippers or colliders yet. Each world feels its own scene's wind. Over long
+    runs in which the strain limiter holds many springs at their limit the gradient loses accuracy
+    (the branch derivative of a spring at its limit; see the README): check it against a finite
+    difference before trusting a long horizon.
     """
     names = _check_wrt(wrt)
     steps = _steps(duration, dt)
