@@ -14,6 +14,15 @@ import warp as wp
 __all__ = ["Replayed"]
 
 
+def _set(launch, index: int, value, adjoint: bool) -> None:
+    """Set one argument of a recorded launch: an array by its packed form, skipping Warp's type checks (the
+    recorded launch already holds an array of that type there), anything else as Warp packs it."""
+    if isinstance(value, wp.array):
+        launch.set_param_at_index_from_ctype(index, value.__ctype__(), adjoint=adjoint)
+    else:
+        launch.set_param_at_index(index, value, adjoint=adjoint)
+
+
 def _gradient(value):
     return value.grad if isinstance(value, wp.array) else None
 
@@ -44,9 +53,10 @@ class Replayed:
 
     def __call__(self, tape, before_backward=None, **changed) -> None:
         index = self.index
+        forward = self.forward
         for name, value in changed.items():
-            self.forward.set_param_at_index(index[name], value)
-        self.forward.launch()
+            _set(forward, index[name], value, False)
+        forward.launch()
         if tape is None:
             return
         adjoint = self._adjoint_launch()
@@ -55,9 +65,9 @@ class Replayed:
             if before_backward is not None:
                 before_backward()
             for name, value in changed.items():
-                adjoint.set_param_at_index(index[name], value)
+                _set(adjoint, index[name], value, False)
                 if isinstance(value, wp.array):
-                    adjoint.set_param_at_index(index[name], value.grad, adjoint=True)
+                    _set(adjoint, index[name], value.grad, True)  # None (no gradient) packs a null array
             adjoint.launch()
 
         tape.record_func(backward, [v for v in changed.values() if isinstance(v, wp.array)])
