@@ -26,6 +26,7 @@ public modules (each lists its names in ``__all__``):
 | ``tasks`` | ``Hang``, ``Spread``, ``Fold``, ``coverage``, ``run_batch`` |
 | ``vision`` | camera, calibration, rendering, run previews, PNG images, comparison, material fitting |
 | ``dataset`` | the database of simulated states: ``generate``, ``lookup`` |
+| ``diff`` | gradients through a run: ``value_and_grad``, ``PositionLoss``, ``ChamferLoss``, ``KeypointLoss`` |
 | ``executors`` | where batches run (in process, Ray) and the shared ``BatchDriver`` |
 | ``envs`` | Gymnasium vector environments over batched worlds (``make``: ClothFlatten, ClothFold, ClothDrop, Hang) |
 | ``scenefile`` | TOML scene files |
@@ -58,6 +59,7 @@ from . import (  # noqa: E402
     colliders,
     collision,
     dataset,
+    diff,
     envs,
     executors,
     experiments,
@@ -99,8 +101,8 @@ __version__ = "0.1.0"
 
 # The public modules of the table above, reachable as attributes (wc.vision.Camera, wc.tasks.Hang ...);
 # tests/test_public_api.py checks their __all__.
-_PUBLIC_MODULES = (assets, colliders, collision, dataset, envs, executors, experiments, garments, materials, meshes,
-                   options, poses, robots, scenefile, tasks, usd, vision)
+_PUBLIC_MODULES = (assets, colliders, collision, dataset, diff, envs, executors, experiments, garments, materials,
+                   meshes, options, poses, robots, scenefile, tasks, usd, vision)
 
 __all__ = [
     "INTEGRATORS",
