@@ -79,6 +79,9 @@ def test_worlds_must_share_topology_and_world_constants():
         wc.Simulator([a, wc.Scene(wc.Cloth.grid(nx=4, ny=4, spacing=0.1))], device="cpu")
     with pytest.raises(wc.ConfigurationError, match="gravity"):
         wc.Simulator([a, wc.Scene(wc.Cloth.grid(nx=3, ny=3, spacing=0.1), gravity=(0, 0, -1))], device="cpu")
+    # One wind per Simulator: a second world's own wind would be dropped in silence (wc.diff takes one per world).
+    with pytest.raises(wc.ConfigurationError, match=r"scene 1 of the batch has wind \(1.0, 0.0, 0.0\)"):
+        wc.Simulator([a, wc.Scene(wc.Cloth.grid(nx=3, ny=3, spacing=0.1), wind=(1, 0, 0))], device="cpu")
     sim = wc.Simulator([a, wc.Scene(wc.Cloth.grid(nx=3, ny=3, spacing=0.1))], device="cpu")
     with pytest.raises(wc.ConfigurationError, match=r"world must be an integer in 0\.\.1"):
         sim.positions(world=2)

@@ -125,6 +125,11 @@ class Simulator:
         )
         self._buffers = (self.model.state(), self.model.state())
         self._states = list(self._buffers)  # [current, next], swapped every substep
+        for w, scene in enumerate(scenes[1:], start=1):  # one wind per Control: another would be dropped in silence
+            if tuple(scene.wind) != tuple(scenes[0].wind):
+                raise ConfigurationError(f"scene {w} of the batch has wind {tuple(scene.wind)}, world 0 has "
+                                         f"{tuple(scenes[0].wind)}; the worlds of one Simulator share one wind "
+                                         "(sim.control.set_wind): run the others in a Simulator of their own")
         self.control = self.model.control(scenes[0].wind)
         self._inv_mass_host = self.model.inv_mass_host.copy()  # host copy of control.inv_mass
         self._extremes = wp.zeros(2, dtype=float, device=self.device)
