@@ -12,12 +12,14 @@ environments are the worlds of one Simulator; ``make_env`` one ``gymnasium.Env``
 | module | what lives there |
 |---|---|
 | ``tasks`` | ``ClothFlatten``, ``ClothFold``, ``ClothDrop`` (SoftGym's, cited), ``Hang`` (the paper's), ``TASKS`` |
+| ``handling`` | ``Unfold`` (lowest-point regrasping) and ``Spread`` (two arms), the paper's next steps |
+| ``garments`` | towel, shirt and pants flat on the floor, their key points and unfold targets |
 | ``rewards`` | SoftGym's measures: ``covered_area``, ``fold_measures``, ``drop_distance`` |
 | ``actions`` | the "picker" and "pick_place" action modes |
 | ``observations`` | "keypoints", "positions", "pickers", "depth", "silhouette" |
 | ``picker`` | ``Pickers``: pick, carry and release particles per world through the Control |
 | ``vector``, ``single`` | ``ClothVectorEnv``, ``ClothEnv`` |
-| ``scripted`` | a scripted policy per task and ``evaluate`` (success rates over seeded episodes) |
+| ``scripted``, ``regrasp`` | a scripted policy per task and ``evaluate`` (success rates over seeded episodes) |
 """
 
 from __future__ import annotations
@@ -45,7 +47,7 @@ def _task(name: str, task_options: dict):
         raise ConfigurationError(f"{name}: {error}; see help(wc.envs.tasks.{name}) for its options") from None
 
 
-_ENV_KEYWORDS = ("render_mode", "sim_options", "image_size", "render_size")
+_ENV_KEYWORDS = ("render_mode", "sim_options", "image_size", "render_size", "camera_noise")
 
 
 def _split(options: dict) -> tuple:
@@ -61,7 +63,8 @@ def make(name: str, num_envs: int, *, device=None, observation="keypoints", acti
     action: "picker" (SoftGym's PickerPickPlace: [x, y, z, pick] per picker) or "pick_place"
     ([pick_x, pick_y, place_x, place_y] per picker). seed: the first ``reset``'s seed when it is given
     none. Also ``render_mode`` ("rgb_array", "depth_array"), ``sim_options`` (Simulator keywords),
-    ``image_size``, ``render_size`` [px]; every other keyword is the task's (``help(wc.envs.tasks.<name>)``).
+    ``image_size``, ``render_size`` [px], ``camera_noise`` ((position [m], angle [rad]) standard deviations
+    of each world's camera pose, drawn per episode); every other keyword is the task's (``help(wc.envs.tasks.<name>)``).
     """
     from .vector import ClothVectorEnv
 

@@ -50,19 +50,39 @@ class Observer:
         parts = {name: shapes[name] for name in self.names}
         self.space = parts[self.names[0]] if len(self.names) == 1 else spaces.Dict(parts)
 
-    def camera(self, size: int) -> Camera:
-        """The top-down camera over the origin, ``size`` x ``size`` pixels (image up is +y)."""
+    def camera(self, size: int, pose: dict | None = None) -> Camera:
+        """The top-down camera over the origin, ``size`` x ``size`` pixels (image up is +y); ``pose`` (a
+        world's ``camera_noise`` draw: ``eye``, ``target``, ``up`` offsets) moves it."""
         height = self.task.camera_height()
-        return Camera.looking_at(eye=(0.0, 0.0, height), target=(0.0, 0.0, 0.0), width=size, height=size,
-                                 fov_deg=FOV_DEG, up=(0.0, 1.0, 0.0))
+        eye, target, up = np.array([0.0, 0.0, height]), np.zeros(3), np.array([0.0, 1.0, 0.0])
+        if pose is not None:
+            eye, target, up = eye + pose["eye"], target + pose["target"], pose["up"]
+        return Camera.looking_at(eye=tuple(eye), target=tuple(target), width=size, height=size, fov_deg=FOV_DEG,
+                                 up=tuple(up))
+
+    def draw_pose(self, rng: np.random.Generator, noise: tuple) -> dict:
+        """One world's camera pose noise: the eye moved by N(0, noise[0]^2) [m] on each axis, the view
+        direction turned by N(0, noise[1]^2) [rad] about x and y and rolled by as much about z."""
+        position, angle = noise
+        height = self.task.camera_height()
+        eye = rng.normal(0.0, position, 3)
+        tilt = rng.normal(0.0, angle, 3)
+        shift = height * np.tan(tilt[:2])  # where the turned view meets the floor, from under the eye
+        target = np.array([eye[0] + shift[1], eye[1] - shift[0], 0.0])
+        return {"eye": eye, "target": target, "up": np.array([-np.sin(tilt[2]), np.cos(tilt[2]), 0.0])}
 
     def render_all(self, env, size: int) -> list:
-        """Each world's depth image (size, size) float32 [m] (one ray-cast launch per world)."""
-        camera = self.camera(size)
+        """Each world's depth image (size, size) float32 [m] from its camera (one ray-cast launch per world)."""
         x = env.sim.positions()
         n = env.sim.world_particles
-        return [render_depth((x[w * n:(w + 1) * n], self.triangles), camera, far=self.far, device=env.sim.device)
-                for w in range(env.num_envs)]
+        still = self.camera(size)
+        images = []
+        for w in range(env.num_envs):
+            pose = env.episodes[w].get("camera_pose") if env.episodes[w] is not None else None
+            camera = still if pose is None else self.camera(size, pose)
+            images.append(render_depth((x[w * n:(w + 1) * n], self.triangles), camera, far=self.far,
+                                       device=env.sim.device))
+        return images
 
     def observe(self, env):
         """The observations of every world, batched: an array (num_envs, ...) or a dict of them."""

@@ -17,8 +17,9 @@ from __future__ import annotations
 import numpy as np
 
 from .._validate import check_int
+from .regrasp import LiftAndLay, LowestPoint
 
-__all__ = ["POLICIES", "CornerPulls", "HalfFold", "LayDown", "Lift", "evaluate"]
+__all__ = ["POLICIES", "STEPS", "CornerPulls", "HalfFold", "LayDown", "Lift", "LiftAndLay", "LowestPoint", "evaluate"]
 
 
 def _corners(env) -> np.ndarray:
@@ -133,8 +134,11 @@ class Lift:
         return actions
 
 
-POLICIES = {"ClothFlatten": CornerPulls, "ClothFold": HalfFold, "ClothDrop": LayDown, "Hang": Lift}
+POLICIES = {"ClothFlatten": CornerPulls, "ClothFold": HalfFold, "ClothDrop": LayDown, "Hang": Lift,
+            "Unfold": LowestPoint, "Spread": LiftAndLay}
 """The scripted policy of each task."""
+STEPS = {"ClothFlatten": 6, "ClothFold": 1, "ClothDrop": 9, "Hang": 6, "Unfold": 80, "Spread": 12}
+"""How many actions ``evaluate`` gives each task's policy by default."""
 
 
 def evaluate(name: str, episodes: int = 8, *, num_envs: int = 4, steps: int | None = None, seed: int = 0,
@@ -150,7 +154,7 @@ def evaluate(name: str, episodes: int = 8, *, num_envs: int = 4, steps: int | No
     episodes = check_int("episodes", episodes, low=1)
     num_envs = check_int("num_envs", num_envs, low=1)
     policy_class = POLICIES[name]
-    steps = steps or {"ClothFlatten": 6, "ClothFold": 1, "ClothDrop": 9, "Hang": 6}[name]
+    steps = steps or STEPS[name]
     steps = check_int("steps", steps, low=1)
     env = make(name, num_envs, device=device, action=policy_class.action, max_episode_steps=steps, **task_options)
     policy = policy_class(env)

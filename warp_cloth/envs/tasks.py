@@ -10,16 +10,17 @@ task. SoftGym is y-up and its towel 0.6 m wide: lengths it fixes in metres are s
 from __future__ import annotations
 
 import dataclasses
+from typing import ClassVar
 
 import numpy as np
 
 from .._validate import check_bool, check_int, check_number
 from ..errors import ConfigurationError
-from ..garments import towel
 from ..materials import PRESETS, Material
 from ..scene import Scene
 from ..tasks import coverage
 from . import rewards
+from .garments import DEFAULT_WIDTH, KEYPOINTS, build, check_garment, flat_size, mirror_groups, spacing_of
 
 __all__ = ["TASKS", "ClothDrop", "ClothFlatten", "ClothFold", "Hang", "Task"]
 
@@ -37,7 +38,9 @@ def _range(name: str, value, low: float = 0.0) -> tuple:
 class Task:
     """What every towel task shares. Options (all keywords of ``wc.envs.make``):
 
-    width, height, spacing: the towel [m] (a width x height lattice, particle (i, j) = j nx + i).
+    garment: "towel", "shirt" or "pants" (warp_cloth.envs.garments; not every task takes every one).
+    width, height, spacing: the towel [m] (a width x height lattice, particle (i, j) = j nx + i); for a
+    shirt or pants, width is the garment's overall width (default 0.5 m shirt, 0.3 m pants) and height unused.
     material: a Material or a preset name ("cotton", "denim", "silk", "seed_table_i").
     size_range: each world's towel is scaled by a factor drawn from this range (same particle count).
     stiffness_range: each world's spring stiffnesses are scaled by a factor drawn from this range.
@@ -50,10 +53,16 @@ class Task:
     name = "Task"
     pickers = 2  # SoftGym's cloth environments default to num_picker=2
     supports_pick_place = True
+    garments = ("towel", "shirt", "pants")
 
-    def __init__(self, *, width: float = 0.3, height: float = 0.3, spacing: float = 0.03, material="cotton",
+    def __init__(self, *, garment: str = "towel", width: float | None = None, height: float = 0.3,
+                 spacing: float = 0.03, material="cotton",
                  size_range=(1.0, 1.0), stiffness_range=(1.0, 1.0), max_episode_steps: int | None = None,
                  success_threshold: float = 0.8, terminate_on_success: bool = False, lift_height: float | None = None):
+        self.garment = check_garment(garment)
+        if self.garment not in self.garments:
+            raise ConfigurationError(f"garment: {self.name} takes {list(self.garments)}, got {garment!r}")
+        width = DEFAULT_WIDTH[self.garment] if width is None else width
         self.width = check_number("width", width, 0.0, low_open=True, unit="m")
         self.height = check_number("height", height, 0.0, low_open=True, unit="m")
         self.spacing = check_number("spacing", spacing, 0.0, min(self.width, self.height) / 2, low_open=True,
@@ -83,13 +92,7 @@ class Task:
         m = self.material
         material = dataclasses.replace(m, k_structural=m.k_structural * stiffness, k_shear=m.k_shear * stiffness,
                                        k_bending=m.k_bending * stiffness)
-        cloth = towel(self.width * size, self.height * size, self.spacing * size, material=material)
-        x = cloth._rest_positions
-        offset = np.array([-0.5 * (x[:, 0].min() + x[:, 0].max()), -0.5 * (x[:, 1].min() + x[:, 1].max()),
-                           0.5 * material.thickness])
-        cloth = type(cloth)(x + offset, springs=cloth.springs, material=material, areas=cloth.areas,
-                            faces=cloth.faces, name=cloth.name, lattice=cloth.lattice, points=cloth.points)
-        return cloth
+        return build(self.garment, self.width * size, self.height * size, self.spacing * size, material)
 
     @staticmethod
     def scene(cloth) -> Scene:
@@ -97,18 +100,30 @@ class Task:
         return Scene(cloth, ground=True, ground_height=0.0, ground_friction=0.5)
 
     def keypoints(self, cloth) -> np.ndarray:
-        """SoftGym's ``ClothEnv._get_key_point_idx``: the corners 0, nx (ny - 1), nx - 1, nx ny - 1."""
-        return cloth.indices(["bottom_left", "top_left", "bottom_right", "top_right"])
+        """The garment's named points (warp_cloth.envs.garments.KEYPOINTS); a towel's are SoftGym's
+        ``ClothEnv._get_key_point_idx``: the corners 0, nx (ny - 1), nx - 1, nx ny - 1."""
+        return cloth.indices(list(KEYPOINTS[self.garment]))
 
     def workspace(self) -> tuple:
         """The pickers' box (low (3,), high (3,)) [m]: SoftGym's pickerpickplace box, (-0.5, 0, -0.5) to
         (0.5, 0.3, 0.5) for its 0.6 m cloth, scaled (and by the largest size drawn), z up."""
         reach = 0.5 * self.scale * self.size_range[1]
+        if self.garment != "towel":  # a garment's longer side: its legs or hem must be in reach too
+            reach *= max(self.flat_size()) / self.width
         return np.array([-reach, -reach, 0.0]), np.array([reach, reach, 0.3 * self.scale * self.size_range[1]])
+
+    def flat_size(self) -> tuple:
+        """(width, length) [m] of the flat garment at the task's size (before ``size_range``)."""
+        return flat_size(self.garment, self.width, self.height)
+
+    def diagonal(self) -> float:
+        """The flat garment's bounding-box diagonal [m] at the largest size drawn."""
+        return float(np.hypot(*self.flat_size())) * self.size_range[1]
 
     def camera_height(self) -> float:
         """Height [m] of the top-down camera over the origin."""
-        return 2.2 * max(self.width, self.height) * self.size_range[1]
+        size = max(self.width, self.height) if self.garment == "towel" else max(self.flat_size())
+        return 2.2 * size * self.size_range[1]
 
     def prepare(self, cloths: list, rngs: list, make_simulator) -> None:
         """Work done once per seeded reset for every world (SoftGym's ``generate_env_variation``)."""
@@ -132,7 +147,7 @@ class Task:
 
 
 def _lattice_spacing(cloth) -> float:
-    return 0.5 * (cloth.lattice.spacing_i + cloth.lattice.spacing_j)
+    return spacing_of(cloth)
 
 
 class ClothFlatten(Task):
@@ -232,8 +247,9 @@ class ClothFold(Task):
         pickers = np.array([[left[0], left[1] + dy, 0.1 * self.scale] for dy in
                             np.linspace(-0.05, 0.05, self.pickers) * self.scale])
         lattice = cloth.lattice
+        groups = rewards.fold_groups(lattice.nx, lattice.ny) if lattice is not None else mirror_groups(cloth)
         return {"positions": start, "pickers": pickers, "hold": np.full(self.pickers, -1), "start": start,
-                "groups": rewards.fold_groups(lattice.nx, lattice.ny)}
+                "groups": groups}
 
     def measure(self, positions, episode) -> dict:
         return rewards.fold_measures(positions, episode["start"], episode["groups"])
@@ -252,6 +268,7 @@ class ClothDrop(Task):
 
     name = "ClothDrop"
     supports_pick_place = False
+    garments = ("towel",)  # the target is SoftGym's flat rectangle, laid out row by row
 
     def workspace(self) -> tuple:
         low, high = super().workspace()
@@ -296,15 +313,19 @@ class Hang(Task):
     pickers = 1
     supports_pick_place = False
 
-    def __init__(self, *, grasp: str = "bottom_right", **options):
+    GRASPS: ClassVar[dict] = {"towel": "bottom_right", "shirt": "right_shoulder", "pants": "waist_right"}
+
+    def __init__(self, *, grasp: str | None = None, **options):
         super().__init__(**options)
-        if grasp not in ("bottom_left", "bottom_right", "top_left", "top_right"):
-            raise ConfigurationError(f'grasp must be a corner ("bottom_left", ...), got {grasp!r}')
+        grasp = self.GRASPS[self.garment] if grasp is None else grasp
+        if grasp not in KEYPOINTS[self.garment]:
+            raise ConfigurationError(f"grasp must be one of the {self.garment}'s named points "
+                                     f"{list(KEYPOINTS[self.garment])}, got {grasp!r}")
         self.grasp = grasp
 
     def workspace(self) -> tuple:
         low, high = super().workspace()
-        high[2] = 1.6 * np.hypot(self.width, self.height) * self.size_range[1]
+        high[2] = 1.6 * np.hypot(*self.flat_size()) * self.size_range[1]
         return low, high
 
     def camera_height(self) -> float:
@@ -330,4 +351,13 @@ class Hang(Task):
 
 
 TASKS = {task.name: task for task in (ClothFlatten, ClothFold, ClothDrop, Hang)}
-"""The tasks ``wc.envs.make`` knows, by name."""
+"""The tasks ``wc.envs.make`` knows, by name (warp_cloth.envs.handling adds Unfold and Spread)."""
+
+
+def _register_handling() -> None:
+    from .handling import Spread, Unfold
+
+    TASKS.update({Unfold.name: Unfold, Spread.name: Spread})
+
+
+_register_handling()

@@ -21,6 +21,7 @@ from .._validate import check_choice, check_int
 from ..errors import ConfigurationError
 from ..simulator import Simulator
 from .actions import ACTIONS, act
+from .garments import spacing_of
 from .observations import OBSERVATIONS, Observer
 from .picker import Pickers
 
@@ -35,7 +36,9 @@ class ClothVectorEnv(VectorEnv):
     """``num_envs`` worlds of ``task`` (a warp_cloth.envs.tasks.Task) on ``device``. Build with ``wc.envs.make``.
 
     observation: a name of OBSERVATIONS or a list of them (then a Dict space); action: "picker" or
-    "pick_place" (warp_cloth.envs.actions); sim_options: Simulator keywords over SIM_DEFAULTS.
+    "pick_place" (warp_cloth.envs.actions); sim_options: Simulator keywords over SIM_DEFAULTS;
+    camera_noise: (position [m], angle [rad]) standard deviations of each world's camera pose, drawn
+    per episode from the world's stream (depth, silhouette and render() see it).
     """
 
     metadata: ClassVar[dict] = {"render_modes": ["rgb_array", "depth_array"], "autoreset_mode": AutoresetMode.NEXT_STEP,
@@ -43,7 +46,7 @@ class ClothVectorEnv(VectorEnv):
 
     def __init__(self, task, num_envs: int, *, device=None, observation="keypoints", action="picker", seed=None,
                  render_mode: str | None = None, sim_options: dict | None = None, image_size: int = 64,
-                 render_size: int = 128):
+                 render_size: int = 128, camera_noise=(0.0, 0.0)):
         self.task = task
         self.num_envs = check_int("num_envs", num_envs, low=1)
         self.device = device
@@ -64,6 +67,7 @@ class ClothVectorEnv(VectorEnv):
         self.sim_options = {**SIM_DEFAULTS, **(sim_options or {})}
         self.image_size = check_int("image_size", image_size, low=1)
         self.render_size = check_int("render_size", render_size, low=1)
+        self.camera_noise = _camera_noise(camera_noise)
         self.default_seed = seed
         self.max_episode_steps = task.max_episode_steps or (100 if self.action_mode == "picker" else 10)
         # Spaces need the particle count: build one towel of the task's size.
@@ -105,11 +109,11 @@ class ClothVectorEnv(VectorEnv):
         """Draw every world's towel, build (or keep) the Simulator, let the task prepare its starts."""
         self.rngs = self._seed_streams(seed)
         self.cloths = [self.task.world_cloth(rng) for rng in self.rngs]
-        key = tuple((c.material, c.lattice) for c in self.cloths)
+        key = tuple((c.material, c.lattice, c.particle_count, c._rest_positions.tobytes()) for c in self.cloths)
         if self.sim is None or key != self._key:
             self.sim = self._make_simulator([self.task.scene(c) for c in self.cloths])
             frame_substeps = max(1, round(FRAME_TIME / self.sim.dt))
-            reach = 2.0 * max(c.lattice.spacing_i for c in self.cloths)
+            reach = 2.0 * max(c.lattice.spacing_i if c.lattice is not None else spacing_of(c) for c in self.cloths)
             self.pickers = Pickers(self.sim, self.task.pickers, reach, frame_substeps)
             self._key = key
         self.task.prepare(self.cloths, self.rngs, self._make_simulator)
@@ -124,6 +128,8 @@ class ClothVectorEnv(VectorEnv):
         for w in worlds:
             self.pickers.held[w] = -1  # their masses are restored below, with the whole world's
             self.episodes[w] = self.task.episode(w, self.cloths[w], self.rngs[w])
+            if any(self.camera_noise):  # drawn only when asked, so noise-free streams stay as they were
+                self.episodes[w]["camera_pose"] = self.observer.draw_pose(self.rngs[w], self.camera_noise)
             sim.failed.pop(w, None)
         rows = np.concatenate([np.arange(w * n, (w + 1) * n) for w in worlds])
         x = sim.state.x.numpy().copy()
@@ -225,6 +231,16 @@ class ClothVectorEnv(VectorEnv):
     def close_extras(self, **kwargs):
         self.sim = None
         self.pickers = None
+
+
+def _camera_noise(value) -> tuple:
+    from .._validate import check_number
+
+    if isinstance(value, (str, bytes)) or not hasattr(value, "__len__") or len(value) != 2:
+        raise ConfigurationError(f"camera_noise must be a (position [m], angle [rad]) pair of standard deviations, "
+                                 f"got {value!r}")
+    return (check_number("camera_noise[0]", value[0], 0.0, unit="m"),
+            check_number("camera_noise[1]", value[1], 0.0, 0.5, unit="rad"))
 
 
 def _normalized(performance: float, initial: float, best: float) -> float:
