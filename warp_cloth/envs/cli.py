@@ -36,14 +36,16 @@ def _listing() -> str:
     from .scripted import POLICIES
     from .tasks import TASKS
 
-    lines = ["environments (wc.envs.make(name, num_envs, ...), towel; scores after SoftGym):"]
+    lines = ["environments (wc.envs.make(name, num_envs, ...); scores after SoftGym where it has the task):"]
     for name, task in TASKS.items():
         summary = " ".join((task.__doc__ or "").split(".")[0].split())
         modes = "picker, pick_place" if task.supports_pick_place else "picker"
-        lines.append(f"  {name:13} {summary}. actions: {modes}; scripted: {POLICIES[name].__name__}")
+        lines.append(f"  {name:13} {summary}. actions: {modes}; garment=: {', '.join(task.garments)}; "
+                     f"scripted: {POLICIES[name].__name__}")
     lines.append("actions:")
     lines += [f"  {name:13} {what}" for name, what in _ACTIONS.items()]
-    lines.append("observations: keypoints, positions, pickers, depth, silhouette (or a list of them)")
+    lines.append("observations: keypoints, positions, pickers, depth, silhouette (or a list of them); "
+                 "camera_noise=(m, rad) moves each world's camera")
     lines.append("warp-cloth envs --demo NAME [--evaluate EPISODES] runs a task's scripted policy.")
     return "\n".join(lines)
 

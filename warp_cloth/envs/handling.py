@@ -22,8 +22,9 @@ __all__ = ["Spread", "Unfold"]
 class Unfold(ClothFlatten):
     """Unfold a crumpled garment by regrasping it in the air until it hangs by two target points, spread.
 
-    Start: the garment crumpled on the floor (a random particle lifted, hung, dropped: ClothFlatten's
-    start), both pickers free above it. Targets (``garments.UNFOLD_TARGETS``): any two corners of a
+    Start: the garment crumpled on the floor (a random particle lifted and hung as in ClothFlatten's
+    start, then lowered to the floor while drawn sideways so it piles up: see ``prepare``), both
+    pickers free above it. Targets (``garments.UNFOLD_TARGETS``): any two corners of a
     towel (adjacent or diagonal), a shirt's shoulders, the waist corners of pants. Measures, from the
     particles alone: ``cleared`` (the lowest particle above thickness + 1 mm), the pair of targets
     whose lower member is highest, ``at_top`` (both within ``top_tolerance`` x spacing of the highest
@@ -39,6 +40,45 @@ class Unfold(ClothFlatten):
     def __init__(self, *, top_tolerance: float = 1.5, variations: int = 1, **options):
         super().__init__(variations=variations, **options)
         self.top_tolerance = float(top_tolerance)
+
+    def prepare(self, cloths, rngs, make_simulator) -> None:
+        """The crumples: a random particle lifted ``lift_range`` x the width and hung (as ClothFlatten's), then
+        lowered to the floor while drawn a random 0.5-1 width sideways, so the garment piles onto itself
+        (dropped from a hang a coarse towel mostly lands flat), let go and settled; centred."""
+        scenes, particles, lifts, sideways = [], [], [], []
+        for cloth, rng in zip(cloths, rngs, strict=True):
+            for _ in range(self.variations):
+                scenes.append(self.scene(cloth))
+                width = np.ptp(cloth.positions[:, 0])
+                particles.append(int(rng.integers(cloth.particle_count)))
+                lifts.append(rng.uniform(*self.lift_range) * width)
+                angle, reach = rng.uniform(0.0, 2.0 * np.pi), rng.uniform(0.5, 1.0) * width
+                sideways.append(reach * np.array([np.cos(angle), np.sin(angle)]))
+        sim = make_simulator(scenes)
+        n = sim.world_particles
+        held = np.arange(len(scenes)) * n + np.asarray(particles)
+        lifts, sideways = np.asarray(lifts), np.asarray(sideways)
+        sim._set_inverse_mass(held, 0.0)
+        velocity = np.zeros((sim.model.particle_count, 3), dtype=np.float32)
+        for duration, move in ((0.5, np.column_stack([np.zeros((len(held), 2)), lifts])), (0.5, None),
+                               (0.75, np.column_stack([sideways, -lifts]))):
+            substeps = max(1, round(duration / sim.dt))
+            velocity[:] = 0.0
+            if move is not None:
+                velocity[held] = move / (substeps * sim.dt)
+            sim.control.pin_velocity.assign(velocity)
+            sim.step(substeps)
+        sim.control.pin_velocity.zero_()
+        sim._set_inverse_mass(held, sim.model.free_inv_mass[held])
+        sim.step(max(1, round(1.0 / sim.dt)))
+        sim.check()
+        if sim.failed:
+            from ..errors import ConfigurationError
+
+            raise ConfigurationError(f"Unfold: the crumpling drop diverged ({next(iter(sim.failed.values()))})")
+        x = sim.positions().astype(np.float64).reshape(len(scenes), n, 3)
+        x[:, :, :2] -= x[:, :, :2].mean(axis=1, keepdims=True)
+        self._pool = [x[w * self.variations:(w + 1) * self.variations] for w in range(len(cloths))]
 
     def hang_height(self, cloth) -> float:
         """The height [m] the script lifts a grasp to: 1.2 x the flat garment's diagonal, clear of the floor."""
@@ -88,8 +128,9 @@ class Unfold(ClothFlatten):
 
 
 class Spread(ClothFlatten):
-    """Our two-arm spread (``wc.tasks.Spread``) as an environment: the arms hold two points of a crumpled
-    garment from the start and must lay it out flat.
+    """Lay a crumpled garment out flat with two arms holding two of its points (our two-arm spread).
+
+    ``wc.tasks.Spread`` as an environment: the arms hold two points of a crumpled garment from the start.
 
     Start: ClothFlatten's crumpled garment, picker k holding ``grasps[k]`` (default: a towel's
     bottom corners, a shirt's hem corners, the legs of pants). Reward: ``coverage``, the union of the

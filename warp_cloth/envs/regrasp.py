@@ -2,7 +2,8 @@
 
 ``LowestPoint`` (Unfold, picker actions), per world: picker 0 takes the crumple at the particle nearest its
 middle seen from above and lifts it to ``task.hang_height``; then, up to ``REGRASPS`` times,
-the free picker goes to the lowest particle (approaching without picking, then picking there), and
+the free picker goes under the lowest particle and comes up to it picking (the first particle in
+reach is the lowest), and
 if the two held particles are not yet two of the task's targets it lifts its grasp beside the other
 picker, which lets go; the garment now hangs from the new grasp. Once both hold targets, the new
 grasp is lifted to the hang height and the two are drawn apart to ``SPREAD`` x their flat distance.
@@ -55,8 +56,8 @@ def _action(positions, picks) -> np.ndarray:
 class LowestPoint(_Scripted):
     """Unfold's baseline: pick up, then regrasp at the lowest point until two targets are held, then spread."""
 
-    REGRASPS = 4
-    LIFT_STEPS, SETTLE_STEPS, SPREAD = 4, 4, 0.95
+    REGRASPS = 5
+    LIFT_STEPS, SETTLE_STEPS, SPREAD = 4, 6, 0.95
 
     def script(self, w):
         env, task = self.env, self.env.task
@@ -82,35 +83,36 @@ class LowestPoint(_Scripted):
         picks[0] = 1.0
         yield _action(goal, picks)
         start = goal[0].copy()
+        side = 2.0 * env.pickers.reach  # the two grasps hang at x = -side and x = +side, y = 0
         for k in range(self.LIFT_STEPS):
-            goal[0] = start + (np.array([0.0, 0.0, top]) - start) * (k + 1) / self.LIFT_STEPS
+            goal[0] = start + (np.array([-side, 0.0, top]) - start) * (k + 1) / self.LIFT_STEPS
             yield _action(goal, picks)
         for _ in range(self.SETTLE_STEPS):
             yield _action(goal, picks)
         holder, free = 0, 1
         for _ in range(self.REGRASPS):
-            for _attempt in range(3):  # go to the lowest point, then pick there
-                goal[free] = x()[np.argmin(x()[:, 2])]
-                picks[free] = 0.0
+            for _attempt in range(3):  # come up from under the lowest point, picking: it is the first in reach
+                below = x()[np.argmin(x()[:, 2])] - np.array([0.0, 0.0, 3.0 * env.pickers.reach])
+                goal[free], picks[free] = below, 0.0
                 yield _action(goal, picks)
-                goal[free] = x()[np.argmin(x()[:, 2])]
-                picks[free] = 1.0
+                goal[free], picks[free] = x()[np.argmin(x()[:, 2])], 1.0
                 yield _action(goal, picks)
                 if env.pickers.held[w, free] >= 0:
                     break
             held = env.pickers.held[w]
-            if held[free] >= 0 and near_target(held[free]) and near_target(held[holder]) \
+            if held[free] < 0:  # the lowest point swung away each time: try again, never dropping the garment
+                continue
+            if near_target(held[free]) and near_target(held[holder]) \
                     and np.linalg.norm(flat[held[free]] - flat[held[holder]]) > 2 * tolerance:
                 break
             # Not yet: lift the new grasp beside the holder, and let the holder go.
             start = goal[free].copy()
-            beside = goal[holder] + np.array([2.0 * env.pickers.reach, 0.0, 0.0])
+            beside = np.array([-np.sign(goal[holder, 0]) * side, 0.0, top])  # across from the holder
             for k in range(self.LIFT_STEPS):
                 goal[free] = start + (beside - start) * (k + 1) / self.LIFT_STEPS
                 yield _action(goal, picks)
             picks[holder] = 0.0
             yield _action(goal, picks)
-            goal[holder] = goal[holder] + np.array([-2.0 * env.pickers.reach, 0.0, 0.0])  # out of the way
             for _ in range(self.SETTLE_STEPS):
                 yield _action(goal, picks)
             holder, free = free, holder
@@ -121,8 +123,9 @@ class LowestPoint(_Scripted):
             ends = [min(targets, key=lambda t, p=p: np.linalg.norm(flat[p] - flat[t])) for p in held]
             span = self.SPREAD * float(np.linalg.norm(flat[ends[0]] - flat[ends[1]]))
         start = goal.copy()
-        middle = 0.5 * (goal[0, :2] + goal[1, :2])
-        end = np.array([[middle[0] - 0.5 * span, middle[1], top], [middle[0] + 0.5 * span, middle[1], top]])
+        end = np.array([[-0.5 * span, 0.0, top], [0.5 * span, 0.0, top]])
+        if goal[0, 0] > goal[1, 0]:  # keep each grasp on its side: no crossing over
+            end = end[::-1].copy()
         for k in range(self.LIFT_STEPS):
             goal = start + (end - start) * (k + 1) / self.LIFT_STEPS
             yield _action(goal, picks)

@@ -137,7 +137,7 @@ class Lift:
 POLICIES = {"ClothFlatten": CornerPulls, "ClothFold": HalfFold, "ClothDrop": LayDown, "Hang": Lift,
             "Unfold": LowestPoint, "Spread": LiftAndLay}
 """The scripted policy of each task."""
-STEPS = {"ClothFlatten": 6, "ClothFold": 1, "ClothDrop": 9, "Hang": 6, "Unfold": 80, "Spread": 12}
+STEPS = {"ClothFlatten": 6, "ClothFold": 1, "ClothDrop": 9, "Hang": 6, "Unfold": 100, "Spread": 12}
 """How many actions ``evaluate`` gives each task's policy by default."""
 
 
