@@ -74,15 +74,15 @@ def test_unfold_measures_hand_made_hanging_towels():
 @pytest.mark.parametrize("garment", ["shirt", "pants"])
 @pytest.mark.parametrize("name", ["ClothFlatten", "ClothFold", "Hang", "Unfold", "Spread"])
 def test_shirt_and_pants_spaces_and_shapes(name, garment):
+    # Every task but ClothDrop (SoftGym's flat rectangular target) takes a shirt and pants.
     options = {**COARSE[garment], **({"variations": 1} if name == "ClothFlatten" else {})}
     env = wc.envs.make(name, 2, device="cpu", observation=["keypoints", "positions", "pickers"], **options)
     observations, infos = env.reset(seed=3)
-    reference = (wc.garments.shirt if garment == "shirt" else wc.garments.pants)(0.06)  # its own sizes
     names = {"shirt": ["left_hem", "left_shoulder", "right_hem", "right_shoulder", "left_sleeve", "right_sleeve",
                        "collar"], "pants": ["left_leg", "waist_left", "right_leg", "waist_right"]}[garment]
     n = env.cloths[0].particle_count
-    assert n == 2 * (reference.layer == 0).sum() or n > 0  # two layers sewn
-    assert (env.cloths[0].layer == 1).sum() == (env.cloths[0].layer == 0).sum()
+    assert (env.cloths[0].layer == 1).sum() == (env.cloths[0].layer == 0).sum() == n // 2  # two layers sewn
+    assert "stitch" in env.cloths[0].springs
     assert observations["keypoints"].shape == (2, len(names), 3) and observations["positions"].shape == (2, n, 3)
     assert env.observation_space.contains(observations)
     np.testing.assert_array_equal(observations["keypoints"][0],

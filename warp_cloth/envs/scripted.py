@@ -3,8 +3,9 @@
 The policies read the towel's named corners from the environment (ground truth, as a scripted
 baseline may) and act through the environment's own action space:
 
-- ClothFlatten, ``CornerPulls`` (pick_place): each step the two corners farthest from where a flat
-  towel centred on the cloth would put them are picked and placed there.
+- ClothFlatten, ``CornerPulls`` (pick_place): each step the two corners (a shirt's or pants' key
+  points) farthest from where a flat towel (garment) centred on the cloth would put them are picked
+  and placed there.
 - ClothFold, ``HalfFold`` (pick_place): the left corners are carried onto the right ones (aimed a tenth
   of the width short: the crease's bend carries the layer on).
 - ClothDrop, ``LayDown`` (picker): the held edge swings forward until the towel's lower edge
@@ -43,10 +44,14 @@ class CornerPulls:
         for w, cloth in enumerate(env.cloths):
             x = env.sim.positions(w).astype(np.float64)
             lattice = cloth.lattice
-            half = 0.5 * np.array([(lattice.nx - 1) * lattice.spacing_i, (lattice.ny - 1) * lattice.spacing_j])
             center = x[:, :2].mean(axis=0)
-            signs = np.array([[-1, -1], [-1, 1], [1, -1], [1, 1]])
-            targets = center + signs * half
+            if lattice is not None:
+                half = 0.5 * np.array([(lattice.nx - 1) * lattice.spacing_i, (lattice.ny - 1) * lattice.spacing_j])
+                signs = np.array([[-1, -1], [-1, 1], [1, -1], [1, 1]])
+                targets = center + signs * half
+            else:  # a shirt or pants: each key point where the flat garment centred on the cloth has it
+                flat = cloth.positions.astype(np.float64)[:, :2]
+                targets = center + flat[env.observer.keypoint_indices] - flat.mean(axis=0)
             error = np.linalg.norm(corners[w, :, :2] - targets, axis=1)
             # A corner under another layer cannot be picked from above: pull exposed corners first.
             near = np.linalg.norm(x[None, :, :2] - corners[w, :, None, :2], axis=2) <= env.pickers.reach
