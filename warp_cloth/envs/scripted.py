@@ -3,8 +3,9 @@
 The policies read the towel's named corners from the environment (ground truth, as a scripted
 baseline may) and act through the environment's own action space:
 
-- ClothFlatten, ``CornerPulls`` (pick_place): each step the two corners farthest from where a flat
-  towel centred on the cloth would put them are picked and placed there.
+- ClothFlatten, ``CornerPulls`` (pick_place): each step the two corners (a shirt's or pants' key
+  points) farthest from where a flat towel (garment) centred on the cloth would put them are picked
+  and placed there.
 - ClothFold, ``HalfFold`` (pick_place): the left corners are carried onto the right ones (aimed a tenth
   of the width short: the crease's bend carries the layer on).
 - ClothDrop, ``LayDown`` (picker): the held edge swings forward until the towel's lower edge
@@ -17,8 +18,9 @@ from __future__ import annotations
 import numpy as np
 
 from .._validate import check_int
+from .regrasp import LiftAndLay, LowestPoint
 
-__all__ = ["POLICIES", "CornerPulls", "HalfFold", "LayDown", "Lift", "evaluate"]
+__all__ = ["POLICIES", "STEPS", "CornerPulls", "HalfFold", "LayDown", "Lift", "LiftAndLay", "LowestPoint", "evaluate"]
 
 
 def _corners(env) -> np.ndarray:
@@ -42,10 +44,14 @@ class CornerPulls:
         for w, cloth in enumerate(env.cloths):
             x = env.sim.positions(w).astype(np.float64)
             lattice = cloth.lattice
-            half = 0.5 * np.array([(lattice.nx - 1) * lattice.spacing_i, (lattice.ny - 1) * lattice.spacing_j])
             center = x[:, :2].mean(axis=0)
-            signs = np.array([[-1, -1], [-1, 1], [1, -1], [1, 1]])
-            targets = center + signs * half
+            if lattice is not None:
+                half = 0.5 * np.array([(lattice.nx - 1) * lattice.spacing_i, (lattice.ny - 1) * lattice.spacing_j])
+                signs = np.array([[-1, -1], [-1, 1], [1, -1], [1, 1]])
+                targets = center + signs * half
+            else:  # a shirt or pants: each key point where the flat garment centred on the cloth has it
+                flat = cloth.positions.astype(np.float64)[:, :2]
+                targets = center + flat[env.observer.keypoint_indices] - flat.mean(axis=0)
             error = np.linalg.norm(corners[w, :, :2] - targets, axis=1)
             # A corner under another layer cannot be picked from above: pull exposed corners first.
             near = np.linalg.norm(x[None, :, :2] - corners[w, :, None, :2], axis=2) <= env.pickers.reach
@@ -133,8 +139,11 @@ class Lift:
         return actions
 
 
-POLICIES = {"ClothFlatten": CornerPulls, "ClothFold": HalfFold, "ClothDrop": LayDown, "Hang": Lift}
+POLICIES = {"ClothFlatten": CornerPulls, "ClothFold": HalfFold, "ClothDrop": LayDown, "Hang": Lift,
+            "Unfold": LowestPoint, "Spread": LiftAndLay}
 """The scripted policy of each task."""
+STEPS = {"ClothFlatten": 6, "ClothFold": 1, "ClothDrop": 9, "Hang": 6, "Unfold": 100, "Spread": 12}
+"""How many actions ``evaluate`` gives each task's policy by default."""
 
 
 def evaluate(name: str, episodes: int = 8, *, num_envs: int = 4, steps: int | None = None, seed: int = 0,
@@ -150,7 +159,7 @@ def evaluate(name: str, episodes: int = 8, *, num_envs: int = 4, steps: int | No
     episodes = check_int("episodes", episodes, low=1)
     num_envs = check_int("num_envs", num_envs, low=1)
     policy_class = POLICIES[name]
-    steps = steps or {"ClothFlatten": 6, "ClothFold": 1, "ClothDrop": 9, "Hang": 6}[name]
+    steps = steps or STEPS[name]
     steps = check_int("steps", steps, low=1)
     env = make(name, num_envs, device=device, action=policy_class.action, max_episode_steps=steps, **task_options)
     policy = policy_class(env)
