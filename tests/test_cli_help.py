@@ -73,7 +73,9 @@ def test_version_comes_from_the_package_metadata_else_the_source_tree(monkeypatc
     def not_installed(name):
         raise metadata.PackageNotFoundError(name)
 
-    pyproject = tomllib.loads((Path(cli.__file__).parents[1] / "pyproject.toml").read_text())
+    root = Path(__file__).resolve().parents[1]  # the source tree (where CI installed from, too)
+    pyproject = tomllib.loads((root / "pyproject.toml").read_text())
+    monkeypatch.setattr(cli_parser, "__file__", str(root / "warp_cloth" / "cli_parser.py"))
     monkeypatch.setattr(metadata, "version", not_installed)
     with pytest.raises(SystemExit) as exit_info:
         cli.main(["--version"])
