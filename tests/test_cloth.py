@@ -58,3 +58,20 @@ def test_strain_measure():
     stretched = cloth.positions * np.array([1.5, 1.0, 1.0], dtype=np.float32)
     strain = cloth.strain(stretched, spring_types=("structural",))
     np.testing.assert_allclose(np.sort(strain), [0, 0, 0, 0.5, 0.5, 0.5, 0.5], atol=1e-6)
+
+
+def test_a_new_material_brings_its_density_to_the_masses():
+    import dataclasses
+
+    base = wc.materials.SEED_TABLE_I
+    heavy = dataclasses.replace(base, density=3.0 * base.density)
+    cloth = wc.Cloth.grid(nx=4, ny=3, spacing=0.1, material=base)
+    cloth.material = heavy
+    fresh = wc.Cloth.grid(nx=4, ny=3, spacing=0.1, material=heavy)
+    assert np.array_equal(cloth.masses, fresh.masses)  # as if built with it
+    assert cloth.total_mass == pytest.approx(3.0 * wc.Cloth.grid(nx=4, ny=3, spacing=0.1, material=base).total_mass)
+    given = wc.Cloth([[0, 0, 0], [0.1, 0, 0]], springs={"structural": [[0, 1]]}, masses=[0.2, 0.4], material=base)
+    given.material = heavy
+    assert given.masses == pytest.approx([0.6, 1.2])  # explicit masses scale with the density
+    with pytest.raises(wc.ConfigurationError, match=r"material must be a warp_cloth\.Material"):
+        cloth.material = "cotton"

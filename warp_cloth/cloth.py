@@ -91,8 +91,6 @@ class Cloth:
         lattice: Lattice | None = None,
         points: dict | None = None,
     ):
-        if not isinstance(material, Material):
-            raise ConfigurationError(f"material must be a warp_cloth.Material, got {type(material).__name__}")
         self.material = material
         self.positions = finite_points("positions", positions)
         # Rest lengths come from the float64 input, so a lattice far from the origin keeps exact spacing.
@@ -107,6 +105,29 @@ class Cloth:
         self.lattice = lattice
         self.points = self._check_points(points or {}, n)
         """Named particles (a garment's shoulders, a towel's corners): name -> particle index."""
+
+    @property
+    def material(self) -> Material:
+        """The Material: density [kg m^-2], spring coefficients per type, thickness [m], air damping.
+
+        Setting another keeps the masses following the density: masses built from it become
+        ``new.density * areas`` (as a cloth built with the new material has them), and masses given
+        explicitly are scaled by ``new.density / old.density``. Before, a new density changed nothing."""
+        return self._material
+
+    @material.setter
+    def material(self, material: Material) -> None:
+        if not isinstance(material, Material):
+            raise ConfigurationError(f"material must be a warp_cloth.Material, got {type(material).__name__}")
+        old = getattr(self, "_material", None)
+        self._material = material
+        if old is None or not hasattr(self, "masses") or material.density == old.density:
+            return
+        if self._mass_source is None:  # masses were density * areas
+            self.masses = (material.density * self._mass_areas).astype(np.float32)
+        else:
+            self._mass_source = self._mass_source * (material.density / old.density)
+            self.masses = self._mass_source.astype(np.float32)
 
     # --- construction -------------------------------------------------------------------------
     @classmethod
@@ -331,6 +352,8 @@ class Cloth:
             areas = masses / density
         else:
             areas = self._face_areas(n)
+        self._mass_source = None if masses is None else np.asarray(masses, dtype=np.float64)
+        self._mass_areas = areas  # as given or derived, before float32: a new density's masses use it
         if masses is None:
             masses = density * areas
             if np.any(masses <= 0.0):
