@@ -122,3 +122,25 @@ def test_an_unknown_metric_is_named_with_the_known_ones(capsys):
     assert "--metric foo is no metric of the hang task" in err
     for known in ("hang_height", "hang_width", "cleared_table", "max_strain", "lowest_z"):
         assert known in err
+
+
+@pytest.mark.parametrize("argv, closest", [(["run", "--spacin", "0.05"], "--spacing"),
+                                           (["run", "--fast"], "--fast-math"),
+                                           (["search", "--metri", "coverage"], "--metric")])
+def test_a_flags_prefix_is_refused_with_the_flag_it_begins(argv, closest, capsys):
+    assert cli.main(argv) == 2  # argparse's abbreviations would have run it as the longer flag
+    err = capsys.readouterr().err
+    assert f"unrecognized arguments: {argv[1]}" in err and f"did you mean '{closest}'?" in err
+
+
+def test_an_unknown_scene_names_the_closest(capsys):
+    assert cli.main(["run", "hnag"]) == 1
+    assert "unknown scene 'hnag'" in (err := capsys.readouterr().err) and "did you mean 'hang'?" in err
+
+
+def test_every_option_group_title_is_a_whole_sentence():
+    for command in cli._parser().command_parsers.values():
+        for group in command._action_groups:
+            if group.title and group.title.endswith(".*)"):
+                title = group.title.rsplit(" (", 1)[0]
+                assert not title.endswith((" a", " and", " the", " what", ",")), group.title

@@ -254,6 +254,9 @@ class Spec:
 
 
 def did_you_mean(value: str, choices) -> str:
-    """"; did you mean 'x'?" with the closest of ``choices`` to ``value``, or "" when none is close."""
-    close = difflib.get_close_matches(value, [str(c) for c in choices], n=1, cutoff=0.6)
+    """"; did you mean 'x'?" with the closest of ``choices`` to ``value``, or "" when none is close. A choice
+    that ``value`` begins (``--fast`` for ``--fast-math``) comes first: the shortest such."""
+    names = [str(c) for c in choices]
+    prefixed = sorted((c for c in names if c.startswith(value) and len(value) >= 3), key=len)
+    close = prefixed[:1] or difflib.get_close_matches(value, names, n=1, cutoff=0.6)
     return f"; did you mean {close[0]!r}?" if close else ""

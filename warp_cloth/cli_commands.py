@@ -10,6 +10,7 @@ from __future__ import annotations
 import json
 from pathlib import Path
 
+from ._validate import did_you_mean
 from .cli_errors import check_output, flag_words
 from .cli_options import (
     DEFAULT_TASK_METRICS,
@@ -39,7 +40,8 @@ def scene_path(name: str) -> Path:
         return builtins[name]
     if name.endswith(".toml"):
         return Path(name)
-    raise WarpClothError(f"unknown scene {name!r}: use one of {', '.join(builtins)} or a .toml scene file")
+    raise WarpClothError(f"unknown scene {name!r}: use one of {', '.join(builtins)} or a .toml scene file"
+                         f"{did_you_mean(name, builtins)}")
 
 
 def _scene_or_file(name: str) -> Path:

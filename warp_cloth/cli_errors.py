@@ -34,7 +34,12 @@ class UsageError(Exception):
 
 
 class Parser(argparse.ArgumentParser):
-    """An ArgumentParser whose errors are one line, raised as UsageError instead of exiting."""
+    """An ArgumentParser whose errors are one line, raised as UsageError instead of exiting. A flag's prefix is
+    not taken for the flag (``--spacin`` is refused with its closest flag, not run as ``--spacing``)."""
+
+    def __init__(self, *args, **kwargs):
+        kwargs.setdefault("allow_abbrev", False)
+        super().__init__(*args, **kwargs)
 
     def error(self, message):
         raise UsageError(f"{self.prog}: error: {message} (see {self.prog} --help)")

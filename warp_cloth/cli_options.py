@@ -55,7 +55,8 @@ def add_option_flags(parser: argparse.ArgumentParser, exclude: dict | None = Non
     """
     parser.set_defaults(option_exclude=dict(exclude or {}))
     for group, cls in GROUPS.items():
-        section = parser.add_argument_group(f"{cls.__doc__.splitlines()[0].rstrip('.')} ({group}.*)")
+        title = " ".join(cls.__doc__.split("\n\n")[0].split()).rstrip(".")  # the docstring's first paragraph
+        section = parser.add_argument_group(f"{title} ({group}.*)")
         for option in (f for f in FIELDS.values() if f.group == group and f.key not in (exclude or {})):
             spec = option.spec
             default = spec.format(CLI_DEFAULTS.get(option.key, option.default))
