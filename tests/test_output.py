@@ -256,3 +256,13 @@ def test_lookup_shows_a_bar_over_the_states_it_reads(tmp_path, capsys):
     assert found[0]["grasp"] == entries[1]["grasp"]
     err = capsys.readouterr().err
     assert "looking up: 100%" in err and "2/2 state" in err, err
+
+
+def test_the_cli_notice_counts_the_arm_kernels_for_a_task_scene(tmp_path):
+    from warp_cloth._output import _scene_has_task
+
+    assert _scene_has_task(None) and _scene_has_task("hang")  # the main job lifts the cloth with a UR5
+    assert not _scene_has_task("pinned")
+    mine = tmp_path / "mine.toml"
+    mine.write_text('[cloth]\nkind = "grid"\n[task]\nkind = "hang"\n')
+    assert _scene_has_task(str(mine)) and not _scene_has_task(str(tmp_path / "missing.toml"))

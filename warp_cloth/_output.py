@@ -233,6 +233,20 @@ def cli_start(args) -> None:
 
         device = check_device(getattr(args, "device", None), "device")
         modules = (integrate, strain_limit, diagnostics)
-        if args.command != "run":  # tasks: arms (IK) and a table; a run's scene may be either
+        if args.command != "run" or _scene_has_task(getattr(args, "scene", None)):  # arms (IK) and a table
             modules += (kinematics, colliders)
         compile_notice(modules, device)
+
+
+def _scene_has_task(scene) -> bool:
+    """Whether the run's scene (a built-in name or a TOML path) has a [task]: arms and a table to compile.
+    A scene that cannot be read says so later, in the run's own error."""
+    from pathlib import Path
+
+    from .scenefile import builtin_scene_files, tomllib
+
+    path = builtin_scene_files().get(scene or "hang", scene)
+    try:
+        return "task" in tomllib.loads(Path(path).read_text())
+    except (OSError, TypeError, ValueError):
+        return False
