@@ -26,7 +26,7 @@ from .cli_options import _values, check_values, grasp_candidates, solver_options
 
 __all__ = ["EXTENSIONS", "main"]
 
-EXTENSIONS: list[str] = ["warp_cloth.envs.cli", "warp_cloth.cli_preview"]
+EXTENSIONS: list[str] = ["warp_cloth.envs.cli", "warp_cloth.cli_preview", "warp_cloth.cli_workers"]
 """Modules (dotted names, imported when the command line starts) that extend the command line."""
 
 # Kept importable from here (older tests and scripts use them).

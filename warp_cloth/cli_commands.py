@@ -49,8 +49,8 @@ def _scene_or_file(name: str) -> Path:
 
 
 def _executor(address):
-    if address is None:
-        return None
+    if address is None or not isinstance(address, str):  # None, or --workers' ProcessPool (warp_cloth.cli_workers)
+        return address
     from .executors import RayExecutor
 
     return RayExecutor(address)

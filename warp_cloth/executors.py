@@ -10,6 +10,11 @@ others go on.
     wc.search(task, candidates, metric="coverage", executor="ray")            # ray.init() as configured
     wc.search(task, candidates, metric="coverage", executor="ray://head:10001")
     wc.dataset.generate(cloth, "db", grasps=..., materials=..., executor=wc.executors.RayExecutor("local"))
+    wc.search(task, candidates, metric="coverage", executor="processes")      # every CPU core of this machine
+
+``"processes"`` / ``"processes:N"`` / ``ProcessPool(N)`` (warp_cloth.process_pool) run the batches in N
+worker processes of this machine: Warp's CPU backend uses one core per launch, so this is how a batch
+uses more. With fewer batches than workers, the driver splits them so each worker has work.
 """
 
 from __future__ import annotations
@@ -19,9 +24,10 @@ from collections.abc import Callable, Iterator
 from dataclasses import dataclass
 
 from .errors import ConfigurationError
+from .process_pool import ProcessPool, shared_pool, split_for_workers
 
-__all__ = ["BatchDriver", "BatchOutcome", "InProcessExecutor", "RayExecutor", "build_each", "failure_reason", "resolve",
-           "run_separable"]
+__all__ = ["BatchDriver", "BatchOutcome", "InProcessExecutor", "ProcessPool", "RayExecutor", "build_each",
+           "failure_reason", "resolve", "run_separable"]
 
 
 @dataclass
@@ -133,15 +139,23 @@ def _call(function, batch):
     return function(batch)
 
 
-def resolve(executor) -> InProcessExecutor | RayExecutor:
-    """An executor from None (in process), "ray", a Ray address ("local", "auto", "ray://..."), or an executor."""
+def resolve(executor):
+    """An executor from None (in process), "processes" or "processes:N" (N worker processes of this machine;
+    no N: the usable cores), "ray", a Ray address ("local", "auto", "ray://..."), or an executor."""
     if executor is None:
         return InProcessExecutor()
-    if isinstance(executor, (InProcessExecutor, RayExecutor)):
+    if isinstance(executor, (InProcessExecutor, RayExecutor, ProcessPool)):
         return executor
+    if isinstance(executor, str) and (executor == "processes" or executor.startswith("processes:")):
+        count = executor.partition(":")[2]
+        if executor != "processes" and not (count.isdigit() and int(count) >= 1):
+            raise ConfigurationError(f'executor={executor!r}: give the worker count as "processes:N", N >= 1, '
+                                     'or "processes" for every usable core')
+        return shared_pool(int(count) if count else None)
     if isinstance(executor, str):
         return RayExecutor(None if executor == "ray" else executor)
-    raise ConfigurationError(f'executor must be None, "ray", a Ray address or an executor, got {executor!r}')
+    raise ConfigurationError('executor must be None, "processes", "processes:N", "ray", a Ray address or an '
+                             f'executor, got {executor!r}')
 
 
 class BatchDriver:
@@ -183,6 +197,8 @@ class BatchDriver:
         ``progress``: None, ``(description, unit)`` for a bar over the jobs, or a ``_progress.JobBar``
         that several calls share (closed by its owner); ``done`` jobs count as finished before the
         first batch (a resumed run). In this process a batch's frames move the bar as they finish.
+        On a ``ProcessPool`` with fewer batches than workers, the batches are first cut into near-equal
+        consecutive parts (``process_pool.split_for_workers``): the yielded batches are those parts.
         """
         from . import _progress
 
@@ -190,6 +206,8 @@ class BatchDriver:
         if progress is not None and bar is None:
             description, unit = progress
             bar = _progress.job_bar(done + sum(len(b) for b in batches), description, unit, initial=done)
+        if getattr(self.executor, "split", False):  # too few batches for the workers: cut them
+            batches = split_for_workers(batches, self.executor.workers)
         if bar is not None and isinstance(self.executor, InProcessExecutor):
             work = functools.partial(bar.call, work)
         try:

@@ -14,6 +14,7 @@ succeeds) as one batched run per chunk of candidates:
 from __future__ import annotations
 
 import functools
+import operator
 import time
 from collections.abc import Callable
 from dataclasses import dataclass, field
@@ -122,7 +123,7 @@ def search(task: Callable, candidates, *, metric, maximize: bool | None = None, 
     if callable(metric):
         name, score_of = getattr(metric, "__name__", "score"), metric
     else:
-        name, score_of = str(metric), lambda metrics, key=str(metric): metrics[key]
+        name, score_of = str(metric), operator.itemgetter(str(metric))  # pickles: worker processes take it
     if maximize is None:
         if name not in METRIC_DIRECTIONS:
             raise ConfigurationError(f"say whether {name!r} is better large or small: pass maximize=True or False")
