@@ -125,8 +125,8 @@ class ProcessPool:
             with _environment(environment):
                 self._pool = ProcessPoolExecutor(self.workers, mp_context=get_context("spawn"),
                                                  initializer=_worker_start, initargs=(environment,))
-                return sorted({future.result() for future in [self._pool.submit(_ready)
-                                                              for _ in range(self.workers)]})
+                for future in [self._pool.submit(_ready) for _ in range(self.workers)]:  # each spawns a worker
+                    future.result()
         return sorted(process.pid for process in (self._pool._processes or {}).values())
 
     def close(self, *, kill: bool = False) -> None:
@@ -166,7 +166,7 @@ class ProcessPool:
                 waiting = []
                 broken = False
                 while pending:
-                    done, _ = wait(list(pending), return_when=FIRST_COMPLETED)
+                    done, _ = wait(list(pending), timeout=0.5, return_when=FIRST_COMPLETED)  # Ctrl-C gets in
                     for future in done:
                         index = pending.pop(future)
                         outcome = None
