@@ -59,6 +59,15 @@ def resident_mib(pid: int) -> float:
     return 0.0
 
 
+def cpu_seconds(pid: int) -> float:
+    """CPU time [s] a process has used (user + system, Linux /proc), 0 where it cannot be read."""
+    try:
+        fields = Path(f"/proc/{pid}/stat").read_text().rpartition(")")[2].split()
+        return (int(fields[11]) + int(fields[12])) / os.sysconf("SC_CLK_TCK")
+    except (OSError, ValueError, IndexError):
+        return 0.0
+
+
 def summary(times) -> dict:
     return {"median_s": round(statistics.median(times), 3), "min_s": round(min(times), 3),
             "max_s": round(max(times), 3)}
@@ -95,25 +104,31 @@ def main() -> None:
         pool.start()
         start_s = time.perf_counter() - start
         with pool:
+            pids = pool.start()
+            cpu_before, wall_before = sum(cpu_seconds(pid) for pid in pids), time.perf_counter()
             there, there_ranking = timed_search(task, candidates, args.candidates, pool, options, args.repeat)
-            worker_mib = max(resident_mib(pid) for pid in pool.start())
+            worker_mib = max(resident_mib(pid) for pid in pids)
+            # The cores the workers had: their CPU time over the wall time of the runs (warm-up included)
+            cores_used = (sum(cpu_seconds(pid) for pid in pids) - cpu_before) / (time.perf_counter() - wall_before)
         if there_ranking != here_ranking:
             raise SystemExit(f"{workers} workers ranked differently from the same batches in process")
         rows.append({"run": f"in process, {len(parts)} parts", "workers": 0, "parts": len(parts), **summary(here)})
         rows.append({"run": f"{workers} workers", "workers": workers, "parts": len(parts), **summary(there),
                      "pool_start_s": round(start_s, 2), "worker_rss_mib": round(worker_mib),
+                     "cores_used": round(cores_used, 2),
                      "speedup_vs_same_parts": round(statistics.median(here) / statistics.median(there), 2),
                      "speedup_vs_one_batch": round(statistics.median(one_batch) / statistics.median(there), 2),
                      "bitwise_equal": True})
     load_after = os.getloadavg()
     print(f"this process (in-process runs): {resident_mib(os.getpid()):.0f} MiB resident")
     print(f"{'run':22s} {'median s':>9s} {'min':>7s} {'max':>7s} {'M p-steps/s':>12s} {'x same parts':>13s} "
-          f"{'x 1 batch':>10s} {'pool start s':>13s} {'worker MiB':>11s}")
+          f"{'x 1 batch':>10s} {'pool start s':>13s} {'worker MiB':>11s} {'cores used':>11s}")
     for row in rows:
         rate = work / row["median_s"] / 1e6
         print(f"{row['run']:22s} {row['median_s']:9.3f} {row['min_s']:7.3f} {row['max_s']:7.3f} {rate:12.2f} "
               f"{row.get('speedup_vs_same_parts', ''):>13} {row.get('speedup_vs_one_batch', ''):>10} "
-              f"{row.get('pool_start_s', ''):>13} {row.get('worker_rss_mib', ''):>11}")
+              f"{row.get('pool_start_s', ''):>13} {row.get('worker_rss_mib', ''):>11} "
+              f"{row.get('cores_used', ''):>11}")
         if row["workers"]:
             emit(f"cores_scaling.{row['workers']}", "speedup_vs_same_parts", row["speedup_vs_same_parts"])
     quiet = max(load_before[0], load_after[0]) < 0.5 * usable_cores()
