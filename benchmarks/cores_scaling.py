@@ -133,8 +133,9 @@ def main() -> None:
             emit(f"cores_scaling.{row['workers']}", "speedup_vs_same_parts", row["speedup_vs_same_parts"])
     quiet = max(load_before[0], load_after[0]) < 0.5 * usable_cores()
     print(f"load average before {load_before[0]:.2f}, after {load_after[0]:.2f} (1 min) on {usable_cores()} cores: "
-          f"{'quiet' if quiet else 'loaded: other processes shared the cores'}; rankings bitwise equal to the "
-          "same batches in process")
+          f"{'quiet' if quiet else 'loaded'} (the average counts this benchmark too: 1 runnable process in "
+          "process, N during N workers; 'cores used' near N says the workers had their cores); rankings bitwise "
+          "equal to the same batches in process")
     meta = {**describe_machine("cpu"), "usable_cores": usable_cores(), "load_before": load_before,
             "load_after": load_after, "candidates": args.candidates, "particles": cloth.particle_count,
             "steps": steps, "repeat": args.repeat}
