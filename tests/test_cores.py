@@ -163,6 +163,12 @@ def test_workers_start_quiet_and_follow_the_callers_verbosity(pool):
     assert [outcome.value for outcome in values] == ["1", "0"]  # no compile notice in a worker; Warp's lines off
 
 
+def test_a_worker_killed_while_the_pool_is_idle_is_replaced_before_the_next_batch(pool):
+    os.kill(pool.start()[0], signal.SIGKILL)
+    time.sleep(0.5)  # the pool notices the dead worker and marks itself broken
+    assert [outcome.value for outcome in pool.map(int, ["6", "8"])] in ([6, 8], [8, 6])
+
+
 def test_ctrl_c_stops_the_workers_and_leaves_no_process(pool):
     pids = pool.start()
     threading.Timer(1.0, os.kill, (os.getpid(), signal.SIGINT)).start()  # Ctrl-C while both workers sleep

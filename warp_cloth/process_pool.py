@@ -161,8 +161,13 @@ class ProcessPool:
         waiting = list(range(len(batches)))
         try:
             while waiting:
-                self.start()
-                pending = {self._pool.submit(function, batches[index]): index for index in waiting}
+                try:
+                    self.start()
+                    pending = {self._pool.submit(function, batches[index]): index for index in waiting}
+                except BrokenProcessPool:  # a worker died while the pool was idle: start a fresh one
+                    self.close(kill=True)
+                    self.start()
+                    pending = {self._pool.submit(function, batches[index]): index for index in waiting}
                 waiting = []
                 broken = False
                 while pending:
