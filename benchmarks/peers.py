@@ -6,8 +6,7 @@ Scenes (``--scenes``): an N x N cloth at 2 cm spacing (30 x 30: 0.58 m square, 2
 seed paper's material, 0.067 kg), "hang": vertical, held by its two top corners; "drop": flat, 5 cm
 above a 0.4 x 0.4 m box. Every repeat times ``--steps`` steps of ours and then of each peer, so each
 ratio comes from one stretch of the machine's load; printed: steps/s (world-steps/s for W worlds),
-the median ratio ours/peer and its spread over the repeats, and how far the two hung shapes are
-apart after ``--settle`` s (the same particle of each, matched by rest position).
+the median ratio ours/peer and its spread, and how far the hung shapes are apart after ``--settle`` s.
 
 How the flex is matched to our spring lattice (they are different models; this is the closest fit):
 size, spacing, total mass and thickness are the same (flex radius = thickness / 2, so layers are
@@ -17,9 +16,9 @@ k_shear); damping: the shell's Rayleigh coefficient d_structural / k_structural 
 air drag, the flex none. Stretch (``--flex-stretch``): "elastic" (default, the faster flex) leaves it
 to that shell, which the seed material's soft springs let sag far more than our strain limit (10 %)
 allows; "equality" holds every edge at its rest length by constraints (``<edge equality="true">``,
-MuJoCo's inextensible cloth, closest to a strain limit) and keeps only the shell's bending.
-Time stepping: MuJoCo's "Euler" is semi-implicit
-(velocity, then position from the new velocity), which is our "symplectic_euler"; dt 1 ms for both.
+MuJoCo's inextensible cloth, closest to a strain limit) and keeps only the shell's bending. Time
+stepping: MuJoCo's "Euler" is semi-implicit (velocity, then position from the new velocity), which is
+our "symplectic_euler"; dt 1 ms for both. Needs ``pip install mujoco`` (and mujoco-warp, newton).
 
     python benchmarks/peers.py --peer mujoco --device cpu --repeats 5
     python benchmarks/peers.py --peer mujoco_warp newton_vbd --device cuda --worlds 1 32 512 4096
@@ -29,6 +28,7 @@ from __future__ import annotations
 
 import argparse
 import dataclasses
+import itertools
 import os
 import statistics
 import sys
@@ -281,15 +281,13 @@ class NewtonVBD:
 
 
 PEERS = {"mujoco": MuJoCo, "mujoco_warp": MuJoCoWarp, "newton_vbd": NewtonVBD}
+CLOCKS = {"wall": time.perf_counter, "thread": time.thread_time}
 
 
 def matching(ours_rest: np.ndarray, peer_rest: np.ndarray) -> np.ndarray:
     """index[k]: the peer particle at our particle k's rest position (the grids coincide at rest)."""
     key = {tuple(np.round(p / (0.25 * SPACING)).astype(int)): i for i, p in enumerate(peer_rest)}
     return np.array([key[tuple(np.round(p / (0.25 * SPACING)).astype(int))] for p in ours_rest])
-
-
-CLOCKS = {"wall": time.perf_counter, "thread": time.thread_time}
 
 
 def timed(runner, steps: int, clock) -> float:
@@ -378,14 +376,11 @@ def main():
     print(f"machine: {machine}")
     rows = []
     device_tag = "cuda" if "cuda" in args.device else "cpu"
-    for dim in args.sizes:
-        for scene in args.scenes:
-            for self_collision in args.self_collision:
-                for worlds in args.worlds:
-                    spec = ClothSpec(dim, scene, self_collision == "on")
-                    rows += compare(spec, args.peer, worlds, args.device, args.steps, args.repeats, args.settle,
-                                    CLOCKS[clock_name])
-                    write_results(args.out, f"peers_{device_tag}", rows, machine)
+    for dim, scene, self_collision, worlds in itertools.product(args.sizes, args.scenes, args.self_collision,
+                                                                args.worlds):
+        rows += compare(ClothSpec(dim, scene, self_collision == "on"), args.peer, worlds, args.device, args.steps,
+                        args.repeats, args.settle, CLOCKS[clock_name])
+        write_results(args.out, f"peers_{device_tag}", rows, machine)
     print(f"{'N':>4} {'scene':>5} {'self':>5} {'W':>5} {'peer':>12} {'world-steps/s':>14} {'ours/peer':>10} "
           f"{'spread':>12} {'hung apart max/rms mm':>22}")
     for row in rows:
@@ -397,7 +392,8 @@ def main():
         print(f"{row['dim']:>3}² {row['scene']:>5} {row['self_collision']!s:>5} {row['worlds']:>5} {row['peer']:>12} "
               f"{row['world_steps_per_s']:>14.1f} {row['ours_over_peer']:>10.2f} "
               f"{row['ratio_min']:>5.2f}..{row['ratio_max']:<5.2f} {apart:>22}")
+    return 1 if all("error" in row for row in rows) else 0  # no peer ran: not a comparison
 
 
 if __name__ == "__main__":
-    main()
+    raise SystemExit(main())

@@ -9,8 +9,8 @@ import signal
 import threading
 import time
 
-import numpy as np
 import pytest
+from databases import read_database, same_databases
 
 import warp_cloth as wc
 from warp_cloth import dataset, executors
@@ -77,14 +77,6 @@ def test_split_for_workers_cuts_near_equal_consecutive_parts():
     assert split_for_workers([list(range(7))], 16) == [[k] for k in range(7)]
 
 
-def read_database(directory):
-    out = {}
-    for entry in dataset._read_index(directory):
-        with np.load(directory / entry["file"]) as data:
-            out[entry["file"]] = (entry["grasp"], entry["material"], data["points"].copy(), data["depth"].copy())
-    return out
-
-
 def test_a_dataset_in_two_workers_writes_the_same_files_as_in_process(pool, tmp_path):
     materials = {"seed": wc.materials.SEED_TABLE_I,
                  "stiffer": dataclasses.replace(wc.materials.SEED_TABLE_I, k_structural=0.6)}
@@ -93,10 +85,8 @@ def test_a_dataset_in_two_workers_writes_the_same_files_as_in_process(pool, tmp_
     dataset.generate(TOWEL, tmp_path / "here", **options)
     dataset.generate(TOWEL, tmp_path / "there", executor=pool, **options)
     here, there = read_database(tmp_path / "here"), read_database(tmp_path / "there")
-    assert len(here) == 8 and here.keys() == there.keys()
-    for key in here:
-        assert here[key][:2] == there[key][:2]
-        assert np.array_equal(here[key][2], there[key][2]) and np.array_equal(here[key][3], there[key][3])
+    assert len(here) == 8
+    same_databases(here, there)
 
 
 def test_material_fitting_in_two_workers_matches_in_process(pool):

@@ -7,6 +7,7 @@ import json
 import numpy as np
 import pytest
 import ray
+from databases import read_database, same_databases
 
 import warp_cloth as wc
 from warp_cloth import dataset, executors
@@ -59,21 +60,6 @@ def test_a_candidate_whose_world_is_refused_fails_alone_on_a_worker(cluster):
         assert [row["index"] for row in failed] == [1]
         assert "its batch failed" not in failed[0]["reason"] and "stable step" in failed[0]["reason"]
         assert len([row for row in result.table if not row["failed"]]) == 2
-
-
-def read_database(directory):
-    out = {}
-    for entry in dataset._read_index(directory):
-        with np.load(directory / entry["file"]) as data:
-            out[entry["file"]] = (entry["grasp"], entry["material"], data["points"].copy(), data["depth"].copy())
-    return out
-
-
-def same_databases(a, b):
-    assert a.keys() == b.keys()
-    for key in a:
-        assert a[key][:2] == b[key][:2]
-        assert np.array_equal(a[key][2], b[key][2]) and np.array_equal(a[key][3], b[key][3])
 
 
 MATERIALS = {"seed": wc.materials.SEED_TABLE_I,
