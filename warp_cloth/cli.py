@@ -73,7 +73,7 @@ def main(argv=None) -> int:
         if args.command is None:
             parser.print_help()
             return 2
-        check_values(command, args)
+        check_values(command, args, argv)
         targets = {flag: getattr(args, dest) for flag, dest in
                    (("--out", "out"), ("--json", "json_path"), ("--depth-out", "depth_out"),
                     ("--silhouette-out", "silhouette_out"), ("--preview", "preview")) if getattr(args, dest, None)}

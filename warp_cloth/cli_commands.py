@@ -55,7 +55,13 @@ def _executor(address):
         return address
     from .executors import RayExecutor
 
-    return RayExecutor(address)
+    try:
+        return RayExecutor(address)
+    except WarpClothError:
+        raise
+    except Exception as error:  # Ray's own message ("Invalid address format", "Module: ftp does not exist")
+        reason = " ".join(str(error).split()).rstrip(":. ")
+        raise WarpClothError(f"--ray {address!r}: {reason}; give local, auto, HOST:PORT or ray://HOST:10001") from None
 
 
 def scenes_command(args) -> None:
@@ -132,7 +138,7 @@ def search_command(args) -> None:
     scene_file = load_scene_file(path)
     make = scene_file.task_factory()
     kind = scene_file.task_table.get("kind")
-    metric = args.metric or DEFAULT_TASK_METRICS[kind]
+    metric = DEFAULT_TASK_METRICS[kind] if args.metric is None else args.metric
     if metric not in TASK_METRICS[kind] + WORLD_METRICS:
         raise WarpClothError(f"--metric {metric} is no metric of the {kind} task; the metrics: "
                              f"{', '.join(TASK_METRICS[kind] + WORLD_METRICS)}")

@@ -97,9 +97,12 @@ _VALUES = {"duration": Spec(float, unit="s", low=0.0, low_open=True),
 USD_SUFFIXES = (".usd", ".usda", ".usdc")
 
 
-def check_values(command, args) -> None:
+def check_values(command, args, argv=()) -> None:
     """Each of the command's own numbers given as text (``--duration``, ``--fps``...) read by its Spec,
     in place; an error names the flag."""
+    for item in argv:  # argparse (3.11) reads "--dt=--" as an empty list, or a switch's const: refuse it here
+        if item.startswith("-") and item.endswith("=--"):
+            command.error(f"{item[:-3]}: '--' is not a value")
     for action in command._actions:
         value = getattr(args, action.dest, None)
         if action.dest in _VALUES and isinstance(value, str):

@@ -47,13 +47,13 @@ def _size(text: str) -> tuple:
 
 def check(args) -> bool:
     """Check ``--preview`` and ``--preview-size`` before the run; true when a preview is asked for."""
+    _size(getattr(args, "preview_size", "640x480"))  # a bad size is refused even when no preview is asked for
     if getattr(args, "preview", None) is None:
         return False
     from .cli_errors import check_output
     from .vision.preview import PREVIEW_SUFFIXES
 
     check_output(args.preview, "--preview", suffixes=PREVIEW_SUFFIXES)
-    _size(args.preview_size)
     if args.preview.lower().endswith(".mp4"):
         from .vision.preview import _video_writer
 

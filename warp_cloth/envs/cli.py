@@ -52,8 +52,11 @@ def _listing() -> str:
 
 def handle(args) -> int:
     """Run ``warp-cloth envs`` with parsed ``args``; prints to stdout, returns the exit status."""
+    from .._output import check_device
     from ..errors import ConfigurationError
 
+    if args.device is not None:
+        check_device(args.device, "device")
     if args.demo is None:
         if args.evaluate is not None:
             raise ConfigurationError("--evaluate needs --demo NAME: the task whose scripted policy to measure")
