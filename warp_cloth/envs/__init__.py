@@ -20,14 +20,16 @@ environments are the worlds of one Simulator; ``make_env`` one ``gymnasium.Env``
 | ``picker`` | ``Pickers``: pick, carry and release particles per world through the Control |
 | ``vector``, ``single`` | ``ClothVectorEnv``, ``ClothEnv`` |
 | ``scripted``, ``regrasp`` | a scripted policy per task and ``evaluate`` (success rates over seeded episodes) |
+| ``preview`` | ``record``: one episode's frames for ``write_preview`` (``warp-cloth envs --demo NAME --preview``) |
 """
 
 from __future__ import annotations
 
 from ..errors import ConfigurationError
+from .preview import Recording, record
 from .tasks import TASKS
 
-__all__ = ["TASKS", "make", "make_env", "task_names"]
+__all__ = ["TASKS", "Recording", "make", "make_env", "record", "task_names"]
 
 
 def task_names() -> list:

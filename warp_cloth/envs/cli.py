@@ -29,6 +29,10 @@ def register(commands) -> argparse.ArgumentParser:
     add(parser, "--envs", metavar="N", type=int, default=4, help="worlds per batch")
     add(parser, "--seed", type=int, default=0, shown="0", help="the first batch's seed")
     add(parser, "--device", default=None, shown="Warp's", help='Warp device ("cpu", "cuda:0")')
+    add(parser, "--preview", default=None, metavar="PATH",
+        help="with --demo: draw world 0's episode, one frame per step, as an animation (.gif; .mp4 with pip "
+             "install 'warp-cloth[video]') or a contact sheet (.png)")
+    add(parser, "--preview-size", default="640x480", metavar="WxH", help="the preview's frame size in pixels")
     return parser
 
 
@@ -46,7 +50,7 @@ def _listing() -> str:
     lines += [f"  {name:13} {what}" for name, what in _ACTIONS.items()]
     lines.append("observations: keypoints, positions, pickers, depth, silhouette (or a list of them); "
                  "camera_noise=(m, rad) moves each world's camera")
-    lines.append("warp-cloth envs --demo NAME [--evaluate EPISODES] runs a task's scripted policy.")
+    lines.append("warp-cloth envs --demo NAME [--evaluate EPISODES | --preview PATH] runs a task's scripted policy.")
     return "\n".join(lines)
 
 
@@ -57,6 +61,8 @@ def handle(args) -> int:
     if args.demo is None:
         if args.evaluate is not None:
             raise ConfigurationError("--evaluate needs --demo NAME: the task whose scripted policy to measure")
+        if args.preview is not None:
+            raise ConfigurationError("--preview needs --demo NAME: the task whose scripted episode to draw")
         print(_listing())
         return 0
     from .scripted import POLICIES, evaluate
@@ -67,8 +73,33 @@ def handle(args) -> int:
     episodes = 1 if args.evaluate is None else args.evaluate
     if episodes < 1 or args.envs < 1:
         raise ConfigurationError("--evaluate and --envs must be at least 1")
+    if args.preview is not None:
+        if args.evaluate is not None and args.evaluate != 1:
+            raise ConfigurationError(f"--preview draws one episode, not --evaluate {args.evaluate}: drop one of them")
+        return _demo_preview(args)
     result = evaluate(args.demo, episodes, num_envs=min(args.envs, episodes), seed=args.seed, device=args.device)
     print(f"{args.demo} with {POLICIES[args.demo].__name__}: {result['successes']}/{result['episodes']} episodes "
           f"succeeded ({100 * result['success_rate']:.0f} %), mean normalized performance "
           f"{result['normalized_performance']:.3f} (seeds from {args.seed})")
+    return 0
+
+
+def _demo_preview(args) -> int:
+    """``--demo NAME --preview PATH``: one seeded episode in one world, drawn; the path is checked first."""
+    import time
+
+    from ..cli_preview import _size, check
+    from .preview import record
+    from .scripted import POLICIES
+
+    check(args)  # a bad path, size or missing video extra fails before the episode runs
+    width, height = _size(args.preview_size)
+    recording = record(args.demo, seed=args.seed, device=args.device)
+    print(f"{args.demo} with {POLICIES[args.demo].__name__}: the episode "
+          f"{'succeeded' if recording.success else 'failed'} after {recording.steps} steps, normalized "
+          f"performance {recording.normalized_performance:.3f} (seed {args.seed})")
+    start = time.perf_counter()
+    path = recording.preview(args.preview, width=width, height=height, device=args.device)
+    kind = "contact sheet" if path.suffix.lower() == ".png" else f"{recording.frames.count} recorded frames"
+    print(f"wrote the preview ({kind}, {width}x{height}) to {path} in {time.perf_counter() - start:.1f} s")
     return 0

@@ -143,7 +143,8 @@ def write_preview(source, path, *, frames=None, camera: Camera | None = None, wi
     """Draw a run and write it to ``path``, whole or not at all; returns the path.
 
     ``.gif`` (Pillow) or ``.mp4`` (imageio + imageio-ffmpeg): an animation of ``frames`` (default every
-    frame) at ``fps`` (default the run's). ``.png``: a contact sheet of ``frames`` (default 6 spread over
+    frame) at ``fps`` (default the run's; Pillow merges a GIF frame identical to the one before into it, so the
+    GIF plays for the same time with fewer frames). ``.png``: a contact sheet of ``frames`` (default 6 spread over
     the run) in ``columns`` columns (default up to 3), each labelled with its frame and time.
     ``source``: a RunResult kept with ``keep_frames=True``, a Simulator or a SceneFrames. ``device``:
     where the rays are cast (default Warp's default device: CUDA when present, else the CPU).
