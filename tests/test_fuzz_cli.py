@@ -117,6 +117,8 @@ OWN = {
     ("envs", "--envs"): st.sampled_from(["0", "-1", "1.5", "x", ""]),
     ("envs", "--seed"): st.sampled_from(["1.5", "x", ""]),
     ("envs", "--device"): st.sampled_from(["gpu", "cuda:99", "tpu", ""]),
+    ("envs", "--preview"): st.sampled_from(["{tmp}/missing/p.gif", "{tmp}", "{tmp}/p.txt"]),
+    ("envs", "--preview-size"): st.sampled_from(["0x480", "640", "ax b", "", "-1x5", "640x0", "1.5x2"]),
 }
 
 

@@ -61,6 +61,9 @@ def handle(args) -> int:
 
     if args.device is not None:
         check_device(args.device, "device")
+    from ..cli_preview import _size
+
+    _size(args.preview_size)  # a bad size is refused even without --preview, as `run` does
     if args.demo is None:
         if args.evaluate is not None:
             raise ConfigurationError("--evaluate needs --demo NAME: the task whose scripted policy to measure")
