@@ -10,13 +10,11 @@ import threading
 import time
 
 import pytest
-from databases import read_database, same_databases
+from executor_comparisons import fits_in_process_and_through, read_database, same_databases
 
 import warp_cloth as wc
 from warp_cloth import dataset, executors
-from warp_cloth.experiments import two_corner_scene
 from warp_cloth.process_pool import ProcessPool, split_for_workers, usable_cores
-from warp_cloth.vision.fitting import _scaled
 
 TOWEL = wc.garments.towel(0.3, 0.2, 0.05, material=wc.materials.SEED_TABLE_I)
 HANG = functools.partial(wc.tasks.Hang, height=0.3)  # library callables: they pickle by name
@@ -90,14 +88,7 @@ def test_a_dataset_in_two_workers_writes_the_same_files_as_in_process(pool, tmp_
 
 
 def test_material_fitting_in_two_workers_matches_in_process(pool):
-    base = wc.Material(density=0.2, k_structural=3.0, k_shear=0.3, k_bending=0.03, d_structural=0.02,
-                       d_shear=0.002, d_bending=0.0002, air_damping=0.5, thickness=0.002)
-    truth = _scaled(base, "stiffness", 1.5)
-    sim = wc.Simulator(two_corner_scene(truth), dt=1e-3, device="cpu", strain_limit=None)
-    sim.run(0.5)
-    options = {"duration": 0.5, "device": "cpu", "strain_limit": None, "rounds": 2, "points": 4, "batch_size": 2}
-    here = wc.vision.fit_material(two_corner_scene, base, sim.positions(), **options)
-    there = wc.vision.fit_material(two_corner_scene, base, sim.positions(), executor=pool, **options)
+    here, there = fits_in_process_and_through(pool, duration=0.5, points=4)
     assert sorted(here.trials) == sorted(there.trials) and len(here.trials) == 9
     assert here.scale == there.scale
 

@@ -7,12 +7,10 @@ import json
 import numpy as np
 import pytest
 import ray
-from databases import read_database, same_databases
+from executor_comparisons import fits_in_process_and_through, read_database, same_databases
 
 import warp_cloth as wc
 from warp_cloth import dataset, executors
-from warp_cloth.experiments import two_corner_scene
-from warp_cloth.vision.fitting import _scaled
 
 TOWEL = wc.garments.towel(0.3, 0.2, 0.05, material=wc.materials.SEED_TABLE_I)
 HANG = functools.partial(wc.tasks.Hang, height=0.3)  # library callables only: Ray workers must import them
@@ -100,15 +98,7 @@ def test_a_stopped_dataset_job_resumes_to_the_same_files(tmp_path):
 
 
 def test_material_fitting_on_ray_matches_in_process(cluster):
-    base = wc.Material(density=0.2, k_structural=3.0, k_shear=0.3, k_bending=0.03, d_structural=0.02,
-                       d_shear=0.002, d_bending=0.0002, air_damping=0.5, thickness=0.002)
-    make = two_corner_scene
-    truth = _scaled(base, "stiffness", 1.5)
-    sim = wc.Simulator(make(truth), dt=1e-3, device="cpu", strain_limit=None)
-    sim.run(2.0)
-    options = {"duration": 2.0, "device": "cpu", "strain_limit": None, "rounds": 2, "points": 5, "batch_size": 2}
-    here = wc.vision.fit_material(make, base, sim.positions(), **options)
-    there = wc.vision.fit_material(make, base, sim.positions(), executor=cluster, **options)
+    here, there = fits_in_process_and_through(cluster, duration=2.0, points=5)
     assert sorted(here.trials) == sorted(there.trials)
     assert here.scale == there.scale
 
