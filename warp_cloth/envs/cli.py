@@ -57,12 +57,11 @@ def _listing() -> str:
 def handle(args) -> int:
     """Run ``warp-cloth envs`` with parsed ``args``; prints to stdout, returns the exit status."""
     from .._output import check_device
+    from ..cli_preview import _size
     from ..errors import ConfigurationError
 
     if args.device is not None:
         check_device(args.device, "device")
-    from ..cli_preview import _size
-
     _size(args.preview_size)  # a bad size is refused even without --preview, as `run` does
     if args.demo is None:
         if args.evaluate is not None:
