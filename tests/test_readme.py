@@ -12,12 +12,17 @@ The rule, by the fence's language (every fenced block must name one):
   in a dev checkout that is not installed as in CI where it is.
 - ```console (install lines, commands that need a GPU, a Ray cluster or a source checkout's benchmarks),
   ```text (output) and ```toml (file fragments) are shown, not run.
+- A ```text block right after a ```python block (nothing but blank lines between) is that program's output and
+  is checked against what it printed: line for line, the words equal and every number within
+  ``SHOWN_RTOL`` (a duration in seconds may differ freely: machines differ). A line ``...`` alone skips any
+  number of printed lines.
 
 Nothing is skipped: a block that cannot run on a CPU-only machine in seconds belongs in ```console. The test
 finds blocks anew on every run, so a new example is tested the moment it is added.
 """
 
 import io
+import itertools
 import os
 import re
 import subprocess
@@ -35,6 +40,7 @@ README = ROOT / "README.md"
 RUN = {"python", "bash"}
 SHOWN = {"console", "text", "toml"}
 TIMEOUT_S = 120  # one block; the README's examples take seconds
+SHOWN_RTOL = 0.05  # shown numbers against printed ones: float rounding and libm differences, not a new result
 
 
 @dataclass(frozen=True)
@@ -111,24 +117,81 @@ def cpu_env(folder: Path) -> tuple:
     return env, work
 
 
-def run_block(block: Block, folder: Path) -> str | None:
-    """Run one block in a fresh folder; None when it ran, else what failed and its output's tail."""
+def run_block(block: Block, folder: Path) -> tuple:
+    """Run one block in a fresh folder: (None when it ran, else what failed and its output's tail; its stdout)."""
     env, work = cpu_env(folder)
     if block.language == "python":
         (work / "example.py").write_text(block.code)
         steps = [("the program", [sys.executable, "example.py"])]
     else:
         steps = [(f"`{command}`", ["bash", "-c", command]) for command in bash_commands(block.code)]
+    printed = ""
     for what, argv in steps:
         start = time.perf_counter()
         try:
             proc = subprocess.run(argv, cwd=work, env=env, capture_output=True, text=True, timeout=TIMEOUT_S)
         except subprocess.TimeoutExpired:
-            return f"{block.name}: {what} ran over {TIMEOUT_S} s"
+            return f"{block.name}: {what} ran over {TIMEOUT_S} s", printed
+        printed += proc.stdout
         if proc.returncode != 0:
             output = (proc.stdout + proc.stderr)[-3000:]
-            return f"{block.name}: {what} exited {proc.returncode} after {time.perf_counter() - start:.1f} s:\n{output}"
+            return (f"{block.name}: {what} exited {proc.returncode} after {time.perf_counter() - start:.1f} s:\n"
+                    f"{output}", printed)
+    return None, printed
+
+
+NUMBER = re.compile(r"[-+]?(?:\d+\.?\d*|\.\d+)(?:[eE][-+]?\d+)?")
+SECONDS = re.compile(r"\s*s\b")
+
+
+def line_mismatch(shown: str, printed: str) -> str | None:
+    """None when ``printed`` is ``shown`` up to number tolerance, else why not. Words and spacing outside
+    numbers must be equal (runs of spaces count as one: column widths follow the numbers); a number followed
+    by `` s`` is a duration and may take any value."""
+    shown_numbers, printed_numbers = NUMBER.findall(shown), NUMBER.findall(printed)
+    words = [" ".join(w.split()) for w in NUMBER.split(shown)], [" ".join(w.split()) for w in NUMBER.split(printed)]
+    if words[0] != words[1]:
+        return "the words differ"
+    durations = [bool(SECONDS.match(after)) for after in NUMBER.split(shown)[1:]]
+    for a, b, duration in zip(shown_numbers, printed_numbers, durations, strict=True):  # equal words: equal counts
+        if not duration and abs(float(a) - float(b)) > SHOWN_RTOL * max(abs(float(a)), abs(float(b))):
+            return f"{a} is shown, {b} was printed"
     return None
+
+
+def output_mismatch(shown: str, printed: str) -> str | None:
+    """None when every shown line matches a printed one in order (a ``...`` line skips printed lines and
+    nothing else is skipped), else the first line that does not."""
+    lines = [t for t in printed.splitlines() if t.strip()]
+    at, skipping = 0, False
+    for want in (t for t in shown.splitlines() if t.strip()):
+        if want.strip() == "...":
+            skipping = True
+            continue
+        while at < len(lines) and skipping and line_mismatch(want, lines[at]):
+            at += 1
+        if at >= len(lines):
+            return f"`{want.strip()}` is shown but not printed"
+        why = line_mismatch(want, lines[at])
+        if why:
+            return f"`{want.strip()}` is shown, `{lines[at].strip()}` was printed: {why}"
+        at, skipping = at + 1, False
+    if at < len(lines) and not skipping:
+        return f"`{lines[at].strip()}` is printed but not shown (end the block with a `...` line if that is meant)"
+    return None
+
+
+def shown_outputs() -> list:
+    """(program, its shown output): each ```text block whose previous README lines up to a ```python block are
+    blank."""
+    text = README.read_text().splitlines()
+    pairs = []
+    for program, shown in itertools.pairwise(BLOCKS):
+        end = program.line + program.code.count("\n") + 1  # the line after the closing fence
+        if (program.language, shown.language) == ("python", "text") and \
+                not any(t.strip() for t in text[end:shown.line - 1]):
+            pairs.append(pytest.param(program, shown, id=f"line{shown.line}"))
+    return pairs
 
 
 @pytest.fixture(scope="module")
@@ -155,15 +218,32 @@ def test_python_block_runs(block, block_runs):
     tokens = tokenize.generate_tokens(io.StringIO(block.code).readline)
     assert not [t for t in tokens if t.type == tokenize.OP and t.string == "..."], \
         f"{block.name}: a literal `...` is a placeholder, not a program"
-    failure = block_runs[block].result()
+    failure, _ = block_runs[block].result()
     assert failure is None, failure
 
 
 @pytest.mark.parametrize("block", blocks_of("bash"))
 def test_bash_block_runs(block, block_runs):
     assert bash_commands(block.code), f"{block.name}: a bash block without a command"
-    failure = block_runs[block].result()
+    failure, _ = block_runs[block].result()
     assert failure is None, failure
+
+
+@pytest.mark.parametrize(("block", "shown"), shown_outputs())
+def test_shown_output_is_what_the_program_prints(block, shown, block_runs):
+    failure, printed = block_runs[block].result()
+    assert failure is None, failure
+    why = output_mismatch(shown.code, printed)
+    assert why is None, f"README.md:{shown.line}, the output shown for {block.name}: {why}"
+
+
+def test_the_output_check_tolerates_rounding_and_durations_but_not_new_results():
+    assert output_mismatch("loss 1.000e-03 in 9.4 s\n", "loss 1.02e-03 in 31.0 s\n") is None
+    assert "1.2e-03 was printed" in output_mismatch("loss 1.0e-03 in 9.4 s\n", "loss 1.2e-03 in 9.4 s\n")
+    assert "the words differ" in output_mismatch("success: [ True]\n", "success: [False]\n")
+    assert output_mismatch("rank  a\n...\nend 2\n", "rank a\nx 1\ny 2\nend 2\n") is None
+    assert "printed but not shown" in output_mismatch("rank a\n", "rank a\nmore\n")
+    assert "shown but not printed" in output_mismatch("a\nb\n", "a\n")
 
 
 def test_the_extractor_reads_indented_blocks_continuations_and_headings():
