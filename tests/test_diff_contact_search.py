@@ -56,3 +56,28 @@ def test_gradient_keywords_without_the_gradient_method_and_misspelt_options_are_
                   gradient_step=0.1)
     with pytest.raises(wc.ConfigurationError, match="did you mean 'strain_limit'"):
         wc.search(task, [{"grasp": 0}], metric="hang_height", dt=2e-3, duration=0.05, strain_limt=0.1)
+
+
+@pytest.mark.filterwarnings("ignore")  # the fold's health warnings; not what this tests
+def test_cli_search_method_gradient_prints_and_writes_the_refined_run(tmp_path, capsys):
+    import re
+
+    from warp_cloth import cli
+    from warp_cloth.cli_commands import scene_path
+    from warp_cloth.scenefile import load_scene_file
+
+    out = tmp_path / "fold_best.usd"
+    code = cli.main(["search", "fold", "--vary", "speed=0.3,0.4", "--method", "gradient", "--gradient-steps", "1",
+                     "--device", "cpu", "--no-progress", "--out", str(out)])
+    assert code == 0 and out.stat().st_size > 0
+    line = re.search(r"fold_error ([\d.]+) batched -> ([\d.]+) refined", capsys.readouterr().out)
+    assert line, "the CLI prints the batched and the refined score"
+    # The same search through the API: the CLI's refined run (the USD it wrote) scores what refinement reports.
+    scene_file = load_scene_file(scene_path("fold"))
+    result = wc.search(scene_file.task_factory(), [{"speed": 0.3}, {"speed": 0.4}], metric="fold_error",
+                       dt=scene_file.solver["dt"], device="cpu", method="gradient", gradient_steps=1,
+                       strain_limit=scene_file.solver["strain_limit"],
+                       self_collision=scene_file.solver["self_collision"])
+    assert float(line.group(1)) == pytest.approx(result.refinement["batched_score"], rel=1e-4)
+    assert float(line.group(2)) == pytest.approx(result.refinement["score"], rel=1e-4)
+    assert result.refinement["score"] < result.refinement["batched_score"]

@@ -170,21 +170,42 @@ def search_command(args) -> None:
     options = solver_options(args, scene_file.solver)
     result = search(make, candidates, metric=metric, maximize=args.maximize,
                     device=args.device, batch_size=args.batch_size, duration=args.duration, dt=options.time.dt,
-                    progress=not args.no_progress, executor=_executor(args.ray), options=options)
+                    progress=not args.no_progress, executor=_executor(args.ray), options=options,
+                    **_refinement_arguments(args))
     worlds = len(candidates)
     print(f"scene {path.stem}: {worlds} candidates in batches of up to {args.batch_size} worlds, "
           f"{result.wall_time_s:.2f} s")
     print(flag_words(result.format_table(args.top), getattr(args, "command_parser", None)))
     if all(row["failed"] for row in result.table):
         raise WarpClothError(f"every candidate failed ({worlds}); the first: {result.table[0]['reason']}")
-    best = result.replay(usd=str(out), progress=not args.no_progress)
-    print(f"best {result.best['candidate']}: {metric} {result.best['score']:.5g} "
-          f"(replayed alone: {best.metrics[metric]:.5g}); wrote {out}")
+    refined = result.refinement
+    if refined is None:
+        best = result.replay(usd=str(out), progress=not args.no_progress)
+        print(f"best {result.best['candidate']}: {metric} {result.best['score']:.5g} "
+              f"(replayed alone: {best.metrics[metric]:.5g}); wrote {out}")
+    else:  # the refined paths' run is what --out gets
+        row = result.best
+        run_options = {k: v for k, v in result.options.items() if k != "device"}
+        best = refined["task"].run(dt=row["dt"], fps=30.0, usd=str(out), duration=row["duration"],
+                                   device=result.options.get("device"), progress=not args.no_progress, **run_options)
+        kept = sum(step["accepted"] for step in refined["steps"])
+        print(f"best {row['candidate']}: {metric} {refined['batched_score']:.5g} batched -> "
+              f"{best.metrics[metric]:.5g} refined (gain {refined['gain']:.5g}; {kept} of {len(refined['steps'])} "
+              f"gradient steps kept, {refined['wall_time_s']:.1f} s); wrote {out}")
     if args.json_path:
         keys = ("rank", "index", "candidate", "score", "failed", "reason")
         rows = [{k: row[k] for k in keys} for row in result.table]
         write_text(args.json_path, json.dumps({"metric": metric, "rows": rows}, indent=2, default=str) + "\n")
         print(f"wrote the ranking to {args.json_path}")
+
+
+def _refinement_arguments(args) -> dict:
+    """search()'s method keywords: --method, and --gradient-steps / --gradient-step-size when given (read as
+    numbers by cli_options.check_values; search() refuses them without --method gradient)."""
+    keywords = {"method": args.method}
+    keywords.update({name: getattr(args, name) for name in ("gradient_steps", "gradient_step_size")
+                     if getattr(args, name) is not None})
+    return keywords
 
 
 def run_command(args):

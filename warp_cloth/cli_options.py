@@ -93,7 +93,8 @@ def solver_options(args, file_solver: dict | None = None) -> SimOptions:
 _VALUES = {"duration": Spec(float, unit="s", low=0.0, low_open=True),
            "fps": Spec(float, unit="1/s", low=0.0, low_open=True),
            "spacing": Spec(float, unit="m", low=0.0, low_open=True), "height": Spec(float, unit="m"),
-           "batch_size": Spec(int, low=1), "top": Spec(int, low=1), "k": Spec(int, low=1)}
+           "batch_size": Spec(int, low=1), "top": Spec(int, low=1), "k": Spec(int, low=1),
+           "gradient_steps": Spec(int, low=1), "gradient_step_size": Spec(float, unit="m", low=0.0, low_open=True)}
 USD_SUFFIXES = (".usd", ".usda", ".usdc")
 
 

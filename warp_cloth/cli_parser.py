@@ -129,6 +129,15 @@ def add_search(commands):
     add(search, "--json", dest="json_path", metavar="PATH", help="also write the ranking as JSON")
     add(search, "--no-progress", action="store_true", help="hide the progress bar")
     add(search, "--ray", metavar="ADDRESS", shown="in this process", help=RAY_HELP)
+    refine = search.add_argument_group(
+        "refining the best candidate by gradient",
+        "With --method gradient the best candidate's gripper paths are refined by gradient through the simulation "
+        "against a smooth surrogate of coverage or fold_error; the refined run is what --out writes.")
+    add(refine, "--method", choices=("batched", "gradient"), default="batched",
+        help="batched: the ranking alone; gradient: then refine the best candidate's gripper waypoints")
+    add(refine, "--gradient-steps", metavar="STEPS", shown="5", help="gradient steps of the refinement")
+    add(refine, "--gradient-step-size", metavar="METRES", shown="0.01",
+        help="the largest waypoint move of a step [m], halved when a step does not improve the score")
     add_option_flags(search, exclude={"divergence.policy": "a search freezes a candidate that diverges and "
                                                            "ranks the rest (it fails alone)"})
     return search
