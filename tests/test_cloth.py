@@ -53,6 +53,47 @@ def test_spring_colouring_is_a_proper_edge_colouring():
     assert colors.max() + 1 <= 2 * degree - 1
 
 
+def luby_rounds_in_numpy(pairs, particle_count, seed=0):
+    """The colouring rounds written set by set in numpy (the reference): per colour, repeat: a candidate
+    spring whose priority is the largest at both ends joins; candidates touching a joined end wait."""
+    colors = np.full(len(pairs), -1)
+    priority = np.random.default_rng(seed).permutation(len(pairs))
+    remaining, color = np.arange(len(pairs)), 0
+    while remaining.size:
+        free = np.ones(particle_count, dtype=bool)
+        candidates = remaining
+        while candidates.size:
+            a, b, p = pairs[candidates, 0], pairs[candidates, 1], priority[candidates]
+            best = np.full(particle_count, -1)
+            np.maximum.at(best, a, p)
+            np.maximum.at(best, b, p)
+            chosen = (best[a] == p) & (best[b] == p)
+            colors[candidates[chosen]] = color
+            free[a[chosen]] = free[b[chosen]] = False
+            rest = candidates[~chosen]
+            candidates = rest[free[pairs[rest, 0]] & free[pairs[rest, 1]]]
+        remaining = remaining[colors[remaining] < 0]
+        color += 1
+    return colors
+
+
+@pytest.mark.parametrize("case", ["lattice", "shirt", "random", "dense"])
+def test_the_compiled_colouring_runs_the_reference_rounds(case):
+    if case == "lattice":
+        cloth = wc.Cloth.grid(nx=17, ny=11, spacing=0.1)
+        pairs, n = np.concatenate([cloth.springs["structural"], cloth.springs["shear"]]), cloth.particle_count
+    elif case == "shirt":
+        cloth = wc.garments.shirt(spacing=0.08)
+        pairs, n = np.concatenate([cloth.springs[t] for t in cloth.springs]), cloth.particle_count
+    else:  # irregular graphs with repeated pairs; "dense" needs more than one 31-colour word per particle
+        n = 60 if case == "random" else 40
+        pairs = np.random.default_rng(3).integers(0, n, size=(400 if case == "random" else 1500, 2))
+        pairs = pairs[pairs[:, 0] != pairs[:, 1]]
+        assert case == "random" or len(np.unique(color_springs(pairs, n))) > 62
+    for seed in (0, 5):
+        np.testing.assert_array_equal(color_springs(pairs, n, seed=seed), luby_rounds_in_numpy(pairs, n, seed))
+
+
 def test_strain_measure():
     cloth = wc.Cloth.grid(nx=3, ny=2, spacing=0.1)
     stretched = cloth.positions * np.array([1.5, 1.0, 1.0], dtype=np.float32)

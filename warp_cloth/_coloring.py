@@ -6,32 +6,31 @@ import numpy as np
 def color_springs(pairs: np.ndarray, particle_count: int, seed: int = 0) -> np.ndarray:
     """Colour the springs (m, 2) so each colour is a matching; returns colours (m,) int32.
 
-    Each colour is a maximal matching found by random-priority rounds (Luby style), vectorised with
-    numpy, so it stays fast for millions of springs; it uses at most 2 * max_degree - 1 colours.
+    The colouring of random-priority matching rounds (Luby style), computed as one first-fit pass in
+    decreasing priority (kernels.coloring, compiled, on the CPU device): at most 2 * max_degree - 1
+    colours. The priorities are a permutation drawn from ``seed``, so a spring set is always coloured
+    the same way.
     """
+    import warp as wp
+
+    from .kernels.coloring import BITS_PER_WORD, first_fit_colours
+
     m = len(pairs)
-    colors = np.full(m, -1, dtype=np.int32)
-    priority = np.random.default_rng(seed).permutation(m).astype(np.int64)
-    remaining = np.arange(m)
-    color = 0
-    while remaining.size:
-        free = np.ones(particle_count, dtype=bool)
-        candidates = remaining
-        while candidates.size:
-            a, b = pairs[candidates, 0], pairs[candidates, 1]
-            p = priority[candidates]
-            best = np.full(particle_count, -1, dtype=np.int64)
-            np.maximum.at(best, a, p)
-            np.maximum.at(best, b, p)
-            chosen = (best[a] == p) & (best[b] == p)
-            picked = candidates[chosen]
-            colors[picked] = color
-            free[pairs[picked, 0]] = False
-            free[pairs[picked, 1]] = False
-            rest = candidates[~chosen]
-            candidates = rest[free[pairs[rest, 0]] & free[pairs[rest, 1]]]
-        remaining = remaining[colors[remaining] < 0]
-        color += 1
+    if m == 0:
+        return np.zeros(0, dtype=np.int32)
+    pairs = np.ascontiguousarray(pairs, dtype=np.int32)
+    priority = np.random.default_rng(seed).permutation(m)
+    order = np.empty(m, dtype=np.int32)
+    order[m - 1 - priority] = np.arange(m, dtype=np.int32)  # the highest priority first
+    max_degree = int(np.bincount(pairs.reshape(-1), minlength=particle_count).max())
+    words = -(-(2 * max_degree - 1) // int(BITS_PER_WORD))
+    device = "cpu"
+    colors_by_priority = wp.empty(m, dtype=wp.int32, device=device)
+    wp.launch(first_fit_colours, dim=1, device=device, inputs=[
+        wp.array(pairs[order], dtype=wp.vec2i, device=device),
+        wp.zeros((particle_count, words), dtype=wp.int32, device=device), colors_by_priority])
+    colors = np.empty(m, dtype=np.int32)
+    colors[order] = colors_by_priority.numpy()
     return colors
 
 
