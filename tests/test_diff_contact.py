@@ -204,7 +204,8 @@ def test_self_collision_is_the_simulators_particle_pair_contact(device):
     target = scene.cloth.positions + np.array([0.02, 0.0, 0.01])
     loss = wc.diff.PositionLoss(target)
     run = {"duration": 0.04, "dt": DT, "device": device, "initial_velocities": velocities}
-    value, _ = wc.diff.value_and_grad(scene, loss, "density", self_collision=True, self_collision_friction=0.3, **run)
+    value, _ = wc.diff.value_and_grad(scene, loss, "density", self_collision=True, self_collision_friction=0.3,
+                                      self_collision_triangles=False, **run)
     without, _ = wc.diff.value_and_grad(scene, loss, "density", **run)
     assert value == pytest.approx(mean_squared(sim.positions(), target), rel=1e-5)
     assert abs(without - value) > 1e-3 * value  # the layers' contact changes the run
@@ -215,7 +216,8 @@ def test_self_collision_gradients_match_finite_differences(name):
     scene, velocities = folded_scene()
     target = scene.cloth.positions + np.array([0.02, 0.0, 0.01])
     loss = wc.diff.PositionLoss(target)
-    run = {"duration": 0.04, "dt": DT, "device": "cpu", "self_collision": True, "self_collision_friction": 0.3}
+    run = {"duration": 0.04, "dt": DT, "device": "cpu", "self_collision": True, "self_collision_friction": 0.3,
+           "self_collision_triangles": False}
     _, grads = wc.diff.value_and_grad(scene, loss, name, initial_velocities=velocities, **run)
     direction = np.random.default_rng(2).normal(size=velocities.shape)
 

@@ -63,7 +63,7 @@ def _steps(duration, dt) -> int:
 
 def _setup(scene, dt, integrator, strain_limit, strain_limit_iterations, device, initial_velocities, *,
            duration=None, fps=30.0, gripper_waypoints=None, self_collision=False, collision_thickness=None,
-           self_collision_friction=0.3, self_collision_iterations=1):
+           self_collision_friction=0.3, self_collision_iterations=1, self_collision_triangles="auto"):
     check_choice("integrator", integrator, DIFFERENTIABLE_INTEGRATORS)
     if strain_limit is not None:
         strain_limit = check_number("strain_limit", strain_limit, low=0.0, low_open=True)
@@ -89,7 +89,7 @@ def _setup(scene, dt, integrator, strain_limit, strain_limit_iterations, device,
             None if collision_thickness is None else check_number("collision_thickness", collision_thickness,
                                                                   low=0.0, low_open=True, unit="m"),
             check_number("self_collision_friction", self_collision_friction, low=0.0),
-            check_int("self_collision_iterations", self_collision_iterations, low=1))
+            check_int("self_collision_iterations", self_collision_iterations, low=1), self_collision_triangles)
     problem = Problem(scenes, dt=dt, strain_limit=strain_limit, iterations=iterations, device=device,
                       initial_velocities=initial_velocities, duration=duration, fps=fps,
                       gripper_waypoints=gripper_waypoints, self_collision=contact)
@@ -105,7 +105,8 @@ def value_and_grad(scene, loss, wrt, *, duration: float, dt: float, integrator: 
                    strain_limit: float | None = 0.1, device=None, checkpoint_every: int | None = None,
                    strain_limit_iterations: int = _DEFAULT_ITERATIONS, initial_velocities=None, fps: float = 30.0,
                    gripper_waypoints=None, self_collision: bool = False, collision_thickness: float | None = None,
-                   self_collision_friction: float = 0.3, self_collision_iterations: int = 1):
+                   self_collision_friction: float = 0.3, self_collision_iterations: int = 1,
+                   self_collision_triangles: bool | str = "auto"):
     """A loss of a run of ``round(duration / dt)`` steps and its gradient with respect to ``wrt``.
 
     Args:
@@ -128,9 +129,10 @@ def value_and_grad(scene, loss, wrt, *, duration: float, dt: float, integrator: 
             gripper of the scene (of every world, in order), K its trajectory's knots; default the
             joint path's own (``wc.diff.gripper_waypoints(scene)``). Between knots the joint path's
             tip is displaced by the waypoints' displacement, interpolated in time.
-        self_collision, collision_thickness, self_collision_friction, self_collision_iterations: the
-            Simulator's particle-pair self-contact (its options of these names, with
-            ``self_collision_triangles=False``), tested on every pair of a world each pass.
+        self_collision, collision_thickness, self_collision_friction, self_collision_iterations,
+            self_collision_triangles: the Simulator's self-contact (its options of these names: particle
+            pairs, and particle-triangle contact when ``self_collision_triangles`` is True, or "auto" and
+            some face edge is longer than the thickness), tested on every candidate of a world each pass.
 
     Returns:
         ``(loss_value, gradients)``: the loss (a float; for a list of scenes an array (W,)) and
@@ -141,8 +143,8 @@ def value_and_grad(scene, loss, wrt, *, duration: float, dt: float, integrator: 
 
     Grippers (closing at t = 0 or naming their particles) and static sphere, box and capsule
     colliders are differentiated (see kernels/diff_contact.py for the derivative at the contact
-    projection and friction's stick/slip switch), and particle-pair self-collision (not the
-    particle-triangle contact). Each world feels its
+    projection and friction's stick/slip switch), and self-collision, particle-triangle contact
+    included (kernels/diff_triangles.py: the closest-point regions and the contact switch). Each world feels its
     own scene's wind. Over long runs in which the strain limiter holds many springs at their limit
     the gradient loses accuracy (the branch derivative of a spring at its limit; see the README):
     check it against a finite difference before trusting a long horizon.
@@ -155,7 +157,8 @@ def value_and_grad(scene, loss, wrt, *, duration: float, dt: float, integrator: 
                         duration=duration, fps=fps, gripper_waypoints=gripper_waypoints,
                         self_collision=self_collision, collision_thickness=collision_thickness,
                         self_collision_friction=self_collision_friction,
-                        self_collision_iterations=self_collision_iterations)
+                        self_collision_iterations=self_collision_iterations,
+                        self_collision_triangles=self_collision_triangles)
     _check_contact_wrt(names, problem)
     plan = LossPlan(loss, problem, steps)
     value = _run_and_differentiate(problem, plan, steps, checkpoint_every)
@@ -238,7 +241,8 @@ def _restored(problem: Problem, x_saved, v_saved):
 
 def memory_estimate(scene, *, duration: float, dt: float, strain_limit: float | None = 0.1,
                     strain_limit_iterations: int = _DEFAULT_ITERATIONS, checkpoint_every: int | None = None,
-                    self_collision: bool = False, self_collision_iterations: int = 1) -> dict:
+                    self_collision: bool = False, self_collision_iterations: int = 1,
+                    self_collision_triangles: bool | str = "auto") -> dict:
     """Device bytes a ``value_and_grad`` run holds for its tape, from the arrays it allocates per step.
 
     Returns ``bytes_per_step`` (one taped step: forces, the Euler update and the end State, each
@@ -252,7 +256,8 @@ def memory_estimate(scene, *, duration: float, dt: float, strain_limit: float | 
         checkpoint_every = check_int("checkpoint_every", checkpoint_every, low=1)
     _, problem = _setup(scene, dt, "symplectic_euler", strain_limit, strain_limit_iterations, "cpu", None,
                         duration=duration, self_collision=self_collision,
-                        self_collision_iterations=self_collision_iterations)
+                        self_collision_iterations=self_collision_iterations,
+                        self_collision_triangles=self_collision_triangles)
     limiting = bool(problem.sweeps)
     passes = (problem.contact.collider_passes, problem.contact.pair_passes)
     per_step = StepArrays.nbytes(problem.count, limiting, True, *passes)
