@@ -15,21 +15,25 @@ gradient to x and to the waypoints); each frame a held particle gets the pin vel
 carries it to ``M (x_close - p_close) + p_later`` at the frame's end (``M = R_later R_close^T``), as
 ``GripperDriver.drive`` does: ``(target - x_now) / frame_time``.
 
-Colliders (sphere, box, capsule; static). A particle closer than the contact radius to a
-surface is put back on it along the surface normal, ``x + (r - d(x)) n(x)``, and the derivative
-is that of this expression with d and n differentiated where the particle is (for a sphere the
-normal turns with x; on a box face n is constant, so the normal component of the new position
-does not depend on the old one; at a box's edge and corner the outside branch is differentiated).
-Friction is Coulomb's as in the Simulator: the relative velocity's approaching normal part is
-removed; below ``static_friction`` times the removed normal speed the particle sticks (velocity
-that of the body: no gradient to the velocity or the friction coefficient), above it slides,
-its tangential velocity scaled by ``1 - min(mu |v_n| / |v_t|, 1)``, differentiated with respect
-to v and mu (the min's branch taken). The stick/slip switch itself passes no gradient (nor does
-static_friction); without friction a particle at rest on the surface passes its tangential
-velocity (the stick branch, which gives the same value there, would not). The friction's change
-of tangential velocity is taken off the step's displacement too (as the Simulator does), and
-differentiated. Over a finite difference, particles sliding across a curved collider leave its
-surface and fall back from step to step; those switches are not in the branch derivative.
+Colliders (sphere, box, capsule, triangle mesh; static or moving). A particle closer than the
+contact radius to a surface is put back on it along the surface normal, ``x + (r - d(x)) n(x)``, and
+the derivative is that of this expression with d and n differentiated where the particle is (for a
+sphere the normal turns with x; on a box face n is constant, so the normal component of the new
+position does not depend on the old one; at a box's edge and corner the outside branch is
+differentiated; on a mesh, Warp's adjoint of the closest-point query on the face found: the face
+and the side of the surface are held, the closest point moves within that face's region).
+Friction is Coulomb's as in the Simulator, on the velocity relative to the body (its twist at the
+particle: ``v_body + omega x (x - body origin)``; a collider's path is given, not differentiated):
+the relative velocity's approaching normal part is removed; below ``static_friction`` times the
+removed normal speed the particle sticks (the body's velocity: no gradient to the velocity or
+the friction coefficient), above it slides, its tangential velocity scaled by
+``1 - min(mu |v_n| / |v_t|, 1)``, differentiated with respect to v and mu (the min's branch taken).
+The stick/slip switch itself passes no gradient (nor does static_friction); without friction a
+particle at rest on the surface passes its tangential velocity (the stick branch, which gives the
+same value there, would not). The friction's change of tangential velocity is taken off the step's
+displacement too (as the Simulator does), and differentiated. Over a finite difference, particles
+sliding across a curved collider leave its surface and fall back from step to step; those switches
+are not in the branch derivative.
 
 Self-collision (particle pairs, ``self_contact.particle_pair``'s arithmetic): each pair within
 the collision thickness pushes its free particles apart along their offset, shared by inverse
@@ -43,6 +47,7 @@ import warp as wp
 COLLIDER_SPHERE = wp.constant(0)
 COLLIDER_BOX = wp.constant(1)
 COLLIDER_CAPSULE = wp.constant(2)
+COLLIDER_MESH = wp.constant(3)
 
 
 @wp.func
@@ -118,14 +123,25 @@ def phase_inverse_mass(
 
 
 @wp.func
-def shape_distance(kind: int, size: wp.vec3, p: wp.vec3):
-    """Signed distance [m] from body-frame point p to a sphere, box or capsule, and the outward normal.
+def shape_distance(kind: int, size: wp.vec3, mesh: wp.uint64, p: wp.vec3):
+    """Signed distance [m] from body-frame point p to a sphere, box, capsule or triangle mesh (Warp
+    mesh ``mesh``), and the outward normal.
 
     ``colliders.collider_distance``'s arithmetic, written with one return (for its adjoint).
     """
     distance = float(0.0)
     n = wp.vec3(0.0, 0.0, 1.0)
-    if kind == COLLIDER_SPHERE:
+    if kind == COLLIDER_MESH:
+        distance = size[0]  # nothing within the search distance
+        query = wp.mesh_query_point_sign_normal(mesh, p, size[0])
+        if query.result:
+            offset = p - wp.mesh_eval_position(mesh, query.face, query.u, query.v)
+            r = wp.length(offset)
+            n = wp.mesh_eval_face_normal(mesh, query.face)
+            if r > 1.0e-9:
+                n = offset / r * query.sign
+            distance = r * query.sign
+    elif kind == COLLIDER_SPHERE:
         r = wp.length(p)
         if r > 0.0:
             n = p / r
@@ -184,12 +200,16 @@ def collide_particles(
     world_start: wp.array(dtype=int),
     kind: wp.array(dtype=int),
     size: wp.array(dtype=wp.vec3),
+    mesh: wp.array(dtype=wp.uint64),
     static_friction: wp.array(dtype=float),
-    pose: wp.array(dtype=wp.transform),
     slot: int,
-    # State in:
+    # State in: the particles, and each collider's pose at the end of the step
     x_in: wp.array(dtype=wp.vec3),
     v_in: wp.array(dtype=wp.vec3),
+    pose: wp.array(dtype=wp.transform),
+    # Control: each collider's twist this step (world frame, about its origin; zero for a static one)
+    linear_velocity: wp.array(dtype=wp.vec3),
+    angular_velocity: wp.array(dtype=wp.vec3),
     # In:
     inv_mass: wp.array(dtype=float),
     thickness: wp.array(dtype=float),
@@ -199,9 +219,9 @@ def collide_particles(
     x_out: wp.array(dtype=wp.vec3),
     v_out: wp.array(dtype=wp.vec3),
 ):
-    """Project each free particle out of collider ``slot`` of its world (static), with Coulomb friction
-    (contact radius half the world's thickness [m]): ``collide_with_colliders``'s arithmetic for bodies at
-    rest, one collider per launch (launched for slot 0, 1, ... in the Simulator's order), so that no
+    """Project each free particle out of collider ``slot`` of its world, with Coulomb friction relative to
+    the body (contact radius half the world's thickness [m]): ``collide_with_colliders``'s arithmetic,
+    one collider per launch (launched for slot 0, 1, ... in the Simulator's order), so that no
     variable changes inside a dynamic loop (Warp's adjoint would not follow it)."""
     p = wp.tid()
     xp = x_in[p]
@@ -211,13 +231,16 @@ def collide_particles(
     if inv_mass[p] != 0.0 and c < world_start[world + 1]:
         radius = 0.5 * thickness[world]
         body = pose[c]
-        distance, normal = shape_distance(kind[c], size[c], wp.transform_point(wp.transform_inverse(body), xp))
+        distance, normal = shape_distance(kind[c], size[c], mesh[c],
+                                          wp.transform_point(wp.transform_inverse(body), xp))
         if distance < radius:
             n = wp.transform_vector(body, normal)
             xp = xp + (radius - distance) * n
-            after = contact_velocity(vp, n, friction[c], static_friction[c])
-            xp = xp + (after - vp - wp.dot(after - vp, n) * n) * dt
-            vp = after
+            body_velocity = linear_velocity[c] + wp.cross(angular_velocity[c], xp - wp.transform_get_translation(body))
+            relative = vp - body_velocity
+            after = contact_velocity(relative, n, friction[c], static_friction[c])
+            xp = xp + (after - relative - wp.dot(after - relative, n) * n) * dt
+            vp = body_velocity + after
     x_out[p] = xp
     v_out[p] = vp
 

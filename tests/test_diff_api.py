@@ -135,12 +135,8 @@ def test_bad_arguments_get_a_configuration_error_naming_them(arguments, words):
     assert all(word in str(error.value) for word in words), str(error.value)
 
 
-def test_scenes_with_mesh_colliders_are_refused_by_name():
+def test_an_empty_scene_list_is_refused_by_name():
     scene = hanging_scene()
-    scene.add_collider(wc.colliders.Mesh(wc.assets.path("bowl.obj"), name="bowl"))
-    with pytest.raises(wc.ConfigurationError, match=r"bowl.*triangle mesh"):
-        wc.diff.value_and_grad(scene, wc.diff.PositionLoss(scene.cloth.positions), "density", duration=0.01, dt=DT,
-                               device="cpu")
     with pytest.raises(wc.ConfigurationError, match="scene"):
         wc.diff.value_and_grad([], wc.diff.PositionLoss(scene.cloth.positions), "density", duration=0.01, dt=DT)
 

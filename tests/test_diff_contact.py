@@ -266,13 +266,6 @@ def test_bad_contact_input_is_named(change, words):
     assert all(word in str(error.value) for word in words), str(error.value)
 
 
-def test_moving_colliders_are_refused_by_name():
-    scene = collider_scene()
-    scene.add_collider(Sphere(center=(0.0, 0.0, 0.0), radius=0.01, trajectory=lambda t: np.eye(4), name="ball"))
-    with pytest.raises(wc.ConfigurationError, match=r"ball.*moves"):
-        wc.diff.value_and_grad(scene, wc.diff.PositionLoss(scene.cloth.positions), "density", duration=0.01, dt=DT)
-
-
 def test_memory_estimate_counts_the_contact_rows(monkeypatch):
     from warp_cloth.diff import problem as diff_problem
 

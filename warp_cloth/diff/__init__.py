@@ -5,14 +5,15 @@
                                          duration=0.2, dt=1e-3)
 
 Differentiable: symplectic Euler with springs, air drag, gravity, wind, pins, grippers carrying
-particles along their paths, the ground plane and static sphere/box/capsule colliders with Coulomb
-friction, particle-pair self-collision (``self_collision=True``), and Provot strain limiting, with
+particles along their paths, the ground plane and sphere/box/capsule/mesh colliders (static or moving)
+with Coulomb friction, self-collision (``self_collision=True``: particle pairs and particle-triangle
+contact), and Provot strain limiting, with
 respect to ``PARAMETERS`` (every Material field, ground and collider friction, initial positions
 and velocities, wind, gripper path waypoints). At the non-smooth points (contact projections,
 friction's stick/slip switch, the strain limiter's active set) the derivative is that of the branch
-taken: see kernels/diff_step.py and kernels/diff_contact.py. ``DepthLoss`` and ``SilhouetteLoss``
-compare the cloth with what a camera saw through a smooth surrogate of the ray caster
-(render_losses.py).
+taken: see kernels/diff_step.py, kernels/diff_contact.py and kernels/diff_triangles.py. ``DepthLoss``
+and ``SilhouetteLoss`` compare the cloth with what a camera saw through a smooth surrogate of the
+ray caster (render_losses.py).
 """
 
 from .drive import gripper_waypoints

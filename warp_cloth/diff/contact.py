@@ -16,6 +16,13 @@ test runs on every candidate each pass, so the lists decide nothing but the cost
 particle-triangle candidates ~ n T per world; refused beyond ``MAX_CANDIDATE_PAIRS`` and
 ``MAX_CANDIDATE_TRIANGLES``), and no derivative treats a candidate set as constant: the contact
 switch is the distance test itself. The collision thickness and friction are constants, not parameters.
+
+Colliders: spheres, boxes, capsules and triangle meshes, static or moving (a trajectory, the arm
+links of ``arm_colliders=True``). A moving collider follows ``Simulator.run(duration, fps)``: at
+each frame's start its pose at that time and the twist that reaches the next frame's pose
+(``colliders.set_collider_motion``), advanced each step by ``advance_collider_poses``; those poses
+and twists are worked out once, without a tape (``ColliderMotion``: a path is given, not a parameter),
+and each step's contact reads its row (``before_step``).
 """
 
 from __future__ import annotations
@@ -25,14 +32,17 @@ import itertools
 import numpy as np
 import warp as wp
 
-from ..colliders import MESH
+from .._validate import check_number
+from ..colliders import set_collider_motion
 from ..collision import REST_EXCLUSION_THICKNESSES, longest_edge
 from ..errors import ConfigurationError
+from ..kernels import colliders as collider_kernels
 from ..kernels import diff_contact, diff_triangles
 from ..meshes import triangles as face_triangles
+from .drive import frame_targets
 from .replay import Replayed
 
-__all__ = ["MAX_CANDIDATE_PAIRS", "MAX_CANDIDATE_TRIANGLES", "ContactStages", "SelfCollision", "check_colliders",
+__all__ = ["MAX_CANDIDATE_PAIRS", "MAX_CANDIDATE_TRIANGLES", "ColliderMotion", "ContactStages", "SelfCollision",
            "triangle_candidates"]
 
 MAX_CANDIDATE_PAIRS = 2_000_000
@@ -54,16 +64,37 @@ class SelfCollision:
         self.triangles = triangles
 
 
-def check_colliders(scenes: list) -> None:
-    """Static sphere, box and capsule colliders only (moving ones and meshes are not differentiated yet)."""
-    for w, scene in enumerate(scenes):
-        for collider in scene.colliders:
-            if collider.moving or collider.kind == MESH:
-                where = "" if len(scenes) == 1 else f" of scene {w}"
-                what = "moves (it has a trajectory)" if collider.moving else "is a triangle mesh"
-                raise ConfigurationError(
-                    f"collider {collider.name!r}{where} {what}: value_and_grad differentiates static spheres, boxes "
-                    "and capsules only; use one of those, or arm_colliders=False for a task")
+class ColliderMotion:
+    """Every step's collider poses (at the step's end) and twists, as ``Simulator.run(duration, fps)`` sets
+    and advances them, for ``steps`` steps of ``dt`` [s]: ``poses``, ``linear``, ``angular``, each (steps, C)."""
+
+    def __init__(self, model, *, steps: int, dt: float, duration: float, fps: float):
+        fps = check_number("fps", fps, low=0.0, low_open=True, unit="1/s")
+        if dt > 1.0 / fps:
+            raise ConfigurationError(f"dt = {dt:g} s is longer than a frame (1 / fps = {1.0 / fps:g} s): moving "
+                                     f"colliders move frame by frame; use dt <= {1.0 / fps:g} or a lower fps")
+        targets, times = frame_targets(duration, dt, fps)
+        frame_of_start = {}
+        for f, start in enumerate([0, *targets[:-1]]):
+            frame_of_start.setdefault(start, f)
+        states, control = [model.state(), model.state()], model.control()
+        count = model.collider_count
+        poses = np.zeros((steps, count, 7), dtype=np.float32)
+        linear, angular = np.zeros((2, steps, count, 3), dtype=np.float32)
+        for t in range(steps):  # the Simulator's arithmetic: its own host code and kernel
+            f = frame_of_start.get(t)
+            if f is not None and targets[f] > t:
+                set_collider_motion(model, states[0], control, times[f], times[f] + (targets[f] - t) * dt)
+            wp.launch(collider_kernels.advance_collider_poses, count,
+                      [states[0].collider_pose, control.collider_linear_velocity, control.collider_angular_velocity,
+                       dt], [states[1].collider_pose], device=model.device)
+            poses[t] = states[1].collider_pose.numpy().reshape(count, 7)
+            linear[t] = control.collider_linear_velocity.numpy()
+            angular[t] = control.collider_angular_velocity.numpy()
+            states.reverse()
+        self.poses = wp.array(poses, dtype=wp.transform, device=model.device)
+        self.linear = wp.array(linear, dtype=wp.vec3, device=model.device)
+        self.angular = wp.array(angular, dtype=wp.vec3, device=model.device)
 
 
 def triangle_candidates(model, exclusion: float) -> np.ndarray:
@@ -112,12 +143,17 @@ class ContactStages:
     """A Problem's contact launches after strain limiting: ``pair_passes`` self-contact passes, then
     ``collider_passes`` collider passes (the most colliders a world has)."""
 
-    def __init__(self, problem, self_collision: SelfCollision | None):
+    def __init__(self, problem, self_collision: SelfCollision | None, *, duration: float, fps: float):
         model = problem.model
         self.problem = problem
         colliders = model.colliders
         self.collider_passes = 0 if colliders is None else int(np.diff(colliders.world_start.numpy()).max())
         self.collider_pose = model.state().collider_pose if self.collider_passes else None
+        self.still = wp.zeros(model.collider_count, dtype=wp.vec3, device=problem.device)
+        """A static collider's twist (zero)."""
+        self.motion = None if not model.colliders_moving else ColliderMotion(
+            model, steps=max(1, round(duration / problem.dt)), dt=problem.dt, duration=duration, fps=fps)
+        self._step = 0
         self.pair_passes, self.pairs, self.triangles = 0, None, None
         if self_collision is not None:
             self.thickness = model.thickness if self_collision.thickness is None else self_collision.thickness
@@ -150,6 +186,10 @@ class ContactStages:
     def active(self) -> bool:
         return bool(self.pair_passes or self.collider_passes)
 
+    def before_step(self, step: int) -> None:
+        """The next ``__call__`` is step ``step`` (0-based) of the run: moving colliders read that step's row."""
+        self._step = step
+
     def __call__(self, tape, out, inv_mass) -> None:
         """Run the stages from ``out``'s limited (x, v) into its contact rows, with this step's inverse masses."""
         if self._kernels is None:
@@ -163,8 +203,13 @@ class ContactStages:
                 triangles[k](tape, x=x_in, v=v_in, inv_mass=inv_mass, dx=dx, dv=dv, count=count)
             applies[k](tape, x_in=x_in, v_in=v_in, dx=dx, dv=dv, count=count, x_out=x_out, v_out=v_out)
             x_in, v_in = x_out, v_out
+        motion = {}
+        if self.motion is not None:
+            t = self._step
+            motion = {"pose": self.motion.poses[t], "linear_velocity": self.motion.linear[t],
+                      "angular_velocity": self.motion.angular[t]}
         for collide, (x_out, v_out) in zip(colliders, out.collided, strict=True):
-            collide(tape, x_in=x_in, v_in=v_in, inv_mass=inv_mass, x_out=x_out, v_out=v_out)
+            collide(tape, x_in=x_in, v_in=v_in, inv_mass=inv_mass, x_out=x_out, v_out=v_out, **motion)
             x_in, v_in = x_out, v_out
 
     def _record(self, out) -> tuple:
@@ -185,8 +230,9 @@ class ContactStages:
         colliders = problem.model.colliders
         collide = [Replayed(diff_contact.collide_particles, count,
                             [problem.world_particles, colliders.world_start, colliders.kind, colliders.size,
-                             colliders.static_friction, self.collider_pose, slot, out.x_limited_end,
-                             out.v_limited_end, problem.inv_mass, p["thickness"], p["collider_friction"], dt],
+                             colliders.mesh, colliders.static_friction, slot, out.x_limited_end, out.v_limited_end,
+                             self.collider_pose, self.still, self.still, problem.inv_mass, p["thickness"],
+                             p["collider_friction"], dt],
                             list(out.collided[slot]), device)
                    for slot in range(self.collider_passes)]
         return pairs, triangles, applies, collide

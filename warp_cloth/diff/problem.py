@@ -19,7 +19,7 @@ from ..kernels import diff_step
 from ..materials import SPRING_TYPES
 from ..model import Model
 from ..scene import Scene
-from .contact import ContactStages, check_colliders, collider_friction_gradient
+from .contact import ContactStages, collider_friction_gradient
 from .drive import GripperSchedule, waypoint_parameter
 from .replay import Replayed, fused_step
 
@@ -90,7 +90,7 @@ class Problem:
     """W scenes of one topology as one differentiable system on ``device``.
 
     Args:
-        scenes: the worlds (grippers; static sphere, box and capsule colliders).
+        scenes: the worlds (grippers; colliders of every kind, static or moving).
         dt: step [s]; strain_limit: Provot's tau or None; iterations: strain-limit sweeps per step.
         initial_velocities: (W n, 3) [m s^-1] or None (at rest).
         duration, fps: the run [s] and its frame rate [1/s] (grippers move frame by frame, as in
@@ -102,7 +102,6 @@ class Problem:
     def __init__(self, scenes: list, *, dt: float, strain_limit: float | None, iterations: int, device,
                  initial_velocities=None, duration: float | None = None, fps: float = 30.0, gripper_waypoints=None,
                  self_collision=None):
-        check_colliders(scenes)
         model = Model.from_scenes(scenes, device)
         self.model = model
         self.scenes = scenes
@@ -125,7 +124,7 @@ class Problem:
         """The grippers' frame-by-frame driving (drive.GripperSchedule), or None."""
         self.colliding = model.colliders is not None
         self.parameters = self._parameter_arrays(scenes, initial_velocities, gripper_waypoints)
-        self.contact = ContactStages(self, self_collision)
+        self.contact = ContactStages(self, self_collision, duration=duration if duration is not None else dt, fps=fps)
         """Self-collision and collider passes after strain limiting (contact.ContactStages)."""
         self.drag = self._zeros(count, float)
         self.floor = self._zeros(self.world_count, float)
@@ -212,6 +211,7 @@ class Problem:
     def before_step(self, step: int, x: wp.array):
         """What the grippers do from ``step`` to ``step + 1`` (launched at a frame's start, on the active tape):
         the step's (free, inverse mass, pin velocity) arrays, or None without grippers."""
+        self.contact.before_step(step)  # moving colliders: this step's poses
         if self.grippers is None:
             return None
         return self.grippers.before_step(step, x, self.parameters["gripper_waypoints"])

@@ -123,7 +123,7 @@ def value_and_grad(scene, loss, wrt, *, duration: float, dt: float, integrator: 
             in between (memory ~ steps / k States plus k steps' arrays); None keeps every step.
         initial_velocities: (n, 3) [m s^-1] (or (W, n, 3)) at the start; default at rest. Pinned
             particles start at rest whatever is given.
-        fps: frames per second [1/s]: grippers close, open and move frame by frame as in
+        fps: frames per second [1/s]: grippers and moving colliders move frame by frame as in
             ``Simulator.run(duration, fps)`` (each held particle reaches its place in the tool frame at
             every frame's end). gripper_waypoints: the tip's path to run, one (K, 3) array [m] per
             gripper of the scene (of every world, in order), K its trajectory's knots; default the
@@ -141,12 +141,13 @@ def value_and_grad(scene, loss, wrt, *, duration: float, dt: float, integrator: 
         list of (K, 3) arrays, one per gripper (a list per world); ``collider_friction``: (C,), one
         per collider of the scene ((W, C) for a list of scenes).
 
-    Grippers (closing at t = 0 or naming their particles) and static sphere, box and capsule
-    colliders are differentiated (see kernels/diff_contact.py for the derivative at the contact
-    projection and friction's stick/slip switch), and self-collision, particle-triangle contact
-    included (kernels/diff_triangles.py: the closest-point regions and the contact switch). Each world feels its
-    own scene's wind. Over long runs in which the strain limiter holds many springs at their limit
-    the gradient loses accuracy (the branch derivative of a spring at its limit; see the README):
+    Grippers (closing at t = 0 or naming their particles) and sphere, box, capsule and mesh
+    colliders, static or moving along their paths, are differentiated (see kernels/diff_contact.py
+    for the derivative at the contact projection and friction's stick/slip switch), and
+    self-collision, particle-triangle contact included (kernels/diff_triangles.py: the
+    closest-point regions and the contact switch). Each world feels its own scene's wind. Over
+    long runs in which the strain limiter holds many springs at their limit the gradient loses
+    accuracy (the branch derivative of a spring at its limit; see the README):
     check it against a finite difference before trusting a long horizon.
     """
     names = _check_wrt(wrt)
