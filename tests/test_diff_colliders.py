@@ -147,3 +147,20 @@ def test_bad_frame_rates_with_a_moving_collider_are_named(options, words):
     with pytest.raises(wc.ConfigurationError) as error:
         wc.diff.value_and_grad(scene, wc.diff.PositionLoss(scene.cloth.positions), "density", **run)
     assert all(word in str(error.value) for word in words), str(error.value)
+
+
+def test_worlds_with_different_moving_colliders_give_each_its_own_run():
+    scenes = [scene_with("moving sphere"), scene_with("moving box")]
+    velocities = np.tile(THROW, (scenes[0].cloth.particle_count, 1))
+    loss = wc.diff.PositionLoss(scenes[0].cloth.positions + np.array([0.02, 0.0, 0.01]))
+    run = {"duration": 0.05, "dt": DT, "fps": 30.0, "device": "cpu"}
+    values, grads = wc.diff.value_and_grad(scenes, loss, ["collider_friction", "initial_velocities"],
+                                           initial_velocities=np.concatenate([velocities, velocities]), **run)
+    for w, scene in enumerate(scenes):
+        alone, alone_grads = wc.diff.value_and_grad(scene, loss, ["collider_friction", "initial_velocities"],
+                                                    initial_velocities=velocities, **run)
+        assert values[w] == pytest.approx(alone, rel=1e-6)
+        assert grads["collider_friction"][w] == pytest.approx(alone_grads["collider_friction"], rel=1e-5)
+        np.testing.assert_allclose(grads["initial_velocities"][w], alone_grads["initial_velocities"], rtol=1e-4,
+                                   atol=1e-9)
+    assert abs(values[0] - values[1]) > 0.1 * values[1]
