@@ -164,3 +164,17 @@ def test_worlds_with_different_moving_colliders_give_each_its_own_run():
         np.testing.assert_allclose(grads["initial_velocities"][w], alone_grads["initial_velocities"], rtol=1e-4,
                                    atol=1e-9)
     assert abs(values[0] - values[1]) > 0.1 * values[1]
+
+
+def test_fit_runs_a_moving_collider_along_its_path():
+    # fit once built its Problem without the run's length: a moving collider had no frames to follow.
+    scene = scene_with("moving box")
+    velocities = np.tile(THROW, (scene.cloth.particle_count, 1))
+    sim = wc.Simulator(scene, dt=DT, strain_limit=0.1, device="cpu")
+    sim.set_velocities(velocities)
+    sim.run(duration=0.1, fps=30.0)
+    result = wc.diff.fit(scene, wc.diff.PositionLoss(sim.positions()), {"density": 0.3}, iterations=6, duration=0.1,
+                         dt=DT, device="cpu", initial_velocities=velocities, learning_rate=0.2)
+    first = result.history[0][0][0]
+    assert result.loss < 0.5 * first
+    assert abs(result.values["density"] - 0.2) < abs(0.3 - 0.2)

@@ -84,7 +84,7 @@ def fit(scene, loss, start, *, duration: float, dt: float, iterations: int = 100
     count = len(log_values)
     velocities = None if initial_velocities is None else np.tile(np.reshape(initial_velocities, (-1, 3)), (count, 1))
     _, problem = _setup([scene] * count, dt, "symplectic_euler", strain_limit, strain_limit_iterations, device,
-                        velocities)
+                        velocities, duration=duration)
     if initial_positions is not None:
         positions = np.asarray(initial_positions, dtype=np.float32).reshape(-1, 3)
         problem.parameters["initial_positions"].assign(np.tile(positions, (count, 1)))
