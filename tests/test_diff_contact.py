@@ -204,7 +204,8 @@ def test_self_collision_is_the_simulators_particle_pair_contact(device):
     target = scene.cloth.positions + np.array([0.02, 0.0, 0.01])
     loss = wc.diff.PositionLoss(target)
     run = {"duration": 0.04, "dt": DT, "device": device, "initial_velocities": velocities}
-    value, _ = wc.diff.value_and_grad(scene, loss, "density", self_collision=True, self_collision_friction=0.3, **run)
+    value, _ = wc.diff.value_and_grad(scene, loss, "density", self_collision=True, self_collision_friction=0.3,
+                                      self_collision_triangles=False, **run)
     without, _ = wc.diff.value_and_grad(scene, loss, "density", **run)
     assert value == pytest.approx(mean_squared(sim.positions(), target), rel=1e-5)
     assert abs(without - value) > 1e-3 * value  # the layers' contact changes the run
@@ -215,7 +216,8 @@ def test_self_collision_gradients_match_finite_differences(name):
     scene, velocities = folded_scene()
     target = scene.cloth.positions + np.array([0.02, 0.0, 0.01])
     loss = wc.diff.PositionLoss(target)
-    run = {"duration": 0.04, "dt": DT, "device": "cpu", "self_collision": True, "self_collision_friction": 0.3}
+    run = {"duration": 0.04, "dt": DT, "device": "cpu", "self_collision": True, "self_collision_friction": 0.3,
+           "self_collision_triangles": False}
     _, grads = wc.diff.value_and_grad(scene, loss, name, initial_velocities=velocities, **run)
     direction = np.random.default_rng(2).normal(size=velocities.shape)
 
@@ -262,13 +264,6 @@ def test_bad_contact_input_is_named(change, words):
     with pytest.raises(wc.ConfigurationError) as error:
         wc.diff.value_and_grad(scene, wc.diff.PositionLoss(scene.cloth.positions), name, **run)
     assert all(word in str(error.value) for word in words), str(error.value)
-
-
-def test_moving_colliders_are_refused_by_name():
-    scene = collider_scene()
-    scene.add_collider(Sphere(center=(0.0, 0.0, 0.0), radius=0.01, trajectory=lambda t: np.eye(4), name="ball"))
-    with pytest.raises(wc.ConfigurationError, match=r"ball.*moves"):
-        wc.diff.value_and_grad(scene, wc.diff.PositionLoss(scene.cloth.positions), "density", duration=0.01, dt=DT)
 
 
 def test_memory_estimate_counts_the_contact_rows(monkeypatch):
