@@ -215,7 +215,7 @@ def count_cells(
             wp.atomic_add(counts, world, 1, total)
     else:
         start = (k - face_chunks) * CHUNK
-        for c in range(start, wp.min(start + CHUNK, GRID * GRID)):
+        for c in range(start, wp.min(start + CHUNK, softgym_cells.shape[1])):  # (W, 1) when unused
             if softgym_cells[world, c] != wp.uint8(0):
                 total += 1
                 softgym_cells[world, c] = wp.uint8(0)
