@@ -157,3 +157,21 @@ def test_grid_points_are_numpys_arange_and_searchsorted(device):
         assert counts[row] == len(w)
         assert points[row, :len(w)].tolist() == w.tolist()
         assert below[row].tolist() == [np.searchsorted(w, probe[row], "left"), np.searchsorted(w, probe[row], "right")]
+
+
+@pytest.mark.parametrize("task", ["ClothFlatten", "Spread"])
+def test_env_rewards_and_infos_are_the_numpy_measures(task, device):
+    """The env scores through WorldScores; each world's reward and coverage are what the task's numpy
+    measure gives for that world's particles."""
+    env = wc.envs.make(task, 3, device=device, seed=4, width=0.2, height=0.2, spacing=0.04, variations=1,
+                       size_range=(0.8, 1.2))
+    env.reset(seed=4)
+    env.action_space.seed(4)
+    assert env.scorer is not None
+    _, rewards, _, _, infos = env.step(env.action_space.sample())
+    x = env.sim.positions().astype(np.float64).reshape(3, -1, 3)
+    for w in range(3):
+        want = env.task.measure(x[w], env.episodes[w])  # scores=None: the numpy functions
+        assert rewards[w] == want["performance"] and infos["coverage"][w] == want["coverage"], w
+    assert len(set(env.scorer.scores(["coverage"])["coverage"].tolist())) == 3  # three worlds, three sizes
+    env.close()

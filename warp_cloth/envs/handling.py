@@ -164,8 +164,11 @@ class Spread(ClothFlatten):
         episode.update({"hold": held, "pickers": episode["positions"][held].copy()})
         return episode
 
-    def measure(self, positions, episode) -> dict:
-        cover = coverage(episode["cloth"], positions) / episode["faces_area"]
+    device_scores = ("coverage",)
+
+    def measure(self, positions, episode, scores=None) -> dict:
+        cover = coverage(episode["cloth"], positions) if scores is None else scores["coverage"]
+        cover /= episode["faces_area"]
         return {"performance": cover, "coverage": cover}
 
     def best_performance(self, episode) -> float:

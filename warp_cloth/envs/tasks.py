@@ -240,9 +240,12 @@ class ClothFlatten(Task):
                 "radius": radius, "flat_area": rewards.covered_area(flat, radius), "cloth": cloth,
                 "faces_area": coverage(cloth, flat)}
 
-    def measure(self, positions, episode) -> dict:
-        area = rewards.covered_area(positions, episode["radius"])
-        return {"performance": area, "coverage": coverage(episode["cloth"], positions) / episode["faces_area"]}
+    device_scores = ("covered_area", "coverage")  # [m^2] the env scores every world at once (envs/scoring.py)
+
+    def measure(self, positions, episode, scores=None) -> dict:
+        area = rewards.covered_area(positions, episode["radius"]) if scores is None else scores["covered_area"]
+        cover = coverage(episode["cloth"], positions) if scores is None else scores["coverage"]
+        return {"performance": area, "coverage": cover / episode["faces_area"]}
 
     def best_performance(self, episode) -> float:
         return episode["flat_area"]

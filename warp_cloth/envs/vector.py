@@ -24,6 +24,7 @@ from .actions import ACTIONS, act
 from .garments import spacing_of
 from .observations import OBSERVATIONS, Observer
 from .picker import Pickers
+from .scoring import WorldScores
 
 __all__ = ["FRAME_TIME", "SIM_DEFAULTS", "ClothVectorEnv"]
 
@@ -93,6 +94,7 @@ class ClothVectorEnv(VectorEnv):
         self.action_space = batch_space(self.single_action_space, self.num_envs)
         self.sim = None
         self.pickers = None
+        self.scorer = None
         self.closed = False
         self._key = None
 
@@ -124,6 +126,10 @@ class ClothVectorEnv(VectorEnv):
             self.pickers = Pickers(self.sim, self.task.pickers, reach, frame_substeps)
             self._key = key
         self.task.prepare(self.cloths, self.rngs, self._make_simulator)
+        self.score_names = _device_scores(self.task)
+        self.scorer = None if not self.score_names else WorldScores(
+            self.sim, self.cloths, radii=[spacing_of(c) for c in self.cloths] if "covered_area" in self.score_names
+            else None)
         self.episodes = [None] * self.num_envs
         self.elapsed = np.zeros(self.num_envs, dtype=np.int64)
         self._autoreset = np.zeros(self.num_envs, dtype=bool)
@@ -152,6 +158,8 @@ class ClothVectorEnv(VectorEnv):
             self.pickers.position[w] = self.episodes[w]["pickers"]
             self.elapsed[w] = 0
             self._autoreset[w] = False
+        if self.scorer is not None and self.scorer.softgym:  # SoftGym's particle radius, as the episode says
+            self.scorer.set_radius(worlds, [self.episodes[w]["radius"] for w in worlds])
         if self.arms is not None:  # the arms move to the pickers' starts; those become the tips they reach
             self.arms.start(self, worlds)
         measures = self._measure(worlds)
@@ -165,6 +173,12 @@ class ClothVectorEnv(VectorEnv):
         array.assign(values)
 
     def _measure(self, worlds) -> list:
+        """The task's measures of ``worlds``; a task with ``device_scores`` gets them for every world from one
+        pass of the kernels (warp_cloth.envs.scoring) instead of its numpy functions per world."""
+        if self.scorer is not None:
+            scores = self.scorer.scores(self.score_names)
+            return [self.task.measure(None, self.episodes[w], {k: float(v[w]) for k, v in scores.items()})
+                    for w in worlds]
         x = self.sim.positions().astype(np.float64)
         n = self.sim.world_particles
         return [self.task.measure(x[w * n:(w + 1) * n], self.episodes[w]) for w in worlds]
@@ -243,6 +257,7 @@ class ClothVectorEnv(VectorEnv):
     def close_extras(self, **kwargs):
         self.sim = None
         self.pickers = None
+        self.scorer = None
 
 
 def _arms(task, action_mode: str, num_envs: int, device, arm, arm_bases, max_displacement):
@@ -256,6 +271,15 @@ def _arms(task, action_mode: str, num_envs: int, device, arm, arm_bases, max_dis
 
     return GripperArms(task, num_envs, device, arm="UR5" if arm is None else arm, arm_bases=arm_bases,
                        max_displacement=max_displacement)
+
+
+def _device_scores(task) -> tuple:
+    """The ``device_scores`` a task's ``measure`` takes: declared beside that ``measure`` (a subclass that
+    overrides ``measure`` without declaring them is measured by its own numpy code)."""
+    for cls in type(task).__mro__:
+        if "measure" in vars(cls):
+            return tuple(vars(cls).get("device_scores", ()))
+    return ()
 
 
 def _camera_noise(value) -> tuple:
