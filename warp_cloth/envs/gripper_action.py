@@ -198,18 +198,12 @@ class GripperArms:
                                               goal.reshape(-1, 3), frames)
         shape = (self.num_envs, self.count)
         path = tips.reshape(*shape, frames, 3)
-        n = sim.world_particles
-        rows = np.arange(self.num_envs)[:, None] * n
-        for frame in range(frames):
+        for frame in range(frames):  # as Pickers.move, along the arms' tips: device work only (kernels/pickers.py)
             here = pickers.position.copy()
             there = path[:, :, frame]
             if np.any(wants & (pickers.held < 0)):
-                pickers.pick_nearest(wants, sim.positions())
-            velocity = sim.control.pin_velocity.numpy().copy()
-            holding = (pickers.held >= 0) & pickers._live()
-            if np.any(holding):
-                velocity[(rows + pickers.held)[holding]] = ((there - here) / pickers.frame_time)[holding]
-            sim.control.pin_velocity.assign(velocity)
+                pickers.pick_nearest(wants)
+            pickers.carry((there - here) / pickers.frame_time)
             sim.step(pickers.frame_substeps)
             pickers.position = there.copy()
         pickers.stop()

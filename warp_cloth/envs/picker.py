@@ -6,11 +6,19 @@ the picker's displacement and gives it infinite mass. Here a picked particle get
 displacement over that frame's substeps; letting go restores its free inverse mass (it keeps the
 picker's last velocity). Nothing else changes, so a Simulator is built once per environment and
 pickers act in any world without touching another.
+
+The per-frame work runs on the Simulator's device (kernels/pickers.py): a frame writes only the held
+particles' pin velocities, a pick searches every world's particles in two launches per picker and
+reads back (W,) arrays, and a grasp or release writes only the particles it changes (the host copy
+of ``Control.inv_mass`` is kept as the Simulator keeps it). No (W n) array crosses to the host.
 """
 
 from __future__ import annotations
 
 import numpy as np
+import warp as wp
+
+from ..kernels import pickers as kernels
 
 __all__ = ["Pickers"]
 
@@ -32,6 +40,15 @@ class Pickers:
         worlds = sim.world_count
         self.position = np.zeros((worlds, count, 3))
         self.held = np.full((worlds, count), -1, dtype=np.int64)
+        device = sim.device
+        self._held = wp.zeros((worlds, count), dtype=wp.int32, device=device)  # the kernels' copies of held
+        self._holding = wp.zeros((worlds, count), dtype=wp.int32, device=device)
+        self._velocity = wp.zeros((worlds, count), dtype=wp.vec3, device=device)
+        self._looking = wp.zeros(worlds, dtype=wp.int32, device=device)
+        self._picker = wp.zeros(worlds, dtype=wp.vec3d, device=device)
+        self._best = wp.zeros(worlds, dtype=wp.float64, device=device)
+        self._not_a_number = wp.zeros(worlds, dtype=wp.int32, device=device)
+        self._index = wp.zeros(worlds, dtype=wp.int32, device=device)
 
     @property
     def worlds(self) -> int:
@@ -48,35 +65,60 @@ class Pickers:
         particles = (rows + self.held)[live]
         self.held[letting_go] = -1
         if particles.size:
-            sim._set_inverse_mass(particles, sim.model.free_inv_mass[particles])
+            self._set_inverse_mass(particles, sim.model.free_inv_mass[particles])
 
     def hold(self, worlds, pickers, particles) -> None:
         """Picker ``pickers[i]`` of world ``worlds[i]`` holds its world-local ``particles[i]`` (inverse mass 0)."""
         worlds, pickers, particles = (np.asarray(a, dtype=np.int64).reshape(-1) for a in (worlds, pickers, particles))
         if worlds.size:
             self.held[worlds, pickers] = particles
-            self.sim._set_inverse_mass(worlds * self.sim.world_particles + particles, 0.0)
+            self._set_inverse_mass(worlds * self.sim.world_particles + particles, 0.0)
 
-    def pick_nearest(self, wants: np.ndarray, positions: np.ndarray) -> None:
+    def _set_inverse_mass(self, particles: np.ndarray, inverse_mass) -> None:
+        """``sim._set_inverse_mass`` writing only ``particles`` on the device (the rest already equals the
+        host copy, which every change goes through)."""
+        sim = self.sim
+        sim._inv_mass_host[particles] = inverse_mass
+        device = sim.device
+        kernels.scatter_floats_launch(wp.array(particles.astype(np.int32), dtype=wp.int32, device=device),
+                                      wp.array(sim._inv_mass_host[particles], dtype=float, device=device),
+                                      sim.control.inv_mass)
+
+    def pick_nearest(self, wants: np.ndarray) -> None:
         """Pickers that want to pick (W, P) and hold nothing take their nearest particle within reach.
 
         As SoftGym's ``Picker.step``, picker by picker: a particle another picker of that world
-        holds is not taken. ``positions``: every world's particles (W n, 3) [m].
+        holds is not taken. The search runs on the device over every world's particles (the distance
+        and tie rule of ``np.linalg.norm`` and ``np.argmin``: kernels/pickers.py).
         """
-        x = positions.reshape(self.worlds, -1, 3)
         worlds = np.arange(self.worlds)
+        sim = self.sim
         for k in range(self.count):
             looking = wants[:, k] & (self.held[:, k] < 0) & self._live()[:, 0]
             if not looking.any():
                 continue
-            distance = np.linalg.norm(x[looking] - self.position[looking, k][:, None, :], axis=2)
-            for other in range(self.count):  # not a particle another picker holds
-                held = self.held[looking, other]
-                mine = held >= 0
-                distance[np.flatnonzero(mine), held[mine]] = np.inf
-            nearest = np.argmin(distance, axis=1)
-            close = distance[np.arange(len(nearest)), nearest] <= self.reach
-            self.hold(worlds[looking][close], np.full(int(close.sum()), k), nearest[close])
+            self._looking.assign(looking.astype(np.int32))
+            self._picker.assign(self.position[:, k])
+            self._held.assign(self.held.astype(np.int32))
+            self._best.fill_(np.inf)
+            self._not_a_number.zero_()
+            self._index.fill_(kernels.NO_INDEX)
+            kernels.nearest_launch(sim.state.x, sim.world_particles, self._looking, self._picker, self._held,
+                                   self._best, self._not_a_number, self._index)
+            close = looking & (self._not_a_number.numpy() == 0) & (self._best.numpy() <= self.reach)
+            nearest = self._index.numpy().astype(np.int64)
+            self.hold(worlds[close], np.full(int(close.sum()), k), nearest[close])
+
+    def carry(self, velocity: np.ndarray) -> None:
+        """Give every held particle of a running world its picker's ``velocity`` (W, P, 3) [m/s] as pin
+        velocity (one launch; the other particles' pin velocities are left as they are)."""
+        holding = (self.held >= 0) & self._live()
+        if not np.any(holding):
+            return
+        self._holding.assign(np.where(holding, self.held, -1).astype(np.int32))
+        self._velocity.assign(np.asarray(velocity, dtype=np.float64).astype(np.float32))
+        kernels.held_velocities_launch(self._holding, self._velocity, self.sim.world_particles,
+                                       self.sim.control.pin_velocity)
 
     def move(self, end: np.ndarray, frames: int, wants: np.ndarray | None = None, on_frame=None) -> None:
         """Move every picker in a straight line to ``end`` (W, P, 3) [m] over ``frames`` frames, carrying
@@ -84,20 +126,13 @@ class Pickers:
         at the start of each frame, as SoftGym's ``PickerPickPlace.step`` does at each of its moves)."""
         sim = self.sim
         start = self.position.copy()
-        n = sim.world_particles
-        rows = np.arange(self.worlds)[:, None] * n
         for frame in range(frames):
             here = start + (end - start) * (frame / frames)
             there = start + (end - start) * ((frame + 1) / frames)
             self.position = here
             if wants is not None and np.any(wants & (self.held < 0)):
-                self.pick_nearest(wants, sim.positions())
-            velocity = sim.control.pin_velocity.numpy().copy()
-            holding = (self.held >= 0) & self._live()
-            if np.any(holding):
-                particles = (rows + self.held)[holding]
-                velocity[particles] = ((there - here) / self.frame_time)[holding]
-            sim.control.pin_velocity.assign(velocity)
+                self.pick_nearest(wants)
+            self.carry((there - here) / self.frame_time)
             sim.step(self.frame_substeps)
             if on_frame is not None:
                 on_frame()
@@ -113,12 +148,7 @@ class Pickers:
 
     def stop(self) -> None:
         """Zero the pin velocity of every held particle (they stay where they are until moved)."""
-        velocity = self.sim.control.pin_velocity.numpy().copy()
-        holding = (self.held >= 0) & self._live()
-        if np.any(holding):
-            rows = np.arange(self.worlds)[:, None] * self.sim.world_particles
-            velocity[(rows + self.held)[holding]] = 0.0
-        self.sim.control.pin_velocity.assign(velocity)
+        self.carry(np.zeros(self.position.shape))
 
     def settle(self, frames: int) -> None:
         """Let the cloth move for ``frames`` frames with the pickers still."""
