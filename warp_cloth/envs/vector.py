@@ -176,9 +176,8 @@ class ClothVectorEnv(VectorEnv):
         """The task's measures of ``worlds``; a task with ``device_scores`` gets them for every world from one
         pass of the kernels (warp_cloth.envs.scoring) instead of its numpy functions per world."""
         if self.scorer is not None:
-            scores = self.scorer.scores(self.score_names)
-            return [self.task.measure(None, self.episodes[w], {k: float(v[w]) for k, v in scores.items()})
-                    for w in worlds]
+            scores = {k: v.tolist() for k, v in self.scorer.scores(self.score_names).items()}  # floats, as numpy's
+            return [self.task.measure(None, self.episodes[w], {k: v[w] for k, v in scores.items()}) for w in worlds]
         x = self.sim.positions().astype(np.float64)
         n = self.sim.world_particles
         return [self.task.measure(x[w * n:(w + 1) * n], self.episodes[w]) for w in worlds]
@@ -231,9 +230,10 @@ class ClothVectorEnv(VectorEnv):
         infos = {}
         for key in measures[0]:
             infos[key] = np.array([m[key] for m in measures], dtype=np.float64)
-        normalized = np.array([
-            _normalized(m["performance"], e.get("initial_performance", m["performance"]), self.task.best_performance(e))
-            for m, e in zip(measures, self.episodes, strict=True)])
+        performance = infos["performance"]
+        initial = np.array([e.get("initial_performance", p) for e, p in zip(self.episodes, performance, strict=True)])
+        best = np.array([self.task.best_performance(e) for e in self.episodes], dtype=np.float64)
+        normalized = _normalized(performance, initial, best)
         infos["normalized_performance"] = normalized
         infos["success"] = np.array([self.task.success(m, v) for m, v in zip(measures, normalized, strict=True)],
                                     dtype=bool)
@@ -292,10 +292,11 @@ def _camera_noise(value) -> tuple:
             check_number("camera_noise[1]", value[1], 0.0, 0.5, unit="rad"))
 
 
-def _normalized(performance: float, initial: float, best: float) -> float:
-    from .rewards import normalized_performance
-
-    return normalized_performance(performance, initial, best)
+def _normalized(performance: np.ndarray, initial: np.ndarray, best: np.ndarray) -> np.ndarray:
+    """rewards.normalized_performance of every world at once (W,): the same float64 operations."""
+    denominator = best - initial
+    nonzero = denominator != 0.0
+    return np.where(nonzero, (performance - initial) / np.where(nonzero, denominator, 1.0), 0.0)
 
 
 def _shade(depth: np.ndarray) -> np.ndarray:
