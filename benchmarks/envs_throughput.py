@@ -160,6 +160,68 @@ def goals(args, rows: list) -> None:
                  "env_steps_per_s": round(flatten, 2), "ratio": round(flatten / GOAL_FLATTEN_RATE, 5)})
 
 
+def crumpled(flat: np.ndarray, rng) -> np.ndarray:
+    """A synthetic crumpled state (n, 3) [m]: a smooth random squeeze and twist about a random point, so
+    faces overlap and turn over while edges stay about their rest length (as a dropped cloth's)."""
+    centre = flat.mean(axis=0) + rng.normal(scale=0.03, size=3)
+    phase = rng.uniform(0.0, 2.0 * np.pi, size=2)
+    d = flat[:, :2] - centre[:2]
+    squeeze = 0.55 + 0.2 * np.sin(9.0 * flat[:, 0] + phase[0]) * np.cos(7.0 * flat[:, 1] + phase[1])
+    angle = 2.0 * np.linalg.norm(d, axis=1)
+    x = flat.copy()
+    x[:, 0] = centre[0] + squeeze * (np.cos(angle) * d[:, 0] - np.sin(angle) * d[:, 1])
+    x[:, 1] = centre[1] + squeeze * (np.sin(angle) * d[:, 0] + np.cos(angle) * d[:, 1])
+    x[:, 2] += 0.02 * (1.0 + np.sin(11.0 * flat[:, 0] + phase[1]))
+    return x
+
+
+def scoring(args, rows: list) -> None:
+    """ClothFlatten's two measures of W crumpled 40 x 40 towels: WorldScores (every world in one pass of the
+    kernels) against the numpy functions world by world (timed on up to --scoring-numpy worlds, scaled)."""
+    from warp_cloth.envs.garments import build, spacing_of
+    from warp_cloth.envs.rewards import covered_area
+    from warp_cloth.envs.scoring import WorldScores
+    from warp_cloth.envs.tasks import Task
+    from warp_cloth.materials import PRESETS
+    from warp_cloth.tasks import coverage
+
+    cloth = build("towel", FORTY_BY_FORTY["width"], FORTY_BY_FORTY["height"], FORTY_BY_FORTY["spacing"],
+                  PRESETS["cotton"])
+    radius = spacing_of(cloth)
+    flat = cloth.positions.astype(np.float64)
+    print(f"\nClothFlatten's measures (covered_area + coverage), {cloth.particle_count}-particle towel, crumpled")
+    print(f"{'worlds':>8} {'kernels ms':>11} {'spread':>7} {'us/world':>9} {'numpy ms/world':>15} {'x numpy':>9} "
+          f"{'equal':>6}")
+    for count in args.envs:
+        rng = np.random.default_rng(count)
+        states = np.stack([crumpled(flat, rng) for _ in range(count)])
+        sim = wc.Simulator([Task.scene(cloth)] * count, device=args.device, integrator="xpbd", dt=1.0 / 240.0)
+        sim.state.x.assign(states.reshape(-1, 3).astype(np.float32))
+        scorer = WorldScores(sim, [cloth] * count, radii=[radius] * count)
+        got = scorer.scores()  # warm: kernels loaded
+        times = []
+        for _ in range(max(args.repeats, 3)):
+            wp.synchronize_device(sim.device)
+            start = time.perf_counter()
+            scorer.scores()
+            wp.synchronize_device(sim.device)
+            times.append(time.perf_counter() - start)
+        kernels, spread = summary(times)
+        x = sim.positions().astype(np.float64).reshape(count, -1, 3)
+        sample = min(count, args.scoring_numpy)
+        start = time.perf_counter()
+        want = [(covered_area(x[w], radius), coverage(cloth, x[w])) for w in range(sample)]
+        numpy_per_world = (time.perf_counter() - start) / sample
+        equal = all(got["covered_area"][w] == a and got["coverage"][w] == c for w, (a, c) in enumerate(want))
+        ratio = numpy_per_world * count / kernels
+        print(f"{count:8d} {1e3 * kernels:11.2f} {100 * spread:6.0f}% {1e6 * kernels / count:9.1f} "
+              f"{1e3 * numpy_per_world:15.2f} {ratio:9.1f} {'yes' if equal else 'NO':>6}", flush=True)
+        rows.append({"scoring": "ClothFlatten", "particles": cloth.particle_count, "worlds": count,
+                     "kernels_s": round(kernels, 6), "spread": round(spread, 3), "numpy_s_per_world":
+                     round(numpy_per_world, 6), "x_numpy": round(ratio, 2), "equal": equal,
+                     "host_worlds": scorer.host_worlds})
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     parser.add_argument("--task", default="ClothFold", help="the sweep's task (goal 2 is ClothFlatten's)")
@@ -177,6 +239,9 @@ def main() -> None:
     parser.add_argument("--goal-envs", type=int, default=512, help="worlds for goal 2 (the goal: 512)")
     parser.add_argument("--goal-steps", type=int, default=2, help="steps per repeat of the goals' runs")
     parser.add_argument("--no-sweep", action="store_true", help="only the goals (with --goals)")
+    parser.add_argument("--scoring", action="store_true",
+                        help="also time ClothFlatten's measures alone at each --envs: kernels against numpy per world")
+    parser.add_argument("--scoring-numpy", type=int, default=8, help="worlds the numpy peer of --scoring is timed on")
     parser.add_argument("--out", default=None, help="write envs_throughput.csv/.json here")
     args = parser.parse_args()
     machine = describe_machine(args.device)
@@ -186,6 +251,8 @@ def main() -> None:
     for self_collision in [] if args.no_sweep else {"off": [False], "on": [True], "both": [False, True]}[
             args.self_collision]:
         sweep(args, args.task, cloth, self_collision, rows)
+    if args.scoring:
+        scoring(args, rows)
     if args.goals:
         goals(args, rows)
     if args.out:
