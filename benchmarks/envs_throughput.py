@@ -3,10 +3,12 @@
     python benchmarks/envs_throughput.py --device cpu --envs 1 4 16 64 --steps 3 --loop 4
     python benchmarks/envs_throughput.py --device cuda --envs 1 64 512 4096 8192 --loop 64 --out DIR
     python benchmarks/envs_throughput.py --device cuda --envs 8192 --goals --no-sweep --out DIR
+    python benchmarks/envs_throughput.py --device cuda --envs 1 64 512 4096 --scoring --no-sweep --out DIR
 
 Each size: ``make(task, N, action=...)``, one warm-up step, then ``--steps`` steps of random actions,
 repeated ``--repeats`` times (median and spread printed; "measures": the share of the time in the
-task's host-side scores, ``_measure``, Python per world), for self-collision off and on
+task's scores, ``_measure``: ClothFlatten's and Spread's from every world in one pass of the kernels
+(warp_cloth.envs.scoring), the others' numpy per world), for self-collision off and on
 (``--self-collision both``). The peer, measured in the same run and the same process: ``--loop``
 separate one-world environments stepped one after another ("x loop"). An env step is one action:
 PICKER_FRAMES frames of FRAME_TIME (1/60 s), each the Simulator's substeps (XPBD at 1/240 s: 4).
@@ -19,6 +21,9 @@ the issue's two goals and prints each as a ratio (>= 1 meets it):
    against 1000 x SoftGym's 55 (55,000 env steps/s), self-collision on;
 2. ClothFlatten with a 40 x 40 towel at ``--goal-envs`` worlds (the goal: 512), self-collision on,
    against 100,000 env steps/s.
+
+``--scoring`` times ClothFlatten's two measures alone at each ``--envs``: the kernels for all worlds
+against the numpy functions world by world (timed on ``--scoring-numpy`` worlds), checking they agree.
 """
 
 from __future__ import annotations
@@ -257,7 +262,8 @@ def main() -> None:
         goals(args, rows)
     if args.out:
         meta = {**machine, "softgym_fps_quoted": SOFTGYM_FPS, "picker_frames": PICKER_FRAMES}
-        write_results(args.out, "envs_goals" if args.no_sweep else "envs_throughput", rows, meta)
+        name = "envs_throughput" if not args.no_sweep else "envs_goals" if args.goals else "envs_scoring"
+        write_results(args.out, name, rows, meta)
 
 
 if __name__ == "__main__":

@@ -10,8 +10,9 @@
 # see the command in benchmarks/RESULTS.md), and peers (MuJoCo Warp and Newton VBD beside ours, benchmarks/peers.py: needs
 # the mujoco, mujoco-core, mujoco-studio, mujoco-warp, absl-py and etils wheels; prints the ratio table, JSON in $OUT),
 # envs (wc.envs steps/s from 1 to 8192 worlds, self-collision off and on,
-# against a loop of one-world envs: benchmarks/envs_throughput.py) and envs_goals (issue 20's two goals as ratios;
-# run it in its own call: ClothFlatten's host-side measures make goal 2 slow).
+# against a loop of one-world envs: benchmarks/envs_throughput.py), envs_goals (issue 20's two goals as ratios;
+# run it in its own call: its ClothFlatten reset at 512 worlds takes a minute or two of host time) and envs_scoring
+# (ClothFlatten's measures of 1..4096 worlds through the kernels against numpy per world).
 # GPUS="1 2 4 8" for the multi-GPU scaling run.
 set -uo pipefail
 export PYTHONPATH=/root/site PYTHONUNBUFFERED=1
@@ -64,6 +65,8 @@ for stage in $STAGES; do
     envs_goals) timeout ${ENVS_TIMEOUT:-540} python3 benchmarks/envs_throughput.py --device cuda --no-sweep --goals --repeats 2 \
              --envs ${GOAL_WORLDS:-8192} --goal-envs ${GOAL_FLATTEN_WORLDS:-512} --out "$OUT" \
              > "$OUT/envs_goals_cuda.txt" 2>&1 ;;
+    envs_scoring) timeout ${ENVS_TIMEOUT:-540} python3 benchmarks/envs_throughput.py --device cuda --no-sweep --scoring \
+             --envs ${SCORING_WORLDS:-1 64 512 4096} --out "$OUT" > "$OUT/envs_scoring_cuda.txt" 2>&1 ;;
     ray) timeout ${RAY_TIMEOUT:-400} python3 benchmarks/ray_scaling.py --device cuda --gpus ${GPUS:-1} --workers \
              --batch-size ${RAY_BATCH:-64} --repeat ${RAY_REPEAT:-4} --out "$OUT" > "$OUT/ray_scaling_cuda.txt" 2>&1 ;;
   esac
