@@ -8,7 +8,8 @@ from __future__ import annotations
 
 import numpy as np
 
-__all__ = ["covered_area", "drop_distance", "fold_groups", "fold_measures", "normalized_performance"]
+__all__ = ["covered_area", "drop_distance", "fold_groups", "fold_measures", "fold_measures_worlds",
+           "normalized_performance"]
 
 GRID = 100  # SoftGym's rasterisation: 100 x 100 cells over the cloth's bounding box
 
@@ -63,6 +64,18 @@ def fold_measures(positions, start_positions, groups) -> dict:
     a, b = groups
     group = float(np.mean(np.linalg.norm(x[a] - x[b], axis=1)))
     fixation = float(np.mean(np.linalg.norm(x[b] - start[b], axis=1)))
+    return {"group_distance": group, "fixation_distance": fixation, "performance": -group - 1.2 * fixation}
+
+
+def fold_measures_worlds(positions, start_positions, groups) -> dict:
+    """``fold_measures`` of W worlds at once: ``positions``, ``start_positions`` (W, n, 3) [m], one ``groups``.
+    Returns each measure as (W,) float64, world w's equal to ``fold_measures`` of world w bitwise (each
+    row is reduced from contiguous memory, as numpy reduces one world's)."""
+    x = np.asarray(positions, dtype=np.float64)
+    start = np.asarray(start_positions, dtype=np.float64)
+    a, b = groups
+    group = np.mean(np.ascontiguousarray(np.linalg.norm(x[:, a] - x[:, b], axis=2)), axis=1)
+    fixation = np.mean(np.ascontiguousarray(np.linalg.norm(x[:, b] - start[:, b], axis=2)), axis=1)
     return {"group_distance": group, "fixation_distance": fixation, "performance": -group - 1.2 * fixation}
 
 

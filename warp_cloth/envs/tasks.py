@@ -284,6 +284,11 @@ class ClothFold(Task):
     def measure(self, positions, episode) -> dict:
         return rewards.fold_measures(positions, episode["start"], episode["groups"])
 
+    def measure_worlds(self, positions, episodes) -> list:
+        """``measure`` of many worlds at once, positions (W, n, 3) [m] (one topology: the same groups)."""
+        m = rewards.fold_measures_worlds(positions, np.stack([e["start"] for e in episodes]), episodes[0]["groups"])
+        return [dict(zip(m, values, strict=True)) for values in zip(*(v.tolist() for v in m.values()), strict=True)]
+
 
 class ClothDrop(Task):
     """Lay a towel hanging from two corners flat onto a target. SoftGym's ``ClothDropEnv`` (picker actions only).

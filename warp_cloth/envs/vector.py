@@ -126,7 +126,7 @@ class ClothVectorEnv(VectorEnv):
             self.pickers = Pickers(self.sim, self.task.pickers, reach, frame_substeps)
             self._key = key
         self.task.prepare(self.cloths, self.rngs, self._make_simulator)
-        self.score_names = _device_scores(self.task)
+        self.score_names = tuple(_declared(self.task, "device_scores", ()))
         self.scorer = None if not self.score_names else WorldScores(
             self.sim, self.cloths, radii=[spacing_of(c) for c in self.cloths] if "covered_area" in self.score_names
             else None)
@@ -180,6 +180,9 @@ class ClothVectorEnv(VectorEnv):
             return [self.task.measure(None, self.episodes[w], {k: v[w] for k, v in scores.items()}) for w in worlds]
         x = self.sim.positions().astype(np.float64)
         n = self.sim.world_particles
+        if _declared(self.task, "measure_worlds", None) is not None:  # the task's numpy for all worlds at once
+            worlds = np.asarray(worlds, dtype=np.int64)
+            return self.task.measure_worlds(x.reshape(self.num_envs, n, 3)[worlds], [self.episodes[w] for w in worlds])
         return [self.task.measure(x[w * n:(w + 1) * n], self.episodes[w]) for w in worlds]
 
     # --- the Gymnasium API ------------------------------------------------------------------------
@@ -273,13 +276,13 @@ def _arms(task, action_mode: str, num_envs: int, device, arm, arm_bases, max_dis
                        max_displacement=max_displacement)
 
 
-def _device_scores(task) -> tuple:
-    """The ``device_scores`` a task's ``measure`` takes: declared beside that ``measure`` (a subclass that
-    overrides ``measure`` without declaring them is measured by its own numpy code)."""
+def _declared(task, name: str, default):
+    """A task's ``device_scores`` or ``measure_worlds`` only where declared beside its ``measure`` (a subclass
+    that overrides ``measure`` without them is measured by its own ``measure``, world by world)."""
     for cls in type(task).__mro__:
         if "measure" in vars(cls):
-            return tuple(vars(cls).get("device_scores", ()))
-    return ()
+            return vars(cls).get(name, default)
+    return default
 
 
 def _camera_noise(value) -> tuple:
