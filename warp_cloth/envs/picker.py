@@ -98,7 +98,7 @@ class Pickers:
             if not looking.any():
                 continue
             self._looking.assign(looking.astype(np.int32))
-            self._picker.assign(self.position[:, k])
+            self._picker.assign(np.ascontiguousarray(self.position[:, k]))  # a column: copy it to one block
             self._held.assign(self.held.astype(np.int32))
             self._best.fill_(np.inf)
             self._not_a_number.zero_()
