@@ -3,10 +3,12 @@
     python benchmarks/envs_throughput.py --device cpu --envs 1 4 16 64 --steps 3 --loop 4
     python benchmarks/envs_throughput.py --device cuda --envs 1 64 512 4096 8192 --loop 64 --out DIR
     python benchmarks/envs_throughput.py --device cuda --envs 8192 --goals --no-sweep --out DIR
+    python benchmarks/envs_throughput.py --device cuda --envs 1 64 512 4096 --scoring --no-sweep --out DIR
 
 Each size: ``make(task, N, action=...)``, one warm-up step, then ``--steps`` steps of random actions,
 repeated ``--repeats`` times (median and spread printed; "measures": the share of the time in the
-task's host-side scores, ``_measure``, Python per world), for self-collision off and on
+task's scores, ``_measure``: ClothFlatten's and Spread's from every world in one pass of the kernels
+(warp_cloth.envs.scoring), the others' numpy per world), for self-collision off and on
 (``--self-collision both``). The peer, measured in the same run and the same process: ``--loop``
 separate one-world environments stepped one after another ("x loop"). An env step is one action:
 PICKER_FRAMES frames of FRAME_TIME (1/60 s), each the Simulator's substeps (XPBD at 1/240 s: 4).
@@ -19,6 +21,9 @@ the issue's two goals and prints each as a ratio (>= 1 meets it):
    against 1000 x SoftGym's 55 (55,000 env steps/s), self-collision on;
 2. ClothFlatten with a 40 x 40 towel at ``--goal-envs`` worlds (the goal: 512), self-collision on,
    against 100,000 env steps/s.
+
+``--scoring`` times ClothFlatten's two measures alone at each ``--envs``: the kernels for all worlds
+against the numpy functions world by world (timed on ``--scoring-numpy`` worlds), checking they agree.
 """
 
 from __future__ import annotations
@@ -160,6 +165,68 @@ def goals(args, rows: list) -> None:
                  "env_steps_per_s": round(flatten, 2), "ratio": round(flatten / GOAL_FLATTEN_RATE, 5)})
 
 
+def crumpled(flat: np.ndarray, rng) -> np.ndarray:
+    """A synthetic crumpled state (n, 3) [m]: a smooth random squeeze and twist about a random point, so
+    faces overlap and turn over while edges stay about their rest length (as a dropped cloth's)."""
+    centre = flat.mean(axis=0) + rng.normal(scale=0.03, size=3)
+    phase = rng.uniform(0.0, 2.0 * np.pi, size=2)
+    d = flat[:, :2] - centre[:2]
+    squeeze = 0.55 + 0.2 * np.sin(9.0 * flat[:, 0] + phase[0]) * np.cos(7.0 * flat[:, 1] + phase[1])
+    angle = 2.0 * np.linalg.norm(d, axis=1)
+    x = flat.copy()
+    x[:, 0] = centre[0] + squeeze * (np.cos(angle) * d[:, 0] - np.sin(angle) * d[:, 1])
+    x[:, 1] = centre[1] + squeeze * (np.sin(angle) * d[:, 0] + np.cos(angle) * d[:, 1])
+    x[:, 2] += 0.02 * (1.0 + np.sin(11.0 * flat[:, 0] + phase[1]))
+    return x
+
+
+def scoring(args, rows: list) -> None:
+    """ClothFlatten's two measures of W crumpled 40 x 40 towels: WorldScores (every world in one pass of the
+    kernels) against the numpy functions world by world (timed on up to --scoring-numpy worlds, scaled)."""
+    from warp_cloth.envs.garments import build, spacing_of
+    from warp_cloth.envs.rewards import covered_area
+    from warp_cloth.envs.scoring import WorldScores
+    from warp_cloth.envs.tasks import Task
+    from warp_cloth.materials import PRESETS
+    from warp_cloth.tasks import coverage
+
+    cloth = build("towel", FORTY_BY_FORTY["width"], FORTY_BY_FORTY["height"], FORTY_BY_FORTY["spacing"],
+                  PRESETS["cotton"])
+    radius = spacing_of(cloth)
+    flat = cloth.positions.astype(np.float64)
+    print(f"\nClothFlatten's measures (covered_area + coverage), {cloth.particle_count}-particle towel, crumpled")
+    print(f"{'worlds':>8} {'kernels ms':>11} {'spread':>7} {'us/world':>9} {'numpy ms/world':>15} {'x numpy':>9} "
+          f"{'equal':>6}")
+    for count in args.envs:
+        rng = np.random.default_rng(count)
+        states = np.stack([crumpled(flat, rng) for _ in range(count)])
+        sim = wc.Simulator([Task.scene(cloth)] * count, device=args.device, integrator="xpbd", dt=1.0 / 240.0)
+        sim.state.x.assign(states.reshape(-1, 3).astype(np.float32))
+        scorer = WorldScores(sim, [cloth] * count, radii=[radius] * count)
+        got = scorer.scores()  # warm: kernels loaded
+        times = []
+        for _ in range(max(args.repeats, 3)):
+            wp.synchronize_device(sim.device)
+            start = time.perf_counter()
+            scorer.scores()
+            wp.synchronize_device(sim.device)
+            times.append(time.perf_counter() - start)
+        kernels, spread = summary(times)
+        x = sim.positions().astype(np.float64).reshape(count, -1, 3)
+        sample = min(count, args.scoring_numpy)
+        start = time.perf_counter()
+        want = [(covered_area(x[w], radius), coverage(cloth, x[w])) for w in range(sample)]
+        numpy_per_world = (time.perf_counter() - start) / sample
+        equal = all(got["covered_area"][w] == a and got["coverage"][w] == c for w, (a, c) in enumerate(want))
+        ratio = numpy_per_world * count / kernels
+        print(f"{count:8d} {1e3 * kernels:11.2f} {100 * spread:6.0f}% {1e6 * kernels / count:9.1f} "
+              f"{1e3 * numpy_per_world:15.2f} {ratio:9.1f} {'yes' if equal else 'NO':>6}", flush=True)
+        rows.append({"scoring": "ClothFlatten", "particles": cloth.particle_count, "worlds": count,
+                     "kernels_s": round(kernels, 6), "spread": round(spread, 3), "numpy_s_per_world":
+                     round(numpy_per_world, 6), "x_numpy": round(ratio, 2), "equal": equal,
+                     "host_worlds": scorer.host_worlds})
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     parser.add_argument("--task", default="ClothFold", help="the sweep's task (goal 2 is ClothFlatten's)")
@@ -177,6 +244,9 @@ def main() -> None:
     parser.add_argument("--goal-envs", type=int, default=512, help="worlds for goal 2 (the goal: 512)")
     parser.add_argument("--goal-steps", type=int, default=2, help="steps per repeat of the goals' runs")
     parser.add_argument("--no-sweep", action="store_true", help="only the goals (with --goals)")
+    parser.add_argument("--scoring", action="store_true",
+                        help="also time ClothFlatten's measures alone at each --envs: kernels against numpy per world")
+    parser.add_argument("--scoring-numpy", type=int, default=8, help="worlds the numpy peer of --scoring is timed on")
     parser.add_argument("--out", default=None, help="write envs_throughput.csv/.json here")
     args = parser.parse_args()
     machine = describe_machine(args.device)
@@ -186,11 +256,14 @@ def main() -> None:
     for self_collision in [] if args.no_sweep else {"off": [False], "on": [True], "both": [False, True]}[
             args.self_collision]:
         sweep(args, args.task, cloth, self_collision, rows)
+    if args.scoring:
+        scoring(args, rows)
     if args.goals:
         goals(args, rows)
     if args.out:
         meta = {**machine, "softgym_fps_quoted": SOFTGYM_FPS, "picker_frames": PICKER_FRAMES}
-        write_results(args.out, "envs_goals" if args.no_sweep else "envs_throughput", rows, meta)
+        name = "envs_throughput" if not args.no_sweep else "envs_goals" if args.goals else "envs_scoring"
+        write_results(args.out, name, rows, meta)
 
 
 if __name__ == "__main__":

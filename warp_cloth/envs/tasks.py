@@ -240,9 +240,12 @@ class ClothFlatten(Task):
                 "radius": radius, "flat_area": rewards.covered_area(flat, radius), "cloth": cloth,
                 "faces_area": coverage(cloth, flat)}
 
-    def measure(self, positions, episode) -> dict:
-        area = rewards.covered_area(positions, episode["radius"])
-        return {"performance": area, "coverage": coverage(episode["cloth"], positions) / episode["faces_area"]}
+    device_scores = ("covered_area", "coverage")  # [m^2] the env scores every world at once (envs/scoring.py)
+
+    def measure(self, positions, episode, scores=None) -> dict:
+        area = rewards.covered_area(positions, episode["radius"]) if scores is None else scores["covered_area"]
+        cover = coverage(episode["cloth"], positions) if scores is None else scores["coverage"]
+        return {"performance": area, "coverage": cover / episode["faces_area"]}
 
     def best_performance(self, episode) -> float:
         return episode["flat_area"]
@@ -280,6 +283,11 @@ class ClothFold(Task):
 
     def measure(self, positions, episode) -> dict:
         return rewards.fold_measures(positions, episode["start"], episode["groups"])
+
+    def measure_worlds(self, positions, episodes) -> list:
+        """``measure`` of many worlds at once, positions (W, n, 3) [m] (one topology: the same groups)."""
+        m = rewards.fold_measures_worlds(positions, np.stack([e["start"] for e in episodes]), episodes[0]["groups"])
+        return [dict(zip(m, values, strict=True)) for values in zip(*(v.tolist() for v in m.values()), strict=True)]
 
 
 class ClothDrop(Task):

@@ -24,6 +24,7 @@ from .actions import ACTIONS, act
 from .garments import spacing_of
 from .observations import OBSERVATIONS, Observer
 from .picker import Pickers
+from .scoring import WorldScores
 
 __all__ = ["FRAME_TIME", "SIM_DEFAULTS", "ClothVectorEnv"]
 
@@ -93,6 +94,7 @@ class ClothVectorEnv(VectorEnv):
         self.action_space = batch_space(self.single_action_space, self.num_envs)
         self.sim = None
         self.pickers = None
+        self.scorer = None
         self.closed = False
         self._key = None
 
@@ -124,6 +126,10 @@ class ClothVectorEnv(VectorEnv):
             self.pickers = Pickers(self.sim, self.task.pickers, reach, frame_substeps)
             self._key = key
         self.task.prepare(self.cloths, self.rngs, self._make_simulator)
+        self.score_names = tuple(_declared(self.task, "device_scores", ()))
+        self.scorer = None if not self.score_names else WorldScores(
+            self.sim, self.cloths, radii=[spacing_of(c) for c in self.cloths] if "covered_area" in self.score_names
+            else None)
         self.episodes = [None] * self.num_envs
         self.elapsed = np.zeros(self.num_envs, dtype=np.int64)
         self._autoreset = np.zeros(self.num_envs, dtype=bool)
@@ -152,6 +158,8 @@ class ClothVectorEnv(VectorEnv):
             self.pickers.position[w] = self.episodes[w]["pickers"]
             self.elapsed[w] = 0
             self._autoreset[w] = False
+        if self.scorer is not None and self.scorer.softgym:  # SoftGym's particle radius, as the episode says
+            self.scorer.set_radius(worlds, [self.episodes[w]["radius"] for w in worlds])
         if self.arms is not None:  # the arms move to the pickers' starts; those become the tips they reach
             self.arms.start(self, worlds)
         measures = self._measure(worlds)
@@ -165,8 +173,16 @@ class ClothVectorEnv(VectorEnv):
         array.assign(values)
 
     def _measure(self, worlds) -> list:
+        """The task's measures of ``worlds``; a task with ``device_scores`` gets them for every world from one
+        pass of the kernels (warp_cloth.envs.scoring) instead of its numpy functions per world."""
+        if self.scorer is not None:
+            scores = {k: v.tolist() for k, v in self.scorer.scores(self.score_names).items()}  # floats, as numpy's
+            return [self.task.measure(None, self.episodes[w], {k: v[w] for k, v in scores.items()}) for w in worlds]
         x = self.sim.positions().astype(np.float64)
         n = self.sim.world_particles
+        if _declared(self.task, "measure_worlds", None) is not None:  # the task's numpy for all worlds at once
+            worlds = np.asarray(worlds, dtype=np.int64)
+            return self.task.measure_worlds(x.reshape(self.num_envs, n, 3)[worlds], [self.episodes[w] for w in worlds])
         return [self.task.measure(x[w * n:(w + 1) * n], self.episodes[w]) for w in worlds]
 
     # --- the Gymnasium API ------------------------------------------------------------------------
@@ -217,9 +233,10 @@ class ClothVectorEnv(VectorEnv):
         infos = {}
         for key in measures[0]:
             infos[key] = np.array([m[key] for m in measures], dtype=np.float64)
-        normalized = np.array([
-            _normalized(m["performance"], e.get("initial_performance", m["performance"]), self.task.best_performance(e))
-            for m, e in zip(measures, self.episodes, strict=True)])
+        performance = infos["performance"]
+        initial = np.array([e.get("initial_performance", p) for e, p in zip(self.episodes, performance, strict=True)])
+        best = np.array([self.task.best_performance(e) for e in self.episodes], dtype=np.float64)
+        normalized = _normalized(performance, initial, best)
         infos["normalized_performance"] = normalized
         infos["success"] = np.array([self.task.success(m, v) for m, v in zip(measures, normalized, strict=True)],
                                     dtype=bool)
@@ -243,6 +260,7 @@ class ClothVectorEnv(VectorEnv):
     def close_extras(self, **kwargs):
         self.sim = None
         self.pickers = None
+        self.scorer = None
 
 
 def _arms(task, action_mode: str, num_envs: int, device, arm, arm_bases, max_displacement):
@@ -258,6 +276,15 @@ def _arms(task, action_mode: str, num_envs: int, device, arm, arm_bases, max_dis
                        max_displacement=max_displacement)
 
 
+def _declared(task, name: str, default):
+    """A task's ``device_scores`` or ``measure_worlds`` only where declared beside its ``measure`` (a subclass
+    that overrides ``measure`` without them is measured by its own ``measure``, world by world)."""
+    for cls in type(task).__mro__:
+        if "measure" in vars(cls):
+            return vars(cls).get(name, default)
+    return default
+
+
 def _camera_noise(value) -> tuple:
     from .._validate import check_number
 
@@ -268,10 +295,11 @@ def _camera_noise(value) -> tuple:
             check_number("camera_noise[1]", value[1], 0.0, 0.5, unit="rad"))
 
 
-def _normalized(performance: float, initial: float, best: float) -> float:
-    from .rewards import normalized_performance
-
-    return normalized_performance(performance, initial, best)
+def _normalized(performance: np.ndarray, initial: np.ndarray, best: np.ndarray) -> np.ndarray:
+    """rewards.normalized_performance of every world at once (W,): the same float64 operations."""
+    denominator = best - initial
+    nonzero = denominator != 0.0
+    return np.where(nonzero, (performance - initial) / np.where(nonzero, denominator, 1.0), 0.0)
 
 
 def _shade(depth: np.ndarray) -> np.ndarray:
