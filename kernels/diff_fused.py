@@ -1,23 +1,33 @@
-"""One differentiable symplectic-Euler step in one thread (the CPU's way): one launch forward, one adjoint.
+"""A differentiable run's forward on the CPU: every step of a segment in one launch, its rows kept for the reverse.
 
 On the CPU a small cloth's gradient is launch-bound: ``diff_step``'s four launches per step, each
-with its adjoint, cost more in Python and launch overhead than in arithmetic. ``step_serial`` runs
-the same four stages in one thread, each a loop over springs or particles with ``diff_step``'s
+with its adjoint on a tape, cost more in Python than in arithmetic. ``run_serial`` runs a whole
+segment of steps in one thread; each step (``step_rows``) is ``spring_forces``,
+``integrate_particles``, the strain limiter's sweeps and ``correct_velocities`` with ``diff_step``'s
 arithmetic in the same order (spring forces summed in spring order, as the per-spring kernel's
-threads run on the CPU), so its positions and velocities are those of the four launches to the bit;
-Warp generates its adjoint (each loop reversed; the forward replay inside the adjoint skips stores
-and atomics and reads what the forward run wrote). Every element is written once: spring forces by
-atomic sums into a zeroed row, each sweep of the strain limiter into its own scratch row (filled
-again before the adjoint runs by ``sweep_serial``). A sweep
-visits each spring of its colour once and moves both ends (the per-particle sweep computes each
-correction twice).
+threads run on the CPU; each sweep visits its colour's springs in order, moving both ends), so
+positions and velocities are the four launches' to the bit. The sweeps run in place (no two
+springs of a colour share a particle, so a spring reads what the previous sweep wrote), and each
+spring visit logs the two end positions it read: what ``diff_reverse`` needs to differentiate
+Provot's move without running the sweeps again.
+
+A step's rows (``ROWS_LIMITED`` with strain limiting, ``ROWS_FREE`` without), at ``base``:
+0 spring forces [N], 1 v and 2 x after the Euler update, then with strain limiting 3 x after the
+sweeps, 4 x and 5 v at the step's end; without it the step ends at rows 2 (x) and 1 (v).
+A step's log row: for sweep k and spring s of its colour, ``2 ((k // C) M + s)`` and ``+ 1`` hold
+the ends (i, j) before the move (C colours, M limit springs).
 """
 
 import warp as wp
 
 from .diff_step import SPRING_MIN_LENGTH, ground_contact
 
-__all__ = ["limit_sweeps", "provot_pair", "step_serial", "sweep_serial"]
+__all__ = ["ROWS_FREE", "ROWS_LIMITED", "provot_pair", "run_serial", "step_rows"]
+
+wp.set_module_options({"enable_backward": False})  # differentiated by hand (diff_reverse.py)
+
+ROWS_LIMITED = 6
+ROWS_FREE = 3
 
 
 @wp.func
@@ -48,62 +58,105 @@ def provot_pair(
     return out_i, out_j
 
 
-
 @wp.func
-def limit_sweeps(
+def step_rows(
+    world_particles: int,
+    free: wp.array(dtype=int),
+    gravity: wp.vec3,
+    ground_enabled: int,
+    spring_indices: wp.array(dtype=wp.vec2i),
+    spring_rest_length: wp.array(dtype=float),
+    spring_coefficient: wp.array(dtype=int),
     limit_indices: wp.array(dtype=wp.vec2i),
     limit_rest_length: wp.array(dtype=float),
-    colour_spring: wp.array(dtype=int),
     colour_starts: wp.array(dtype=int),
     colour_count: int,
+    wind: wp.array(dtype=wp.vec3),
+    pin_velocity: wp.array(dtype=wp.vec3),
+    stiffness: wp.array(dtype=float),
+    damping: wp.array(dtype=float),
     inv_mass: wp.array(dtype=float),
+    drag: wp.array(dtype=float),
+    floor: wp.array(dtype=float),
+    friction: wp.array(dtype=float),
+    dt: float,
+    inv_dt: float,
     max_stretch: float,
-    sweeps: int,
+    iterations: int,
+    source: wp.array2d(dtype=wp.vec3),
+    x_row: int,
+    v_row: int,
     rows: wp.array2d(dtype=wp.vec3),
+    base: int,
+    log: wp.array2d(dtype=wp.vec3),
+    log_row: int,
 ):
-    """Rows 1..sweeps of ``rows`` from row 0: sweep k applies colour k mod C, each spring of it once, both ends;
-    particles without a spring of that colour keep their place."""
+    """One step from ``source[x_row]``, ``source[v_row]`` into ``rows[base ...]`` (the module's layout), sweeps
+    logged in ``log[log_row]``; ``iterations`` 0: no strain limiting."""
     count = rows.shape[1]
-    for k in range(sweeps):
-        colour = k % colour_count
-        offset = colour * count
+    for p in range(count):
+        rows[base, p] = wp.vec3(0.0)
+    for s in range(spring_indices.shape[0]):
+        ij = spring_indices[s]
+        i = ij[0]
+        j = ij[1]
+        l = source[x_row, j] - source[x_row, i]
+        length = wp.length(l)
+        if length >= SPRING_MIN_LENGTH:
+            c = spring_coefficient[s]
+            direction = l * (1.0 / length)
+            magnitude = stiffness[c] * (length - spring_rest_length[s]) + damping[c] * wp.dot(
+                source[v_row, j] - source[v_row, i], direction)
+            f = direction * magnitude
+            wp.atomic_add(rows, base, i, f)
+            wp.atomic_sub(rows, base, j, f)
+    for p in range(count):
+        w = p / world_particles
+        x0 = source[x_row, p]
+        v0 = source[v_row, p]
+        if free[p] == 0:
+            velocity = pin_velocity[p]
+            rows[base + 2, p] = x0 + velocity * dt
+            rows[base + 1, p] = velocity
+        else:
+            total = rows[base, p] + drag[p] * (wind[w] - v0)
+            v1 = v0 + (total * inv_mass[p] + gravity) * dt
+            x1 = x0 + v1 * dt
+            if ground_enabled != 0:
+                x1, v1 = ground_contact(x1, v1, floor[w], friction[w])
+            rows[base + 2, p] = x1
+            rows[base + 1, p] = v1
+    if iterations > 0:
+        limited = base + 3
         for p in range(count):
-            if colour_spring[offset + p] < 0:
-                rows[k + 1, p] = rows[k, p]
-        for s in range(colour_starts[colour], colour_starts[colour + 1]):
-            ij = limit_indices[s]
-            xi, xj = provot_pair(limit_rest_length, inv_mass, max_stretch, s, ij[0], ij[1], rows[k, ij[0]],
-                                 rows[k, ij[1]])
-            rows[k + 1, ij[0]] = xi
-            rows[k + 1, ij[1]] = xj
+            rows[limited, p] = rows[base + 2, p]
+        springs = limit_indices.shape[0]
+        for k in range(iterations * colour_count):
+            colour = k % colour_count
+            first = (k / colour_count) * springs
+            for s in range(colour_starts[colour], colour_starts[colour + 1]):
+                ij = limit_indices[s]
+                xi = rows[limited, ij[0]]
+                xj = rows[limited, ij[1]]
+                log[log_row, 2 * (first + s)] = xi
+                log[log_row, 2 * (first + s) + 1] = xj
+                xi, xj = provot_pair(limit_rest_length, inv_mass, max_stretch, s, ij[0], ij[1], xi, xj)
+                rows[limited, ij[0]] = xi
+                rows[limited, ij[1]] = xj
+        for p in range(count):
+            x1 = rows[limited, p]
+            v1 = rows[base + 1, p]
+            if free[p] != 0:
+                v1 = v1 + (x1 - rows[base + 2, p]) * inv_dt
+                if ground_enabled != 0:
+                    w = p / world_particles
+                    x1, v1 = ground_contact(x1, v1, floor[w], friction[w])
+            rows[base + 4, p] = x1
+            rows[base + 5, p] = v1
 
 
 @wp.kernel
-def sweep_serial(
-    # Model:
-    limit_indices: wp.array(dtype=wp.vec2i),
-    limit_rest_length: wp.array(dtype=float),
-    colour_spring: wp.array(dtype=int),
-    colour_starts: wp.array(dtype=int),
-    colour_count: int,
-    # State in: positions after the Euler update
-    x_predicted: wp.array(dtype=wp.vec3),
-    # In:
-    inv_mass: wp.array(dtype=float),
-    max_stretch: float,
-    sweeps: int,
-    # State out: row 0 a copy of x_predicted, row k + 1 sweep k applied to row k
-    rows: wp.array2d(dtype=wp.vec3),
-):
-    """``step_serial``'s strain-limit sweeps alone (to fill the scratch rows again before a step's adjoint)."""
-    for p in range(rows.shape[1]):
-        rows[0, p] = x_predicted[p]
-    limit_sweeps(limit_indices, limit_rest_length, colour_spring, colour_starts, colour_count, inv_mass,
-                 max_stretch, sweeps, rows)
-
-
-@wp.kernel
-def step_serial(
+def run_serial(
     # Model:
     world_particles: int,
     free: wp.array(dtype=int),
@@ -114,12 +167,11 @@ def step_serial(
     spring_coefficient: wp.array(dtype=int),
     limit_indices: wp.array(dtype=wp.vec2i),
     limit_rest_length: wp.array(dtype=float),
-    colour_spring: wp.array(dtype=int),
     colour_starts: wp.array(dtype=int),
     colour_count: int,
-    # State in:
-    x_in: wp.array(dtype=wp.vec3),
-    v_in: wp.array(dtype=wp.vec3),
+    # State in: the segment's first State
+    x_start: wp.array(dtype=wp.vec3),
+    v_start: wp.array(dtype=wp.vec3),
     # Control:
     wind: wp.array(dtype=wp.vec3),
     pin_velocity: wp.array(dtype=wp.vec3),
@@ -133,57 +185,73 @@ def step_serial(
     dt: float,
     inv_dt: float,
     max_stretch: float,
-    sweeps: int,
-    # Scratch: (sweeps + 1, N) the strain limiter's rows (unused without strain limiting)
-    sweep_rows: wp.array2d(dtype=wp.vec3),
-    # State out: a StepArrays' rows: 0 forces [N] (zero on entry), 1 v and 2 x after the Euler update,
-    # 3 x and 4 v at the step's end (with strain limiting)
+    iterations: int,
+    first_step: int,
+    steps: int,
+    keep: int,
+    state_every: int,
+    loss_slot: wp.array(dtype=int),
+    # Scratch: one step's rows and log (when not keeping)
+    step_scratch: wp.array2d(dtype=wp.vec3),
+    log_scratch: wp.array2d(dtype=wp.vec3),
+    # State out: keep: (steps + 1) steps' rows (slot 0: the first State in its x, v rows) and logs;
+    # states: (x, v) of every state_every-th step from the start as rows 2 m, 2 m + 1 (when not keeping)
     rows: wp.array2d(dtype=wp.vec3),
+    log: wp.array2d(dtype=wp.vec3),
+    states: wp.array2d(dtype=wp.vec3),
+    # Out: the positions of each step t with loss_slot[t] >= 0, as that row
+    loss_positions: wp.array2d(dtype=wp.vec3),
 ):
-    """``spring_forces``, ``integrate_particles``, ``shorten_all_colours`` and ``correct_velocities`` in turn."""
-    count = rows.shape[1]
-    for s in range(spring_indices.shape[0]):
-        ij = spring_indices[s]
-        i = ij[0]
-        j = ij[1]
-        l = x_in[j] - x_in[i]
-        length = wp.length(l)
-        if length >= SPRING_MIN_LENGTH:
-            c = spring_coefficient[s]
-            direction = l * (1.0 / length)
-            magnitude = stiffness[c] * (length - spring_rest_length[s]) + damping[c] * wp.dot(
-                v_in[j] - v_in[i], direction)
-            f = direction * magnitude
-            wp.atomic_add(rows, 0, i, f)
-            wp.atomic_sub(rows, 0, j, f)
+    """Steps ``first_step + 1 .. first_step + steps`` from (x_start, v_start) in one thread (launch dim 1)."""
+    count = x_start.shape[0]
+    width = ROWS_FREE
+    rx = 2
+    rv = 1
+    if iterations > 0:
+        width = ROWS_LIMITED
+        rx = 4
+        rv = 5
     for p in range(count):
-        w = p / world_particles
-        x0 = x_in[p]
-        v0 = v_in[p]
-        if free[p] == 0:
-            velocity = pin_velocity[p]
-            rows[2, p] = x0 + velocity * dt
-            rows[1, p] = velocity
+        if keep != 0:
+            rows[rx, p] = x_start[p]
+            rows[rv, p] = v_start[p]
         else:
-            total = rows[0, p] + drag[p] * (wind[w] - v0)
-            v1 = v0 + (total * inv_mass[p] + gravity) * dt
-            x1 = x0 + v1 * dt
-            if ground_enabled != 0:
-                x1, v1 = ground_contact(x1, v1, floor[w], friction[w])
-            rows[2, p] = x1
-            rows[1, p] = v1
-    if sweeps > 0:
+            states[0, p] = x_start[p]
+            states[1, p] = v_start[p]
+    for m in range(1, steps + 1):
+        if keep != 0:
+            step_rows(world_particles, free, gravity, ground_enabled, spring_indices, spring_rest_length,
+                      spring_coefficient, limit_indices, limit_rest_length, colour_starts, colour_count, wind,
+                      pin_velocity, stiffness, damping, inv_mass, drag, floor, friction, dt, inv_dt, max_stretch,
+                      iterations, rows, (m - 1) * width + rx, (m - 1) * width + rv, rows, m * width, log, m)
+        else:
+            # the previous State: the start's copy for the first step, else the scratch's other step
+            if m == 1:
+                step_rows(world_particles, free, gravity, ground_enabled, spring_indices, spring_rest_length,
+                          spring_coefficient, limit_indices, limit_rest_length, colour_starts, colour_count, wind,
+                          pin_velocity, stiffness, damping, inv_mass, drag, floor, friction, dt, inv_dt,
+                          max_stretch, iterations, states, 0, 1, step_scratch, 0, log_scratch, 0)
+            else:
+                previous = (m % 2) * width
+                step_rows(world_particles, free, gravity, ground_enabled, spring_indices, spring_rest_length,
+                          spring_coefficient, limit_indices, limit_rest_length, colour_starts, colour_count, wind,
+                          pin_velocity, stiffness, damping, inv_mass, drag, floor, friction, dt, inv_dt,
+                          max_stretch, iterations, step_scratch, previous + rx, previous + rv, step_scratch,
+                          ((m + 1) % 2) * width, log_scratch, 0)
+        end = m * width
+        scratch_end = ((m + 1) % 2) * width
+        slot = loss_slot[first_step + m]
         for p in range(count):
-            sweep_rows[0, p] = rows[2, p]
-        limit_sweeps(limit_indices, limit_rest_length, colour_spring, colour_starts, colour_count, inv_mass,
-                     max_stretch, sweeps, sweep_rows)
-        for p in range(count):
-            x1 = sweep_rows[sweeps, p]
-            v1 = rows[1, p]
-            if free[p] != 0:
-                v1 = v1 + (x1 - rows[2, p]) * inv_dt
-                if ground_enabled != 0:
-                    w = p / world_particles
-                    x1, v1 = ground_contact(x1, v1, floor[w], friction[w])
-            rows[3, p] = x1
-            rows[4, p] = v1
+            x = wp.vec3(0.0)
+            v = wp.vec3(0.0)
+            if keep != 0:
+                x = rows[end + rx, p]
+                v = rows[end + rv, p]
+            else:
+                x = step_scratch[scratch_end + rx, p]
+                v = step_scratch[scratch_end + rv, p]
+                if m % state_every == 0:
+                    states[2 * (m / state_every), p] = x
+                    states[2 * (m / state_every) + 1, p] = v
+            if slot >= 0:
+                loss_positions[slot, p] = x

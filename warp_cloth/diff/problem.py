@@ -21,7 +21,7 @@ from ..model import Model
 from ..scene import Scene
 from .contact import ContactStages, check_colliders, collider_friction_gradient
 from .drive import GripperSchedule, waypoint_parameter
-from .replay import Replayed, fused_step
+from .replay import Replayed
 
 __all__ = ["CONTACT_PARAMETERS", "MATERIAL_FIELDS", "PARAMETERS", "Problem", "StepArrays"]
 
@@ -133,8 +133,8 @@ class Problem:
         self.serial_strain_limit = self.device.is_cpu
         """Strain-limit sweeps in one thread (the CPU's way) or one launch per colour (the GPU's); same arithmetic."""
         self.fuse_steps = True
-        """With the serial limiter and no grippers or contact, a whole step in one launch (``replay.fused_step``):
-        the same positions, bitwise."""
+        """With the serial limiter and no grippers or contact, the whole run in one forward and one reverse launch
+        (``fused_run.FusedRun``): the same positions, bitwise; False: a tape of launches per step."""
 
     # --- construction -------------------------------------------------------------------------
     def _zeros(self, count, dtype):
@@ -226,10 +226,6 @@ class Problem:
             self._replays = self._record_step(x, v, out)
         kernels = self._replays
         driven = {} if control is None else {"free": control[0], "inv_mass": control[1], "pin_velocity": control[2]}
-        if "fused" in kernels:  # the CPU without grippers or contact: one launch (replay.fused_step)
-            kernels["fused"](tape, before_backward=self._sweep_again(out) if tape is not None else None,
-                             x_in=x, v_in=v, rows=out.rows)
-            return out
         kernels["springs"](tape, x=x, v=v, force=out.force)
         kernels["integrate"](tape, x_in=x, v_in=v, force=out.force, x_out=out.x_predicted, v_out=out.v_predicted,
                              **driven)
@@ -256,16 +252,6 @@ class Problem:
         kernels["correct"](tape, before_backward=sweep_again, x_predicted=out.x_predicted,
                            v_predicted=out.v_predicted, x_out=out.x_limited_end, v_out=out.v_limited_end, **free)
 
-    def _sweep_again(self, out):
-        """Before a step's adjoint: its strain-limit sweeps into the shared scratch again, their gradients zeroed."""
-        if not self.sweeps:
-            return None
-
-        def sweep_again():
-            self._replays["fused"].sweep(None, x_predicted=out.x_predicted)
-            self.sweep_rows.grad.zero_()
-        return sweep_again
-
     def _record_step(self, x, v, out) -> dict:
         """The step's launches, recorded once with this step's arrays (later steps change only those)."""
         p = self.parameters
@@ -279,9 +265,6 @@ class Problem:
                                    p["wind"], self.pin_velocity, out.force, self.inv_mass, self.drag, self.floor,
                                    p["ground_friction"], self.dt], [out.x_predicted, out.v_predicted], device),
         }
-        # The fused kernel has no gripper driving and no contact stages: such runs take the separate launches.
-        if self.serial_strain_limit and self.fuse_steps and self.grippers is None and not self.contact.active:
-            kernels["fused"] = fused_step(self, x, v, out)
         if not self.sweeps:
             return kernels
         limit = [model.limit_indices, model.limit_rest_length, self.colour_spring]

@@ -5,16 +5,13 @@ gradients) for the backward pass; for a small cloth that Python work is most of 
 ``Replayed`` kernel records its forward and adjoint launches once (``record_cmd``) and, per call,
 sets only the arguments that change (the step's State arrays); the backward launch is recorded on
 the tape as one callable that sets the same arrays and their gradients, then launches the adjoint.
-On the CPU a whole step is one such kernel (``fused_step``: ``kernels/diff_fused.py``).
 """
 
 from __future__ import annotations
 
 import warp as wp
 
-from ..kernels import diff_fused
-
-__all__ = ["Replayed", "fused_step"]
+__all__ = ["Replayed"]
 
 
 def _set(launch, index: int, value, adjoint: bool) -> None:
@@ -74,31 +71,3 @@ class Replayed:
             adjoint.launch()
 
         tape.record_func(backward, [v for v in changed.values() if isinstance(v, wp.array) and v.requires_grad])
-
-
-def fused_step(problem, x, v, out) -> Replayed:
-    """A Problem's whole step as one ``diff_fused.step_serial`` launch (the CPU's way), recorded with these arrays.
-
-    Per step only ``x_in``, ``v_in`` and ``rows`` (the StepArrays' rows) change; ``.sweep(None, x_predicted=)``
-    reruns the step's strain-limit sweeps into the scratch rows (None without strain limiting). Without strain limiting
-    the limiter's arrays are one-element stand-ins that the kernel does not read.
-    """
-    model, p, device = problem.model, problem.parameters, problem.device
-    if problem.sweeps:
-        starts = wp.array(model.limit_color_starts, dtype=int, device=device)
-        limit = [model.limit_indices, model.limit_rest_length, problem.colour_spring, starts, problem.colour_count]
-        scratch, max_stretch = problem.sweep_rows, problem.max_stretch
-    else:
-        limit = [wp.zeros(1, dtype=wp.vec2i, device=device), wp.zeros(1, dtype=float, device=device),
-                 wp.full(1, -1, dtype=int, device=device), wp.zeros(2, dtype=int, device=device), 1]
-        scratch = wp.zeros((1, problem.count), dtype=wp.vec3, device=device, requires_grad=True)
-        max_stretch = 1.0
-    inputs = [problem.world_particles, problem.free, model.gravity, model.ground_enabled, model.spring_indices,
-              model.spring_rest_length, problem.spring_coefficient, *limit, x, v, p["wind"], problem.pin_velocity,
-              p["stiffness"], p["damping"], problem.inv_mass, problem.drag, problem.floor, p["ground_friction"],
-              problem.dt, 1.0 / problem.dt, max_stretch, problem.sweeps, scratch]
-    step = Replayed(diff_fused.step_serial, 1, inputs, [out.rows], device)
-    # Its sweeps alone, to fill the shared scratch rows again before a step's adjoint (``step.sweep``).
-    step.sweep = Replayed(diff_fused.sweep_serial, 1, [*limit, out.x_predicted, problem.inv_mass, max_stretch,
-                                                       problem.sweeps], [scratch], device) if problem.sweeps else None
-    return step

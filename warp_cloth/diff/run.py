@@ -17,6 +17,7 @@ from ..errors import ConfigurationError
 from ..options import SimOptions
 from ..stability import stable_step
 from .contact import SelfCollision
+from .fused_run import FusedRun, fuses
 from .loss_plan import LossPlan
 from .problem import PARAMETERS, Problem, StepArrays, scenes_of
 
@@ -172,6 +173,10 @@ def _run_and_differentiate(problem: Problem, plan: LossPlan, steps: int, every: 
     start = wp.Tape()
     with start:
         problem.derive(x0, v0)
+    if fuses(problem):  # the CPU without grippers or contact: one forward and one reverse launch (fused_run.py)
+        value = FusedRun(problem, plan, steps)(x0, v0, every)
+        start.backward()
+        return value
     segment = steps if every is None else every
     bounds = [(a, min(a + segment, steps)) for a in range(0, steps, segment)]
     value = None

@@ -1,0 +1,344 @@
+"""The reverse of ``diff_fused.run_serial``, written by hand: a segment's steps walked backward in one launch.
+
+Warp's generated adjoint of a looped step replays each loop's forward inside the adjoint; this one
+reads what the forward kept (``diff_fused``'s rows and sweep log) and, per step from the last,
+differentiates ``correct_velocities``, the strain limiter's sweeps (from the last sweep back, each
+spring's Provot move from the two end positions the forward logged, adjoints updated in place:
+no two springs of a colour share a particle), the Euler update with the ground, and the spring
+forces. Without the kept rows (``keep`` 0) each step is run forward again into a scratch first.
+
+The derivative is the branch taken, as ``diff_step``'s tape (Warp differentiates the executed
+code): a spring the limiter shortened differentiates Provot's move for the current active set,
+an unshortened one passes its inputs through; at the ground, d z / d z_before = 0 and
+d z / d floor = 1, sliding friction differentiates ``1 - mu |v_n| / |v_t|``, a sticking
+particle passes no gradient, a frictionless one its tangential velocity.
+
+Adjoint scratch rows (``adjoint``, (5, N)): 0 x and 1 v (the State's adjoint: a step's end on
+entry, its start on return), 2 the forces' (and, in between, the predicted positions' share from
+the velocity correction), 3 the limiter's (in place over the sweeps), 4 the predicted velocities'.
+Gradients are added into the ``Out`` arrays (each a parameter's or derived array's ``.grad``).
+"""
+
+import warp as wp
+
+from .diff_fused import ROWS_FREE, ROWS_LIMITED, step_rows
+from .diff_step import SPRING_MIN_LENGTH
+
+__all__ = ["add_start_adjoint", "ground_contact_adjoint", "provot_pair_adjoint", "reverse_serial", "step_adjoint"]
+
+wp.set_module_options({"enable_backward": False})
+
+
+@wp.func
+def ground_contact_adjoint(x: wp.vec3, v: wp.vec3, floor: float, friction: float, adj_x: wp.vec3, adj_v: wp.vec3):
+    """The adjoint of ``diff_step.ground_contact(x, v, floor, friction)``: (adj x, adj v, adj floor, adj friction)."""
+    ax = adj_x
+    av = adj_v
+    a_floor = float(0.0)
+    a_friction = float(0.0)
+    if x[2] < floor:
+        ax = wp.vec3(adj_x[0], adj_x[1], 0.0)
+        a_floor = adj_x[2]
+        if v[2] < 0.0:
+            tangential = wp.vec3(v[0], v[1], 0.0)
+            tangential_speed = wp.length(tangential)
+            speed_loss = -friction * v[2]
+            if speed_loss == 0.0:
+                av = wp.vec3(adj_v[0], adj_v[1], 0.0)
+            elif tangential_speed <= speed_loss:
+                av = wp.vec3(0.0)
+            else:
+                # v_out = t (1 - speed_loss / |t|)
+                a_scale = wp.dot(adj_v, tangential)
+                a_t = adj_v * (1.0 - speed_loss / tangential_speed)
+                a_loss = -a_scale / tangential_speed
+                a_speed = a_scale * speed_loss / (tangential_speed * tangential_speed)
+                a_t = a_t + tangential * (a_speed / tangential_speed)
+                av = wp.vec3(a_t[0], a_t[1], -friction * a_loss)
+                a_friction = -v[2] * a_loss
+    return ax, av, a_floor, a_friction
+
+
+@wp.func
+def provot_pair_adjoint(
+    limit_rest_length: wp.array(dtype=float),
+    inv_mass: wp.array(dtype=float),
+    max_stretch: float,
+    s: int,
+    i: int,
+    j: int,
+    xi: wp.vec3,
+    xj: wp.vec3,
+    adj_i: wp.vec3,
+    adj_j: wp.vec3,
+):
+    """The adjoint of ``diff_fused.provot_pair`` at ends (xi, xj): (adj xi, adj xj, adj inv_mass[i], [j])."""
+    wi = inv_mass[i]
+    wj = inv_mass[j]
+    w_sum = wi + wj
+    d = xj - xi
+    length = wp.length(d)
+    limit = max_stretch * limit_rest_length[s]
+    a_xi = adj_i
+    a_xj = adj_j
+    a_wi = float(0.0)
+    a_wj = float(0.0)
+    if w_sum != 0.0 and length > limit:
+        scale = (length - limit) / (length * w_sum)
+        correction = d * scale
+        # out_i = xi + correction wi, out_j = xj - correction wj
+        a_correction = adj_i * wi - adj_j * wj
+        a_wi = wp.dot(adj_i, correction)
+        a_wj = -wp.dot(adj_j, correction)
+        a_scale = wp.dot(a_correction, d)
+        # scale = (L - limit) / (L w_sum): d/dL = limit / (L^2 w_sum), d/dw_sum = -scale / w_sum
+        a_length = a_scale * limit / (length * length * w_sum)
+        a_w_sum = -a_scale * scale / w_sum
+        a_wi = a_wi + a_w_sum
+        a_wj = a_wj + a_w_sum
+        a_d = a_correction * scale + d * (a_length / length)
+        a_xi = adj_i - a_d
+        a_xj = adj_j + a_d
+    return a_xi, a_xj, a_wi, a_wj
+
+
+@wp.func
+def step_adjoint(
+    world_particles: int,
+    free: wp.array(dtype=int),
+    gravity: wp.vec3,
+    ground_enabled: int,
+    spring_indices: wp.array(dtype=wp.vec2i),
+    spring_rest_length: wp.array(dtype=float),
+    spring_coefficient: wp.array(dtype=int),
+    limit_indices: wp.array(dtype=wp.vec2i),
+    limit_rest_length: wp.array(dtype=float),
+    colour_starts: wp.array(dtype=int),
+    colour_count: int,
+    wind: wp.array(dtype=wp.vec3),
+    stiffness: wp.array(dtype=float),
+    damping: wp.array(dtype=float),
+    inv_mass: wp.array(dtype=float),
+    drag: wp.array(dtype=float),
+    floor: wp.array(dtype=float),
+    friction: wp.array(dtype=float),
+    dt: float,
+    inv_dt: float,
+    max_stretch: float,
+    iterations: int,
+    source: wp.array2d(dtype=wp.vec3),
+    x_row: int,
+    v_row: int,
+    rows: wp.array2d(dtype=wp.vec3),
+    base: int,
+    log: wp.array2d(dtype=wp.vec3),
+    log_row: int,
+    adjoint: wp.array2d(dtype=wp.vec3),
+    stiffness_grad: wp.array(dtype=float),
+    damping_grad: wp.array(dtype=float),
+    inv_mass_grad: wp.array(dtype=float),
+    drag_grad: wp.array(dtype=float),
+    floor_grad: wp.array(dtype=float),
+    friction_grad: wp.array(dtype=float),
+    wind_grad: wp.array(dtype=wp.vec3),
+):
+    """The adjoint of ``diff_fused.step_rows`` (same arguments, its rows filled): ``adjoint`` rows 0, 1 from the
+    step's end State's adjoint to its start's; parameter gradients added."""
+    count = rows.shape[1]
+    if iterations > 0:
+        for p in range(count):
+            a_x = adjoint[0, p]
+            a_v = adjoint[1, p]
+            a_predicted = wp.vec3(0.0)
+            if free[p] != 0:
+                if ground_enabled != 0:
+                    w = p / world_particles
+                    x1 = rows[base + 3, p]
+                    v1 = rows[base + 1, p] + (x1 - rows[base + 2, p]) * inv_dt
+                    a_x, a_v, a_floor, a_friction = ground_contact_adjoint(x1, v1, floor[w], friction[w], a_x, a_v)
+                    wp.atomic_add(floor_grad, w, a_floor)
+                    wp.atomic_add(friction_grad, w, a_friction)
+                a_x = a_x + a_v * inv_dt
+                a_predicted = -a_v * inv_dt
+            adjoint[3, p] = a_x
+            adjoint[4, p] = a_v
+            adjoint[2, p] = a_predicted
+        springs = limit_indices.shape[0]
+        for k in range(iterations * colour_count - 1, -1, -1):
+            colour = k % colour_count
+            first = (k / colour_count) * springs
+            for s in range(colour_starts[colour], colour_starts[colour + 1]):
+                ij = limit_indices[s]
+                i = ij[0]
+                j = ij[1]
+                a_i, a_j, a_wi, a_wj = provot_pair_adjoint(
+                    limit_rest_length, inv_mass, max_stretch, s, i, j, log[log_row, 2 * (first + s)],
+                    log[log_row, 2 * (first + s) + 1], adjoint[3, i], adjoint[3, j])
+                adjoint[3, i] = a_i
+                adjoint[3, j] = a_j
+                wp.atomic_add(inv_mass_grad, i, a_wi)
+                wp.atomic_add(inv_mass_grad, j, a_wj)
+        for p in range(count):
+            adjoint[0, p] = adjoint[3, p] + adjoint[2, p]
+            adjoint[1, p] = adjoint[4, p]
+    # the Euler update and the ground: adjoint rows 0, 1 (after it) -> (before it), 2 the forces'
+    for p in range(count):
+        a_x = adjoint[0, p]
+        a_v = adjoint[1, p]
+        a_force = wp.vec3(0.0)
+        if free[p] != 0:
+            w = p / world_particles
+            x0 = source[x_row, p]
+            v0 = source[v_row, p]
+            total = rows[base, p] + drag[p] * (wind[w] - v0)
+            if ground_enabled != 0:
+                v1 = v0 + (total * inv_mass[p] + gravity) * dt
+                x1 = x0 + v1 * dt
+                a_x, a_v, a_floor, a_friction = ground_contact_adjoint(x1, v1, floor[w], friction[w], a_x, a_v)
+                wp.atomic_add(floor_grad, w, a_floor)
+                wp.atomic_add(friction_grad, w, a_friction)
+            a_v = a_v + a_x * dt
+            a_acceleration = a_v * dt
+            a_force = a_acceleration * inv_mass[p]
+            wp.atomic_add(inv_mass_grad, p, wp.dot(a_acceleration, total))
+            wp.atomic_add(drag_grad, p, wp.dot(a_force, wind[w] - v0))
+            wp.atomic_add(wind_grad, w, a_force * drag[p])
+            a_v = a_v - a_force * drag[p]
+        else:
+            a_v = wp.vec3(0.0)  # a pinned particle's velocity is its pin's (no gradient)
+        adjoint[0, p] = a_x
+        adjoint[1, p] = a_v
+        adjoint[2, p] = a_force
+    for s in range(spring_indices.shape[0]):
+        ij = spring_indices[s]
+        i = ij[0]
+        j = ij[1]
+        l = source[x_row, j] - source[x_row, i]
+        length = wp.length(l)
+        if length >= SPRING_MIN_LENGTH:
+            c = spring_coefficient[s]
+            inverse = 1.0 / length
+            direction = l * inverse
+            relative = source[v_row, j] - source[v_row, i]
+            extension = length - spring_rest_length[s]
+            speed = wp.dot(relative, direction)
+            magnitude = stiffness[c] * extension + damping[c] * speed
+            # f = direction magnitude, added on i, subtracted on j
+            a_f = adjoint[2, i] - adjoint[2, j]
+            a_magnitude = wp.dot(a_f, direction)
+            wp.atomic_add(stiffness_grad, c, a_magnitude * extension)
+            wp.atomic_add(damping_grad, c, a_magnitude * speed)
+            a_relative = direction * (damping[c] * a_magnitude)
+            a_direction = a_f * magnitude + relative * (damping[c] * a_magnitude)
+            a_length = a_magnitude * stiffness[c]
+            a_l = (a_direction - direction * wp.dot(a_direction, direction)) * inverse + direction * a_length
+            adjoint[0, j] = adjoint[0, j] + a_l
+            adjoint[0, i] = adjoint[0, i] - a_l
+            adjoint[1, j] = adjoint[1, j] + a_relative
+            adjoint[1, i] = adjoint[1, i] - a_relative
+
+
+@wp.kernel
+def reverse_serial(
+    # Model:
+    world_particles: int,
+    free: wp.array(dtype=int),
+    gravity: wp.vec3,
+    ground_enabled: int,
+    spring_indices: wp.array(dtype=wp.vec2i),
+    spring_rest_length: wp.array(dtype=float),
+    spring_coefficient: wp.array(dtype=int),
+    limit_indices: wp.array(dtype=wp.vec2i),
+    limit_rest_length: wp.array(dtype=float),
+    colour_starts: wp.array(dtype=int),
+    colour_count: int,
+    # State in: diff_fused.run_serial's outputs for this segment (rows and log when kept, else states)
+    rows: wp.array2d(dtype=wp.vec3),
+    log: wp.array2d(dtype=wp.vec3),
+    states: wp.array2d(dtype=wp.vec3),
+    # Control:
+    wind: wp.array(dtype=wp.vec3),
+    pin_velocity: wp.array(dtype=wp.vec3),
+    # In:
+    stiffness: wp.array(dtype=float),
+    damping: wp.array(dtype=float),
+    inv_mass: wp.array(dtype=float),
+    drag: wp.array(dtype=float),
+    floor: wp.array(dtype=float),
+    friction: wp.array(dtype=float),
+    dt: float,
+    inv_dt: float,
+    max_stretch: float,
+    iterations: int,
+    first_step: int,
+    steps: int,
+    keep: int,
+    loss_slot: wp.array(dtype=int),
+    loss_adjoint: wp.array2d(dtype=wp.vec3),
+    end_adjoint: wp.array2d(dtype=wp.vec3),
+    # Scratch: a step's rows and log run again (when not kept); the adjoint rows (5, N)
+    step_scratch: wp.array2d(dtype=wp.vec3),
+    log_scratch: wp.array2d(dtype=wp.vec3),
+    adjoint: wp.array2d(dtype=wp.vec3),
+    # Out: the segment's first State's adjoint (x, v) (written), then gradients (added)
+    start_adjoint: wp.array2d(dtype=wp.vec3),
+    stiffness_grad: wp.array(dtype=float),
+    damping_grad: wp.array(dtype=float),
+    inv_mass_grad: wp.array(dtype=float),
+    drag_grad: wp.array(dtype=float),
+    floor_grad: wp.array(dtype=float),
+    friction_grad: wp.array(dtype=float),
+    wind_grad: wp.array(dtype=wp.vec3),
+):
+    """Steps ``first_step + steps`` down to ``first_step + 1`` (launch dim 1): from ``end_adjoint`` (the segment's
+    last State's adjoint from later steps) and each step's loss adjoint (``loss_adjoint[loss_slot[t]]``)."""
+    count = adjoint.shape[1]
+    width = ROWS_FREE
+    rx = 2
+    rv = 1
+    if iterations > 0:
+        width = ROWS_LIMITED
+        rx = 4
+        rv = 5
+    for p in range(count):
+        adjoint[0, p] = end_adjoint[0, p]
+        adjoint[1, p] = end_adjoint[1, p]
+    for m in range(steps, 0, -1):
+        slot = loss_slot[first_step + m]
+        if slot >= 0:
+            for p in range(count):
+                adjoint[0, p] = adjoint[0, p] + loss_adjoint[slot, p]
+        if keep != 0:
+            step_adjoint(world_particles, free, gravity, ground_enabled, spring_indices, spring_rest_length,
+                         spring_coefficient, limit_indices, limit_rest_length, colour_starts, colour_count, wind,
+                         stiffness, damping, inv_mass, drag, floor, friction, dt, inv_dt, max_stretch, iterations,
+                         rows, (m - 1) * width + rx, (m - 1) * width + rv, rows, m * width, log, m, adjoint,
+                         stiffness_grad, damping_grad, inv_mass_grad, drag_grad, floor_grad, friction_grad, wind_grad)
+        else:
+            step_rows(world_particles, free, gravity, ground_enabled, spring_indices, spring_rest_length,
+                      spring_coefficient, limit_indices, limit_rest_length, colour_starts, colour_count, wind,
+                      pin_velocity, stiffness, damping, inv_mass, drag, floor, friction, dt, inv_dt, max_stretch,
+                      iterations, states, 2 * (m - 1), 2 * (m - 1) + 1, step_scratch, 0, log_scratch, 0)
+            step_adjoint(world_particles, free, gravity, ground_enabled, spring_indices, spring_rest_length,
+                         spring_coefficient, limit_indices, limit_rest_length, colour_starts, colour_count, wind,
+                         stiffness, damping, inv_mass, drag, floor, friction, dt, inv_dt, max_stretch, iterations,
+                         states, 2 * (m - 1), 2 * (m - 1) + 1, step_scratch, 0, log_scratch, 0, adjoint,
+                         stiffness_grad, damping_grad, inv_mass_grad, drag_grad, floor_grad, friction_grad, wind_grad)
+    for p in range(count):
+        start_adjoint[0, p] = adjoint[0, p]
+        start_adjoint[1, p] = adjoint[1, p]
+
+
+@wp.kernel
+def add_start_adjoint(
+    # In: a segment's first State's adjoint (x, v), (2, N)
+    start_adjoint: wp.array2d(dtype=wp.vec3),
+    # Out: added into
+    x_grad: wp.array(dtype=wp.vec3),
+    v_grad: wp.array(dtype=wp.vec3),
+):
+    """x_grad += start_adjoint[0], v_grad += start_adjoint[1] (the run's first State, whose tape differentiates
+    the initial positions and velocities)."""
+    p = wp.tid()
+    x_grad[p] = x_grad[p] + start_adjoint[0, p]
+    v_grad[p] = v_grad[p] + start_adjoint[1, p]

@@ -1,0 +1,154 @@
+"""The CPU's gradient of a run without grippers or contact: one forward launch, the losses, one reverse launch.
+
+``kernels/diff_fused.py::run_serial`` runs every step of a segment in one thread and keeps what
+the reverse needs (each step's rows and the strain limiter's sweep log: ``keep_bytes_per_step``);
+the losses are launched on a ``wp.Tape`` over the positions it copied out at the loss's steps;
+``kernels/diff_reverse.py::reverse_serial`` walks the steps backward by a hand-written adjoint.
+No arrays are made per step and no launch is made per step, so the cost is the arithmetic.
+
+Memory: with the whole tape the rows are kept when all steps' fit in ``KEEP_BYTES``; otherwise, and
+always under ``checkpoint_every``, each step keeps only its end State and the reverse runs the
+step forward again (into one step's scratch) before differentiating it. With ``checkpoint_every=k``
+a first launch keeps the State of every k-th step; then segment by segment, from the last, the k
+steps are run again keeping their States and walked backward, the adjoint of the segment's first
+State handed to the segment before. Every way adds the same terms in the same order: the loss and
+the gradients are the same to the bit with and without checkpointing or kept rows.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import warp as wp
+
+from ..kernels import diff_fused, diff_reverse
+
+__all__ = ["KEEP_BYTES", "FusedRun", "fuses", "keep_bytes_per_step", "memory"]
+
+KEEP_BYTES = 512 * 2**20
+"""Kept rows (all steps of the whole tape) up to this many bytes; beyond it each step is run again in the reverse."""
+
+
+def fuses(problem) -> bool:
+    """Whether ``problem``'s run takes this path: the serial CPU step, fusing on, no grippers, no contact stages."""
+    return problem.serial_strain_limit and problem.fuse_steps and problem.grippers is None \
+        and not problem.contact.active
+
+
+def _width(problem) -> int:
+    return diff_fused.ROWS_LIMITED if problem.sweeps else diff_fused.ROWS_FREE
+
+
+def _log_width(problem) -> int:
+    return 2 * problem.iterations * problem.model.limit_count if problem.sweeps else 1
+
+
+def keep_bytes_per_step(problem) -> int:
+    """Bytes one step's kept rows and sweep log hold [B] (float32 vec3: 12 B each)."""
+    return (_width(problem) * problem.count + _log_width(problem)) * 12
+
+
+def memory(problem, steps: int, every: int | None, loss_steps: int) -> dict:
+    """This path's bytes: per step, whether rows are kept, and the peak (rows or States, scratch, loss positions)."""
+    keep = every is None and steps * keep_bytes_per_step(problem) <= KEEP_BYTES
+    state = 2 * problem.count * 12
+    scratch = (2 * _width(problem) * problem.count + _log_width(problem) + 9 * problem.count) * 12
+    losses = max(loss_steps, 1) * problem.count * 24
+    if keep:
+        per_step, kept = keep_bytes_per_step(problem), steps + 1
+        peak = kept * per_step + scratch + losses
+    else:
+        taped = steps if every is None else min(every, steps)
+        per_step = state
+        peak = (taped + 1) * state + (0 if every is None else (steps // every + 1) * state) + scratch + losses
+    return {"bytes_per_step": per_step, "keeps_rows": keep, "peak_bytes": peak}
+
+
+class FusedRun:
+    """A Problem's run of ``steps`` steps with a LossPlan, forward and reverse, on the CPU (``fuses(problem)``)."""
+
+    def __init__(self, problem, plan, steps: int):
+        self.problem, self.plan, self.steps = problem, plan, steps
+        model, device = problem.model, problem.device
+        self.device, self.count = device, problem.count
+        self.width = _width(problem)
+        zeros = self._zeros
+        if problem.sweeps:
+            limit = [model.limit_indices, model.limit_rest_length,
+                     wp.array(model.limit_color_starts, dtype=int, device=device), problem.colour_count]
+        else:  # stand-ins the kernels do not read without strain limiting
+            limit = [wp.zeros(1, dtype=wp.vec2i, device=device), wp.zeros(1, dtype=float, device=device),
+                     wp.zeros(2, dtype=int, device=device), 1]
+        self.model_args = [problem.world_particles, problem.free, model.gravity, model.ground_enabled,
+                           model.spring_indices, model.spring_rest_length, problem.spring_coefficient, *limit]
+        p = problem.parameters
+        self.control_args = [p["wind"], problem.pin_velocity]
+        self.parameters = [p["stiffness"], p["damping"], problem.inv_mass, problem.drag, problem.floor,
+                           p["ground_friction"]]
+        self.constants = [problem.dt, 1.0 / problem.dt, problem.max_stretch or 1.0,
+                          problem.iterations if problem.sweeps else 0]
+        self.loss_steps = [t for t in plan.steps if t > 0]
+        slots = np.full(steps + 1, -1, dtype=np.int32)
+        slots[self.loss_steps] = np.arange(len(self.loss_steps), dtype=np.int32)
+        self.slots, self.loss_slot = slots, wp.array(slots, dtype=int, device=device)
+        self.loss_positions = wp.zeros((max(len(self.loss_steps), 1), self.count), dtype=wp.vec3, device=device,
+                                       requires_grad=True)
+        log_width = _log_width(problem)
+        self.step_scratch = zeros(2 * self.width)
+        self.log_scratch = wp.empty((1, log_width), dtype=wp.vec3, device=device)
+        self.adjoint = zeros(5)
+        self.unused = zeros(1)
+        self.log_width = log_width
+
+    def _zeros(self, rows: int):
+        return wp.zeros((rows, self.count), dtype=wp.vec3, device=self.device)
+
+    def _forward(self, first: int, steps: int, x, v, keep: bool, state_every: int):
+        """run_serial from State (x, v) at step ``first``: (rows, log, states) it wrote (unused ones 1-row)."""
+        device = self.device
+        rows = wp.empty(((steps + 1) * self.width, self.count), dtype=wp.vec3, device=device) if keep else self.unused
+        log = wp.empty((steps + 1, self.log_width), dtype=wp.vec3, device=device) if keep else self.log_scratch
+        states = self.unused if keep else wp.empty((2 * (steps // state_every + 1), self.count), dtype=wp.vec3,
+                                                  device=device)
+        wp.launch(diff_fused.run_serial, 1,
+                  [*self.model_args, x, v, *self.control_args, *self.parameters, *self.constants, first, steps,
+                   int(keep), state_every, self.loss_slot, self.step_scratch, self.log_scratch],
+                  [rows, log, states, self.loss_positions], device=device, record_tape=False)
+        return rows, log, states
+
+    def _reverse(self, first: int, steps: int, kept, keep: bool, end_adjoint, start_adjoint) -> None:
+        rows, log, states = kept
+        p = self.problem.parameters
+        gradients = [p["stiffness"].grad, p["damping"].grad, self.problem.inv_mass.grad, self.problem.drag.grad,
+                     self.problem.floor.grad, p["ground_friction"].grad, p["wind"].grad]
+        wp.launch(diff_reverse.reverse_serial, 1,
+                  [*self.model_args, rows, log, states, *self.control_args, *self.parameters, *self.constants,
+                   first, steps, int(keep), self.loss_slot, self.loss_positions.grad, end_adjoint, self.step_scratch,
+                   self.log_scratch, self.adjoint],
+                  [start_adjoint, *gradients], device=self.device, record_tape=False)
+
+    def __call__(self, x0, v0, every: int | None) -> np.ndarray:
+        """Run from (x0, v0), fill the parameters' and derived arrays' ``.grad`` (and x0's, v0's); each world's loss."""
+        problem, steps = self.problem, self.steps
+        keep = memory(problem, steps, every, len(self.loss_steps))["keeps_rows"]
+        segment = steps if every is None else every
+        kept = self._forward(0, steps, x0, v0, keep, 1 if every is None else segment)
+        loss = wp.zeros(problem.world_count, dtype=float, device=self.device, requires_grad=True)
+        tape = wp.Tape()
+        with tape:
+            for t in self.plan.steps:
+                self.plan.apply(t, x0 if t == 0 else self.loss_positions[int(self.slots[t])], loss)
+        value = loss.numpy().astype(np.float64)
+        loss.grad.fill_(1.0)
+        tape.backward()
+        end_adjoint, start_adjoint = self._zeros(2), self._zeros(2)
+        checkpoints = kept[2]
+        for a in reversed(range(0, steps, segment)):
+            b = min(a + segment, steps)
+            if every is not None:  # run the segment again from its checkpoint, keeping every State
+                row = 2 * (a // segment)
+                kept = self._forward(a, b - a, checkpoints[row], checkpoints[row + 1], False, 1)
+            self._reverse(a, b - a, kept, keep, end_adjoint, start_adjoint)
+            end_adjoint, start_adjoint = start_adjoint, end_adjoint
+        wp.launch(diff_reverse.add_start_adjoint, self.count, [end_adjoint], [x0.grad, v0.grad], device=self.device,
+                  record_tape=False)
+        return value
