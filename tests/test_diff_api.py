@@ -87,6 +87,9 @@ def test_memory_estimate_is_what_a_taped_segment_holds(monkeypatch):
             held.append(self.rows.capacity + self.rows.grad.capacity)
 
     monkeypatch.setattr(diff_problem.StepArrays, "__init__", counting)
+    # the taped path (the GPU's); the CPU's fused run holds no StepArrays (tests/test_diff_reverse.py)
+    monkeypatch.setattr(diff_problem.Problem, "fuse_steps", property(lambda self: False, lambda self, v: None),
+                        raising=False)
     run = {"duration": 0.03, "dt": DT}
     loss = wc.diff.PositionLoss(scene.cloth.positions)
     for every in (None, 10):

@@ -18,6 +18,7 @@ from ..options import SimOptions
 from ..stability import stable_step
 from .contact import SelfCollision
 from .fused_run import FusedRun, fuses
+from .fused_run import memory as fused_memory
 from .loss_plan import LossPlan
 from .problem import PARAMETERS, Problem, StepArrays, scenes_of
 
@@ -250,7 +251,11 @@ def memory_estimate(scene, *, duration: float, dt: float, strain_limit: float | 
     with its gradient), ``steps``, ``taped_steps`` (steps alive at once: all, or
     ``checkpoint_every``), ``checkpoint_bytes`` (saved States), ``scratch_bytes`` (the strain
     limiter's rows, one per sweep and colour, shared by all steps) and ``peak_bytes`` (all of
-    these; the Model and loss arrays, a few arrays of the cloth's size, come on top).
+    these; the Model and loss arrays, a few arrays of the cloth's size, come on top): the taped
+    path, the GPU's (and the CPU's with grippers or contact). ``cpu_fused``: the CPU's path without
+    grippers or contact (``fused_run.py``; None where it does not apply): ``bytes_per_step`` (kept
+    rows and sweep log, or with ``keeps_rows`` False the end State alone), ``peak_bytes`` (with one
+    loss step; each further one holds 24 B per particle).
     """
     steps = _steps(duration, dt)
     if checkpoint_every is not None:
@@ -268,4 +273,5 @@ def memory_estimate(scene, *, duration: float, dt: float, strain_limit: float | 
     scratch = (problem.sweeps + 1) * problem.count * 24 if limiting else 0
     buffers = 0 if checkpoint_every is None else 2 * StepArrays.nbytes(problem.count, limiting, False, *passes)
     return {"bytes_per_step": per_step, "steps": steps, "taped_steps": taped, "checkpoint_bytes": saved,
-            "scratch_bytes": scratch, "peak_bytes": taped * per_step + saved + scratch + buffers}
+            "scratch_bytes": scratch, "peak_bytes": taped * per_step + saved + scratch + buffers,
+            "cpu_fused": fused_memory(problem, steps, checkpoint_every, 1) if fuses(problem) else None}

@@ -1,0 +1,104 @@
+"""The CPU's hand-written reverse (``kernels/diff_reverse.py``) against Warp's generated adjoints of the taped path.
+
+``fuse_steps = False`` runs the same physics as one launch per stage and step on a ``wp.Tape``
+(``diff_step``'s kernels, differentiated by Warp): an independent derivative of the same forward
+(the loss of both is the same to the bit). The scene is one where Provot's limiter holds many
+springs at their limit (asserted from a Simulator run), two worlds of different stiffness in one
+batch. The ways the fused run keeps its data (rows kept, steps run again, checkpoints) add the same
+terms in the same order: the same bits.
+"""
+
+import dataclasses
+
+import numpy as np
+import pytest
+
+import warp_cloth as wc
+from warp_cloth.diff import fused_run
+from warp_cloth.diff import problem as diff_problem
+
+DT = 1e-3
+STEPS = 120
+TAU = 0.1
+ALL = [name for name in wc.diff.PARAMETERS if name not in wc.diff.CONTACT_PARAMETERS]
+
+
+def corner_scene(k_scale=1.0):
+    """A 6 x 4 Table I cloth at 80 mm hung by one corner from rest in the xz plane, falling and swinging."""
+    material = wc.materials.SEED_TABLE_I
+    material = dataclasses.replace(material, k_structural=material.k_structural * k_scale)
+    cloth = wc.Cloth.grid(nx=6, ny=4, spacing=0.08, material=material, origin=(0.0, 0.0, 0.5), plane="xz")
+    scene = wc.Scene(cloth, ground=True, wind=(0.5, 0.2, 0.0))
+    scene.pin([0])
+    return scene
+
+
+def run(scenes, every=None, fused=True, monkeypatch=None):
+    targets = scenes[0].cloth.positions + np.array([0.02, 0.0, -0.05])
+    loss = wc.diff.PositionLoss(np.stack([targets] * 3), times=[0.04, 0.08, 0.12])
+    arguments = {"duration": STEPS * DT, "dt": DT, "device": "cpu", "strain_limit": TAU, "checkpoint_every": every}
+    if fused:
+        return wc.diff.value_and_grad(scenes, loss, ALL, **arguments)
+    with monkeypatch.context() as patch:
+        patch.setattr(diff_problem.Problem, "fuse_steps", property(lambda self: False, lambda self, v: None),
+                      raising=False)
+        return wc.diff.value_and_grad(scenes, loss, ALL, **arguments)
+
+
+def held_fraction(scene) -> float:
+    """The share of limit springs at their limit at the run's end, from the Simulator."""
+    sim = wc.Simulator(scene, dt=DT, strain_limit=TAU, device="cpu")
+    sim.step(STEPS)
+    x = sim.positions(0)
+    model = wc.Model.from_scene(scene, "cpu")
+    pairs, rest = model.limit_indices.numpy(), model.limit_rest_length.numpy()
+    return float(np.mean(np.linalg.norm(x[pairs[:, 1]] - x[pairs[:, 0]], axis=1) >= (1 + TAU) * rest * (1 - 1e-4)))
+
+
+def test_the_reverse_sweep_matches_warps_adjoint_where_the_limiter_holds(monkeypatch):
+    scenes = [corner_scene(1.0), corner_scene(0.5)]
+    assert min(held_fraction(sc) for sc in scenes) > 0.2  # the limiter is active (else this is the smooth case)
+    (value, grads), (value_taped, grads_taped) = run(scenes), run(scenes, fused=False, monkeypatch=monkeypatch)
+    assert np.array_equal(value, value_taped)  # the same forward
+    for name in ALL:
+        scale = float(np.max(np.abs(grads_taped[name])))
+        assert scale > 0.0 or name in ("ground_friction", "thickness"), name  # the ground's two: off the ground
+        np.testing.assert_allclose(grads[name], grads_taped[name], rtol=2e-4, atol=1e-5 * scale, err_msg=name)
+    # the two worlds' stiffness gradients are their own
+    assert grads["k_structural"][0] != pytest.approx(grads["k_structural"][1], rel=1e-2)
+
+
+def test_kept_rows_steps_run_again_and_checkpoints_give_the_same_bits(monkeypatch):
+    scenes = [corner_scene()]
+    kept = run(scenes)
+    checkpointed = run(scenes, every=7)
+    monkeypatch.setattr(fused_run, "KEEP_BYTES", 0)  # the whole tape without kept rows: each step run again
+    again = run(scenes)
+    for other in (checkpointed, again):
+        assert np.array_equal(kept[0], other[0])
+        for name in ALL:
+            assert np.array_equal(kept[1][name], other[1][name]), name
+
+
+def test_the_memory_estimate_is_what_the_fused_run_allocates(monkeypatch):
+    scene = corner_scene()
+    held = []
+    original = fused_run.FusedRun._forward
+
+    def counting(self, first, steps, x, v, keep, state_every):
+        out = original(self, first, steps, x, v, keep, state_every)
+        held.append(sum(a.capacity for a in out if a.shape[0] > 1))
+        return out
+
+    monkeypatch.setattr(fused_run.FusedRun, "_forward", counting)
+    run([scene])
+    estimate = wc.diff.memory_estimate(scene, duration=STEPS * DT, dt=DT, strain_limit=TAU)["cpu_fused"]
+    assert estimate["keeps_rows"]
+    assert held == [(STEPS + 1) * estimate["bytes_per_step"]]
+    # 24 particles: 6 rows of vec3 per step and two end positions per limit spring visit (8 sweeps)
+    model = wc.Model.from_scene(scene, "cpu")
+    assert estimate["bytes_per_step"] == (6 * 24 + 2 * 8 * model.limit_count) * 12
+    checkpointed = wc.diff.memory_estimate(scene, duration=STEPS * DT, dt=DT, strain_limit=TAU, checkpoint_every=10)
+    assert not checkpointed["cpu_fused"]["keeps_rows"]
+    assert checkpointed["cpu_fused"]["bytes_per_step"] == 2 * 24 * 12  # the end State alone
+    assert checkpointed["cpu_fused"]["peak_bytes"] < estimate["peak_bytes"]
