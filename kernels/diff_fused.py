@@ -8,21 +8,23 @@ arithmetic in the same order (spring forces summed in spring order, as the per-s
 threads run on the CPU; each sweep visits its colour's springs in order, moving both ends), so
 positions and velocities are the four launches' to the bit. The sweeps run in place (no two
 springs of a colour share a particle, so a spring reads what the previous sweep wrote), and each
-spring visit logs the two end positions it read: what ``diff_reverse`` needs to differentiate
-Provot's move without running the sweeps again.
+move that shortens a spring is logged (``SweepLog``: the spring and the vector between its ends
+before the move, all that Provot's move depends on besides the masses): what ``diff_reverse``
+needs to differentiate the sweeps without running them again. A visit that moves nothing passes
+its adjoint through unchanged, so it is neither logged nor revisited.
 
 A step's rows (``ROWS_LIMITED`` with strain limiting, ``ROWS_FREE`` without), at ``base``:
 0 spring forces [N], 1 v and 2 x after the Euler update, then with strain limiting 3 x after the
 sweeps, 4 x and 5 v at the step's end; without it the step ends at rows 2 (x) and 1 (v).
-A step's log row: for sweep k and spring s of its colour, ``2 ((k // C) M + s)`` and ``+ 1`` hold
-the ends (i, j) before the move (C colours, M limit springs).
+A step's log row holds at most ``iterations * M`` moves (M limit springs); only the moves made
+are written (memory pages never written are never touched).
 """
 
 import warp as wp
 
 from .diff_step import SPRING_MIN_LENGTH, ground_contact
 
-__all__ = ["ROWS_FREE", "ROWS_LIMITED", "provot_pair", "run_serial", "step_rows"]
+__all__ = ["ROWS_FREE", "ROWS_LIMITED", "SweepLog", "run_serial", "step_rows"]
 
 wp.set_module_options({"enable_backward": False})  # differentiated by hand (diff_reverse.py)
 
@@ -30,32 +32,14 @@ ROWS_LIMITED = 6
 ROWS_FREE = 3
 
 
-@wp.func
-def provot_pair(
-    limit_rest_length: wp.array(dtype=float),
-    inv_mass: wp.array(dtype=float),
-    max_stretch: float,
-    s: int,
-    i: int,
-    j: int,
-    xi: wp.vec3,
-    xj: wp.vec3,
-):
-    """Both ends of limit spring s = (i, j) after Provot's correction: ``diff_step.provot_position``'s arithmetic
-    for each end (so the same positions to the bit), the correction computed once."""
-    wi = inv_mass[i]
-    wj = inv_mass[j]
-    w_sum = wi + wj
-    d = xj - xi
-    length = wp.length(d)
-    limit = max_stretch * limit_rest_length[s]
-    out_i = xi
-    out_j = xj
-    if w_sum != 0.0 and length > limit:
-        correction = d * ((length - limit) / (length * w_sum))
-        out_i = xi + correction * wi
-        out_j = xj - correction * wj
-    return out_i, out_j
+@wp.struct
+class SweepLog:
+    """The strain limiter's moves of each step (row r: a step), in the order made: the vector between the ends
+    x_j - x_i before the move and the limit spring s = (i, j), for the moves that shortened a spring only."""
+
+    moves: wp.array2d(dtype=wp.vec3)
+    springs: wp.array2d(dtype=int)
+    counts: wp.array(dtype=int)
 
 
 @wp.func
@@ -88,15 +72,18 @@ def step_rows(
     v_row: int,
     rows: wp.array2d(dtype=wp.vec3),
     base: int,
-    log: wp.array2d(dtype=wp.vec3),
+    log: SweepLog,
     log_row: int,
 ):
     """One step from ``source[x_row]``, ``source[v_row]`` into ``rows[base ...]`` (the module's layout), sweeps
     logged in ``log[log_row]``; ``iterations`` 0: no strain limiting."""
     count = rows.shape[1]
-    for p in range(count):
+    p = int(0)
+    while p < count:
         rows[base, p] = wp.vec3(0.0)
-    for s in range(spring_indices.shape[0]):
+        p += 1
+    s = int(0)
+    while s < spring_indices.shape[0]:
         ij = spring_indices[s]
         i = ij[0]
         j = ij[1]
@@ -110,7 +97,9 @@ def step_rows(
             f = direction * magnitude
             wp.atomic_add(rows, base, i, f)
             wp.atomic_sub(rows, base, j, f)
-    for p in range(count):
+        s += 1
+    p = int(0)
+    while p < count:
         w = p / world_particles
         x0 = source[x_row, p]
         v0 = source[v_row, p]
@@ -126,24 +115,43 @@ def step_rows(
                 x1, v1 = ground_contact(x1, v1, floor[w], friction[w])
             rows[base + 2, p] = x1
             rows[base + 1, p] = v1
+        p += 1
     if iterations > 0:
         limited = base + 3
-        for p in range(count):
+        p = int(0)
+        while p < count:
             rows[limited, p] = rows[base + 2, p]
-        springs = limit_indices.shape[0]
-        for k in range(iterations * colour_count):
+            p += 1
+        moves = int(0)
+        k = int(0)
+        while k < iterations * colour_count:
             colour = k % colour_count
-            first = (k / colour_count) * springs
-            for s in range(colour_starts[colour], colour_starts[colour + 1]):
+            s = int(colour_starts[colour])
+            while s < colour_starts[colour + 1]:
                 ij = limit_indices[s]
-                xi = rows[limited, ij[0]]
-                xj = rows[limited, ij[1]]
-                log[log_row, 2 * (first + s)] = xi
-                log[log_row, 2 * (first + s) + 1] = xj
-                xi, xj = provot_pair(limit_rest_length, inv_mass, max_stretch, s, ij[0], ij[1], xi, xj)
-                rows[limited, ij[0]] = xi
-                rows[limited, ij[1]] = xj
-        for p in range(count):
+                i = ij[0]
+                j = ij[1]
+                xi = rows[limited, i]
+                xj = rows[limited, j]
+                # Provot's move (diff_step.provot_position's arithmetic for each end, computed once)
+                wi = inv_mass[i]
+                wj = inv_mass[j]
+                w_sum = wi + wj
+                d = xj - xi
+                length = wp.length(d)
+                limit = max_stretch * limit_rest_length[s]
+                if w_sum != 0.0 and length > limit:
+                    correction = d * ((length - limit) / (length * w_sum))
+                    rows[limited, i] = xi + correction * wi
+                    rows[limited, j] = xj - correction * wj
+                    log.moves[log_row, moves] = d
+                    log.springs[log_row, moves] = s
+                    moves += 1
+                s += 1
+            k += 1
+        log.counts[log_row] = moves
+        p = int(0)
+        while p < count:
             x1 = rows[limited, p]
             v1 = rows[base + 1, p]
             if free[p] != 0:
@@ -153,6 +161,7 @@ def step_rows(
                     x1, v1 = ground_contact(x1, v1, floor[w], friction[w])
             rows[base + 4, p] = x1
             rows[base + 5, p] = v1
+            p += 1
 
 
 @wp.kernel
@@ -193,11 +202,11 @@ def run_serial(
     loss_slot: wp.array(dtype=int),
     # Scratch: one step's rows and log (when not keeping)
     step_scratch: wp.array2d(dtype=wp.vec3),
-    log_scratch: wp.array2d(dtype=wp.vec3),
+    log_scratch: SweepLog,
     # State out: keep: (steps + 1) steps' rows (slot 0: the first State in its x, v rows) and logs;
     # states: (x, v) of every state_every-th step from the start as rows 2 m, 2 m + 1 (when not keeping)
     rows: wp.array2d(dtype=wp.vec3),
-    log: wp.array2d(dtype=wp.vec3),
+    log: SweepLog,
     states: wp.array2d(dtype=wp.vec3),
     # Out: the positions of each step t with loss_slot[t] >= 0, as that row
     loss_positions: wp.array2d(dtype=wp.vec3),
@@ -211,14 +220,17 @@ def run_serial(
         width = ROWS_LIMITED
         rx = 4
         rv = 5
-    for p in range(count):
+    p = int(0)
+    while p < count:
         if keep != 0:
             rows[rx, p] = x_start[p]
             rows[rv, p] = v_start[p]
         else:
             states[0, p] = x_start[p]
             states[1, p] = v_start[p]
-    for m in range(1, steps + 1):
+        p += 1
+    m = int(1)
+    while m < steps + 1:
         if keep != 0:
             step_rows(world_particles, free, gravity, ground_enabled, spring_indices, spring_rest_length,
                       spring_coefficient, limit_indices, limit_rest_length, colour_starts, colour_count, wind,
@@ -241,7 +253,8 @@ def run_serial(
         end = m * width
         scratch_end = ((m + 1) % 2) * width
         slot = loss_slot[first_step + m]
-        for p in range(count):
+        p = int(0)
+        while p < count:
             x = wp.vec3(0.0)
             v = wp.vec3(0.0)
             if keep != 0:
@@ -255,3 +268,5 @@ def run_serial(
                     states[2 * (m / state_every) + 1, p] = v
             if slot >= 0:
                 loss_positions[slot, p] = x
+            p += 1
+        m += 1

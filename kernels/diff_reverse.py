@@ -2,9 +2,10 @@
 
 Warp's generated adjoint of a looped step replays each loop's forward inside the adjoint; this one
 reads what the forward kept (``diff_fused``'s rows and sweep log) and, per step from the last,
-differentiates ``correct_velocities``, the strain limiter's sweeps (from the last sweep back, each
-spring's Provot move from the two end positions the forward logged, adjoints updated in place:
-no two springs of a colour share a particle), the Euler update with the ground, and the spring
+differentiates ``correct_velocities``, the strain limiter's sweeps (the logged moves from the
+last, each Provot's move of one spring from the vector between its ends, adjoints updated in
+place: no two springs of a colour share a particle; a visit that moved nothing passes its adjoint
+through, so only the moves made are revisited), the Euler update with the ground, and the spring
 forces. Without the kept rows (``keep`` 0) each step is run forward again into a scratch first.
 
 The derivative is the branch taken, as ``diff_step``'s tape (Warp differentiates the executed
@@ -21,10 +22,10 @@ Gradients are added into the ``Out`` arrays (each a parameter's or derived array
 
 import warp as wp
 
-from .diff_fused import ROWS_FREE, ROWS_LIMITED, step_rows
+from .diff_fused import ROWS_FREE, ROWS_LIMITED, SweepLog, step_rows
 from .diff_step import SPRING_MIN_LENGTH
 
-__all__ = ["add_start_adjoint", "ground_contact_adjoint", "provot_pair_adjoint", "reverse_serial", "step_adjoint"]
+__all__ = ["add_start_adjoint", "ground_contact_adjoint", "provot_move_adjoint", "reverse_serial", "step_adjoint"]
 
 wp.set_module_options({"enable_backward": False})
 
@@ -60,46 +61,34 @@ def ground_contact_adjoint(x: wp.vec3, v: wp.vec3, floor: float, friction: float
 
 
 @wp.func
-def provot_pair_adjoint(
+def provot_move_adjoint(
     limit_rest_length: wp.array(dtype=float),
     inv_mass: wp.array(dtype=float),
     max_stretch: float,
     s: int,
     i: int,
     j: int,
-    xi: wp.vec3,
-    xj: wp.vec3,
+    d: wp.vec3,
     adj_i: wp.vec3,
     adj_j: wp.vec3,
 ):
-    """The adjoint of ``diff_fused.provot_pair`` at ends (xi, xj): (adj xi, adj xj, adj inv_mass[i], [j])."""
+    """The adjoint of Provot's move of limit spring s = (i, j), made with ends d = x_j - x_i apart (longer than
+    its limit, some end free; ``diff_fused``'s): (adj x_i, adj x_j, adj inv_mass[i], adj inv_mass[j])."""
     wi = inv_mass[i]
     wj = inv_mass[j]
     w_sum = wi + wj
-    d = xj - xi
     length = wp.length(d)
     limit = max_stretch * limit_rest_length[s]
-    a_xi = adj_i
-    a_xj = adj_j
-    a_wi = float(0.0)
-    a_wj = float(0.0)
-    if w_sum != 0.0 and length > limit:
-        scale = (length - limit) / (length * w_sum)
-        correction = d * scale
-        # out_i = xi + correction wi, out_j = xj - correction wj
-        a_correction = adj_i * wi - adj_j * wj
-        a_wi = wp.dot(adj_i, correction)
-        a_wj = -wp.dot(adj_j, correction)
-        a_scale = wp.dot(a_correction, d)
-        # scale = (L - limit) / (L w_sum): d/dL = limit / (L^2 w_sum), d/dw_sum = -scale / w_sum
-        a_length = a_scale * limit / (length * length * w_sum)
-        a_w_sum = -a_scale * scale / w_sum
-        a_wi = a_wi + a_w_sum
-        a_wj = a_wj + a_w_sum
-        a_d = a_correction * scale + d * (a_length / length)
-        a_xi = adj_i - a_d
-        a_xj = adj_j + a_d
-    return a_xi, a_xj, a_wi, a_wj
+    scale = (length - limit) / (length * w_sum)
+    correction = d * scale
+    # out_i = x_i + correction wi, out_j = x_j - correction wj
+    a_correction = adj_i * wi - adj_j * wj
+    a_scale = wp.dot(a_correction, d)
+    # scale = (L - limit) / (L w_sum): d/dL = limit / (L^2 w_sum), d/dw_sum = -scale / w_sum
+    a_length = a_scale * limit / (length * length * w_sum)
+    a_w_sum = -a_scale * scale / w_sum
+    a_d = a_correction * scale + d * (a_length / length)
+    return adj_i - a_d, adj_j + a_d, wp.dot(adj_i, correction) + a_w_sum, -wp.dot(adj_j, correction) + a_w_sum
 
 
 @wp.func
@@ -131,7 +120,7 @@ def step_adjoint(
     v_row: int,
     rows: wp.array2d(dtype=wp.vec3),
     base: int,
-    log: wp.array2d(dtype=wp.vec3),
+    log: SweepLog,
     log_row: int,
     adjoint: wp.array2d(dtype=wp.vec3),
     stiffness_grad: wp.array(dtype=float),
@@ -146,7 +135,8 @@ def step_adjoint(
     step's end State's adjoint to its start's; parameter gradients added."""
     count = rows.shape[1]
     if iterations > 0:
-        for p in range(count):
+        p = int(0)
+        while p < count:
             a_x = adjoint[0, p]
             a_v = adjoint[1, p]
             a_predicted = wp.vec3(0.0)
@@ -163,26 +153,29 @@ def step_adjoint(
             adjoint[3, p] = a_x
             adjoint[4, p] = a_v
             adjoint[2, p] = a_predicted
-        springs = limit_indices.shape[0]
-        for k in range(iterations * colour_count - 1, -1, -1):
-            colour = k % colour_count
-            first = (k / colour_count) * springs
-            for s in range(colour_starts[colour], colour_starts[colour + 1]):
-                ij = limit_indices[s]
-                i = ij[0]
-                j = ij[1]
-                a_i, a_j, a_wi, a_wj = provot_pair_adjoint(
-                    limit_rest_length, inv_mass, max_stretch, s, i, j, log[log_row, 2 * (first + s)],
-                    log[log_row, 2 * (first + s) + 1], adjoint[3, i], adjoint[3, j])
-                adjoint[3, i] = a_i
-                adjoint[3, j] = a_j
-                wp.atomic_add(inv_mass_grad, i, a_wi)
-                wp.atomic_add(inv_mass_grad, j, a_wj)
-        for p in range(count):
+            p += 1
+        # the logged moves from the last: a visit that moved nothing passes its adjoint through
+        n = int(log.counts[log_row])
+        while n > 0:
+            n -= 1
+            s = log.springs[log_row, n]
+            ij = limit_indices[s]
+            i = ij[0]
+            j = ij[1]
+            a_i, a_j, a_wi, a_wj = provot_move_adjoint(limit_rest_length, inv_mass, max_stretch, s, i, j,
+                                                       log.moves[log_row, n], adjoint[3, i], adjoint[3, j])
+            adjoint[3, i] = a_i
+            adjoint[3, j] = a_j
+            wp.atomic_add(inv_mass_grad, i, a_wi)
+            wp.atomic_add(inv_mass_grad, j, a_wj)
+        p = int(0)
+        while p < count:
             adjoint[0, p] = adjoint[3, p] + adjoint[2, p]
             adjoint[1, p] = adjoint[4, p]
+            p += 1
     # the Euler update and the ground: adjoint rows 0, 1 (after it) -> (before it), 2 the forces'
-    for p in range(count):
+    p = int(0)
+    while p < count:
         a_x = adjoint[0, p]
         a_v = adjoint[1, p]
         a_force = wp.vec3(0.0)
@@ -209,7 +202,9 @@ def step_adjoint(
         adjoint[0, p] = a_x
         adjoint[1, p] = a_v
         adjoint[2, p] = a_force
-    for s in range(spring_indices.shape[0]):
+        p += 1
+    s = int(0)
+    while s < spring_indices.shape[0]:
         ij = spring_indices[s]
         i = ij[0]
         j = ij[1]
@@ -236,6 +231,7 @@ def step_adjoint(
             adjoint[0, i] = adjoint[0, i] - a_l
             adjoint[1, j] = adjoint[1, j] + a_relative
             adjoint[1, i] = adjoint[1, i] - a_relative
+        s += 1
 
 
 @wp.kernel
@@ -254,7 +250,7 @@ def reverse_serial(
     colour_count: int,
     # State in: diff_fused.run_serial's outputs for this segment (rows and log when kept, else states)
     rows: wp.array2d(dtype=wp.vec3),
-    log: wp.array2d(dtype=wp.vec3),
+    log: SweepLog,
     states: wp.array2d(dtype=wp.vec3),
     # Control:
     wind: wp.array(dtype=wp.vec3),
@@ -278,7 +274,7 @@ def reverse_serial(
     end_adjoint: wp.array2d(dtype=wp.vec3),
     # Scratch: a step's rows and log run again (when not kept); the adjoint rows (5, N)
     step_scratch: wp.array2d(dtype=wp.vec3),
-    log_scratch: wp.array2d(dtype=wp.vec3),
+    log_scratch: SweepLog,
     adjoint: wp.array2d(dtype=wp.vec3),
     # Out: the segment's first State's adjoint (x, v) (written), then gradients (added)
     start_adjoint: wp.array2d(dtype=wp.vec3),
@@ -300,14 +296,19 @@ def reverse_serial(
         width = ROWS_LIMITED
         rx = 4
         rv = 5
-    for p in range(count):
+    p = int(0)
+    while p < count:
         adjoint[0, p] = end_adjoint[0, p]
         adjoint[1, p] = end_adjoint[1, p]
-    for m in range(steps, 0, -1):
+        p += 1
+    m = int(steps)
+    while m > 0:
         slot = loss_slot[first_step + m]
         if slot >= 0:
-            for p in range(count):
+            p = int(0)
+            while p < count:
                 adjoint[0, p] = adjoint[0, p] + loss_adjoint[slot, p]
+                p += 1
         if keep != 0:
             step_adjoint(world_particles, free, gravity, ground_enabled, spring_indices, spring_rest_length,
                          spring_coefficient, limit_indices, limit_rest_length, colour_starts, colour_count, wind,
@@ -324,9 +325,12 @@ def reverse_serial(
                          stiffness, damping, inv_mass, drag, floor, friction, dt, inv_dt, max_stretch, iterations,
                          states, 2 * (m - 1), 2 * (m - 1) + 1, step_scratch, 0, log_scratch, 0, adjoint,
                          stiffness_grad, damping_grad, inv_mass_grad, drag_grad, floor_grad, friction_grad, wind_grad)
-    for p in range(count):
+        m -= 1
+    p = int(0)
+    while p < count:
         start_adjoint[0, p] = adjoint[0, p]
         start_adjoint[1, p] = adjoint[1, p]
+        p += 1
 
 
 @wp.kernel

@@ -39,19 +39,20 @@ def _width(problem) -> int:
 
 
 def _log_width(problem) -> int:
-    return 2 * problem.iterations * problem.model.limit_count if problem.sweeps else 1
+    return problem.iterations * problem.model.limit_count if problem.sweeps else 1
 
 
 def keep_bytes_per_step(problem) -> int:
-    """Bytes one step's kept rows and sweep log hold [B] (float32 vec3: 12 B each)."""
-    return (_width(problem) * problem.count + _log_width(problem)) * 12
+    """Bytes one step's kept rows and sweep log hold [B] (vec3 12 B; a logged move 16 B, room for every visit:
+    only the moves made are written, and pages never written are not touched)."""
+    return _width(problem) * problem.count * 12 + _log_width(problem) * 16 + 4
 
 
 def memory(problem, steps: int, every: int | None, loss_steps: int) -> dict:
     """This path's bytes: per step, whether rows are kept, and the peak (rows or States, scratch, loss positions)."""
     keep = every is None and steps * keep_bytes_per_step(problem) <= KEEP_BYTES
     state = 2 * problem.count * 12
-    scratch = (2 * _width(problem) * problem.count + _log_width(problem) + 9 * problem.count) * 12
+    scratch = (2 * _width(problem) * problem.count + 9 * problem.count) * 12 + _log_width(problem) * 16 + 4
     losses = max(loss_steps, 1) * problem.count * 24
     if keep:
         per_step, kept = keep_bytes_per_step(problem), steps + 1
@@ -94,10 +95,17 @@ class FusedRun:
                                        requires_grad=True)
         log_width = _log_width(problem)
         self.step_scratch = zeros(2 * self.width)
-        self.log_scratch = wp.empty((1, log_width), dtype=wp.vec3, device=device)
+        self.log_scratch = self._log(1, log_width)
         self.adjoint = zeros(5)
         self.unused = zeros(1)
         self.log_width = log_width
+
+    def _log(self, steps: int, width: int):
+        log = diff_fused.SweepLog()
+        log.moves = wp.empty((steps, width), dtype=wp.vec3, device=self.device)
+        log.springs = wp.empty((steps, width), dtype=int, device=self.device)
+        log.counts = wp.zeros(steps, dtype=int, device=self.device)
+        return log
 
     def _zeros(self, rows: int):
         return wp.zeros((rows, self.count), dtype=wp.vec3, device=self.device)
@@ -106,7 +114,7 @@ class FusedRun:
         """run_serial from State (x, v) at step ``first``: (rows, log, states) it wrote (unused ones 1-row)."""
         device = self.device
         rows = wp.empty(((steps + 1) * self.width, self.count), dtype=wp.vec3, device=device) if keep else self.unused
-        log = wp.empty((steps + 1, self.log_width), dtype=wp.vec3, device=device) if keep else self.log_scratch
+        log = self._log(steps + 1, self.log_width) if keep else self.log_scratch
         states = self.unused if keep else wp.empty((2 * (steps // state_every + 1), self.count), dtype=wp.vec3,
                                                   device=device)
         wp.launch(diff_fused.run_serial, 1,
