@@ -8,7 +8,8 @@ Cases: ``paper`` (the seed paper's 10 x 5 cloth at 80 mm, hung by a corner, 2 s 
 the Simulator's forward run (the peer, same physics, same steps), ``value_and_grad`` (a taped forward
 plus the backward pass) without and with ``checkpoint_every = round(sqrt(steps))``, each the median
 (min..max) of ``--repeats`` runs and its ratio to the forward run; the tape's bytes per step and peak
-from ``memory_estimate``, and on CUDA the memory pool's measured high-water mark of each run.
+from ``memory_estimate`` (on the CPU its ``cpu_fused`` figures: one forward and one reverse launch),
+and on CUDA the memory pool's measured high-water mark of each run.
 """
 
 from __future__ import annotations
@@ -94,7 +95,7 @@ def measure(case: str, device: str, repeats: int, duration: float | None = None)
     memory = {key: wc.diff.memory_estimate(scene, duration=duration, dt=dt, checkpoint_every=k)
               for key, k in (("value_and_grad", None), (f"checkpoint_every={every}", every))}
     return {"case": case, "steps": steps, "particles": scene.cloth.particle_count, "times": times, "pool": pool,
-            "memory": memory}
+            "memory": memory, "device": str(wp.get_device(device).alias)}
 
 
 def _report(result: dict) -> None:
@@ -106,8 +107,13 @@ def _report(result: dict) -> None:
         line = f"  {key:24s} {median:8.3f} s ({min(values):.3f}..{max(values):.3f})  {median / forward:6.2f}x forward"
         if key in result["memory"]:
             m = result["memory"][key]
-            line += (f"  tape {m['bytes_per_step'] / 1e3:.1f} kB/step, {m['taped_steps']} taped steps, "
-                     f"peak {m['peak_bytes'] / 1e6:.1f} MB")
+            fused = m["cpu_fused"]
+            if result["device"] == "cpu" and fused is not None:  # the CPU's fused run (diff/fused_run.py)
+                line += (f"  CPU fused {fused['bytes_per_step'] / 1e3:.1f} kB/step, "
+                         f"peak {fused['peak_bytes'] / 1e6:.1f} MB")
+            else:
+                line += (f"  tape {m['bytes_per_step'] / 1e3:.1f} kB/step, {m['taped_steps']} taped steps, "
+                         f"peak {m['peak_bytes'] / 1e6:.1f} MB")
         if result["pool"].get(key) is not None:
             line += f", pool high-water {result['pool'][key] / 1e6:.1f} MB"
         print(line)

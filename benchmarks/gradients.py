@@ -12,7 +12,9 @@ Cases: ``paper`` (the seed paper's 10 x 5 cloth at 80 mm hung by a corner, 2 s a
 - ours: the Simulator's forward run (no tape, the peer of the gradient's cost), ``value_and_grad``
   (taped forward + backward, the whole tape) and with ``checkpoint_every = round(sqrt(steps))``, each
   as a multiple of the forward run; with and without strain limiting (Newton has none);
-- the tape's bytes per step and peak, with and without checkpointing (``wc.diff.memory_estimate``);
+- the tape's bytes per step and peak, with and without checkpointing (``wc.diff.memory_estimate``): the
+  GPU's taped path, and the CPU's fused run (``cpu_fused``: one forward and one hand-written reverse
+  launch; the rows and sweep log of every step kept, or under checkpointing the end States only);
 - batched gradients: ``--worlds`` copies of the scene in one ``value_and_grad`` (one backward pass),
   worlds per second = W / time;
 - the peer: Newton's ``SolverSemiImplicit`` on the same lattice (same particles, masses, pins, springs
@@ -193,7 +195,13 @@ def report(result: dict) -> None:
         print(line)
     for key, m in result["memory"].items():
         print(f"  tape, {key:24s} {m['bytes_per_step'] / 1e3:8.1f} kB/step x {m['taped_steps']} taped steps, "
-              f"checkpoints {m['checkpoint_bytes'] / 1e6:.2f} MB, peak {m['peak_bytes'] / 1e6:.2f} MB")
+              f"checkpoints {m['checkpoint_bytes'] / 1e6:.2f} MB, peak {m['peak_bytes'] / 1e6:.2f} MB "
+              f"(the GPU's taped path)")
+        fused = m["cpu_fused"]
+        if fused is not None:
+            kept = "rows and sweep log kept" if fused["keeps_rows"] else "end State kept, step run again in reverse"
+            print(f"  CPU fused, {key:19s} {fused['bytes_per_step'] / 1e3:8.1f} kB/step ({kept}), "
+                  f"peak {fused['peak_bytes'] / 1e6:.2f} MB")
     peer = result["newton"]
     if "error" in peer:
         print(f"  Newton SolverSemiImplicit: did not run ({peer['error']})")
