@@ -1,10 +1,12 @@
 """``value_and_grad``: a loss of a whole run and its gradients by reverse mode (``wp.Tape``), with checkpointing.
 
-Without checkpointing one tape records every step; each step's arrays (``StepArrays``) stay alive
-for the backward pass. With ``checkpoint_every=k`` a first run without a tape keeps the State of
-every k-th step; then segment by segment, from the last, the k steps are run again on a tape and
-differentiated, the adjoint of the segment's first State handed to the segment before. Both add
-the same adjoints in the same order, so on the CPU they give the same gradient to the bit.
+On the CPU a run without grippers or contact is one forward launch and one hand-written reverse
+launch (``fused_run.py``). Otherwise, without checkpointing one tape records every step; each
+step's arrays (``StepArrays``) stay alive for the backward pass. With ``checkpoint_every=k`` a first
+run without a tape keeps the State of every k-th step; then segment by segment, from the last, the
+k steps are run again on a tape and differentiated, the adjoint of the segment's first State handed
+to the segment before. Both add the same adjoints in the same order, so on the CPU they give the
+same gradient to the bit.
 """
 
 from __future__ import annotations
@@ -146,8 +148,10 @@ def value_and_grad(scene, loss, wrt, *, duration: float, dt: float, integrator: 
     projection and friction's stick/slip switch), and particle-pair self-collision (not the
     particle-triangle contact). Each world feels its
     own scene's wind. Over long runs in which the strain limiter holds many springs at their limit
-    the gradient loses accuracy (the branch derivative of a spring at its limit; see the README):
-    check it against a finite difference before trusting a long horizon.
+    the loss itself turns rough (which springs a sweep shortens changes with the parameter): the
+    gradient is the exact slope of the piece the run is on, which after several hundred steps can
+    differ from the slope over a few percent (see the README); compare it with a central difference
+    over the step size an optimiser takes before trusting a long horizon.
     """
     names = _check_wrt(wrt)
     steps = _steps(duration, dt)
