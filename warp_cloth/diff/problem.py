@@ -9,6 +9,7 @@ fresh arrays (``StepArrays``) that a tape keeps for the backward pass.
 
 from __future__ import annotations
 
+import functools
 import itertools
 
 import numpy as np
@@ -164,10 +165,17 @@ class Problem:
             maps[c, pairs[begin:end, 1]] = rows
         self.colour_spring = wp.array(maps.reshape(-1), dtype=int, device=self.device)
         self.sweeps = self.colour_count * self.iterations
-        # Row 0 the positions to limit, row k + 1 those after sweep-colour k; shared by every step.
-        self.sweep_rows = wp.zeros((self.sweeps + 1, self.count), dtype=wp.vec3, device=self.device,
-                                   requires_grad=True) if self.sweeps else None
-        self.x_limited = self.sweep_rows[self.sweeps] if self.sweeps else None
+
+    @functools.cached_property
+    def sweep_rows(self):
+        """The taped path's strain-limit scratch: row 0 the positions to limit, row k + 1 those after sweep-colour
+        k; shared by every step (made on first use: the CPU's fused run does not need it)."""
+        return wp.zeros((self.sweeps + 1, self.count), dtype=wp.vec3, device=self.device,
+                        requires_grad=True) if self.sweeps else None
+
+    @property
+    def x_limited(self):
+        return self.sweep_rows[self.sweeps] if self.sweeps else None
 
     def _parameter_arrays(self, scenes, initial_velocities, gripper_waypoints) -> dict:
         """name -> array with requires_grad: per world (scalars), (W, 3) per type, or per particle."""
