@@ -21,6 +21,7 @@ import numpy as np
 import warp as wp
 
 from ..kernels import diff_fused, diff_reverse
+from .replay import set_argument
 
 __all__ = ["KEEP_BYTES", "FusedRun", "fuses", "keep_bytes_per_step", "memory"]
 
@@ -99,6 +100,8 @@ class FusedRun:
         self.adjoint = zeros(5)
         self.unused = zeros(1)
         self.log_width = log_width
+        self._launches = {}  # kernel -> (recorded launch, its arguments): packed once, then changed ones set
+        self._segment_states = None  # one segment's States, reused by every segment under checkpointing
 
     def _log(self, steps: int, width: int):
         log = diff_fused.SweepLog()
@@ -106,6 +109,21 @@ class FusedRun:
         log.springs = wp.empty((steps, width), dtype=int, device=self.device)
         log.counts = wp.zeros(steps, dtype=int, device=self.device)
         return log
+
+    def _launch(self, kernel, inputs: list, outputs: list) -> None:
+        """``wp.launch(kernel, 1, inputs, outputs)``, packing only the arguments that changed since the last call."""
+        arguments = [*inputs, *outputs]
+        recorded = self._launches.get(kernel)
+        if recorded is None:
+            launch = wp.launch(kernel, 1, inputs, outputs, device=self.device, record_cmd=True)
+            self._launches[kernel] = (launch, arguments)
+        else:
+            launch, last = recorded
+            for index, value in enumerate(arguments):
+                if value is not last[index]:
+                    set_argument(launch, index, value, False)
+                    last[index] = value
+        launch.launch()
 
     def _zeros(self, rows: int):
         return wp.zeros((rows, self.count), dtype=wp.vec3, device=self.device)
@@ -115,12 +133,18 @@ class FusedRun:
         device = self.device
         rows = wp.empty(((steps + 1) * self.width, self.count), dtype=wp.vec3, device=device) if keep else self.unused
         log = self._log(steps + 1, self.log_width) if keep else self.log_scratch
-        states = self.unused if keep else wp.empty((2 * (steps // state_every + 1), self.count), dtype=wp.vec3,
-                                                  device=device)
-        wp.launch(diff_fused.run_serial, 1,
-                  [*self.model_args, x, v, *self.control_args, *self.parameters, *self.constants, first, steps,
-                   int(keep), state_every, self.loss_slot, self.step_scratch, self.log_scratch],
-                  [rows, log, states, self.loss_positions], device=device, record_tape=False)
+        if keep:
+            states = self.unused
+        elif state_every == 1 and first > 0:  # a segment run again under checkpointing: one buffer for all
+            if self._segment_states is None or self._segment_states.shape[0] < 2 * (steps + 1):
+                self._segment_states = wp.empty((2 * (steps + 1), self.count), dtype=wp.vec3, device=device)
+            states = self._segment_states
+        else:
+            states = wp.empty((2 * (steps // state_every + 1), self.count), dtype=wp.vec3, device=device)
+        self._launch(diff_fused.run_serial,
+                     [*self.model_args, x, v, *self.control_args, *self.parameters, *self.constants, first, steps,
+                      int(keep), state_every, self.loss_slot, self.step_scratch, self.log_scratch],
+                     [rows, log, states, self.loss_positions])
         return rows, log, states
 
     def _reverse(self, first: int, steps: int, kept, keep: bool, end_adjoint, start_adjoint) -> None:
@@ -128,11 +152,11 @@ class FusedRun:
         p = self.problem.parameters
         gradients = [p["stiffness"].grad, p["damping"].grad, self.problem.inv_mass.grad, self.problem.drag.grad,
                      self.problem.floor.grad, p["ground_friction"].grad, p["wind"].grad]
-        wp.launch(diff_reverse.reverse_serial, 1,
-                  [*self.model_args, rows, log, states, *self.control_args, *self.parameters, *self.constants,
-                   first, steps, int(keep), self.loss_slot, self.loss_positions.grad, end_adjoint, self.step_scratch,
-                   self.log_scratch, self.adjoint],
-                  [start_adjoint, *gradients], device=self.device, record_tape=False)
+        self._launch(diff_reverse.reverse_serial,
+                     [*self.model_args, rows, log, states, *self.control_args, *self.parameters, *self.constants,
+                      first, steps, int(keep), self.loss_slot, self.loss_positions.grad, end_adjoint,
+                      self.step_scratch, self.log_scratch, self.adjoint],
+                     [start_adjoint, *gradients])
 
     def __call__(self, x0, v0, every: int | None) -> np.ndarray:
         """Run from (x0, v0), fill the parameters' and derived arrays' ``.grad`` (and x0's, v0's); each world's loss."""

@@ -11,10 +11,10 @@ from __future__ import annotations
 
 import warp as wp
 
-__all__ = ["Replayed"]
+__all__ = ["Replayed", "set_argument"]
 
 
-def _set(launch, index: int, value, adjoint: bool) -> None:
+def set_argument(launch, index: int, value, adjoint: bool) -> None:
     """Set one argument of a recorded launch: an array by its packed form, skipping Warp's type checks (the
     recorded launch already holds an array of that type there), anything else as Warp packs it."""
     if isinstance(value, wp.array):
@@ -55,7 +55,7 @@ class Replayed:
         index = self.index
         forward = self.forward
         for name, value in changed.items():
-            _set(forward, index[name], value, False)
+            set_argument(forward, index[name], value, False)
         forward.launch()
         if tape is None:
             return
@@ -65,9 +65,9 @@ class Replayed:
             if before_backward is not None:
                 before_backward()
             for name, value in changed.items():
-                _set(adjoint, index[name], value, False)
+                set_argument(adjoint, index[name], value, False)
                 if isinstance(value, wp.array):
-                    _set(adjoint, index[name], value.grad, True)  # None (no gradient) packs a null array
+                    set_argument(adjoint, index[name], value.grad, True)  # None (no gradient) packs a null array
             adjoint.launch()
 
         tape.record_func(backward, [v for v in changed.values() if isinstance(v, wp.array) and v.requires_grad])
