@@ -71,10 +71,11 @@ def test_the_reverse_sweep_matches_warps_adjoint_where_the_limiter_holds(monkeyp
 def test_kept_rows_steps_run_again_and_checkpoints_give_the_same_bits(monkeypatch):
     scenes = [corner_scene()]
     kept = run(scenes)
-    checkpointed = run(scenes, every=7)
-    monkeypatch.setattr(fused_run, "KEEP_BYTES", 0)  # the whole tape without kept rows: each step run again
-    again = run(scenes)
-    for other in (checkpointed, again):
+    checkpointed = run(scenes, every=7)  # each segment's rows kept
+    monkeypatch.setattr(fused_run, "KEEP_BYTES", 0)  # without kept rows: each step run again in the reverse
+    monkeypatch.setattr(fused_run, "SEGMENT_KEEP_BYTES", 0)
+    again, checkpointed_again = run(scenes), run(scenes, every=7)
+    for other in (checkpointed, again, checkpointed_again):
         assert np.array_equal(kept[0], other[0])
         for name in ALL:
             assert np.array_equal(kept[1][name], other[1][name]), name
@@ -99,7 +100,12 @@ def test_the_memory_estimate_is_what_the_fused_run_allocates(monkeypatch):
     # 24 particles: 6 rows of vec3 per step, room for a logged move (a vec3 and the spring) per visit (8 sweeps)
     model = wc.Model.from_scene(scene, "cpu")
     assert estimate["bytes_per_step"] == 6 * 24 * 12 + 8 * model.limit_count * 16 + 4
-    checkpointed = wc.diff.memory_estimate(scene, duration=STEPS * DT, dt=DT, strain_limit=TAU, checkpoint_every=10)
-    assert not checkpointed["cpu_fused"]["keeps_rows"]
-    assert checkpointed["cpu_fused"]["bytes_per_step"] == 2 * 24 * 12  # the end State alone
-    assert checkpointed["cpu_fused"]["peak_bytes"] < estimate["peak_bytes"]
+    checkpointed = wc.diff.memory_estimate(scene, duration=STEPS * DT, dt=DT, strain_limit=TAU,
+                                           checkpoint_every=10)["cpu_fused"]
+    assert checkpointed["keeps_rows"] and checkpointed["bytes_per_step"] == estimate["bytes_per_step"]
+    assert checkpointed["peak_bytes"] < estimate["peak_bytes"] / 5  # 11 steps' rows of 121
+    monkeypatch.setattr(fused_run, "SEGMENT_KEEP_BYTES", 10 * estimate["bytes_per_step"] - 1)  # 10 do not fit
+    recomputed = wc.diff.memory_estimate(scene, duration=STEPS * DT, dt=DT, strain_limit=TAU,
+                                         checkpoint_every=10)["cpu_fused"]
+    assert not recomputed["keeps_rows"] and recomputed["bytes_per_step"] == 2 * 24 * 12  # the end State alone
+    assert recomputed["peak_bytes"] < checkpointed["peak_bytes"]

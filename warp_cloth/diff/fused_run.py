@@ -6,13 +6,14 @@ the losses are launched on a ``wp.Tape`` over the positions it copied out at the
 ``kernels/diff_reverse.py::reverse_serial`` walks the steps backward by a hand-written adjoint.
 No arrays are made per step and no launch is made per step, so the cost is the arithmetic.
 
-Memory: with the whole tape the rows are kept when all steps' fit in ``KEEP_BYTES``; otherwise, and
-always under ``checkpoint_every``, each step keeps only its end State and the reverse runs the
-step forward again (into one step's scratch) before differentiating it. With ``checkpoint_every=k``
-a first launch keeps the State of every k-th step; then segment by segment, from the last, the k
-steps are run again keeping their States and walked backward, the adjoint of the segment's first
-State handed to the segment before. Every way adds the same terms in the same order: the loss and
-the gradients are the same to the bit with and without checkpointing or kept rows.
+Memory: the rows of the steps taped at once (all, or a segment of ``checkpoint_every``) are kept
+when they fit in ``KEEP_BYTES`` (``SEGMENT_KEEP_BYTES`` for a segment); otherwise each step keeps
+only its end State and the reverse runs the step forward again (into one step's scratch) before
+differentiating it. With ``checkpoint_every=k`` a first launch keeps the State of every k-th step;
+then segment by segment, from the last, the k steps are run again (into buffers every segment
+reuses) and walked backward, the adjoint of the segment's first State handed to the segment before.
+Every way adds the same terms in the same order: the loss and the gradients are the same to the bit
+with and without checkpointing or kept rows.
 """
 
 from __future__ import annotations
@@ -23,10 +24,12 @@ import warp as wp
 from ..kernels import diff_fused, diff_reverse
 from .replay import set_argument
 
-__all__ = ["KEEP_BYTES", "FusedRun", "fuses", "keep_bytes_per_step", "memory"]
+__all__ = ["KEEP_BYTES", "SEGMENT_KEEP_BYTES", "FusedRun", "fuses", "keep_bytes_per_step", "memory"]
 
 KEEP_BYTES = 512 * 2**20
 """Kept rows (all steps of the whole tape) up to this many bytes; beyond it each step is run again in the reverse."""
+SEGMENT_KEEP_BYTES = 64 * 2**20
+"""Under ``checkpoint_every``, a segment's kept rows up to this many bytes; beyond it each step is run again."""
 
 
 def fuses(problem) -> bool:
@@ -50,19 +53,17 @@ def keep_bytes_per_step(problem) -> int:
 
 
 def memory(problem, steps: int, every: int | None, loss_steps: int) -> dict:
-    """This path's bytes: per step, whether rows are kept, and the peak (rows or States, scratch, loss positions)."""
-    keep = every is None and steps * keep_bytes_per_step(problem) <= KEEP_BYTES
+    """This path's bytes: per step, whether rows are kept, and the peak (rows or States, checkpoints, scratch, loss
+    positions)."""
+    taped = steps if every is None else min(every, steps)
+    keep = taped * keep_bytes_per_step(problem) <= (KEEP_BYTES if every is None else SEGMENT_KEEP_BYTES)
     state = 2 * problem.count * 12
     scratch = (2 * _width(problem) * problem.count + 9 * problem.count) * 12 + _log_width(problem) * 16 + 4
     losses = max(loss_steps, 1) * problem.count * 24
-    if keep:
-        per_step, kept = keep_bytes_per_step(problem), steps + 1
-        peak = kept * per_step + scratch + losses
-    else:
-        taped = steps if every is None else min(every, steps)
-        per_step = state
-        peak = (taped + 1) * state + (0 if every is None else (steps // every + 1) * state) + scratch + losses
-    return {"bytes_per_step": per_step, "keeps_rows": keep, "peak_bytes": peak}
+    per_step = keep_bytes_per_step(problem) if keep else state
+    checkpoints = 0 if every is None else (steps // every + 1) * state
+    return {"bytes_per_step": per_step, "keeps_rows": keep,
+            "peak_bytes": (taped + 1) * per_step + checkpoints + scratch + losses}
 
 
 class FusedRun:
@@ -101,7 +102,7 @@ class FusedRun:
         self.unused = zeros(1)
         self.log_width = log_width
         self._launches = {}  # kernel -> (recorded launch, its arguments): packed once, then changed ones set
-        self._segment_states = None  # one segment's States, reused by every segment under checkpointing
+        self._segment_buffers = None  # ((keep, steps), (rows, log, states)): reused by every segment of that length
 
     def _log(self, steps: int, width: int):
         log = diff_fused.SweepLog()
@@ -128,24 +129,32 @@ class FusedRun:
     def _zeros(self, rows: int):
         return wp.zeros((rows, self.count), dtype=wp.vec3, device=self.device)
 
-    def _forward(self, first: int, steps: int, x, v, keep: bool, state_every: int):
-        """run_serial from State (x, v) at step ``first``: (rows, log, states) it wrote (unused ones 1-row)."""
-        device = self.device
-        rows = wp.empty(((steps + 1) * self.width, self.count), dtype=wp.vec3, device=device) if keep else self.unused
-        log = self._log(steps + 1, self.log_width) if keep else self.log_scratch
-        if keep:
-            states = self.unused
-        elif state_every == 1 and first > 0:  # a segment run again under checkpointing: one buffer for all
-            if self._segment_states is None or self._segment_states.shape[0] < 2 * (steps + 1):
-                self._segment_states = wp.empty((2 * (steps + 1), self.count), dtype=wp.vec3, device=device)
-            states = self._segment_states
+    def _forward(self, first: int, steps: int, x, v, keep: bool, state_every: int, segment: bool = False):
+        """run_serial from State (x, v) at step ``first``: (rows, log, states) it wrote (unused ones 1-row);
+        ``segment``: a segment run again under checkpointing, into the buffers every segment reuses."""
+        rows, log, states = self.unused, self.log_scratch, self.unused
+        if segment:
+            key = (keep, steps)
+            if self._segment_buffers is None or self._segment_buffers[0] != key:
+                self._segment_buffers = (key, self._kept_buffers(steps) if keep else (
+                    self.unused, self.log_scratch, self._states(steps)))
+            rows, log, states = self._segment_buffers[1]
+        elif keep:
+            rows, log, _ = self._kept_buffers(steps)
         else:
-            states = wp.empty((2 * (steps // state_every + 1), self.count), dtype=wp.vec3, device=device)
+            states = self._states(steps // state_every)
         self._launch(diff_fused.run_serial,
                      [*self.model_args, x, v, *self.control_args, *self.parameters, *self.constants, first, steps,
                       int(keep), state_every, self.loss_slot, self.step_scratch, self.log_scratch],
                      [rows, log, states, self.loss_positions])
         return rows, log, states
+
+    def _kept_buffers(self, steps: int):
+        rows = wp.empty(((steps + 1) * self.width, self.count), dtype=wp.vec3, device=self.device)
+        return rows, self._log(steps + 1, self.log_width), self.unused
+
+    def _states(self, count: int):
+        return wp.empty((2 * (count + 1), self.count), dtype=wp.vec3, device=self.device)
 
     def _reverse(self, first: int, steps: int, kept, keep: bool, end_adjoint, start_adjoint) -> None:
         rows, log, states = kept
@@ -163,7 +172,8 @@ class FusedRun:
         problem, steps = self.problem, self.steps
         keep = memory(problem, steps, every, len(self.loss_steps))["keeps_rows"]
         segment = steps if every is None else every
-        kept = self._forward(0, steps, x0, v0, keep, 1 if every is None else segment)
+        # the whole run: its rows (or States); under checkpointing, the State of every k-th step
+        kept = self._forward(0, steps, x0, v0, keep and every is None, 1 if every is None else segment)
         loss = wp.zeros(problem.world_count, dtype=float, device=self.device, requires_grad=True)
         tape = wp.Tape()
         with tape:
@@ -176,9 +186,9 @@ class FusedRun:
         checkpoints = kept[2]
         for a in reversed(range(0, steps, segment)):
             b = min(a + segment, steps)
-            if every is not None:  # run the segment again from its checkpoint, keeping every State
+            if every is not None:  # run the segment again from its checkpoint, keeping its rows or States
                 row = 2 * (a // segment)
-                kept = self._forward(a, b - a, checkpoints[row], checkpoints[row + 1], False, 1)
+                kept = self._forward(a, b - a, checkpoints[row], checkpoints[row + 1], keep, 1, segment=True)
             self._reverse(a, b - a, kept, keep, end_adjoint, start_adjoint)
             end_adjoint, start_adjoint = start_adjoint, end_adjoint
         wp.launch(diff_reverse.add_start_adjoint, self.count, [end_adjoint], [x0.grad, v0.grad], device=self.device,
