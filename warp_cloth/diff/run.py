@@ -1,10 +1,12 @@
 """``value_and_grad``: a loss of a whole run and its gradients by reverse mode (``wp.Tape``), with checkpointing.
 
-Without checkpointing one tape records every step; each step's arrays (``StepArrays``) stay alive
-for the backward pass. With ``checkpoint_every=k`` a first run without a tape keeps the State of
-every k-th step; then segment by segment, from the last, the k steps are run again on a tape and
-differentiated, the adjoint of the segment's first State handed to the segment before. Both add
-the same adjoints in the same order, so on the CPU they give the same gradient to the bit.
+On the CPU a run without grippers or contact is one forward launch and one hand-written reverse
+launch (``fused_run.py``). Otherwise, without checkpointing one tape records every step; each
+step's arrays (``StepArrays``) stay alive for the backward pass. With ``checkpoint_every=k`` a first
+run without a tape keeps the State of every k-th step; then segment by segment, from the last, the
+k steps are run again on a tape and differentiated, the adjoint of the segment's first State handed
+to the segment before. Both add the same adjoints in the same order, so on the CPU they give the
+same gradient to the bit.
 """
 
 from __future__ import annotations
@@ -17,6 +19,8 @@ from ..errors import ConfigurationError
 from ..options import SimOptions
 from ..stability import stable_step
 from .contact import SelfCollision
+from .fused_run import FusedRun, fuses
+from .fused_run import memory as fused_memory
 from .loss_plan import LossPlan
 from .problem import PARAMETERS, Problem, StepArrays, scenes_of
 
@@ -146,9 +150,11 @@ def value_and_grad(scene, loss, wrt, *, duration: float, dt: float, integrator: 
     for the derivative at the contact projection and friction's stick/slip switch), and
     self-collision, particle-triangle contact included (kernels/diff_triangles.py: the
     closest-point regions and the contact switch). Each world feels its own scene's wind. Over
-    long runs in which the strain limiter holds many springs at their limit the gradient loses
-    accuracy (the branch derivative of a spring at its limit; see the README):
-    check it against a finite difference before trusting a long horizon.
+    long runs in which the strain limiter holds many springs at their limit the loss itself turns
+    rough (which springs a sweep shortens changes with the parameter): the gradient is the exact
+    slope of the piece the run is on, which after several hundred steps can differ from the slope
+    over a few percent (see the README); compare it with a central difference over the step size
+    an optimiser takes before trusting a long horizon.
     """
     names = _check_wrt(wrt)
     steps = _steps(duration, dt)
@@ -176,6 +182,10 @@ def _run_and_differentiate(problem: Problem, plan: LossPlan, steps: int, every: 
     start = wp.Tape()
     with start:
         problem.derive(x0, v0)
+    if fuses(problem):  # the CPU without grippers or contact: one forward and one reverse launch (fused_run.py)
+        value = FusedRun(problem, plan, steps)(x0, v0, every)
+        start.backward()
+        return value
     segment = steps if every is None else every
     bounds = [(a, min(a + segment, steps)) for a in range(0, steps, segment)]
     value = None
@@ -250,7 +260,11 @@ def memory_estimate(scene, *, duration: float, dt: float, strain_limit: float | 
     with its gradient), ``steps``, ``taped_steps`` (steps alive at once: all, or
     ``checkpoint_every``), ``checkpoint_bytes`` (saved States), ``scratch_bytes`` (the strain
     limiter's rows, one per sweep and colour, shared by all steps) and ``peak_bytes`` (all of
-    these; the Model and loss arrays, a few arrays of the cloth's size, come on top).
+    these; the Model and loss arrays, a few arrays of the cloth's size, come on top): the taped
+    path, the GPU's (and the CPU's with grippers or contact). ``cpu_fused``: the CPU's path without
+    grippers or contact (``fused_run.py``; None where it does not apply): ``bytes_per_step`` (kept
+    rows and sweep log, or with ``keeps_rows`` False the end State alone), ``peak_bytes`` (with one
+    loss step; each further one holds 24 B per particle).
     """
     steps = _steps(duration, dt)
     if checkpoint_every is not None:
@@ -269,4 +283,5 @@ def memory_estimate(scene, *, duration: float, dt: float, strain_limit: float | 
     scratch = (problem.sweeps + 1) * problem.count * 24 if limiting else 0
     buffers = 0 if checkpoint_every is None else 2 * StepArrays.nbytes(problem.count, limiting, False, *passes)
     return {"bytes_per_step": per_step, "steps": steps, "taped_steps": taped, "checkpoint_bytes": saved,
-            "scratch_bytes": scratch, "peak_bytes": taped * per_step + saved + scratch + buffers}
+            "scratch_bytes": scratch, "peak_bytes": taped * per_step + saved + scratch + buffers,
+            "cpu_fused": fused_memory(problem, steps, checkpoint_every, 1) if fuses(problem) else None}
