@@ -88,26 +88,20 @@ def integrate_euler_parallel(
     v_out[p] = v1
 
 
-@wp.kernel
-def integrate_euler_serial(
-    # Model: CSR springs hold each spring once, at its lower-index end
+@wp.func
+def euler_serial_rows_pass(
     springs: Any,
     particles: ParticleModel,
-    # State in:
     x_in: wp.array(dtype=wp.vec3),
     v_in: wp.array(dtype=wp.vec3),
-    # Control:
     control: ControlInputs,
-    # In:
     dt: float,
     use_old_velocity: int,
-    # Scratch: all zero on entry and on exit
     force_accumulator: wp.array(dtype=wp.vec3),
-    # State out:
     x_out: wp.array(dtype=wp.vec3),
     v_out: wp.array(dtype=wp.vec3),
 ):
-    """The step in one thread (launch dim 1): the CPU path.
+    """``integrate_euler_serial``'s pass in the calling thread (also run by ``kernels.fused_step``).
 
     Particles are visited in index order; each spring is evaluated once, at its lower-index end,
     and its reaction is stored for the higher end. When particle p is visited every spring to a
@@ -139,26 +133,21 @@ def integrate_euler_serial(
             j = 0
 
 
-@wp.kernel
-def integrate_euler_serial_lattice(
-    # Model:
+@wp.func
+def euler_serial_lattice_pass(
     springs: LatticeSprings,
     particles: ParticleModel,
-    # State in:
     x_in: wp.array(dtype=wp.vec3),
     v_in: wp.array(dtype=wp.vec3),
-    # Control:
     control: ControlInputs,
-    # In:
     dt: float,
     use_old_velocity: int,
-    # Scratch: all zero on entry and on exit
     force_accumulator: wp.array(dtype=wp.vec3),
-    # State out:
     x_out: wp.array(dtype=wp.vec3),
     v_out: wp.array(dtype=wp.vec3),
 ):
-    """``integrate_euler_serial`` for a lattice (launch dim 1): the same visits and arithmetic, fewer reads.
+    """``integrate_euler_serial_lattice``'s pass in the calling thread: ``euler_serial_rows_pass``'s visits and
+    arithmetic for a lattice, fewer reads.
 
     Walking a row, an interior particle's forward neighbours p+1, p+nx-1 and p+nx were the previous
     one's p+2, p+nx and p+nx+1: they are carried over, so each interior particle reads three new
@@ -229,6 +218,54 @@ def integrate_euler_serial_lattice(
         j += 1
         if j == ny:
             j = 0
+
+
+@wp.kernel
+def integrate_euler_serial(
+    # Model: CSR springs hold each spring once, at its lower-index end
+    springs: Any,
+    particles: ParticleModel,
+    # State in:
+    x_in: wp.array(dtype=wp.vec3),
+    v_in: wp.array(dtype=wp.vec3),
+    # Control:
+    control: ControlInputs,
+    # In:
+    dt: float,
+    use_old_velocity: int,
+    # Scratch: all zero on entry and on exit
+    force_accumulator: wp.array(dtype=wp.vec3),
+    # State out:
+    x_out: wp.array(dtype=wp.vec3),
+    v_out: wp.array(dtype=wp.vec3),
+):
+    """The step in one thread (launch dim 1), the CPU path: ``euler_serial_rows_pass``."""
+    euler_serial_rows_pass(springs, particles, x_in, v_in, control, dt, use_old_velocity, force_accumulator, x_out,
+                           v_out)
+
+
+@wp.kernel
+def integrate_euler_serial_lattice(
+    # Model:
+    springs: LatticeSprings,
+    particles: ParticleModel,
+    # State in:
+    x_in: wp.array(dtype=wp.vec3),
+    v_in: wp.array(dtype=wp.vec3),
+    # Control:
+    control: ControlInputs,
+    # In:
+    dt: float,
+    use_old_velocity: int,
+    # Scratch: all zero on entry and on exit
+    force_accumulator: wp.array(dtype=wp.vec3),
+    # State out:
+    x_out: wp.array(dtype=wp.vec3),
+    v_out: wp.array(dtype=wp.vec3),
+):
+    """``integrate_euler_serial`` for a lattice (launch dim 1): ``euler_serial_lattice_pass``."""
+    euler_serial_lattice_pass(springs, particles, x_in, v_in, control, dt, use_old_velocity, force_accumulator,
+                              x_out, v_out)
 
 
 for _springs in (LatticeSprings, CsrSprings):

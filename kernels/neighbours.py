@@ -67,6 +67,17 @@ class NeighbourLists:
     builds: wp.array(dtype=int)
 
 
+@wp.func
+def check_particle(x: wp.array(dtype=wp.vec3), lists: NeighbourLists, i: int):
+    """Raise the rebuild flag if particle i is farther than ``trigger`` from its build position; raise
+    ``moved`` to that distance (an atomic only where it is above the value read: most threads see a larger one)."""
+    moved_sq = wp.length_sq(x[i] - lists.x_build[i])
+    if moved_sq > lists.trigger * lists.trigger:
+        lists.rebuild[0] = 1  # every writer writes 1: no atomic needed
+    if moved_sq > lists.moved[0] * lists.moved[0]:
+        wp.atomic_max(lists.moved, 0, wp.sqrt(moved_sq))
+
+
 @wp.kernel
 def neighbour_check(
     # State in:
@@ -74,14 +85,8 @@ def neighbour_check(
     # Scratch:
     lists: NeighbourLists,
 ):
-    """Raise the rebuild flag if particle i is farther than ``trigger`` from its build position; raise
-    ``moved`` to that distance (an atomic only where it is above the value read: most threads see a larger one)."""
-    i = wp.tid()
-    moved_sq = wp.length_sq(x[i] - lists.x_build[i])
-    if moved_sq > lists.trigger * lists.trigger:
-        lists.rebuild[0] = 1  # every writer writes 1: no atomic needed
-    if moved_sq > lists.moved[0] * lists.moved[0]:
-        wp.atomic_max(lists.moved, 0, wp.sqrt(moved_sq))
+    """``check_particle`` for particle i (one thread each)."""
+    check_particle(x, lists, wp.tid())
 
 
 @wp.struct
@@ -177,30 +182,24 @@ def build_neighbour_lists(
     candidates_near(table, x[i], args.radius, i, args)
 
 
-@wp.kernel
-def self_contact_listed(
-    # Model:
+@wp.func
+def listed_contact(
     contact: SelfContact,
-    # State in:
-    x: wp.array(dtype=wp.vec3),  # the substep's positions and velocities before contact
+    x: wp.array(dtype=wp.vec3),
     v: wp.array(dtype=wp.vec3),
-    # Control:
     inv_mass: wp.array(dtype=float),
-    # In:
-    table: SpatialHash,  # as of the lists' build (for a particle whose lists overflowed)
+    table: SpatialHash,
     dt: float,
-    # Scratch:
-    lists: NeighbourLists,  # read; its rebuild flag cleared
-    # Out:
+    lists: NeighbourLists,
     dx: wp.array(dtype=wp.vec3),
     dv: wp.array(dtype=wp.vec3),
     count: wp.array(dtype=float),
+    i: int,
 ):
     """Particle i against its listed particles and triangles (the triangles' corners take their shares).
 
     Sums the same contacts as a full search of this substep (see the module docstring), in list order.
     """
-    i = wp.tid()
     if i == 0:
         lists.rebuild[0] = 0  # no thread of this launch reads it
     pairs = lists.pair_count[i]
@@ -255,3 +254,26 @@ def self_contact_listed(
         wp.atomic_add(dx, i, sum_dx)
         wp.atomic_add(dv, i, sum_dv)
         wp.atomic_add(count, i, touching)
+
+
+@wp.kernel
+def self_contact_listed(
+    # Model:
+    contact: SelfContact,
+    # State in:
+    x: wp.array(dtype=wp.vec3),  # the substep's positions and velocities before contact
+    v: wp.array(dtype=wp.vec3),
+    # Control:
+    inv_mass: wp.array(dtype=float),
+    # In:
+    table: SpatialHash,  # as of the lists' build (for a particle whose lists overflowed)
+    dt: float,
+    # Scratch:
+    lists: NeighbourLists,  # read; its rebuild flag cleared
+    # Out:
+    dx: wp.array(dtype=wp.vec3),
+    dv: wp.array(dtype=wp.vec3),
+    count: wp.array(dtype=float),
+):
+    """``listed_contact`` for particle i (one thread each)."""
+    listed_contact(contact, x, v, inv_mass, table, dt, lists, dx, dv, count, wp.tid())

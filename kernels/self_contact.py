@@ -136,6 +136,20 @@ def self_contact_particles(
         wp.atomic_add(count, i, touching)
 
 
+@wp.func
+def apply_contact(dx: wp.array(dtype=wp.vec3), dv: wp.array(dtype=wp.vec3), count: wp.array(dtype=float),
+                  x: wp.array(dtype=wp.vec3), v: wp.array(dtype=wp.vec3), i: int):
+    """Move particle i by the mean of its contact corrections (Jacobi averaging), then clear its sums."""
+    touching = count[i]
+    if touching == 0.0:
+        return
+    x[i] = x[i] + dx[i] / touching
+    v[i] = v[i] + dv[i] / touching
+    dx[i] = wp.vec3(0.0)
+    dv[i] = wp.vec3(0.0)
+    count[i] = 0.0
+
+
 @wp.kernel
 def apply_self_contact(
     # Scratch:
@@ -146,13 +160,5 @@ def apply_self_contact(
     x: wp.array(dtype=wp.vec3),
     v: wp.array(dtype=wp.vec3),
 ):
-    """Move each particle by the mean of its contact corrections (Jacobi averaging), then clear the sums."""
-    i = wp.tid()
-    touching = count[i]
-    if touching == 0.0:
-        return
-    x[i] = x[i] + dx[i] / touching
-    v[i] = v[i] + dv[i] / touching
-    dx[i] = wp.vec3(0.0)
-    dv[i] = wp.vec3(0.0)
-    count[i] = 0.0
+    """``apply_contact`` for particle i (one thread each)."""
+    apply_contact(dx, dv, count, x, v, wp.tid())

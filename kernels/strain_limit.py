@@ -79,6 +79,39 @@ def limit_strain_color(
     shorten_spring(spring_indices, spring_rest_length, inv_mass, max_stretch, color_start + wp.tid(), x)
 
 
+@wp.func
+def limit_strain_pass(
+    spring_indices: wp.array(dtype=wp.vec2i),
+    spring_rest_length: wp.array(dtype=float),
+    particles: ParticleModel,
+    inv_mass: wp.array(dtype=float),
+    max_stretch: float,
+    spring_count: int,
+    iterations: int,
+    inv_dt: float,
+    x_predicted: wp.array(dtype=wp.vec3),
+    x: wp.array(dtype=wp.vec3),
+    v: wp.array(dtype=wp.vec3),
+):
+    """``limit_strain_serial``'s pass in the calling thread (also run by ``kernels.fused_step``).
+
+    The same arithmetic in the same order as ``copy_positions``, the coloured launches and
+    ``apply_position_correction``, in one launch instead of one per colour and sweep.
+    """
+    particle_count = x.shape[0]
+    for i in range(particle_count):
+        x_predicted[i] = x[i]
+    for _iteration in range(iterations):
+        # A while loop, not range(): Warp's range() carries a step of either sign, whose tests cost
+        # this hot loop about a third of its time on the CPU.
+        s = int(0)
+        while s < spring_count:
+            shorten_spring(spring_indices, spring_rest_length, inv_mass, max_stretch, s, x)
+            s += 1
+    for i in range(particle_count):
+        correct_velocity(particles, inv_mass, x_predicted, inv_dt, i, x, v)
+
+
 @wp.kernel
 def limit_strain_serial(
     # Model:
@@ -98,23 +131,9 @@ def limit_strain_serial(
     x: wp.array(dtype=wp.vec3),
     v: wp.array(dtype=wp.vec3),
 ):
-    """The whole strain-limit pass in one thread (launch dim 1): the CPU path.
-
-    The same arithmetic in the same order as ``copy_positions``, the coloured launches and
-    ``apply_position_correction``, in one launch instead of one per colour and sweep.
-    """
-    particle_count = x.shape[0]
-    for i in range(particle_count):
-        x_predicted[i] = x[i]
-    for _iteration in range(iterations):
-        # A while loop, not range(): Warp's range() carries a step of either sign, whose tests cost
-        # this hot loop about a third of its time on the CPU.
-        s = int(0)
-        while s < spring_count:
-            shorten_spring(spring_indices, spring_rest_length, inv_mass, max_stretch, s, x)
-            s += 1
-    for i in range(particle_count):
-        correct_velocity(particles, inv_mass, x_predicted, inv_dt, i, x, v)
+    """The whole strain-limit pass in one thread (launch dim 1), the CPU path: ``limit_strain_pass``."""
+    limit_strain_pass(spring_indices, spring_rest_length, particles, inv_mass, max_stretch, spring_count, iterations,
+                      inv_dt, x_predicted, x, v)
 
 
 @wp.kernel

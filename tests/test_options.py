@@ -43,6 +43,8 @@ PROBES = {
     "time.force": (True, {"time.dt": 1.0}, lambda sim: sim.dt, 1.0),
     # the CPU captures no graph either way: the value must reach the options the run loop reads
     "time.cuda_graph": (False, {}, lambda sim: sim.options.time.cuda_graph, False),
+    # a 12-particle cloth on the CPU: "auto" fuses its steps, False does not
+    "time.fused": (False, {}, lambda sim: sim.solver.fused is not None, False),
     "springs.kernel": ("csr", {}, lambda sim: sim.solver.use_lattice, False),
     "springs.serial": (False, {}, lambda sim: sim.solver.serial, False),
     "springs.fast_math": (True, {}, lambda sim: sim.solver.fast_math, True),

@@ -1,6 +1,6 @@
 """The Simulator's options, defined once: one frozen dataclass per group, each field typed and documented.
 
-    time             integrator, dt, dt_safety, force, cuda_graph
+    time             integrator, dt, dt_safety, force, cuda_graph, fused
     springs          kernel, serial, fast_math
     strain_limiting  tau, iterations
     self_contact     enabled, thickness, friction, triangles, triangle_search, iterations
@@ -90,6 +90,10 @@ class TimeOptions(_Group):
         flat="force")
     cuda_graph: bool = option(
         True, bool, "on CUDA, capture each frame's substeps as a CUDA graph and replay it", flat="cuda_graph")
+    fused: bool | None = option(
+        None, bool, "on the CPU, run a frame's Euler substeps (springs, strain limit, listed self-contact) in one "
+        "single-thread launch, bitwise the same results; none: where faster (up to 4096 particles)",
+        flat="fused_steps", nullable=True)
 
 
 @dataclass(frozen=True)

@@ -119,7 +119,7 @@ class Simulator:
         springs, strain = options.springs, options.strain_limiting
         self.solver = make_solver(
             self.model, integrator=integrator, strain_limit=strain.tau, strain_limit_iterations=strain.iterations,
-            spring_kernel=springs.kernel, serial=springs.serial, fast_math=springs.fast_math,
+            spring_kernel=springs.kernel, serial=springs.serial, fast_math=springs.fast_math, fused=stepping.fused,
             cg_tolerance=options.implicit.cg_tolerance, cg_max_iterations=options.implicit.cg_max_iterations,
             xpbd_iterations=options.xpbd.iterations, contacts=self.contacts,
         )
@@ -250,9 +250,7 @@ class Simulator:
         self.time += substeps * self.dt
 
     def _launch_substeps(self, substeps: int) -> None:
-        for _ in range(substeps):
-            self.solver.step(self._states[0], self._states[1], self.control, self.dt)
-            self._states.reverse()
+        self.solver.advance(self._states, self.control, self.dt, substeps)  # swaps self._states after each
 
     def check(self) -> None:
         """Raise SimulationDiverged if any particle is non-finite or running away (one readback).

@@ -30,13 +30,15 @@ __all__ = [
 def make_solver(model: Model, *, integrator: str = "symplectic_euler", strain_limit: float | None = 0.1,
                 strain_limit_iterations: int = 8, spring_kernel: str = "auto", serial: bool | None = None,
                 fast_math: bool = False, grid_stride: bool = True, cg_tolerance: float = 1.0e-5,
-                cg_max_iterations: int = 100, xpbd_iterations: int = 8, contacts=None) -> Solver:
+                cg_max_iterations: int = 100, xpbd_iterations: int = 8, contacts=None,
+                fused: bool | None = None) -> Solver:
     """The solver for an integrator name: one of ``INTEGRATORS``.
 
     strain_limit, strain_limit_iterations, spring_kernel, contacts: every solver's (see ``Solver``).
     serial: the Euler spring pass, XPBD's sweeps and implicit Euler's CG in one in-order thread
         (None: on the CPU). fast_math, grid_stride: builds of the Euler spring pass (``EulerSolver``).
     cg_tolerance, cg_max_iterations: implicit Euler's CG. xpbd_iterations: XPBD's sweeps per step.
+    fused: Euler's fused CPU steps (``EulerSolver``): True, False or None (auto).
     """
     given = [name for name, set_ in (("fast_math", bool(fast_math)), ("grid_stride", not grid_stride)) if set_]
     if given and integrator not in EULER_INTEGRATORS:
@@ -44,6 +46,9 @@ def make_solver(model: Model, *, integrator: str = "symplectic_euler", strain_li
             f"{', '.join(given)} tune the Euler spring pass only; integrator {integrator!r} does not use it. "
             f"Leave them at their defaults or pick symplectic_euler or explicit_euler"
         )
+    if fused is True and integrator not in EULER_INTEGRATORS:
+        raise ConfigurationError(f"fused_steps=True fuses symplectic_euler and explicit_euler steps; integrator "
+                                 f"{integrator!r} has none: leave fused_steps unset (auto) or False")
     if spring_kernel == "lattice_tiles" and integrator not in EULER_INTEGRATORS:
         raise ConfigurationError(f"spring_kernel='lattice_tiles' is the Euler spring pass; integrator {integrator!r} "
                                  f"does not use it: pick 'lattice' (or 'auto') or symplectic_euler / explicit_euler")
@@ -53,7 +58,7 @@ def make_solver(model: Model, *, integrator: str = "symplectic_euler", strain_li
         return XPBDSolver(model, xpbd_iterations=xpbd_iterations, serial=serial, **common)
     if integrator in EULER_INTEGRATORS:
         return EulerSolver(model, integrator=integrator, serial=serial, fast_math=fast_math, grid_stride=grid_stride,
-                           **common)
+                           fused=fused, **common)
     if integrator == "rk4":
         return RK4Solver(model, **common)
     if integrator == "implicit_euler":

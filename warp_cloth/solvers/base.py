@@ -98,6 +98,13 @@ class Solver:
         for stage in self.step_plan(state_in, state_out, control, dt):
             stage()
 
+    def advance(self, states: list, control: Control, dt: float, substeps: int) -> None:
+        """``substeps`` steps of ``dt`` [s] from ``states[0]`` into ``states[1]``, the list swapped after each
+        (``states[0]`` ends as the current State). Nothing on the host runs between the steps."""
+        for _ in range(substeps):
+            self.step(states[0], states[1], control, dt)
+            states.reverse()
+
     def step_plan(self, state_in: State, state_out: State, control: Control, dt: float) -> list:
         """The recorded stages of one step (recorded on first use for these states, control and dt)."""
         dt = float(dt)

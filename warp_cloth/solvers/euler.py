@@ -1,4 +1,5 @@
-"""Symplectic and forward Euler: one fused kernel per step (``kernels.integrate.integrate_euler``)."""
+"""Symplectic and forward Euler: one fused kernel per step (``kernels.integrate.integrate_euler``); on the CPU,
+for a small cloth, whole runs of steps in one launch (``fused.FusedSteps``, ``kernels.fused_step``)."""
 
 from __future__ import annotations
 
@@ -6,6 +7,7 @@ from ..errors import ConfigurationError
 from ..kernels import forces, integrate, tile_springs
 from ..model import Control, Model, State
 from .base import EULER_INTEGRATORS, INTEGRATORS, Solver
+from .fused import FusedSteps, check_fused
 
 __all__ = ["EulerSolver"]
 
@@ -24,10 +26,13 @@ class EulerSolver(Solver):
             No effect on the CPU.
         grid_stride: launch the parallel spring pass with Warp's grid-stride loop (True) or one
             thread per item (False, less overhead per thread): a benchmark switch.
+        fused: on the CPU, run steps through one single-thread launch (``fused.FusedSteps``: the same
+            passes, bitwise the same results); True refuses a setup it cannot run, None ("auto") fuses
+            where it can and the cloth has at most ``fused.FUSED_MAX_PARTICLES`` particles.
     """
 
     def __init__(self, model: Model, *, integrator: str = "symplectic_euler", serial: bool | None = None,
-                 fast_math: bool = False, grid_stride: bool = True, **options):
+                 fast_math: bool = False, grid_stride: bool = True, fused: bool | None = None, **options):
         if integrator not in EULER_INTEGRATORS:
             raise ConfigurationError(f"integrator must be one of {list(INTEGRATORS)}, got {integrator!r}")
         super().__init__(model, **options)
@@ -44,6 +49,22 @@ class EulerSolver(Solver):
         # The serial pass's forward rows, each row's values side by side (built once; the Model's
         # rows never change in a run). The lattice needs none.
         self._forward_rows = forces.pack_csr_springs(model.forward) if self.serial and not self.use_lattice else None
+        self.fused = FusedSteps(self) if check_fused(self, fused) else None
+        """The fused CPU steps (fused.FusedSteps), or None where each step replays its recorded plan."""
+
+    def step(self, state_in: State, state_out: State, control: Control, dt: float) -> None:
+        """Advance one step of ``dt`` seconds from ``state_in`` into ``state_out`` (fused where ``self.fused``)."""
+        if self.fused is not None:
+            self.fused.step(state_in, state_out, control, dt)
+        else:
+            super().step(state_in, state_out, control, dt)
+
+    def advance(self, states: list, control: Control, dt: float, substeps: int) -> None:
+        """``Solver.advance``; fused, a run of steps is one launch (more only where self-contact lists are rebuilt)."""
+        if self.fused is not None:
+            self.fused.advance(states, control, dt, substeps)
+        else:
+            super().advance(states, control, dt, substeps)
 
     def _record(self, state_in: State, state_out: State, control: Control, dt: float) -> list:
         model = self.model

@@ -1,0 +1,227 @@
+"""A small cloth's symplectic or forward Euler steps on the CPU, several in one single-thread launch.
+
+On one CPU thread a small cloth's step is launch-bound: every launch costs about 5 us before its
+first particle, and a 50-particle step is otherwise ~30 us of arithmetic. ``fused_euler_steps``
+runs the CPU step's passes in their order, each the very function its own launch runs, so the
+result is the same to the bit:
+
+1. ``integrate.euler_serial_*_pass``: springs, drag, gravity, update, ground (``integrate_euler_serial*``);
+2. ``strain_limit.limit_strain_pass``: every sweep and the velocity correction (``limit_strain_serial``);
+3. self-contact through the neighbour lists: ``neighbours.check_particle`` for every particle
+   (``neighbour_check``), then ``neighbours.listed_contact`` (``self_contact_listed``) and
+   ``self_contact.apply_contact`` (``apply_self_contact``) for every particle in index order, as the
+   CPU runs those launches' threads.
+
+and repeats them ``requested[0]`` times, reading state a and writing b, then back. A rebuild of the
+neighbour lists (hash table, lists) stays on the host: when the check raises the rebuild flag, the
+launch stops there, after that step's passes 1 and 2, and says so in ``progress``; the host runs the
+step's contact passes as recorded (check again, rebuild, listed contact, apply) and launches again
+for the rest.
+"""
+
+from typing import Any
+
+import warp as wp
+
+from .forces import CsrSprings, LatticeSprings, PackedCsrSprings
+from .hashing import SpatialHash
+from .integrate import euler_serial_lattice_pass, euler_serial_rows_pass
+from .launch import launch
+from .neighbours import NeighbourLists, check_particle, listed_contact
+from .particles import ControlInputs, ParticleModel
+from .self_contact import SelfContact, apply_contact
+from .strain_limit import limit_strain_pass
+
+__all__ = ["FusedContact", "fused_euler_steps", "launch_fused_steps"]
+
+# Forward simulation only: no adjoint code, which halves compile time.
+wp.set_module_options({"enable_backward": False})
+
+
+@wp.struct
+class FusedContact:
+    """Self-contact as the fused step runs it (``enabled`` 0: none; the other fields are then unread).
+
+    contact: the SelfContact constants; table: the spatial hash as of the lists' build (for a
+    particle whose lists overflowed); lists: the NeighbourLists; dx, dv, count: the pass's
+    per-particle sums, zero between passes (``apply_contact`` clears them).
+    """
+
+    enabled: int
+    contact: SelfContact
+    table: SpatialHash
+    lists: NeighbourLists
+    dx: wp.array(dtype=wp.vec3)
+    dv: wp.array(dtype=wp.vec3)
+    count: wp.array(dtype=float)
+
+
+@wp.func
+def euler_pass(
+    springs: LatticeSprings,
+    particles: ParticleModel,
+    x_in: wp.array(dtype=wp.vec3),
+    v_in: wp.array(dtype=wp.vec3),
+    control: ControlInputs,
+    dt: float,
+    use_old_velocity: int,
+    force_accumulator: wp.array(dtype=wp.vec3),
+    x_out: wp.array(dtype=wp.vec3),
+    v_out: wp.array(dtype=wp.vec3),
+):
+    """The lattice's serial Euler pass (``integrate_euler_serial_lattice``)."""
+    euler_serial_lattice_pass(springs, particles, x_in, v_in, control, dt, use_old_velocity, force_accumulator,
+                              x_out, v_out)
+
+
+@wp.func
+def euler_pass(  # noqa: F811 (a Warp overload, by spring struct)
+    springs: PackedCsrSprings,
+    particles: ParticleModel,
+    x_in: wp.array(dtype=wp.vec3),
+    v_in: wp.array(dtype=wp.vec3),
+    control: ControlInputs,
+    dt: float,
+    use_old_velocity: int,
+    force_accumulator: wp.array(dtype=wp.vec3),
+    x_out: wp.array(dtype=wp.vec3),
+    v_out: wp.array(dtype=wp.vec3),
+):
+    """The serial Euler pass over packed forward rows (``integrate_euler_serial``)."""
+    euler_serial_rows_pass(springs, particles, x_in, v_in, control, dt, use_old_velocity, force_accumulator, x_out,
+                           v_out)
+
+
+@wp.func
+def euler_pass(  # noqa: F811 (a Warp overload, by spring struct)
+    springs: CsrSprings,
+    particles: ParticleModel,
+    x_in: wp.array(dtype=wp.vec3),
+    v_in: wp.array(dtype=wp.vec3),
+    control: ControlInputs,
+    dt: float,
+    use_old_velocity: int,
+    force_accumulator: wp.array(dtype=wp.vec3),
+    x_out: wp.array(dtype=wp.vec3),
+    v_out: wp.array(dtype=wp.vec3),
+):
+    """The serial Euler pass over forward CSR rows (``integrate_euler_serial``)."""
+    euler_serial_rows_pass(springs, particles, x_in, v_in, control, dt, use_old_velocity, force_accumulator, x_out,
+                           v_out)
+
+
+@wp.func
+def fused_step(
+    springs: Any,
+    particles: ParticleModel,
+    limit_indices: wp.array(dtype=wp.vec2i),
+    limit_rest_length: wp.array(dtype=float),
+    self_contact: FusedContact,
+    control: ControlInputs,
+    dt: float,
+    inv_dt: float,
+    use_old_velocity: int,
+    max_stretch: float,
+    limit_count: int,
+    limit_iterations: int,
+    force_accumulator: wp.array(dtype=wp.vec3),
+    x_predicted: wp.array(dtype=wp.vec3),
+    x_in: wp.array(dtype=wp.vec3),
+    v_in: wp.array(dtype=wp.vec3),
+    x_out: wp.array(dtype=wp.vec3),
+    v_out: wp.array(dtype=wp.vec3),
+):
+    """One step from (x_in, v_in) into (x_out, v_out): 1 if it stopped before self-contact (to rebuild), else 0."""
+    euler_pass(springs, particles, x_in, v_in, control, dt, use_old_velocity, force_accumulator, x_out, v_out)
+    if limit_count > 0:
+        limit_strain_pass(limit_indices, limit_rest_length, particles, control.inv_mass, max_stretch, limit_count,
+                          limit_iterations, inv_dt, x_predicted, x_out, v_out)
+    if self_contact.enabled != 0:
+        lists = self_contact.lists
+        count = x_out.shape[0]
+        i = int(0)
+        while i < count:
+            check_particle(x_out, lists, i)
+            i += 1
+        if lists.rebuild[0] != 0:
+            return 1
+        i = int(0)
+        while i < count:
+            listed_contact(self_contact.contact, x_out, v_out, control.inv_mass, self_contact.table, dt, lists,
+                           self_contact.dx, self_contact.dv, self_contact.count, i)
+            i += 1
+        i = int(0)
+        while i < count:
+            apply_contact(self_contact.dx, self_contact.dv, self_contact.count, x_out, v_out, i)
+            i += 1
+    return 0
+
+
+@wp.kernel
+def fused_euler_steps(
+    # Model:
+    springs: Any,
+    particles: ParticleModel,
+    limit_indices: wp.array(dtype=wp.vec2i),
+    limit_rest_length: wp.array(dtype=float),
+    # Control:
+    control: ControlInputs,
+    # In:
+    dt: float,
+    inv_dt: float,
+    use_old_velocity: int,
+    max_stretch: float,
+    limit_count: int,  # 0: no strain limiting
+    limit_iterations: int,
+    requested: wp.array(dtype=int),  # [1]: steps to run
+    # Scratch: the serial passes' (force_accumulator zero on entry and exit), self-contact's
+    force_accumulator: wp.array(dtype=wp.vec3),
+    x_predicted: wp.array(dtype=wp.vec3),
+    self_contact: FusedContact,
+    # State out: both buffers; step 1 reads a and writes b, step 2 reads b and writes a, ...
+    x_a: wp.array(dtype=wp.vec3),
+    v_a: wp.array(dtype=wp.vec3),
+    x_b: wp.array(dtype=wp.vec3),
+    v_b: wp.array(dtype=wp.vec3),
+    # Out:
+    progress: wp.array(dtype=int),  # [2]: steps begun; 1 if the last stopped before self-contact, else 0
+):
+    """``requested[0]`` steps in one thread (launch dim 1), stopping early where the lists must be rebuilt."""
+    steps = requested[0]
+    done = int(0)
+    stopped = int(0)
+    while done < steps:
+        stopped = fused_step(springs, particles, limit_indices, limit_rest_length, self_contact, control, dt, inv_dt,
+                             use_old_velocity, max_stretch, limit_count, limit_iterations, force_accumulator,
+                             x_predicted, x_a, v_a, x_b, v_b)
+        done += 1
+        if stopped != 0 or done == steps:
+            break
+        stopped = fused_step(springs, particles, limit_indices, limit_rest_length, self_contact, control, dt, inv_dt,
+                             use_old_velocity, max_stretch, limit_count, limit_iterations, force_accumulator,
+                             x_predicted, x_b, v_b, x_a, v_a)
+        done += 1
+        if stopped != 0:
+            break
+    progress[0] = done
+    progress[1] = stopped
+
+
+for _springs in (LatticeSprings, PackedCsrSprings, CsrSprings):
+    wp.overload(fused_euler_steps, {"springs": _springs})
+
+
+def launch_fused_steps(springs, particles: ParticleModel, limit_indices: wp.array, limit_rest_length: wp.array,
+                       control: ControlInputs, dt: float, use_old_velocity: int, max_stretch: float,
+                       limit_count: int, limit_iterations: int, requested: wp.array, force_accumulator: wp.array,
+                       x_predicted: wp.array, self_contact: FusedContact, x_a: wp.array, v_a: wp.array,
+                       x_b: wp.array, v_b: wp.array, progress: wp.array, *, record: bool = False):
+    """Launch ``fused_euler_steps`` (dim 1); with ``record``, return the recorded launch (a zero-argument callable).
+
+    springs: ``LatticeSprings`` or the forward rows (``PackedCsrSprings`` or ``CsrSprings``). dt [s]:
+    the step; 1/dt is computed here as the unfused strain limiter computes it. requested: int [1],
+    read at each launch; progress: int [2], written. x_*, v_*: [particle_count] vec3, m and m/s.
+    """
+    inputs = [springs, particles, limit_indices, limit_rest_length, control, dt, 1.0 / dt, use_old_velocity,
+              max_stretch, limit_count, limit_iterations, requested, force_accumulator, x_predicted, self_contact]
+    return launch(fused_euler_steps, 1, inputs, [x_a, v_a, x_b, v_b, progress], x_a.device, record)

@@ -1,0 +1,145 @@
+"""The fused CPU step (``kernels/fused_step.py``): where it applies, when "auto" picks it, and the host loop.
+
+On the CPU a small cloth's step is launch-bound (about 5 us a launch on one thread, and a
+50-particle step is 2 to 6 launches). ``FusedSteps`` runs an Euler solver's steps through
+``fused_euler_steps``: a whole ``Simulator.step(n)`` in one launch, the same passes in the same
+order as the recorded plan, so positions and velocities are the plan's to the bit. The launch
+stops early only where the self-contact lists must be rebuilt; that step's contact passes then run
+as recorded (rebuild included) and a launch goes on with the rest.
+
+It applies to symplectic and explicit Euler with the serial spring pass on the CPU, strain limiting
+on or off, self-contact through neighbour lists in one iteration, and no colliders; anything else
+runs the recorded plan.
+"""
+
+from __future__ import annotations
+
+import warp as wp
+
+from ..errors import ConfigurationError
+from ..kernels import fused_step
+from ..model import Control, State
+from .base import _Identity, _record
+
+__all__ = ["FUSED_MAX_PARTICLES", "FusedSteps", "check_fused", "unfusable"]
+
+# fused=None ("auto") fuses cloths up to this many particles (all worlds together). Measured with
+# benchmarks/peers.py --fused-sweep (2-core CPU, Warp 1.20.1): see FusedSteps and benchmarks/RESULTS.md.
+FUSED_MAX_PARTICLES = 4096
+# Recorded launches kept: one per (state a, state b, control, dt) in use; more are dropped.
+MAX_LAUNCHES = 8
+
+
+def unfusable(solver) -> str | None:
+    """Why ``solver`` cannot run fused steps (a phrase), or None where it can."""
+    model, contacts = solver.model, solver.contacts
+    if not model.device.is_cpu:
+        return "runs on the CPU only (CUDA replays each frame as a captured graph)"
+    if not getattr(solver, "serial", False) or getattr(solver, "tiles", False):
+        return "needs the serial spring pass (serial=None or True, spring_kernel other than 'lattice_tiles')"
+    if contacts is not None:
+        if model.colliders is not None:
+            return "does not run colliders (a scene with colliders runs the recorded plan)"
+        if contacts.lists is None:
+            return "needs self-contact through neighbour lists (not the BVH triangle search)"
+        if contacts.iterations != 1:
+            return "runs one self-contact iteration a step (self_collision_iterations=1)"
+    return None
+
+
+class FusedSteps:
+    """Steps of an EulerSolver in one launch each ``advance`` (see the module docstring).
+
+    Args:
+        solver: the EulerSolver whose passes these are (its scratch, springs, strain limit and contacts).
+    """
+
+    def __init__(self, solver):
+        model = solver.model
+        self.solver = solver
+        device = model.device
+        self._requested = wp.zeros(1, dtype=int, device=device)
+        self._progress = wp.zeros(2, dtype=int, device=device)
+        self._requested_host = self._requested.numpy()  # views of CPU memory: no copy per launch
+        self._progress_host = self._progress.numpy()
+        self._x_predicted = solver._x_predicted if solver._x_predicted is not None else solver._scratch()
+        self._contact = fused_step.FusedContact()
+        self._contact.enabled = 0
+        contacts = solver.contacts
+        if contacts is not None:
+            self._contact.enabled = 1
+            self._contact.contact = contacts.contact
+            self._contact.table = contacts.grid.table
+            self._contact.lists = contacts.lists
+            self._contact.dx = contacts.dx
+            self._contact.dv = contacts.dv
+            self._contact.count = contacts.count
+        self._launches: dict = {}
+        self._contact_plans: dict = {}
+
+    def _launch(self, state_a: State, state_b: State, control: Control, dt: float):
+        key = (_Identity(state_a), _Identity(state_b), _Identity(control), dt)
+        launch = self._launches.get(key)
+        if launch is None:
+            if len(self._launches) >= MAX_LAUNCHES:
+                self._launches.clear()
+            solver, model = self.solver, self.solver.model
+            springs = solver._forward_rows if solver._forward_rows is not None else solver._springs()
+            limiting = solver._limiting
+            launch = self._launches[key] = fused_step.launch_fused_steps(
+                springs, model.particles, model.limit_indices, model.limit_rest_length, control.inputs, dt,
+                solver._use_old_velocity, 1.0 + solver.strain_limit if limiting else 1.0,
+                model.limit_count if limiting else 0, solver.strain_limit_iterations, self._requested,
+                solver._force_accumulator, self._x_predicted, self._contact, state_a.x, state_a.v, state_b.x,
+                state_b.v, self._progress, record=True)
+        return launch
+
+    def _contact_plan(self, state_in: State, state_out: State, control: Control, dt: float) -> list:
+        """The step's recorded contact passes (check, rebuild if flagged, listed contact, apply)."""
+        key = (_Identity(state_in), _Identity(state_out), _Identity(control), dt)
+        plan = self._contact_plans.get(key)
+        if plan is None:
+            if len(self._contact_plans) >= MAX_LAUNCHES:
+                self._contact_plans.clear()
+            plan = [stage for stage in self.solver.contacts.record(state_in, state_out, control, dt, _record)
+                    if stage is not None]
+            self._contact_plans[key] = plan
+        return plan
+
+    def advance(self, states: list, control: Control, dt: float, substeps: int) -> None:
+        """``substeps`` steps of ``dt`` [s] from ``states[0]``, swapping ``states`` (a list of two) after each."""
+        dt = float(dt)
+        remaining = int(substeps)
+        while remaining > 0:
+            self._requested_host[0] = remaining
+            self._launch(states[0], states[1], control, dt)()
+            done = int(self._progress_host[0])
+            if done % 2:
+                states.reverse()
+            remaining -= done
+            if self._progress_host[1]:  # the last step stopped before its contact passes: they run as recorded
+                for stage in self._contact_plan(states[1], states[0], control, dt):
+                    stage()
+
+    def step(self, state_in: State, state_out: State, control: Control, dt: float) -> None:
+        """One step of ``dt`` [s] from ``state_in`` into ``state_out``."""
+        dt = float(dt)
+        self._requested_host[0] = 1
+        self._launch(state_in, state_out, control, dt)()
+        if self._progress_host[1]:
+            for stage in self._contact_plan(state_in, state_out, control, dt):
+                stage()
+
+
+def check_fused(solver, fused: bool | None) -> bool:
+    """Whether ``solver`` runs fused steps: ``fused`` True (refused where it cannot), False, or None ("auto")."""
+    if fused is not None and not isinstance(fused, bool):
+        raise ConfigurationError(f"fused_steps must be True, False or None (auto), got {fused!r}")
+    reason = unfusable(solver)
+    if fused:
+        if reason is not None:
+            raise ConfigurationError(f"fused_steps=True {reason}; leave fused_steps unset (auto) or False")
+        return True
+    if fused is None:
+        return reason is None and solver.model.particle_count <= FUSED_MAX_PARTICLES
+    return False
