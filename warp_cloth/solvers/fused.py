@@ -76,6 +76,10 @@ class FusedSteps:
             self._contact.count = contacts.count
         self._launches: dict = {}
         self._contact_plans: dict = {}
+        self.launches = 0
+        """How many fused launches have run (a diagnostic: steps per launch is what fusing saves)."""
+        self.stops = 0
+        """How many of them stopped early for a rebuild of the neighbour lists."""
 
     def _launch(self, state_a: State, state_b: State, control: Control, dt: float):
         key = (_Identity(state_a), _Identity(state_b), _Identity(control), dt)
@@ -113,11 +117,13 @@ class FusedSteps:
         while remaining > 0:
             self._requested_host[0] = remaining
             self._launch(states[0], states[1], control, dt)()
+            self.launches += 1
             done = int(self._progress_host[0])
             if done % 2:
                 states.reverse()
             remaining -= done
             if self._progress_host[1]:  # the last step stopped before its contact passes: they run as recorded
+                self.stops += 1
                 for stage in self._contact_plan(states[1], states[0], control, dt):
                     stage()
 
@@ -126,7 +132,9 @@ class FusedSteps:
         dt = float(dt)
         self._requested_host[0] = 1
         self._launch(state_in, state_out, control, dt)()
+        self.launches += 1
         if self._progress_host[1]:
+            self.stops += 1
             for stage in self._contact_plan(state_in, state_out, control, dt):
                 stage()
 

@@ -1,0 +1,141 @@
+"""The fused CPU steps (kernels/fused_step.py, solvers/fused.py) give the recorded plan's results to the bit.
+
+The reference is the unfused run of the same scene: each pass its own launch (the serial Euler
+pass, the serial strain limiter, the neighbour check, the rebuild, the listed contact, the apply),
+an independent schedule of the same physics. Each scene makes every fused pass matter (the results
+differ without it), so a pass dropped or run out of order fails here.
+"""
+
+import numpy as np
+import pytest
+
+import warp_cloth as wc
+from warp_cloth.solvers import fused as fused_module
+
+DT = 1.0e-3
+
+
+def _hung(nx=8, ny=6, spacing=0.04, **scene_options):
+    cloth = wc.Cloth.grid(nx=nx, ny=ny, spacing=spacing, origin=(0.0, 0.0, 0.4), plane="xz")
+    scene = wc.Scene(cloth, **scene_options)
+    top = [cloth.points["top_left"], cloth.points["top_right"]]
+    return scene.pin(top), top
+
+
+def _squeeze(sim, top):
+    """Drive the two hung corners towards each other: the cloth bunches into itself."""
+    sim.set_pin_velocity([top[0]], (0.5, 0.0, 0.0))
+    sim.set_pin_velocity([top[1]], (-0.5, 0.0, 0.0))
+
+
+def _crumple(sim, _top):
+    rng = np.random.default_rng(7)
+    sim.set_velocities(rng.normal(0.0, 1.0, (sim.model.particle_count, 3)))
+
+
+def _scenes():
+    """name -> (scenes, setup(sim, top) or None, Simulator options, calls of step(n)); each small."""
+    hung, _ = _hung()
+    windy, _ = _hung(nx=7, ny=5, wind=(0.5, 1.0, 0.0), ground=True, ground_height=0.33)
+    flat = wc.Scene(wc.Cloth.grid(nx=9, ny=7, spacing=0.03, origin=(0.0, 0.0, 0.03)), wind=(0.3, 0.0, 0.0))
+    return {
+        # the strain limiter holds the hung cloth (tau 0.1, 8 sweeps): off, it would sag further
+        "hang": ([hung], None, {}, [33, 33, 1, 0, 7, 26]),
+        # pins moving, folds into itself: listed contact, several rebuilds (launches stop and go on)
+        "squeeze": ([hung], _squeeze, {"self_collision": True, "collision_thickness": 0.01}, [33] * 8),
+        # wind, drag and ground contact; explicit Euler, CSR rows, no strain limit, two worlds
+        "windy csr": ([windy, windy], None, {"integrator": "explicit_euler", "spring_kernel": "csr",
+                                             "strain_limit": None}, [20, 13, 40]),
+        # random kicks on the ground: contact with the ground and with itself, two worlds
+        "crumple": ([flat, flat], _crumple, {"self_collision": True, "collision_thickness": 0.01}, [33] * 6),
+    }
+
+
+SCENES = _scenes()
+
+
+def _run(name, fused, **changes):
+    scenes, setup, options, calls = SCENES[name]
+    sim = wc.Simulator(scenes, dt=DT, device="cpu", fused_steps=fused, **{**options, **changes})
+    if setup is not None:
+        setup(sim, _hung()[1])
+    for n in calls:
+        sim.step(n)
+    return sim
+
+
+@pytest.mark.parametrize("name", sorted(SCENES))
+def test_fused_steps_give_the_recorded_plans_results_to_the_bit(name):
+    fused, plain = _run(name, True), _run(name, False)
+    assert fused.solver.fused is not None and plain.solver.fused is None
+    assert fused.steps == plain.steps == sum(SCENES[name][3])
+    np.testing.assert_array_equal(fused.positions(), plain.positions())
+    np.testing.assert_array_equal(fused.velocities(), plain.velocities())
+    moved = np.abs(plain.positions() - np.concatenate([s.cloth.positions for s in SCENES[name][0]])).max()
+    assert moved > 0.01  # something happened
+
+
+@pytest.mark.parametrize(("name", "change"), [
+    ("hang", {"strain_limit": None}),  # the limiter's sweeps and velocity correction
+    ("squeeze", {"self_collision": False}),  # the listed contact and its apply
+    ("crumple", {"self_collision": False}),
+])
+def test_each_scene_needs_the_pass_it_checks(name, change):
+    """Without the pass the results differ, so equality above would catch a fused step that skipped it."""
+    assert not np.array_equal(_run(name, False).positions(), _run(name, False, **change).positions())
+
+
+def test_contact_scenes_stop_for_rebuilds_and_go_on():
+    sim = _run("squeeze", True)
+    lists = sim.contacts.neighbour_counts()
+    assert lists["builds"] >= 3  # the first step's build and rebuilds as the cloth folds
+    # each build stopped a launch; a call of step(n) goes on in a new one unless the stop was its last step
+    fused = sim.solver.fused
+    assert fused.stops == lists["builds"]
+    assert fused.stops < fused.launches <= len(SCENES["squeeze"][3]) + fused.stops < sim.steps / 5
+
+
+def test_a_frame_without_contact_is_one_launch():
+    sim = _run("hang", True)
+    calls = [n for n in SCENES["hang"][3] if n > 0]
+    assert sim.solver.fused.launches == len(calls) and sim.solver.fused.stops == 0
+
+
+def test_solver_step_alone_matches_the_plan():
+    scene, _ = _hung()
+    model = wc.Model.from_scenes([scene], "cpu")
+    runs = []
+    for fused in (True, False):
+        solver = wc.make_solver(model, fused=fused)
+        states = [model.state() for _ in range(2)]
+        control = model.control(scene.wind)
+        for k in range(40):  # alternate dt: each (states, dt) is its own recorded launch
+            solver.step(states[0], states[1], control, DT if k % 3 else 0.5 * DT)
+            states.reverse()
+        runs.append(states[0].x.numpy().copy())
+    np.testing.assert_array_equal(*runs)
+
+
+def test_auto_fuses_small_cpu_cloths_it_can_run(monkeypatch):
+    scene, _ = _hung()
+    assert wc.Simulator(scene, device="cpu").solver.fused is not None
+    monkeypatch.setattr(fused_module, "FUSED_MAX_PARTICLES", 47)  # the cloth has 48
+    assert wc.Simulator(scene, device="cpu").solver.fused is None
+    assert wc.Simulator(scene, device="cpu", fused_steps=True).solver.fused is not None  # asked for
+    monkeypatch.undo()
+    for options in ({"serial": False}, {"self_collision": True, "self_collision_triangle_search": "bvh"},
+                    {"self_collision": True, "self_collision_iterations": 2}, {"integrator": "rk4"}):
+        assert getattr(wc.Simulator(scene, device="cpu", **options).solver, "fused", None) is None, options
+    boxed = wc.Scene(scene.cloth, colliders=[wc.colliders.Box(center=(0, 0, 0), half_extents=(0.1, 0.1, 0.1))])
+    assert wc.Simulator(boxed, device="cpu").solver.fused is None
+
+
+@pytest.mark.parametrize(("options", "text"), [
+    ({"serial": False}, "serial spring pass"),
+    ({"self_collision": True, "self_collision_iterations": 2}, "one self-contact iteration"),
+    ({"integrator": "rk4"}, "symplectic_euler and explicit_euler"),
+])
+def test_fused_true_is_refused_where_it_cannot_run(options, text):
+    scene, _ = _hung()
+    with pytest.raises(wc.ConfigurationError, match=f"fused_steps=True.*{text}"):
+        wc.Simulator(scene, device="cpu", fused_steps=True, **options)
