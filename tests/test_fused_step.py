@@ -99,6 +99,10 @@ def test_a_frame_without_contact_is_one_launch():
     sim = _run("hang", True)
     calls = [n for n in SCENES["hang"][3] if n > 0]
     assert sim.solver.fused.launches == len(calls) and sim.solver.fused.stops == 0
+    # and that launch calls the kernel's entry point itself (direct_cpu_call), not wp.Launch.launch's
+    # per-call packing (15 us): if this Warp lays launches out otherwise, the fallback is slower
+    (launch,) = sim.solver.fused._launches.values()
+    assert getattr(launch, "__self__", None) is None and launch.keep
 
 
 def test_solver_step_alone_matches_the_plan():

@@ -14,6 +14,8 @@ runs the recorded plan.
 
 from __future__ import annotations
 
+import ctypes
+
 import warp as wp
 
 from ..errors import ConfigurationError
@@ -21,7 +23,7 @@ from ..kernels import fused_step
 from ..model import Control, State
 from .base import _Identity, _record
 
-__all__ = ["FUSED_MAX_PARTICLES", "FusedSteps", "check_fused", "unfusable"]
+__all__ = ["FUSED_MAX_PARTICLES", "FusedSteps", "check_fused", "direct_cpu_call", "unfusable"]
 
 # fused=None ("auto") fuses cloths up to this many particles (all worlds together). Measured with
 # benchmarks/peers.py --fused-sweep (2-core CPU, Warp 1.20.1): see FusedSteps and benchmarks/RESULTS.md.
@@ -90,12 +92,12 @@ class FusedSteps:
             solver, model = self.solver, self.solver.model
             springs = solver._forward_rows if solver._forward_rows is not None else solver._springs()
             limiting = solver._limiting
-            launch = self._launches[key] = fused_step.launch_fused_steps(
+            launch = self._launches[key] = direct_cpu_call(fused_step.launch_fused_steps(
                 springs, model.particles, model.limit_indices, model.limit_rest_length, control.inputs, dt,
                 solver._use_old_velocity, 1.0 + solver.strain_limit if limiting else 1.0,
                 model.limit_count if limiting else 0, solver.strain_limit_iterations, self._requested,
                 solver._force_accumulator, self._x_predicted, self._contact, state_a.x, state_a.v, state_b.x,
-                state_b.v, self._progress, record=True)
+                state_b.v, self._progress, record=True))
         return launch
 
     def _contact_plan(self, state_in: State, state_out: State, control: Control, dt: float) -> list:
@@ -151,3 +153,35 @@ def check_fused(solver, fused: bool | None) -> bool:
     if fused is None:
         return reason is None and solver.model.particle_count <= FUSED_MAX_PARTICLES
     return False
+
+
+def direct_cpu_call(replay):
+    """A zero-argument callable that runs a recorded CPU launch (``replay``, a ``wp.Launch``'s bound
+    ``launch``) by calling its compiled entry point with an argument block packed once.
+
+    ``wp.Launch.launch`` on the CPU packs its arguments into a fresh ctypes struct every call:
+    about 5 us plus ~0.5 us per parameter (15 us for the fused kernel's 20), where the call itself
+    is under 1 us. The struct is packed here the way Warp's ``invoke`` packs it, from the same
+    recorded values, so the kernel sees the same arguments. Where this Warp lays a launch out
+    otherwise (no ``hooks.forward``, tiles, an adjoint), the recorded launch is returned as it is.
+    """
+    command = getattr(replay, "__self__", None)
+    try:
+        params = command.params
+        forward = command.hooks.forward
+        arguments = command.kernel.adj.args
+        if command.adjoint or command.block_dim > 1 or not forward or len(params) != len(arguments) + 1:
+            return replay
+        fields = [(argument.label, type(value)) for argument, value in zip(arguments, params[1:], strict=True)]
+        block = type("ArgsStruct", (ctypes.Structure,), {"_fields_": fields})()
+        for (name, _kind), value in zip(fields, params[1:], strict=True):
+            setattr(block, name, value)
+    except (AttributeError, TypeError):
+        return replay
+    bounds, pointer = ctypes.byref(params[0]), ctypes.byref(block)
+
+    def call():
+        forward(bounds, pointer)
+
+    call.keep = (command, block)  # the launch holds the arrays the block points at
+    return call
