@@ -101,8 +101,9 @@ def test_a_frame_without_contact_is_one_launch():
     assert sim.solver.fused.launches == len(calls) and sim.solver.fused.stops == 0
     # and that launch calls the kernel's entry point itself (direct_cpu_call), not wp.Launch.launch's
     # per-call packing (15 us): if this Warp lays launches out otherwise, the fallback is slower
-    (launch,) = sim.solver.fused._launches.values()
-    assert getattr(launch, "__self__", None) is None and launch.keep
+    launches = list(sim.solver.fused._launches.values())
+    assert len(launches) == 2  # one a -> b, one b -> a (after an odd call)
+    assert all(getattr(launch, "__self__", None) is None and launch.keep for launch in launches)
 
 
 def test_solver_step_alone_matches_the_plan():
