@@ -103,11 +103,12 @@ def cloth_spec(name: str, scene: str, self_collision: bool) -> ClothSpec:
 
 
 class Ours:
-    """warp-cloth: symplectic Euler, dt 1 ms, strain limiting (the default), self-collision as asked."""
+    """warp-cloth: symplectic Euler, dt 1 ms, strain limiting (the default), self-collision as asked; ``fused``:
+    the Simulator's fused_steps (None: auto, the library's default)."""
 
     name = "warp_cloth"
 
-    def __init__(self, spec: ClothSpec, worlds: int, device: str):
+    def __init__(self, spec: ClothSpec, worlds: int, device: str, fused: bool | None = None):
         cloth = spec.cloth()
         if spec.scene == "hang":
             scene = wc.Scene(cloth).pin(spec.pinned())
@@ -118,7 +119,7 @@ class Ours:
         self.masses = np.asarray(cloth.masses, dtype=np.float64)
         self.masses[spec.pinned()] = 0.0  # a pin does no work: leave it out of the energy bound
         self.sim = wc.Simulator([scene] * worlds, dt=1e-3, integrator="symplectic_euler", device=device,
-                                self_collision=spec.self_collision)
+                                self_collision=spec.self_collision, fused_steps=fused)
 
     def step(self, steps: int) -> None:
         self.sim.step(steps)

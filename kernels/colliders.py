@@ -129,29 +129,24 @@ def tangential_part(u: wp.vec3, n: wp.vec3):
     return u - wp.dot(u, n) * n
 
 
-@wp.kernel
-def collide_with_colliders(
-    # Model:
+@wp.func
+def collide_particle(
     model: ParticleModel,
     colliders: Colliders,
-    # State in:
-    pose: wp.array(dtype=wp.transform),  # each collider's pose at the end of the substep (state_out's)
-    # Control:
+    pose: wp.array(dtype=wp.transform),
     control: ControlInputs,
     linear_velocity: wp.array(dtype=wp.vec3),
     angular_velocity: wp.array(dtype=wp.vec3),
-    # In:
     dt: float,
-    # State out:
     x: wp.array(dtype=wp.vec3),
     v: wp.array(dtype=wp.vec3),
+    p: int,
 ):
-    """Project each free particle out of every collider (particle radius model.contact_radius).
+    """Project free particle p out of every collider (particle radius model.contact_radius).
 
     Friction acts on the position too: the tangential velocity it removes is also taken off this
     step's displacement, so a particle that sticks does not creep downhill by g sin(theta) dt^2 a step.
     """
-    p = wp.tid()
     if control.inv_mass[p] == 0.0:
         return
     xp = x[p]
@@ -178,6 +173,46 @@ def collide_with_colliders(
 
 
 @wp.kernel
+def collide_with_colliders(
+    # Model:
+    model: ParticleModel,
+    colliders: Colliders,
+    # State in:
+    pose: wp.array(dtype=wp.transform),  # each collider's pose at the end of the substep (state_out's)
+    # Control:
+    control: ControlInputs,
+    linear_velocity: wp.array(dtype=wp.vec3),
+    angular_velocity: wp.array(dtype=wp.vec3),
+    # In:
+    dt: float,
+    # State out:
+    x: wp.array(dtype=wp.vec3),
+    v: wp.array(dtype=wp.vec3),
+):
+    """``collide_particle`` for particle p (one thread each; also run by ``fused_step``)."""
+    collide_particle(model, colliders, pose, control, linear_velocity, angular_velocity, dt, x, v, wp.tid())
+
+
+@wp.func
+def advance_pose(
+    pose_in: wp.array(dtype=wp.transform),
+    linear_velocity: wp.array(dtype=wp.vec3),
+    angular_velocity: wp.array(dtype=wp.vec3),
+    dt: float,
+    pose_out: wp.array(dtype=wp.transform),
+    c: int,
+):
+    """Move collider c by its twist over one substep (zero twist carries the pose bit-exact)."""
+    pose = pose_in[c]
+    omega = angular_velocity[c]
+    position = wp.transform_get_translation(pose) + linear_velocity[c] * dt
+    rotation = wp.transform_get_rotation(pose)
+    if wp.length(omega) > 0.0:
+        rotation = wp.normalize(rotation + 0.5 * dt * wp.quat(omega[0], omega[1], omega[2], 0.0) * rotation)
+    pose_out[c] = wp.transform(position, rotation)
+
+
+@wp.kernel
 def advance_collider_poses(
     # State in:
     pose_in: wp.array(dtype=wp.transform),
@@ -189,12 +224,5 @@ def advance_collider_poses(
     # State out:
     pose_out: wp.array(dtype=wp.transform),
 ):
-    """Move each collider by its twist over one substep (zero twist carries the pose bit-exact)."""
-    c = wp.tid()
-    pose = pose_in[c]
-    omega = angular_velocity[c]
-    position = wp.transform_get_translation(pose) + linear_velocity[c] * dt
-    rotation = wp.transform_get_rotation(pose)
-    if wp.length(omega) > 0.0:
-        rotation = wp.normalize(rotation + 0.5 * dt * wp.quat(omega[0], omega[1], omega[2], 0.0) * rotation)
-    pose_out[c] = wp.transform(position, rotation)
+    """``advance_pose`` for collider c (one thread each)."""
+    advance_pose(pose_in, linear_velocity, angular_velocity, dt, pose_out, wp.tid())

@@ -10,7 +10,9 @@ result is the same to the bit:
 3. self-contact through the neighbour lists: ``neighbours.check_particle`` for every particle
    (``neighbour_check``), then ``neighbours.listed_contact`` (``self_contact_listed``) and
    ``self_contact.apply_contact`` (``apply_self_contact``) for every particle in index order, as the
-   CPU runs those launches' threads.
+   CPU runs those launches' threads;
+4. colliders: ``colliders.advance_pose`` for each collider if any moves (``advance_collider_poses``),
+   then ``colliders.collide_particle`` for every particle (``collide_with_colliders``);
 
 and repeats them ``requested[0]`` times, reading state a and writing b, then back. A rebuild of the
 neighbour lists (hash table, lists) stays on the host: when the check raises the rebuild flag, the
@@ -23,6 +25,7 @@ from typing import Any
 
 import warp as wp
 
+from .colliders import Colliders, advance_pose, collide_particle
 from .forces import CsrSprings, LatticeSprings, PackedCsrSprings
 from .hashing import SpatialHash
 from .integrate import euler_serial_lattice_pass, euler_serial_rows_pass
@@ -32,7 +35,7 @@ from .particles import ControlInputs, ParticleModel
 from .self_contact import SelfContact, apply_contact
 from .strain_limit import limit_strain_pass
 
-__all__ = ["FusedContact", "fused_euler_steps", "launch_fused_steps"]
+__all__ = ["FusedColliders", "FusedContact", "fused_euler_steps", "launch_fused_steps"]
 
 # Forward simulation only: no adjoint code, which halves compile time.
 wp.set_module_options({"enable_backward": False})
@@ -54,6 +57,22 @@ class FusedContact:
     dx: wp.array(dtype=wp.vec3)
     dv: wp.array(dtype=wp.vec3)
     count: wp.array(dtype=float)
+
+
+@wp.struct
+class FusedColliders:
+    """The scene's colliders as the fused step runs them (``enabled`` 0: none; the other fields are then unread).
+
+    moving: 1 if some collider moves (its pose is advanced each step, as ``advance_collider_poses``);
+    count: colliders in all worlds; linear_velocity, angular_velocity: Control's twists this frame.
+    """
+
+    enabled: int
+    moving: int
+    count: int
+    colliders: Colliders
+    linear_velocity: wp.array(dtype=wp.vec3)
+    angular_velocity: wp.array(dtype=wp.vec3)
 
 
 @wp.func
@@ -117,6 +136,7 @@ def fused_step(
     limit_indices: wp.array(dtype=wp.vec2i),
     limit_rest_length: wp.array(dtype=float),
     self_contact: FusedContact,
+    obstacles: FusedColliders,
     control: ControlInputs,
     dt: float,
     inv_dt: float,
@@ -128,8 +148,10 @@ def fused_step(
     x_predicted: wp.array(dtype=wp.vec3),
     x_in: wp.array(dtype=wp.vec3),
     v_in: wp.array(dtype=wp.vec3),
+    pose_in: wp.array(dtype=wp.transform),
     x_out: wp.array(dtype=wp.vec3),
     v_out: wp.array(dtype=wp.vec3),
+    pose_out: wp.array(dtype=wp.transform),
 ):
     """One step from (x_in, v_in) into (x_out, v_out): 1 if it stopped before self-contact (to rebuild), else 0."""
     euler_pass(springs, particles, x_in, v_in, control, dt, use_old_velocity, force_accumulator, x_out, v_out)
@@ -154,6 +176,16 @@ def fused_step(
         while i < count:
             apply_contact(self_contact.dx, self_contact.dv, self_contact.count, x_out, v_out, i)
             i += 1
+    if obstacles.enabled != 0:
+        c = int(0)
+        while c < obstacles.count and obstacles.moving != 0:
+            advance_pose(pose_in, obstacles.linear_velocity, obstacles.angular_velocity, dt, pose_out, c)
+            c += 1
+        p = int(0)
+        while p < x_out.shape[0]:
+            collide_particle(particles, obstacles.colliders, pose_out, control, obstacles.linear_velocity,
+                             obstacles.angular_velocity, dt, x_out, v_out, p)
+            p += 1
     return 0
 
 
@@ -164,8 +196,9 @@ def fused_euler_steps(
     particles: ParticleModel,
     limit_indices: wp.array(dtype=wp.vec2i),
     limit_rest_length: wp.array(dtype=float),
-    # Control:
+    # Control: (and the colliders' twists, in obstacles)
     control: ControlInputs,
+    obstacles: FusedColliders,
     # In:
     dt: float,
     inv_dt: float,
@@ -178,11 +211,13 @@ def fused_euler_steps(
     force_accumulator: wp.array(dtype=wp.vec3),
     x_predicted: wp.array(dtype=wp.vec3),
     self_contact: FusedContact,
-    # State out: both buffers; step 1 reads a and writes b, step 2 reads b and writes a, ...
+    # State out: both buffers (collider poses: None without colliders); step 1 reads a and writes b, then back
     x_a: wp.array(dtype=wp.vec3),
     v_a: wp.array(dtype=wp.vec3),
+    pose_a: wp.array(dtype=wp.transform),
     x_b: wp.array(dtype=wp.vec3),
     v_b: wp.array(dtype=wp.vec3),
+    pose_b: wp.array(dtype=wp.transform),
     # Out:
     progress: wp.array(dtype=int),  # [2]: steps begun; 1 if the last stopped before self-contact, else 0
 ):
@@ -191,15 +226,15 @@ def fused_euler_steps(
     done = int(0)
     stopped = int(0)
     while done < steps:
-        stopped = fused_step(springs, particles, limit_indices, limit_rest_length, self_contact, control, dt, inv_dt,
-                             use_old_velocity, max_stretch, limit_count, limit_iterations, force_accumulator,
-                             x_predicted, x_a, v_a, x_b, v_b)
+        stopped = fused_step(springs, particles, limit_indices, limit_rest_length, self_contact, obstacles, control, dt,
+                             inv_dt, use_old_velocity, max_stretch, limit_count, limit_iterations, force_accumulator,
+                             x_predicted, x_a, v_a, pose_a, x_b, v_b, pose_b)
         done += 1
         if stopped != 0 or done == steps:
             break
-        stopped = fused_step(springs, particles, limit_indices, limit_rest_length, self_contact, control, dt, inv_dt,
-                             use_old_velocity, max_stretch, limit_count, limit_iterations, force_accumulator,
-                             x_predicted, x_b, v_b, x_a, v_a)
+        stopped = fused_step(springs, particles, limit_indices, limit_rest_length, self_contact, obstacles, control, dt,
+                             inv_dt, use_old_velocity, max_stretch, limit_count, limit_iterations, force_accumulator,
+                             x_predicted, x_b, v_b, pose_b, x_a, v_a, pose_a)
         done += 1
         if stopped != 0:
             break
@@ -212,16 +247,19 @@ for _springs in (LatticeSprings, PackedCsrSprings, CsrSprings):
 
 
 def launch_fused_steps(springs, particles: ParticleModel, limit_indices: wp.array, limit_rest_length: wp.array,
-                       control: ControlInputs, dt: float, use_old_velocity: int, max_stretch: float,
-                       limit_count: int, limit_iterations: int, requested: wp.array, force_accumulator: wp.array,
-                       x_predicted: wp.array, self_contact: FusedContact, x_a: wp.array, v_a: wp.array,
-                       x_b: wp.array, v_b: wp.array, progress: wp.array, *, record: bool = False):
+                       control: ControlInputs, obstacles: FusedColliders, dt: float, use_old_velocity: int,
+                       max_stretch: float, limit_count: int, limit_iterations: int, requested: wp.array,
+                       force_accumulator: wp.array, x_predicted: wp.array, self_contact: FusedContact, state_a,
+                       state_b, progress: wp.array, *, record: bool = False):
     """Launch ``fused_euler_steps`` (dim 1); with ``record``, return the recorded launch (a zero-argument callable).
 
     springs: ``LatticeSprings`` or the forward rows (``PackedCsrSprings`` or ``CsrSprings``). dt [s]:
     the step; 1/dt is computed here as the unfused strain limiter computes it. requested: int [1],
-    read at each launch; progress: int [2], written. x_*, v_*: [particle_count] vec3, m and m/s.
+    read at each launch; progress: int [2], written. state_a, state_b: the two States (``x``, ``v``:
+    [particle_count] vec3, m and m/s; ``collider_pose``: [collider_count] transforms or None).
     """
-    inputs = [springs, particles, limit_indices, limit_rest_length, control, dt, 1.0 / dt, use_old_velocity,
-              max_stretch, limit_count, limit_iterations, requested, force_accumulator, x_predicted, self_contact]
-    return launch(fused_euler_steps, 1, inputs, [x_a, v_a, x_b, v_b, progress], x_a.device, record)
+    inputs = [springs, particles, limit_indices, limit_rest_length, control, obstacles, dt, 1.0 / dt,
+              use_old_velocity, max_stretch, limit_count, limit_iterations, requested, force_accumulator,
+              x_predicted, self_contact]
+    outputs = [state_a.x, state_a.v, state_a.collider_pose, state_b.x, state_b.v, state_b.collider_pose, progress]
+    return launch(fused_euler_steps, 1, inputs, outputs, state_a.x.device, record)

@@ -10,8 +10,9 @@ GPU's way; generic over ``LatticeSprings`` and ``CsrSprings``) and the serial pa
 visiting particles in index order, each spring evaluated once, the CPU's way):
 ``integrate_euler_serial`` for CSR rows (``CsrSprings`` or ``PackedCsrSprings``) and
 ``integrate_euler_serial_lattice`` for a lattice, which carries the neighbours it has read along
-a row. Pinned particles (inverse mass 0) move with their pin velocity. ``integrate_euler``
-launches the one asked for.
+a row (their bodies are the funcs ``euler_serial_rows_pass`` and ``euler_serial_lattice_pass``,
+which ``fused_step`` runs too). Pinned particles (inverse mass 0) move with their pin velocity.
+``integrate_euler`` launches the one asked for.
 """
 
 from typing import Any

@@ -33,12 +33,27 @@ def _crumple(sim, _top):
     sim.set_velocities(rng.normal(0.0, 1.0, (sim.model.particle_count, 3)))
 
 
+def _sweep(t):
+    """A pose [4x4] moving at 0.5 m/s along y, through the hung cloth's middle."""
+    pose = np.eye(4)
+    pose[:3, 3] = (0.14, -0.1 + 0.5 * t, 0.3)
+    return pose
+
+
 def _scenes():
     """name -> (scenes, setup(sim, top) or None, Simulator options, calls of step(n)); each small."""
     hung, _ = _hung()
     windy, _ = _hung(nx=7, ny=5, wind=(0.5, 1.0, 0.0), ground=True, ground_height=0.33)
     flat = wc.Scene(wc.Cloth.grid(nx=9, ny=7, spacing=0.03, origin=(0.0, 0.0, 0.03)), wind=(0.3, 0.0, 0.0))
+    boxed = wc.Scene(wc.Cloth.grid(nx=8, ny=8, spacing=0.03, origin=(-0.105, -0.105, 0.06)),
+                     colliders=[wc.colliders.Box(center=(0.0, 0.0, 0.02), half_extents=(0.06, 0.06, 0.02))])
+    swept, _ = _hung()
+    swept.add_collider(wc.colliders.Sphere(center=(0.0, 0.0, 0.0), radius=0.05, trajectory=_sweep))
     return {
+        # dropped on a box: the collider pass, with self-contact as it drapes
+        "box": ([boxed], None, {"self_collision": True, "collision_thickness": 0.01}, [33] * 6),
+        # a sphere moving through the hung cloth (Simulator.run moves it frame by frame: poses advance each step)
+        "sphere": ([swept], None, {}, "run"),
         # the strain limiter holds the hung cloth (tau 0.1, 8 sweeps): off, it would sag further
         "hang": ([hung], None, {}, [33, 33, 1, 0, 7, 26]),
         # pins moving, folds into itself: listed contact, several rebuilds (launches stop and go on)
@@ -59,8 +74,11 @@ def _run(name, fused, **changes):
     sim = wc.Simulator(scenes, dt=DT, device="cpu", fused_steps=fused, **{**options, **changes})
     if setup is not None:
         setup(sim, _hung()[1])
-    for n in calls:
-        sim.step(n)
+    if calls == "run":
+        sim.run(0.25, fps=30.0)
+    else:
+        for n in calls:
+            sim.step(n)
     return sim
 
 
@@ -68,7 +86,7 @@ def _run(name, fused, **changes):
 def test_fused_steps_give_the_recorded_plans_results_to_the_bit(name):
     fused, plain = _run(name, True), _run(name, False)
     assert fused.solver.fused is not None and plain.solver.fused is None
-    assert fused.steps == plain.steps == sum(SCENES[name][3])
+    assert fused.steps == plain.steps > 60
     np.testing.assert_array_equal(fused.positions(), plain.positions())
     np.testing.assert_array_equal(fused.velocities(), plain.velocities())
     moved = np.abs(plain.positions() - np.concatenate([s.cloth.positions for s in SCENES[name][0]])).max()
@@ -79,10 +97,27 @@ def test_fused_steps_give_the_recorded_plans_results_to_the_bit(name):
     ("hang", {"strain_limit": None}),  # the limiter's sweeps and velocity correction
     ("squeeze", {"self_collision": False}),  # the listed contact and its apply
     ("crumple", {"self_collision": False}),
+    ("box", {"self_collision": False}),
 ])
 def test_each_scene_needs_the_pass_it_checks(name, change):
     """Without the pass the results differ, so equality above would catch a fused step that skipped it."""
     assert not np.array_equal(_run(name, False).positions(), _run(name, False, **change).positions())
+
+
+def test_the_collider_scenes_touch_their_colliders():
+    """Without its collider each scene ends elsewhere: the fused collider pass is checked by the equality above."""
+    for name in ("box", "sphere"):
+        scenes, _, options, calls = SCENES[name]
+        bare = [wc.Scene(scene.cloth) for scene in scenes]
+        for scene, copy in zip(scenes, bare, strict=True):
+            if len(scene.pinned):
+                copy.pin(scene.pinned)
+        without = wc.Simulator(bare, dt=DT, device="cpu", fused_steps=False, **options)
+        if calls == "run":
+            without.run(0.25, fps=30.0)
+        else:
+            without.step(sum(calls))
+        assert np.abs(_run(name, False).positions() - without.positions()).max() > 0.01, name
 
 
 def test_contact_scenes_stop_for_rebuilds_and_go_on():
@@ -132,7 +167,7 @@ def test_auto_fuses_small_cpu_cloths_it_can_run(monkeypatch):
                     {"self_collision": True, "self_collision_iterations": 2}, {"integrator": "rk4"}):
         assert getattr(wc.Simulator(scene, device="cpu", **options).solver, "fused", None) is None, options
     boxed = wc.Scene(scene.cloth, colliders=[wc.colliders.Box(center=(0, 0, 0), half_extents=(0.1, 0.1, 0.1))])
-    assert wc.Simulator(boxed, device="cpu").solver.fused is None
+    assert wc.Simulator(boxed, device="cpu").solver.fused is not None  # colliders run fused too
 
 
 @pytest.mark.parametrize(("options", "text"), [

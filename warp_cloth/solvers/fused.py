@@ -8,8 +8,8 @@ stops early only where the self-contact lists must be rebuilt; that step's conta
 as recorded (rebuild included) and a launch goes on with the rest.
 
 It applies to symplectic and explicit Euler with the serial spring pass on the CPU, strain limiting
-on or off, self-contact through neighbour lists in one iteration, and no colliders; anything else
-runs the recorded plan.
+on or off, self-contact through neighbour lists in one iteration, colliders (still or moving);
+anything else runs the recorded plan.
 """
 
 from __future__ import annotations
@@ -40,11 +40,9 @@ def unfusable(solver) -> str | None:
     if not getattr(solver, "serial", False) or getattr(solver, "tiles", False):
         return "needs the serial spring pass (serial=None or True, spring_kernel other than 'lattice_tiles')"
     if contacts is not None:
-        if model.colliders is not None:
-            return "does not run colliders (a scene with colliders runs the recorded plan)"
-        if contacts.lists is None:
+        if contacts.self_collision and contacts.lists is None:
             return "needs self-contact through neighbour lists (not the BVH triangle search)"
-        if contacts.iterations != 1:
+        if contacts.self_collision and contacts.iterations != 1:
             return "runs one self-contact iteration a step (self_collision_iterations=1)"
     return None
 
@@ -67,8 +65,15 @@ class FusedSteps:
         self._x_predicted = solver._x_predicted if solver._x_predicted is not None else solver._scratch()
         self._contact = fused_step.FusedContact()
         self._contact.enabled = 0
+        self._obstacles = fused_step.FusedColliders()
+        self._obstacles.enabled = 0
+        if model.colliders is not None:
+            self._obstacles.enabled = 1
+            self._obstacles.moving = int(bool(model.colliders_moving))
+            self._obstacles.count = model.collider_count
+            self._obstacles.colliders = model.colliders
         contacts = solver.contacts
-        if contacts is not None:
+        if contacts is not None and contacts.self_collision:
             self._contact.enabled = 1
             self._contact.contact = contacts.contact
             self._contact.table = contacts.grid.table
@@ -92,12 +97,19 @@ class FusedSteps:
             solver, model = self.solver, self.solver.model
             springs = solver._forward_rows if solver._forward_rows is not None else solver._springs()
             limiting = solver._limiting
+            obstacles = self._obstacles
+            if obstacles.enabled:  # a struct per Control: the twists are the Control's arrays
+                obstacles = fused_step.FusedColliders()
+                for name in ("enabled", "moving", "count", "colliders"):
+                    setattr(obstacles, name, getattr(self._obstacles, name))
+                obstacles.linear_velocity = control.collider_linear_velocity
+                obstacles.angular_velocity = control.collider_angular_velocity
             launch = self._launches[key] = direct_cpu_call(fused_step.launch_fused_steps(
-                springs, model.particles, model.limit_indices, model.limit_rest_length, control.inputs, dt,
-                solver._use_old_velocity, 1.0 + solver.strain_limit if limiting else 1.0,
+                springs, model.particles, model.limit_indices, model.limit_rest_length, control.inputs, obstacles,
+                dt, solver._use_old_velocity, 1.0 + solver.strain_limit if limiting else 1.0,
                 model.limit_count if limiting else 0, solver.strain_limit_iterations, self._requested,
-                solver._force_accumulator, self._x_predicted, self._contact, state_a.x, state_a.v, state_b.x,
-                state_b.v, self._progress, record=True))
+                solver._force_accumulator, self._x_predicted, self._contact, state_a, state_b, self._progress,
+                record=True))
         return launch
 
     def _contact_plan(self, state_in: State, state_out: State, control: Control, dt: float) -> list:
