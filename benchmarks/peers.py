@@ -11,14 +11,16 @@ docstring; in short: the shell's Young's modulus is the one whose hung cloth set
 our dampers as the flex's edge damping, our air drag as each vertex's joint damping, no Rayleigh damping
 (MuJoCo applies it explicitly and our springs' d/k makes it diverge), MuJoCo's semi-implicit "Euler".
 
-Every repeat times ``--steps`` steps of ours and then of each peer (so each ratio comes from one stretch of
-the machine's load) and then checks each for instability (MuJoCo's reset warning, non-finite values,
-kinetic energy above what gravity released): an unstable run is reported with its reason and not timed
-further, never counted as a rate. Printed: world-steps/s, the median ratio ours/peer and its spread (min..max
-over repeats), and how far the hung shapes are apart after ``--settle`` s (max and RMS over particles matched
-by rest position, and each side's lowest point). Results: ``--out``/peers_<device>.{csv,json}.
+Every repeat times ``--steps`` steps of ours and then of each peer (in one call each, or in calls of
+``--chunk`` steps; so each ratio comes from one stretch of the machine's load) and then checks each for
+instability (MuJoCo's reset warning, non-finite values, kinetic energy above what gravity released): an
+unstable run is reported with its reason and not timed further, never counted as a rate. Printed:
+world-steps/s, the median ratio ours/peer and its spread (min..max over repeats), and how far the hung
+shapes are apart after ``--settle`` s (max and RMS over particles matched by rest position, and each
+side's lowest point). Results: ``--out``/peers_<device>.{csv,json}.
 
     python benchmarks/peers.py --peer mujoco --device cpu --repeats 5
+    python benchmarks/peers.py --peer mujoco --cloths paper --chunk 33 --fused off   # frames, unfused
     python benchmarks/peers.py --peer mujoco_warp newton_vbd --device cuda --worlds 1 32 512 4096
 """
 
@@ -48,10 +50,13 @@ def make_peer(name: str, spec, worlds: int, device: str, stretch: str):
     return {"mujoco_warp": MuJoCoWarp, "newton_vbd": NewtonVBD}[name](spec, worlds, device, stretch)
 
 
-def timed(runner, steps: int, clock) -> float:
+def timed(runner, steps: int, clock, chunk: int | None = None) -> float:
+    """Seconds for ``steps`` steps, in calls of ``chunk`` steps (None: one call)."""
     runner.synchronize()
+    calls, size = (1, steps) if not chunk else (max(1, steps // chunk), chunk)
     start = clock()
-    runner.step(steps)
+    for _ in range(calls):
+        runner.step(size)
     runner.synchronize()
     return clock() - start
 
@@ -68,11 +73,17 @@ def hung_apart(spec, ours, peer) -> dict:
 
 
 def compare(spec, peer_names, worlds: int, device: str, steps: int, repeats: int, settle: float,
-            clock=time.perf_counter, stretch: str = "matched") -> list:
-    """Rows (dicts) of one cloth, scene and world count: ours first, then each peer."""
+            clock=time.perf_counter, stretch: str = "matched", chunk: int | None = None, fused=None) -> list:
+    """Rows (dicts) of one cloth, scene and world count: ours first, then each peer. chunk: each runner steps
+    in calls of this many steps (None: all ``steps`` in one call); fused: our fused_steps option."""
     base = {"cloth": spec.label, "spacing_m": spec.spacing, "scene": spec.scene,
             "self_collision": spec.self_collision, "worlds": worlds, "device": device}
-    runners, rows = [Ours(spec, worlds, device)], []
+    if chunk:
+        steps = max(1, steps // chunk) * chunk
+        base["chunk"] = chunk
+    if fused is not None:
+        base["fused_steps"] = fused
+    runners, rows = [Ours(spec, worlds, device, fused=fused)], []
     for name in peer_names:
         try:
             runners.append(make_peer(name, spec, worlds, device, stretch))
@@ -99,7 +110,7 @@ def compare(spec, peer_names, worlds: int, device: str, steps: int, repeats: int
         for runner in runners:
             if runner.name in unstable:
                 continue
-            times[runner.name].append(timed(runner, steps, clock))
+            times[runner.name].append(timed(runner, steps, clock, chunk))
             if reason := runner.unstable():  # checked outside the timing
                 unstable[runner.name] = f"{reason} (by step {warm + (repeat + 2) * steps})"
     if spec.scene == "hang" and settle > 0:
@@ -170,6 +181,11 @@ def main(argv=None) -> int:
     parser.add_argument("--self-collision", nargs="+", default=["off", "on"], choices=["off", "on"])
     parser.add_argument("--steps", type=int, default=500, help="steps per timed repeat")
     parser.add_argument("--repeats", type=int, default=5)
+    parser.add_argument("--chunk", type=int, default=None,
+                        help="every runner steps in calls of this many steps (33: a 30 fps frame at dt 1 ms, as "
+                             "Simulator.run calls it); default: all --steps in one call")
+    parser.add_argument("--fused", choices=["auto", "on", "off"], default="auto",
+                        help="our fused_steps option (on the CPU: a call's steps in one launch; auto: small cloths)")
     parser.add_argument("--settle", type=float, default=5.0,  # rounded to whole --steps
                         help="seconds hung after the timing before comparing the shapes (the flex settles in ~4 s); "
                              "only at the first of --worlds")
@@ -218,7 +234,8 @@ def main(argv=None) -> int:
         spec = cloth_spec(name, scene, self_collision == "on")
         settle = args.settle if worlds == args.worlds[0] else 0.0  # the shape does not depend on W
         rows += compare(spec, args.peer, worlds, args.device, args.steps, args.repeats, settle,
-                        CLOCKS[clock_name], args.flex_stretch)
+                        CLOCKS[clock_name], args.flex_stretch, args.chunk,
+                        {"auto": None, "on": True, "off": False}[args.fused])
         machine["load_average_at_end"] = [round(v, 2) for v in os.getloadavg()]
         write_results(args.out, f"peers_{device_tag}", rows, machine)
     print(table(rows), flush=True)

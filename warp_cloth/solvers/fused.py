@@ -25,8 +25,13 @@ from .base import _Identity, _record
 
 __all__ = ["FUSED_MAX_PARTICLES", "FusedSteps", "check_fused", "direct_cpu_call", "unfusable"]
 
-# fused=None ("auto") fuses cloths up to this many particles (all worlds together). Measured with
-# benchmarks/peers.py --fused-sweep (2-core CPU, Warp 1.20.1): see FusedSteps and benchmarks/RESULTS.md.
+# fused=None ("auto") fuses cloths up to this many particles (all worlds together): where it was measured
+# faster. Hung cloths, unfused time / fused time a step, in calls of step(1) and step(33), self-collision
+# off / on (benchmarks/peers_profile.py --fused-sweep, 5 paired repeats, thread CPU time, 2-core CPU under
+# load 9-11, Warp 1.20.1, 2026-12-17; results/fused_sweep_cpu.json): 50 particles 1.90 / 2.92 and
+# 2.45 / 3.70; 400: 1.13 / 1.24, 1.16 / 1.26; 900: 1.04 / 1.07, 1.08 / 1.10; 4096: 1.01 / 1.01, 1.05 / 1.02;
+# 16384: 1.02 / 1.00, 1.03 / 1.01 (slowest repeat 1.00: the launches saved are lost in the arithmetic).
+# Beyond 4096 the plan, each pass its own launch, runs as fast and can be profiled stage by stage.
 FUSED_MAX_PARTICLES = 4096
 # Recorded launches kept: one per (state a, state b, control, dt) in use; more are dropped.
 MAX_LAUNCHES = 8
