@@ -71,12 +71,14 @@ def peer_cloth(scene: wc.Scene):
     )
 
 
-def measure(dim: int, device, frames: int, peer_module, kernel: str, repeats: int = 5) -> dict:
+def measure(dim: int, device, frames: int, peer_module, kernel: str, repeats: int = 5, fused=None) -> dict:
+    """One size and spring kernel; ``fused``: our fused_steps option (None: auto, the library's default)."""
     scene = benchmark_scene(dim)
     n = scene.cloth.particle_count
     frame_dt = 1.0 / FPS
     peer = peer_module.WpIntegrator(peer_cloth(scene), device)
-    ours = wc.Simulator(scene, dt=frame_dt / SUBSTEPS, strain_limit=None, device=device, spring_kernel=kernel)
+    ours = wc.Simulator(scene, dt=frame_dt / SUBSTEPS, strain_limit=None, device=device, spring_kernel=kernel,
+                        fused_steps=fused)
 
     def run_peer():
         for _ in range(frames):
@@ -95,6 +97,7 @@ def measure(dim: int, device, frames: int, peer_module, kernel: str, repeats: in
     work = n * SUBSTEPS * frames
     return {
         "dim": dim, "particles": n, "springs": ours.model.spring_count, "kernel": kernel,
+        "fused": getattr(ours.solver, "fused", None) is not None,
         "peer_particle_substeps_per_s": work / statistics.median(peer_times),
         "ours_particle_substeps_per_s": work / statistics.median(our_times),
         "ratio": statistics.median(ratios), "ratio_min": min(ratios), "ratio_max": max(ratios),
@@ -128,6 +131,8 @@ def main():
     parser.add_argument("--frames", type=int, default=10, help="frames per timed repeat")
     parser.add_argument("--repeats", type=int, default=5, help="timed repeats of each, alternated")
     parser.add_argument("--kernels", nargs="+", default=["lattice", "csr"], choices=["lattice", "csr"])
+    parser.add_argument("--fused", choices=["auto", "on", "off"], default="auto",
+                        help="our fused_steps option (CPU: a frame's substeps in one launch; auto: small cloths)")
     parser.add_argument("--out", default="bench_out")
     args = parser.parse_args()
     wp.config.quiet = True
@@ -147,7 +152,8 @@ def main():
     rows = []
     for dim in args.sizes:
         for kernel in args.kernels:
-            row = measure(dim, device, args.frames, peer_module, kernel, args.repeats)
+            row = measure(dim, device, args.frames, peer_module, kernel, args.repeats,
+                          {"auto": None, "on": True, "off": False}[args.fused])
             if floor:
                 row["fraction_of_floor"] = row["ours_particle_substeps_per_s"] / floor
             rows.append(row)
