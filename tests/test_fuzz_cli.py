@@ -151,7 +151,7 @@ OWN_FLAGS = [(c, f) for c, f, a in ALL if not hasattr(a, "key") and f != "--set"
 
 def test_every_value_flag_is_fuzzed():
     assert set(OWN_FLAGS) == set(OWN), "a flag with no bad values here, or one here that no longer exists"
-    assert len(OPTION_FLAGS) == 53 and {c for c, _, _ in OPTION_FLAGS} == {"run", "search"}
+    assert len(OPTION_FLAGS) == 55 and {c for c, _, _ in OPTION_FLAGS} == {"run", "search"}
 
 
 @pytest.fixture

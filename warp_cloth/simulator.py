@@ -341,6 +341,10 @@ class Simulator:
 
         needed = {"rk4": rk4, "implicit_euler": implicit, "xpbd": xpbd}.get(self.solver.integrator, integrate)
         modules = (needed, strain_limit, diagnostics) + self.contacts.kernel_modules
+        if getattr(self.solver, "fused", None) is not None:  # the fused CPU steps' own module
+            from .kernels import fused_step
+
+            modules += (fused_step,)
         compile_notice(modules, self.device)
         for module in modules:
             wp.load_module(module, device=self.device)
