@@ -119,7 +119,7 @@ class Ours:
         self.masses = np.asarray(cloth.masses, dtype=np.float64)
         self.masses[spec.pinned()] = 0.0  # a pin does no work: leave it out of the energy bound
         self.sim = wc.Simulator([scene] * worlds, dt=1e-3, integrator="symplectic_euler", device=device,
-                                self_collision=spec.self_collision, fused_steps=fused)
+                                self_collision=spec.self_collision, **({} if fused is None else {"fused_steps": fused}))
 
     def step(self, steps: int) -> None:
         self.sim.step(steps)
