@@ -179,3 +179,19 @@ def test_fused_true_is_refused_where_it_cannot_run(options, text):
     scene, _ = _hung()
     with pytest.raises(wc.ConfigurationError, match=f"fused_steps=True.*{text}"):
         wc.Simulator(scene, device="cpu", fused_steps=True, **options)
+
+
+def test_cuda_keeps_its_graph_path(device):
+    """On CUDA a frame stays one captured graph: auto does not fuse there, and True is refused."""
+    import warp as wp
+
+    scene, _ = _hung()
+    sim = wc.Simulator(scene, device=device)
+    if wp.get_device(device).is_cuda:
+        assert sim.solver.fused is None and sim._use_graph
+        with pytest.raises(wc.ConfigurationError, match="fused_steps=True runs on the CPU only"):
+            wc.Simulator(scene, device=device, fused_steps=True)
+    else:
+        assert sim.solver.fused is not None and not sim._use_graph
+    sim.step(33)
+    assert np.isfinite(sim.positions()).all()
