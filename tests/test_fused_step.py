@@ -138,7 +138,21 @@ def test_a_frame_without_contact_is_one_launch():
     # per-call packing (15 us): if this Warp lays launches out otherwise, the fallback is slower
     launches = list(sim.solver.fused._launches.values())
     assert len(launches) == 2  # one a -> b, one b -> a (after an odd call)
-    assert all(getattr(launch, "__self__", None) is None and launch.keep for launch in launches)
+    direct = [getattr(launch, "__self__", None) is None and bool(getattr(launch, "keep", None)) for launch in launches]
+    from warp_cloth.solvers.fused import direct_calls_verified
+
+    assert direct == [direct_calls_verified()] * 2  # a Warp it was not checked against takes the launch itself
+
+
+def test_a_warp_the_direct_call_was_not_checked_against_launches_normally_with_the_same_result(monkeypatch):
+    from warp_cloth.solvers import fused
+
+    direct = _run("squeeze", True)
+    monkeypatch.setattr(fused, "DIRECT_CALL_WARP_VERSIONS", ())
+    launched = _run("squeeze", True)
+    assert all(getattr(launch, "__self__", None) is not None for launch in launched.solver.fused._launches.values())
+    np.testing.assert_array_equal(launched.positions(), direct.positions())
+    np.testing.assert_array_equal(launched.velocities(), direct.velocities())
 
 
 def test_solver_step_alone_matches_the_plan():

@@ -172,6 +172,16 @@ def check_fused(solver, fused: bool | None) -> bool:
     return False
 
 
+# Warp versions whose CPU launch layout direct_cpu_call was checked against (struct fields in the kernel's argument
+# order, bounds first): another version takes wp.Launch.launch, slower by ~15 us a call, never a wrong layout.
+DIRECT_CALL_WARP_VERSIONS = ((1, 20),)
+
+
+def direct_calls_verified() -> bool:
+    """Whether this Warp's version is one direct_cpu_call was checked against."""
+    return tuple(int(part) for part in wp.__version__.split(".")[:2]) in DIRECT_CALL_WARP_VERSIONS
+
+
 def direct_cpu_call(replay):
     """A zero-argument callable that runs a recorded CPU launch (``replay``, a ``wp.Launch``'s bound
     ``launch``) by calling its compiled entry point with an argument block packed once.
@@ -182,6 +192,8 @@ def direct_cpu_call(replay):
     recorded values, so the kernel sees the same arguments. Where this Warp lays a launch out
     otherwise (no ``hooks.forward``, tiles, an adjoint), the recorded launch is returned as it is.
     """
+    if not direct_calls_verified():
+        return replay
     command = getattr(replay, "__self__", None)
     try:
         params = command.params
