@@ -19,8 +19,11 @@ BITS_PER_WORD = wp.constant(31)  # colour bits per int32 word of a particle's us
 
 @wp.kernel
 def first_fit_colours(
+    # In:
     pairs_by_priority: wp.array(dtype=wp.vec2i),
+    # Scratch:
     used: wp.array2d(dtype=wp.int32),
+    # Out:
     colors_by_priority: wp.array(dtype=wp.int32),
 ):
     """Launch with dim 1. pairs_by_priority (m,): the springs' two distinct particles, highest priority first
