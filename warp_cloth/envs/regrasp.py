@@ -79,25 +79,35 @@ class KeyPointRegrasp(LowestPoint):
     LowestPoint; a shirt or pants: one, which lets the garment hang long so its parts separate),
     while the grasps are not two targets the free picker goes to the highest target not yet held
     (a shirt's shoulder, a waist corner of pants) where the key points observation puts it, closes
-    there, checks what it took (a wrong particle is let go and the grasp tried again, up to
-    ``ATTEMPTS`` times), lifts it beside the other grasp, which lets go; then the second target the
-    same way, and the two are spread as LowestPoint does. Observations used: the key points (the
-    garment's named points, what a key point detector on the camera image estimates), the lowest
-    point (from the positions: the depth image seen from the side would give it) and which particle
-    each picker holds (the gripper's own sensing).
+    there, checks what it took (a wrong particle is let go and the grasp tried again), lifts it
+    beside the other grasp, which lets go; then the second target the same way, and the two are
+    spread as LowestPoint does. Observations used: the key points (the garment's named points, what
+    a key point detector on the camera image estimates), the lowest point (from the positions: the
+    depth image seen from the side would give it) and which particle each picker holds (the
+    gripper's own sensing).
+
+    Swinging: a grasp let go drops the garment onto the other, and it swings as a pendulum 0.1-0.3 m
+    a step (little damps it), too fast to catch. So a shirt's and pants' hand-overs are gentle
+    (``GENTLE[garment]``): the old grasp is first carried under the new one, the cloth between them
+    hanging straight, and let go there. The free picker aims where the key point will be a step
+    later (its last step's displacement added), and key point regrasps go on, ``ATTEMPTS`` in all,
+    while the episode has the steps left to hand over and spread. A grasp is kept within 1.5
+    spacings (in the flat garment) of its target (half a spacing, the other layer's twin only, was
+    tried: grasps on a swinging garment seldom land on the very particle, and it did worse). A
+    towel's hand-overs stay abrupt: its five lowest-point regrasps need the steps.
     """
 
     LOWEST: ClassVar[dict] = {"towel": 5, "shirt": 1, "pants": 1}
-    ATTEMPTS, WAIT_STEPS = 3, 8
+    GENTLE: ClassVar[dict] = {"towel": False, "shirt": True, "pants": True}
+    ATTEMPTS, WAIT_STEPS, PREDICT = 8, 8, True
 
     def script(self, w):
         hand = _Hands(self, w)
         yield from hand.pick_up()
         yield from hand.lowest_point_regrasps(self.LOWEST[self.env.task.garment])
-        for _ in range(2):  # at most two key point regrasps: one per target
-            if hand.holds_two_targets():
-                break
-            yield from hand.key_point_regrasp(self.ATTEMPTS)
+        attempts = self.ATTEMPTS
+        while not hand.holds_two_targets() and attempts > 0 and hand.has_time_to_regrasp():
+            attempts = yield from hand.key_point_regrasp(attempts)
         yield from hand.spread()
 
 
@@ -118,6 +128,7 @@ class _Hands:
         self.goal = env.pickers.position[w].copy()
         self.picks = np.zeros(2)
         self.holder, self.free = 0, 1
+        self.gentle = bool(getattr(policy, "GENTLE", {}).get(task.garment, False))
 
     def x(self) -> np.ndarray:
         return self.env.sim.positions(self.w).astype(np.float64)
@@ -150,13 +161,25 @@ class _Hands:
             yield self.action()
 
     def hand_over(self):
-        """Lift the free picker's new grasp beside the holder, let the holder go, settle; they swap roles."""
+        """Lift the free picker's new grasp beside the holder, let the holder go, settle; they swap roles.
+
+        Gentle (the policy's ``GENTLE[garment]``): before letting go, the holder's grasp is carried under
+        the new one, 0.9 x as far below it as the two points lie apart in the flat garment (the cloth
+        between them hanging straight), so the garment does not drop onto the new grasp and swing."""
         start = self.goal[self.free].copy()
         beside = np.array([-np.sign(self.goal[self.holder, 0]) * self.side, 0.0, self.top])  # across from it
         steps = self.policy.LIFT_STEPS
         for k in range(steps):
             self.goal[self.free] = start + (beside - start) * (k + 1) / steps
             yield self.action()
+        if self.gentle:
+            held = self.env.pickers.held[self.w]
+            apart = float(np.linalg.norm(self.flat[held[0]] - self.flat[held[1]])) if (held >= 0).all() else 0.0
+            start = self.goal[self.holder].copy()
+            under = beside - np.array([0.0, 0.0, min(0.9 * apart, self.top - 0.05)])
+            for k in range(steps):
+                self.goal[self.holder] = start + (under - start) * (k + 1) / steps
+                yield self.action()
         self.picks[self.holder] = 0.0
         yield self.action()
         for _ in range(self.policy.SETTLE_STEPS):
@@ -183,28 +206,43 @@ class _Hands:
                 break
             yield from self.hand_over()
 
+    def steps_left(self) -> int:
+        """Actions left in this world's episode."""
+        return int(self.env.max_episode_steps - self.env.elapsed[self.w])
+
+    def has_time_to_regrasp(self) -> bool:
+        """Whether a key point grasp (open, close) and a hand-over still leave the steps to spread."""
+        policy = self.policy
+        return self.steps_left() >= 2 + (2 + self.gentle) * policy.LIFT_STEPS + 2 * policy.SETTLE_STEPS + 1
+
     def key_point_regrasp(self, attempts: int):
         """The free picker takes the highest target the holder does not hold, at its key point: it goes there open,
         closes, and keeps the grasp only if it took a particle within ``tolerance`` of that target (else lets go
-        and tries again); then hands over, unless the two grasps are already two targets."""
+        and tries again, while ``attempts`` last and the episode has the steps to hand over and spread); then
+        hands over, unless the two grasps are already two targets. Returns the attempts left."""
         env, w, free = self.env, self.w, self.free
+        policy = self.policy
         holding = env.pickers.held[w, self.holder]
         wanted = [t for t in self.target_list
                   if holding < 0 or np.linalg.norm(self.flat[t] - self.flat[holding]) > 2 * self.tolerance]
         if not wanted:
-            return
-        for _attempt in range(attempts):
+            return 0
+        while attempts > 0 and self.has_time_to_regrasp():
+            attempts -= 1
             target = max(wanted, key=lambda t: self.x()[t, 2])
-            for _ in range(self.policy.WAIT_STEPS):  # a swinging key point moves more than a reach a step: wait
+            before = self.x()[target]
+            for _ in range(policy.WAIT_STEPS):  # a swinging key point moves more than a reach a step: wait a bit
                 before = self.x()[target]
                 yield self.action()
                 if np.linalg.norm(self.x()[target] - before) <= 0.5 * env.pickers.reach:
                     break
-            here = self.x()
-            self.goal[free], self.picks[free] = here[target], 0.0  # open, to where the key point is now
-            yield self.action()
-            self.goal[free], self.picks[free] = self.x()[target], 1.0  # close on it where it has swung to
-            yield self.action()
+            for pick in (0.0, 1.0):  # open, to where the key point will be; close on it there
+                here = self.x()[target]
+                ahead = here + (here - before) if policy.PREDICT else here
+                ahead[2] = max(ahead[2], 0.0)
+                before = here
+                self.goal[free], self.picks[free] = ahead, pick
+                yield self.action()
             took = env.pickers.held[w, free]
             if took >= 0 and np.linalg.norm(self.flat[took] - self.flat[target]) <= self.tolerance:
                 break
@@ -212,8 +250,9 @@ class _Hands:
             if took >= 0:  # a wrong particle: let it go
                 yield self.action()
         if env.pickers.held[w, free] < 0 or self.holds_two_targets():
-            return
+            return attempts
         yield from self.hand_over()
+        return attempts
 
     def spread(self):
         """Both grasps to the hang height, drawn apart along x to SPREAD x the flat distance of the targets nearest
