@@ -13,7 +13,9 @@ scripted baseline may); the targets test stands in for a corner detector.
 ``KeyPointRegrasp`` (Unfold, picker actions; the default): LowestPoint's pick-up and lowest-point
 regrasps (all five for a towel, one for a shirt or pants), then, while the grasps are not two
 targets, the free picker regrasps the highest target not held (a shirt's shoulder, a waist corner
-of pants) at its key point, waiting for a swinging point to come to rest first; then the spread.
+of pants) at its key point, aimed where the swinging point will be a step later; a shirt's and
+pants' hand-overs carry the old grasp under the new one before letting go, so the garment does not
+swing onto the new grasp; then the spread.
 
 ``LiftAndLay`` (Spread, picker actions): the held points are lifted to 1.1 x the garment's length
 and drawn apart to ``SPREAD`` x their flat distance, then swept down and back so the hanging garment
