@@ -12,7 +12,8 @@ gives the episodes, successes, the rate with its 95 % Wilson interval, the mean 
 performance and the wall time; the JSON file is rewritten (whole) after every batch (a row
 still running has ``"complete": false``), so a long run that is stopped keeps what it measured.
 ``--budget S`` stops starting new batches of a row after S seconds (the row then reports the
-episodes it did).
+episodes it did). An episode is (batch seed, world) at a given ``--envs``, so a row splits across
+processes: ``--seed 5 --episodes 50`` runs batches 5-9 of ``--seed 0 --episodes 100``, the same episodes.
 """
 
 from __future__ import annotations
