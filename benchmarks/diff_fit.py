@@ -131,7 +131,7 @@ def main(argv=None) -> None:
     parser.add_argument("--height", type=int, default=48)
     parser.add_argument("--frames", type=int, default=16)
     parser.add_argument("--duration", type=float, default=0.8)
-    parser.add_argument("--dt", type=float, default=2e-3)
+    parser.add_argument("--dt", type=float, default=1e-3, help="[s]; the truth's stable step is 1.7 ms")
     parser.add_argument("--tilt", type=float, default=RELEASE["tilt_deg"],
                         help="the top rows' release angle [deg] towards the camera")
     parser.add_argument("--curl", type=float, default=RELEASE["curl_deg"],
@@ -140,7 +140,9 @@ def main(argv=None) -> None:
                         help="the row below which the cloth starts curled")
     parser.add_argument("--no-fit", action="store_true", help="print the identifiability table only")
     parser.add_argument("--off", type=float, default=2.0)
-    parser.add_argument("--iterations", type=int, default=150)
+    parser.add_argument("--iterations", type=int, default=100, help="gradient runs per stage")
+    parser.add_argument("--horizons", type=float, nargs="*", default=[],
+                        help="the gradient fit's stages [s] before the whole duration (none: one stage)")
     parser.add_argument("--learning-rate", type=float, default=0.05)
     parser.add_argument("--starts", type=float, nargs="+", default=[1.0])
     parser.add_argument("--device", default="cpu")
@@ -174,9 +176,11 @@ def main(argv=None) -> None:
     begin = time.perf_counter()
     gradient = fit_material(make_scene, start, images, camera=camera, method="gradient", fields=FIELDS,
                             times=times, duration=args.duration, dt=args.dt, iterations=args.iterations,
-                            learning_rate=args.learning_rate, starts=args.starts, device=args.device)
+                            learning_rate=args.learning_rate, starts=args.starts, device=args.device,
+                            horizons=args.horizons or None)
     gradient_wall = time.perf_counter() - begin
-    gradient_seconds = (args.iterations + 1) * len(args.starts) * args.duration
+    stages = [h for h in args.horizons if h < args.duration] + [args.duration]
+    gradient_seconds = (args.iterations + 1) * len(args.starts) * sum(stages)
 
     # The grid search (one observation) sees the last image.
     begin = time.perf_counter()
@@ -203,7 +207,8 @@ def main(argv=None) -> None:
                               times=times, duration=args.duration, dt=args.dt, iterations=1, learning_rate=1e-9,
                               device=args.device).trials[0][1]
     print(f"the true material's depth loss: {truth_loss:.3g} m^2 (the surrogate's floor)")
-    print(f"gradient: {args.iterations} iterations x {len(args.starts)} start(s), final depth loss "
+    print(f"gradient: {args.iterations} iterations x {len(args.starts)} start(s) x stages to "
+          f"{', '.join(f'{h:g}' for h in stages)} s, final depth loss "
           f"{gradient.score:.3g} m^2 (RMS {np.sqrt(gradient.score) * 1e3:.2f} mm)")
 
 

@@ -65,6 +65,12 @@ def test_the_method_and_the_gradient_options_are_refused_by_name():
                          ({"method": "gradient", "edge_softness": 0.0}, "edge_softness"),
                          ({"method": "gradient", "initial_velocities": np.zeros((3, 3))}, "initial_velocities"),
                          ({"method": "gradient", "executor": "ray"}, "executor"),
+                         ({"horizons": (0.01,)}, "horizons"),  # a gradient-only option
+                         ({"method": "gradient", "horizons": (0.01,)}, "times"),  # nothing to cut without times
+                         ({"method": "gradient", "times": [0.01, 0.02], "horizons": (0.015, 0.01)}, "increase"),
+                         ({"method": "gradient", "times": [0.01, 0.02], "horizons": (0.03,)}, "horizons"),
+                         ({"method": "gradient", "times": [0.01, 0.02], "horizons": (0.005,)}, "horizons"),
+                         ({"method": "gradient", "times": [0.01, 0.02], "horizons": ()}, "horizons"),
                          ({"method": "gradient", "on_divergence": "raise"}, "on_divergence")):
         with pytest.raises(wc.ConfigurationError, match=word):
             fit_material(hung, TRUTH, images, **{**common, **kwargs})

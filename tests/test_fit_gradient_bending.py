@@ -5,7 +5,7 @@ benchmarks/diff_fit.py releases a cloth hung by two corners from a curl towards 
 change length only at second order, could not be told from the images (its fit ended 44 % off).
 Here a 5 x 4 version of that release, seen as six ray-cast depth images: d_bending's 5 % change must
 move the depth well above what it moves under the flat release, and a short gradient fit of it from
-2x off must land within 5 %.
+2x off (in two horizons: ``fit_material(horizons=...)``) must land within 5 %.
 """
 
 import dataclasses
@@ -21,7 +21,7 @@ from warp_cloth.vision import Camera, fit_material, render_depth
 sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "benchmarks"))
 import diff_fit  # (the benchmark's release and truth are what this test guards)
 
-DT, TIMES = 2e-3, [0.05 * (k + 1) for k in range(6)]
+DT, TIMES = 1e-3, [0.05 * (k + 1) for k in range(6)]
 CAMERA = Camera.looking_at(eye=(0.1, -0.45, 0.525), target=(0.1, 0.0, 0.525), width=40, height=30)
 CURLED = diff_fit.hung(5, 4, 0.05, **diff_fit.RELEASE)
 FLAT = diff_fit.hung(5, 4, 0.05, tilt_deg=30.0)  # round 4's release
@@ -59,15 +59,16 @@ def test_the_curled_release_starts_unstretched_keeps_off_the_limiter_and_makes_d
     _, largest = depth_images(CURLED, diff_fit.TRUTH)
     assert largest < 0.095  # the strain limiter (10 %) never acts on the true run: its derivative stays exact
     curled, flat = depth_change(CURLED, "d_bending"), depth_change(FLAT, "d_bending")
-    # Measured: 5.4e-11 m^2 curled, 6.9e-13 m^2 flat (the true material's surrogate loss is ~6e-10 m^2).
+    # Measured: 5.5e-11 m^2 curled, 7.8e-13 m^2 flat (the true material's surrogate loss is ~6e-10 m^2).
     assert curled > 2e-11
     assert curled > 30.0 * flat
 
 
-def test_a_gradient_fit_of_d_bending_from_twice_the_truth_lands_within_five_percent():
+def test_a_gradient_fit_of_d_bending_from_twice_the_truth_in_two_horizons_lands_within_five_percent():
     images, _ = depth_images(CURLED, diff_fit.TRUTH)
     start = dataclasses.replace(diff_fit.TRUTH, d_bending=2.0 * diff_fit.TRUTH.d_bending)
     result = fit_material(CURLED, start, images, camera=CAMERA, method="gradient", fields=("d_bending",),
-                          times=TIMES, duration=TIMES[-1], dt=DT, iterations=8, device="cpu")
+                          times=TIMES, duration=TIMES[-1], dt=DT, iterations=6, horizons=(0.15,), device="cpu")
     assert result.material.d_bending == pytest.approx(diff_fit.TRUTH.d_bending, rel=0.05)  # measured +0.2 %
     assert result.material.k_bending == diff_fit.TRUTH.k_bending
+    assert len(result.trials) == 2 * 7  # a stage over the first three images, then one over all six

@@ -129,7 +129,7 @@ def fit_material(make_scene, material, observed, *, camera: Camera | None = None
                  device=None, executor=None, batch_size: int | None = None, progress: bool = False,
                  method: str = "grid", fields=None, times=None, starts=None, iterations: int | None = None,
                  learning_rate: float | None = None, optimizer: str | None = None, initial_velocities=None,
-                 edge_softness: float | None = None, depth_temperature: float | None = None,
+                 edge_softness: float | None = None, depth_temperature: float | None = None, horizons=None,
                  **sim_options) -> MaterialFit:
     """Fit a material parameter so a simulation matches an observation of the cloth, all candidates in one batch.
 
@@ -158,7 +158,11 @@ def fit_material(make_scene, material, observed, *, camera: Camera | None = None
             ``learning_rate`` (log-parameter: Adam's first step, default 0.05; L-BFGS's largest first
             step, default 0.3), ``initial_velocities`` (n, 3)
             [m s^-1], ``edge_softness`` [px] and ``depth_temperature`` [m] (the render surrogate's,
-            ``wc.diff.DepthLoss``). Its sim_options: only strain_limit, strain_limit_iterations; no executor.
+            ``wc.diff.DepthLoss``), ``horizons`` (increasing times [s] below ``duration``: fit in stages,
+            stage i over the images at ``times`` up to horizons[i] and that long, then one over the whole
+            run, each from the last one's result, ``iterations`` runs each; for long swings, whose loss
+            has local minima a short one lacks; ``trials`` then lists every stage's runs). Its
+            sim_options: only strain_limit, strain_limit_iterations; no executor.
     Returns a MaterialFit: ``material``, ``scale`` (the last round's interpolated scale, or the best scale
     tried where that one scores better: the score is not quadratic near its minimum), the remaining
     ``score`` (Chamfer [m] or dissimilarity [%]), every trial (scale, score; inf for a scale that failed)
@@ -170,7 +174,8 @@ def fit_material(make_scene, material, observed, *, camera: Camera | None = None
     gradient_options = {"fields": fields, "times": times, "starts": starts, "iterations": iterations,
                         "learning_rate": learning_rate, "optimizer": optimizer,
                         "initial_velocities": initial_velocities,
-                        "edge_softness": edge_softness, "depth_temperature": depth_temperature}
+                        "edge_softness": edge_softness, "depth_temperature": depth_temperature,
+                        "horizons": horizons}
     if method == "grid":
         given = [name for name, value in gradient_options.items() if value is not None]
         if given:

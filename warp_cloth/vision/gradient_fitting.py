@@ -5,11 +5,17 @@ grid search does). The observation is compared through the renderer's smooth sur
 image (or a sequence at ``times``) by ``wc.diff.DepthLoss``, a silhouette by
 ``wc.diff.SilhouetteLoss``, points by ``wc.diff.ChamferLoss``. Several starts (scales of the
 starting material) run as worlds of one batch; the best one's values are returned.
+
+``horizons`` fits in stages of growing length (continuation in time): a long swing's depth loss
+has local minima that a short one lacks (a 0.8 s swing from 2x off stalled at 4.5 mm RMS, where
+its first 0.4 s leads to the basin), so each stage fits the images up to its horizon, starting
+from the stage before.
 """
 
 from __future__ import annotations
 
 import dataclasses
+import itertools
 
 import numpy as np
 
@@ -19,7 +25,7 @@ from ..errors import ConfigurationError
 __all__ = ["GRADIENT_OPTIONS", "fit_by_gradient"]
 
 GRADIENT_OPTIONS = ("fields", "times", "starts", "iterations", "learning_rate", "optimizer", "initial_velocities",
-                    "edge_softness", "depth_temperature")
+                    "edge_softness", "depth_temperature", "horizons")
 """Keywords of ``fit_material`` that only ``method="gradient"`` takes."""
 
 _FIELDS = ("k_structural", "k_shear", "k_bending", "d_structural", "d_shear", "d_bending", "density", "air_damping")
@@ -45,6 +51,30 @@ def _starts(starts) -> list:
     if values.size == 0:
         raise ConfigurationError("starts must hold at least one scale of the starting material (e.g. (1.0,))")
     return [check_number("starts", s, low=0.0, low_open=True) for s in values]
+
+
+def _stages(horizons, times, duration: float) -> list:
+    """[(horizon [s], how many of the observations it sees)], the last over the whole duration."""
+    if horizons is None:
+        return [(duration, None)]
+    if times is None:
+        raise ConfigurationError("horizons cuts an observation sequence: pass times= (one per image) too")
+    values = np.atleast_1d(np.asarray(horizons, dtype=object)).reshape(-1)
+    if values.size == 0:
+        raise ConfigurationError("horizons must hold at least one time [s] shorter than duration, e.g. (0.4,)")
+    ends = [check_number("horizons", h, low=0.0, low_open=True, high=duration, unit="s") for h in values]
+    if any(b <= a for a, b in itertools.pairwise(ends)):
+        raise ConfigurationError(f"horizons must increase, got {list(ends)}")
+    if ends[-1] < duration:
+        ends.append(duration)
+    stages = []
+    for end in ends:
+        seen = sum(1 for t in times if t <= end + 1e-9)
+        if seen == 0:
+            raise ConfigurationError(f"horizons: no observation time lies within the first {end:g} s; the "
+                                     f"first is at {min(times):g} s")
+        stages.append((end, seen if end < duration else None))
+    return stages
 
 
 def _loss(observed, camera, times, soft: dict):
@@ -75,7 +105,8 @@ def fit_by_gradient(make_scene, material, observed, *, camera, group: tuple, dur
     optimizer = "lbfgs" if options.get("optimizer") is None else options["optimizer"]
     rate = (0.05 if optimizer == "adam" else 0.3) if options.get("learning_rate") is None else options["learning_rate"]
     soft = {name: options[name] for name in ("edge_softness", "depth_temperature") if options.get(name) is not None}
-    loss, score_name = _loss(observed, camera, options.get("times"), soft)
+    times = options.get("times")
+    stages = _stages(options.get("horizons"), times, duration)
     built = make_scene(material)
     scene, start_positions = built if isinstance(built, tuple) else (built, None)
     n = scene.cloth.particle_count
@@ -85,17 +116,23 @@ def fit_by_gradient(make_scene, material, observed, *, camera, group: tuple, dur
     if velocities is not None:
         velocities = finite_points("initial_velocities", velocities, n)
     start = [{name: getattr(material, name) * s for name in fields} for s in starts]
-    bar = job_bar(int(iterations) + 1, "fitting", "iteration") if progress else None
+    bar = job_bar(len(stages) * (int(iterations) + 1), "fitting", "iteration") if progress else None
     tick = None if bar is None else (lambda iteration, losses: bar.done(1))
+    history = []
     try:
-        result = fit(scene, loss, start, duration=duration, dt=dt, iterations=iterations, learning_rate=rate,
-                     device=device, initial_velocities=velocities, initial_positions=start_positions,
-                     optimizer=optimizer, on_iteration=tick, **sim_options)
+        for horizon, seen in stages:
+            part = observed if seen is None else observed[:seen]
+            loss, score_name = _loss(part, camera, times if seen is None else list(times)[:seen], soft)
+            result = fit(scene, loss, start, duration=horizon, dt=dt, iterations=iterations, learning_rate=rate,
+                         device=device, initial_velocities=velocities, initial_positions=start_positions,
+                         optimizer=optimizer, on_iteration=tick, **sim_options)
+            history += result.history
+            start = [dict(result.values)]  # the next stage starts from this one's best
     finally:
         if bar is not None:
             bar.close()
     fitted = dataclasses.replace(material, **result.values)
-    trials = [(i, float(np.min(losses))) for i, (losses, _) in enumerate(result.history)]
+    trials = [(i, float(np.min(losses))) for i, (losses, _) in enumerate(history)]
     return MaterialFit(material=fitted, scale=float(result.values[fields[0]] / getattr(material, fields[0])),
                        score=result.loss, score_name=score_name, trials=trials, method="gradient",
-                       values=dict(result.values), history=result.history)
+                       values=dict(result.values), history=history)
