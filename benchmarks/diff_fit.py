@@ -25,8 +25,10 @@ scale to compare with. Then both methods start from the true material with every
 from the whole sequence; the grid search (the default method) fits what it can: one scale per group
 in turn ("structural", "shear", "bending", "density"), each against the last image, the damping left
 at its start. Printed side by side: the error per parameter, simulated seconds (forward runs x
-worlds x duration; the gradient method's
-backward passes come on top of its forward ones) and wall time.
+worlds x duration; the gradient method's backward passes come on top of its forward ones) and
+wall time. ``--dt`` stays below the truth's stable step (1.7 ms): at 2 ms a candidate 5 % stiffer,
+lighter or more damped went unstable at the edge particles and ran into the strain limiter, a cliff
+in the loss.
 """
 
 from __future__ import annotations
@@ -47,6 +49,9 @@ from warp_cloth.vision import Camera, fit_material, render_depth
 
 __all__ = ["main"]
 
+# A light, stretchy knit: 200 g/m^2; 40 N/m per structural spring is a 2D tensile stiffness of 40 N/m (jersey
+# knits stretch ~10 % under a few N per metre); shear and bending 8x and 80x weaker; each spring's damping ratio
+# d / (2 sqrt(k m)) at a 0.5 g particle is 0.07, 0.05 and 0.03 (warp_cloth/materials.py aims its presets at ~0.05).
 # Stiff enough that the strain limiter never acts in the observed run (largest strain 8.6 %): through
 # the limiter's active set the gradient of the weak parameters is off (d_bending's by 3x at k = 4).
 TRUTH = wc.Material(density=0.2, k_structural=40.0, k_shear=5.0, k_bending=0.5, d_structural=0.02, d_shear=0.005,
@@ -138,10 +143,12 @@ def main(argv=None) -> None:
                         help="the bottom edge's turn [deg] towards the camera")
     parser.add_argument("--curl-from", type=int, default=RELEASE["curl_from"],
                         help="the row below which the cloth starts curled")
+    parser.add_argument("--fit-strain-limit", type=lambda v: None if v == "none" else float(v), default=0.1,
+                        help="the gradient fit's strain limit (tau or 'none'); the observation's is 0.1, never reached")
     parser.add_argument("--no-fit", action="store_true", help="print the identifiability table only")
     parser.add_argument("--off", type=float, default=2.0)
-    parser.add_argument("--iterations", type=int, default=100, help="gradient runs per stage")
-    parser.add_argument("--horizons", type=float, nargs="*", default=[],
+    parser.add_argument("--iterations", type=int, default=40, help="gradient runs per stage")
+    parser.add_argument("--horizons", type=float, nargs="*", default=[0.1, 0.2, 0.4],
                         help="the gradient fit's stages [s] before the whole duration (none: one stage)")
     parser.add_argument("--learning-rate", type=float, default=0.05)
     parser.add_argument("--starts", type=float, nargs="+", default=[1.0])
@@ -177,7 +184,7 @@ def main(argv=None) -> None:
     gradient = fit_material(make_scene, start, images, camera=camera, method="gradient", fields=FIELDS,
                             times=times, duration=args.duration, dt=args.dt, iterations=args.iterations,
                             learning_rate=args.learning_rate, starts=args.starts, device=args.device,
-                            horizons=args.horizons or None)
+                            horizons=args.horizons or None, strain_limit=args.fit_strain_limit)
     gradient_wall = time.perf_counter() - begin
     stages = [h for h in args.horizons if h < args.duration] + [args.duration]
     gradient_seconds = (args.iterations + 1) * len(args.starts) * sum(stages)
@@ -198,11 +205,11 @@ def main(argv=None) -> None:
         print(f"{name:>14} {getattr(TRUTH, name):9.4g} {se[name]:+8.1f}% {ge[name]:+9.2f}% {ce[name]:+9.2f}%")
     print(f"{'simulated s':>14} {'':9} {'':9} {gradient_seconds:10.1f} {grid_seconds:10.1f}   (+ as many backward)")
     print(f"{'wall s':>14} {'':9} {'':9} {gradient_wall:10.1f} {grid_wall:10.1f}")
-    path = [loss for _, loss in gradient.trials]
-    best_so_far = np.minimum.accumulate(path)
-    print("gradient: best loss after runs " + ", ".join(f"{k}: {best_so_far[k]:.2e}" for k in
-                                                       sorted({0, 5, 10, 25, 50, 100, 200, len(path) - 1})
-                                                       if k < len(path)))
+    runs = args.iterations + 1
+    for stage, horizon in enumerate(stages):  # a stage's losses are over its own horizon
+        best_so_far = np.minimum.accumulate([loss for _, loss in gradient.trials[stage * runs:(stage + 1) * runs]])
+        print(f"gradient, stage to {horizon:g} s: best loss after runs " + ", ".join(
+            f"{k}: {best_so_far[k]:.2e}" for k in sorted({0, 5, 10, 25, 50, 100, 200, runs - 1}) if k < runs))
     truth_loss = fit_material(make_scene, TRUTH, images, camera=camera, method="gradient", fields=("density",),
                               times=times, duration=args.duration, dt=args.dt, iterations=1, learning_rate=1e-9,
                               device=args.device).trials[0][1]
