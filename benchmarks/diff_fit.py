@@ -21,14 +21,15 @@ Gauss-Newton matrix of the depth images in log-parameters from central differenc
 "re-fitted"); the true material's depth loss (the surrogate's floor, printed at the end) is the
 scale to compare with. Then both methods start from the true material with every fitted field off by
 ``--off`` (alternately times and divided by it). The gradient method
-(``fit_material(method="gradient")``) fits k and d of the three spring types and the density at once
-from the whole sequence; the grid search (the default method) fits what it can: one scale per group
-in turn ("structural", "shear", "bending", "density"), each against the last image, the damping left
-at its start. Printed side by side: the error per parameter, simulated seconds (forward runs x
-worlds x duration; the gradient method's backward passes come on top of its forward ones) and
-wall time. ``--dt`` stays below the truth's stable step (1.7 ms): at 2 ms a candidate 5 % stiffer,
-lighter or more damped went unstable at the edge particles and ran into the strain limiter, a cliff
-in the loss.
+(``fit_material(method="gradient")``) fits k and d of the three spring types and the density at
+once, in stages of growing length (``--horizons``, then the whole sequence; ``--iterations`` runs
+each); the grid search (the default method) fits what it can: one scale per group in turn
+("structural", "shear", "bending", "density"), each against the last image, the damping left at its
+start. Printed side by side: the error per parameter, simulated seconds (forward runs x worlds x
+duration; the gradient method's backward passes come on top of its forward ones) and wall time.
+``--dt`` stays below the truth's stable step (1.7 ms): at 2 ms a candidate 5 % stiffer, lighter or
+more damped went unstable at the edge particles and ran into the strain limiter, a cliff in the
+loss.
 """
 
 from __future__ import annotations
