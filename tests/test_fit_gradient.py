@@ -71,6 +71,7 @@ def test_the_method_and_the_gradient_options_are_refused_by_name():
                          ({"method": "gradient", "times": [0.01, 0.02], "horizons": (0.03,)}, "horizons"),
                          ({"method": "gradient", "times": [0.01, 0.02], "horizons": (0.005,)}, "horizons"),
                          ({"method": "gradient", "times": [0.01, 0.02], "horizons": ()}, "horizons"),
+                         ({"method": "gradient", "times": ["soon"], "horizons": (0.01,)}, "times"),
                          ({"method": "gradient", "on_divergence": "raise"}, "on_divergence")):
         with pytest.raises(wc.ConfigurationError, match=word):
             fit_material(hung, TRUTH, images, **{**common, **kwargs})

@@ -54,7 +54,8 @@ def _starts(starts) -> list:
 
 
 def _stages(horizons, times, duration: float) -> list:
-    """[(horizon [s], how many of the observations it sees)], the last over the whole duration."""
+    """[(horizon [s], the indices of the observations at times within it, or None for all)], the last over the
+    whole duration."""
     if horizons is None:
         return [(duration, None)]
     if times is None:
@@ -67,12 +68,16 @@ def _stages(horizons, times, duration: float) -> list:
         raise ConfigurationError(f"horizons must increase, got {list(ends)}")
     if ends[-1] < duration:
         ends.append(duration)
+    try:
+        moments = np.asarray(times, dtype=float).reshape(-1)
+    except (TypeError, ValueError):
+        raise ConfigurationError(f"times must be numbers [s], one per image, got {times!r}") from None
     stages = []
     for end in ends:
-        seen = sum(1 for t in times if t <= end + 1e-9)
-        if seen == 0:
+        seen = [k for k, t in enumerate(moments) if t <= end + 1e-9]
+        if not seen:
             raise ConfigurationError(f"horizons: no observation time lies within the first {end:g} s; the "
-                                     f"first is at {min(times):g} s")
+                                     f"first is at {moments.min():g} s")
         stages.append((end, seen if end < duration else None))
     return stages
 
@@ -121,8 +126,8 @@ def fit_by_gradient(make_scene, material, observed, *, camera, group: tuple, dur
     history = []
     try:
         for horizon, seen in stages:
-            part = observed if seen is None else observed[:seen]
-            loss, score_name = _loss(part, camera, times if seen is None else list(times)[:seen], soft)
+            part = observed if seen is None else observed[seen]
+            loss, score_name = _loss(part, camera, times if seen is None else [times[k] for k in seen], soft)
             result = fit(scene, loss, start, duration=horizon, dt=dt, iterations=iterations, learning_rate=rate,
                          device=device, initial_velocities=velocities, initial_positions=start_positions,
                          optimizer=optimizer, on_iteration=tick, **sim_options)
