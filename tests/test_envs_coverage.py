@@ -175,3 +175,17 @@ def test_env_rewards_and_infos_are_the_numpy_measures(task, device):
         assert rewards[w] == want["performance"] and infos["coverage"][w] == want["coverage"], w
     assert len(set(env.scorer.scores(["coverage"])["coverage"].tolist())) == 3  # three worlds, three sizes
     env.close()
+
+
+def test_flat_measures_are_the_functions_remembered_per_cloth_and_rest_shape():
+    from warp_cloth.envs.rewards import flat_measures
+
+    towel = build("towel", 0.2, 0.2, 0.03, PRESETS["cotton"])
+    flat = towel.positions.astype(np.float64)
+    assert flat_measures(towel, 0.03) == (covered_area(flat, 0.03), coverage(towel, flat))
+    assert flat_measures(towel, 0.03) == flat_measures(towel, 0.03)
+    # the rest shape changed: measured again, not remembered
+    towel.positions = towel.positions * np.float32(1.5)
+    bigger = towel.positions.astype(np.float64)
+    assert flat_measures(towel, 0.03) == (covered_area(bigger, 0.03), coverage(towel, bigger))
+    assert flat_measures(towel, 0.03)[1] == pytest.approx(2.25 * coverage(towel, flat), rel=0.05)

@@ -8,10 +8,34 @@ from __future__ import annotations
 
 import numpy as np
 
-__all__ = ["covered_area", "drop_distance", "fold_groups", "fold_measures", "fold_measures_worlds",
+__all__ = ["covered_area", "drop_distance", "flat_measures", "fold_groups", "fold_measures", "fold_measures_worlds",
            "normalized_performance"]
 
 GRID = 100  # SoftGym's rasterisation: 100 x 100 cells over the cloth's bounding box
+_FLAT = {}  # (id, rest shape digest, radius) -> (cloth, covered_area, coverage) of cloths laid flat lately
+_FLAT_KEPT = 4096  # cloths remembered (an env of W worlds with per-episode sizes makes W new cloths a reset)
+
+
+def flat_measures(cloth, particle_radius: float) -> tuple:
+    """(SoftGym's covered area, ``wc.tasks.coverage``) [m^2] of ``cloth`` laid flat at its rest positions.
+
+    The same numbers as calling the two functions, remembered per cloth: a ClothFlatten reset asks
+    them for every world (25-40 ms each for a 40 x 40 towel) and they depend only on the cloth. The
+    key holds the rest positions' and faces' digest, so a cloth whose positions were changed is
+    measured again."""
+    import hashlib
+
+    from ..tasks import coverage
+
+    flat = cloth.positions.astype(np.float64)
+    faces = b"" if cloth.faces is None else np.ascontiguousarray(cloth.faces).tobytes()
+    key = (id(cloth), hashlib.blake2b(flat.tobytes() + faces, digest_size=16).digest(), float(particle_radius))
+    kept = _FLAT.get(key)
+    if kept is None or kept[0] is not cloth:
+        if len(_FLAT) >= _FLAT_KEPT:
+            _FLAT.clear()
+        kept = _FLAT[key] = (cloth, covered_area(flat, particle_radius), coverage(cloth, flat))
+    return kept[1], kept[2]
 
 
 def covered_area(positions, particle_radius: float) -> float:

@@ -197,8 +197,8 @@ class ClothFlatten(Task):
         self._pool = [np.stack(starts) for starts in pool]
 
     def _already_flat(self, cloth, start) -> bool:
-        flat = cloth.positions.astype(np.float64)
-        return coverage(cloth, start) / coverage(cloth, flat) >= self.success_threshold
+        faces_area = rewards.flat_measures(cloth, _lattice_spacing(cloth))[1]
+        return coverage(cloth, start) / faces_area >= self.success_threshold
 
     def _drop(self, cloths, rngs, make_simulator) -> list:
         """SoftGym's ``generate_env_variation`` for one start per (cloth, rng): lift a random particle, hang,
@@ -231,14 +231,13 @@ class ClothFlatten(Task):
 
     def episode(self, world, cloth, rng) -> dict:
         start = self._pool[world][int(rng.integers(self.variations))]
-        flat = cloth.positions.astype(np.float64)
         radius = _lattice_spacing(cloth)
+        flat_area, faces_area = rewards.flat_measures(cloth, radius)
         center = 0.5 * (start.min(axis=0) + start.max(axis=0))
         pickers = np.array([[center[0] + dx, center[1], 0.2 * self.scale] for dx in
                             np.linspace(-0.1, 0.1, self.pickers) * self.scale])
         return {"positions": start, "pickers": pickers, "hold": np.full(self.pickers, -1),
-                "radius": radius, "flat_area": rewards.covered_area(flat, radius), "cloth": cloth,
-                "faces_area": coverage(cloth, flat)}
+                "radius": radius, "flat_area": flat_area, "cloth": cloth, "faces_area": faces_area}
 
     device_scores = ("covered_area", "coverage")  # [m^2] the env scores every world at once (envs/scoring.py)
 
