@@ -57,11 +57,16 @@ def cell_of(inv_cell: float, p: wp.vec3):
     return wp.vec3i(int(wp.floor(p[0] * inv_cell)), int(wp.floor(p[1] * inv_cell)), int(wp.floor(p[2] * inv_cell)))
 
 
+# The world's hash constant: above int32's range, so a typed constant (a uint32(...) literal is emitted as an int32 and
+# converted, which clang warns about on every CPU build; the bits are the same).
+WORLD_PRIME = wp.constant(wp.uint32(2654435761))
+
+
 @wp.func
 def slot_of(cell: wp.vec3i, world: int, mask: int):
     """The table slot of (cell, world): the coordinates times large odd constants, xor-ed (Teschner et al. 2003)."""
     h = (wp.uint32(cell[0]) * wp.uint32(73856093)) ^ (wp.uint32(cell[1]) * wp.uint32(19349663))
-    h = h ^ (wp.uint32(cell[2]) * wp.uint32(83492791)) ^ (wp.uint32(world) * wp.uint32(2654435761))
+    h = h ^ (wp.uint32(cell[2]) * wp.uint32(83492791)) ^ (wp.uint32(world) * WORLD_PRIME)
     return int(h & wp.uint32(mask))
 
 
