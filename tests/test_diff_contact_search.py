@@ -81,3 +81,19 @@ def test_cli_search_method_gradient_prints_and_writes_the_refined_run(tmp_path, 
     assert float(line.group(1)) == pytest.approx(result.refinement["batched_score"], rel=1e-4)
     assert float(line.group(2)) == pytest.approx(result.refinement["score"], rel=1e-4)
     assert result.refinement["score"] < result.refinement["batched_score"]
+
+
+def test_a_gradient_search_that_cannot_refine_is_refused_before_any_candidate_runs():
+    cloth = wc.Cloth.grid(nx=4, ny=3, spacing=0.04, material=MATERIAL, plane="xy")
+    runs = []
+
+    def task(**candidate):
+        runs.append(candidate)
+        return wc.tasks.Hang(cloth, height=0.05, **candidate)
+
+    with pytest.raises(wc.ConfigurationError, match=r"rank by coverage .* or fold_error"):
+        wc.search(task, [{"grasp": 0}], metric="hang_height", method="gradient", dt=2e-3, duration=0.05)
+    with pytest.raises(wc.ConfigurationError, match="gradient_steps must be >= 1"):
+        wc.search(task, [{"grasp": 0}], metric="fold_error", method="gradient", dt=2e-3, duration=0.05,
+                  gradient_steps=0)
+    assert runs == []  # no task was built, nothing simulated

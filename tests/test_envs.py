@@ -194,7 +194,7 @@ def test_bad_inputs_name_the_argument():
         wc.envs.make("ClothFlaten", 2)
     with pytest.raises(wc.ConfigurationError, match="action"):
         tiny("ClothFold", action="teleport")
-    with pytest.raises(wc.ConfigurationError, match='picker" only'):
+    with pytest.raises(wc.ConfigurationError, match=r'not take action="pick_place".*"picker".*or "gripper"'):
         tiny("ClothDrop", action="pick_place")
     with pytest.raises(wc.ConfigurationError, match=r"ClothFold: .*unexpected keyword"):
         tiny("ClothFold", colour="red")

@@ -31,7 +31,7 @@ from ._validate import check_int, check_number
 from .errors import ConfigurationError
 from .robots import JointTrajectory, UnreachableTarget
 
-__all__ = ["GRADIENT_METRICS", "refine_best"]
+__all__ = ["GRADIENT_METRICS", "check_refinement", "refine_best"]
 
 GRADIENT_METRICS = ("coverage", "fold_error")
 """The metrics ``method="gradient"`` has a smooth surrogate for."""
@@ -77,6 +77,17 @@ def _simulate(task, metric: str, dt: float, duration: float, fps: float, options
     return float(task.metrics(sim)[metric]), sim.positions().astype(np.float64)
 
 
+def check_refinement(metric, steps, step_size) -> tuple:
+    """``(steps, step_size)`` checked, and ``metric`` one with a smooth surrogate; search() asks before any run."""
+    steps = check_int("gradient_steps", steps, low=1)
+    step_size = check_number("gradient_step_size", step_size, low=0.0, low_open=True, unit="m")
+    if metric not in GRADIENT_METRICS:
+        raise ConfigurationError(f'method="gradient" refines metric {" or ".join(GRADIENT_METRICS)}, got '
+                                 f'{metric!r} (it needs a smooth surrogate of the metric): rank by coverage (a '
+                                 f'spread task) or fold_error (a fold task), or leave method="batched"')
+    return steps, step_size
+
+
 def refine_best(result, *, steps: int = 5, step_size: float = 0.01, fps: float = 30.0) -> dict:
     """Refine ``result``'s best row's gripper waypoints (see the module docstring); returns the report.
 
@@ -87,11 +98,7 @@ def refine_best(result, *, steps: int = 5, step_size: float = 0.01, fps: float =
     """
     from . import diff
 
-    steps = check_int("gradient_steps", steps, low=1)
-    step_size = check_number("gradient_step_size", step_size, low=0.0, low_open=True, unit="m")
-    if result.metric not in GRADIENT_METRICS:
-        raise ConfigurationError(f'method="gradient" refines metric {" or ".join(GRADIENT_METRICS)}, got '
-                                 f'{result.metric!r} (it needs a smooth surrogate of the metric)')
+    steps, step_size = check_refinement(result.metric, steps, step_size)
     start = time.perf_counter()
     row = result.best
     options = dict(result.options)

@@ -122,7 +122,12 @@ def search(task: Callable, candidates, *, metric, maximize: bool | None = None, 
     chunk's reason ("its batch failed: ...").
     """
     check_choice("method", method, ("batched", "gradient"))
-    if method != "gradient":
+    if method == "gradient":  # before any candidate runs: a bad value would waste the whole search
+        from .grasp_refine import check_refinement
+
+        check_refinement(metric, 5 if gradient_steps is None else gradient_steps,
+                         0.01 if gradient_step_size is None else gradient_step_size)
+    else:
         keywords = (("gradient_steps", gradient_steps), ("gradient_step_size", gradient_step_size))
         given = [name for name, value in keywords if value is not None]
         if given:

@@ -56,8 +56,9 @@ class ClothVectorEnv(VectorEnv):
         self.device = device
         self.action_mode = check_choice("action", action, list(ACTIONS))
         if self.action_mode == "pick_place" and not task.supports_pick_place:
-            raise ConfigurationError(f'{task.name} takes action="picker" only (its pickers hold the cloth from the '
-                                     'start, as in SoftGym)')
+            raise ConfigurationError(f'{task.name} does not take action="pick_place" (one pick and place per step, '
+                                     'for ClothFlatten and ClothFold): use action="picker" (move, close and open '
+                                     'the pickers) or "gripper" (the arms)')
         names = [observation] if isinstance(observation, str) else list(observation)
         if not names:
             raise ConfigurationError(f"observation must be one of {list(OBSERVATIONS)} or a list of them")
