@@ -149,12 +149,13 @@ def fit_material(make_scene, material, observed, *, camera: Camera | None = None
             one batch) through an executor ("ray", an address, ``warp_cloth.executors``).
         progress: show one progress bar over every round's candidate scales (``rounds * points + 1``;
             the gradient method: over its iterations).
-        method: "grid" (the search above) or "gradient": Adam on the logarithms of ``fields`` through the
-            differentiable run (``wc.diff.fit``; warp_cloth/vision/gradient_fitting.py), each field on its own.
-            Only the gradient method takes: ``fields`` (Material fields, default those of ``parameter``),
-            ``times`` [s] (an observation sequence (T, ...) at these times; default: one at the end),
-            ``starts`` (scales of ``material``, run as worlds of one batch; default (1.0,)), ``iterations``
-            (runs, default 100), ``optimizer`` ("lbfgs", the default, or "adam"; ``wc.diff.fit``),
+        method: "grid" (the search above) or "gradient": L-BFGS (or Adam) on the logarithms of ``fields``
+            through the differentiable run (``wc.diff.fit``; warp_cloth/vision/gradient_fitting.py), each
+            field on its own. Only the gradient method takes: ``fields`` (Material fields, default those of
+            ``parameter``), ``times`` [s] (an observation sequence (T, ...) at these times; default: one at
+            the end), ``starts`` (scales of ``material``, run as worlds of one batch; default (1.0,)),
+            ``iterations`` (runs after the start's, default 100: ``trials`` lists iterations + 1),
+            ``optimizer`` ("lbfgs", the default, or "adam"; ``wc.diff.fit``),
             ``learning_rate`` (log-parameter: Adam's first step, default 0.05; L-BFGS's largest first
             step, default 0.3), ``initial_velocities`` (n, 3)
             [m s^-1], ``edge_softness`` [px] and ``depth_temperature`` [m] (the render surrogate's,

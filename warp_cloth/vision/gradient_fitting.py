@@ -1,4 +1,5 @@
-"""``fit_material(..., method="gradient")``: Adam on log-parameters through the differentiable run (``wc.diff.fit``).
+"""``fit_material(..., method="gradient")``: L-BFGS or Adam on log-parameters through the differentiable run
+(``wc.diff.fit``).
 
 Each Material field named in ``fields`` is fitted on its own (not one scale for a group, as the
 grid search does). The observation is compared through the renderer's smooth surrogate: a depth
