@@ -266,3 +266,18 @@ def test_the_cli_notice_counts_the_arm_kernels_for_a_task_scene(tmp_path):
     mine = tmp_path / "mine.toml"
     mine.write_text('[cloth]\nkind = "grid"\n[task]\nkind = "hang"\n')
     assert _scene_has_task(str(mine)) and not _scene_has_task(str(tmp_path / "missing.toml"))
+
+
+def test_a_gradients_first_call_says_which_tape_modules_must_compile(monkeypatch, capfd):
+    # Every module taken as missing from the cache: the notice names the tape's kernels, as the Simulator's does.
+    monkeypatch.setitem(_output._state, "noticed", False)
+    asked = []
+    monkeypatch.setattr(_output, "_missing_from_cache", lambda modules, device: asked.extend(modules) or list(modules))
+    monkeypatch.setattr(_output, "_cached", set())
+    cloth = wc.Cloth.grid(nx=3, ny=2, spacing=0.05, plane="xz", origin=(0.0, 0.0, 0.5))
+    scene = wc.Scene(cloth).pin([0, 2])
+    wc.diff.value_and_grad(scene, wc.diff.PositionLoss(cloth.positions), "density", duration=0.004, dt=2e-3,
+                           device="cpu")
+    names = {m.__name__.rsplit(".", 1)[-1] for m in asked}
+    assert {"diff_step", "diff_loss", "diff_fused", "diff_reverse"} <= names
+    assert capfd.readouterr().err.count(NOTICE) == 1

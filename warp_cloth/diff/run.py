@@ -65,6 +65,15 @@ def _steps(duration, dt) -> int:
     return max(1, round(duration / dt))
 
 
+def _compile_notice(device, self_collision: bool) -> None:
+    """The Simulator's notice when the tape's kernel modules must compile first (a cold cache: ~12 s here)."""
+    from .._output import compile_notice
+    from ..kernels import diff_contact, diff_fused, diff_loss, diff_reverse, diff_step, diff_triangles
+
+    modules = (diff_step, diff_loss) + ((diff_fused, diff_reverse) if device.is_cpu else ())
+    compile_notice(modules + ((diff_contact, diff_triangles) if self_collision else ()), device)
+
+
 def _setup(scene, dt, integrator, strain_limit, strain_limit_iterations, device, initial_velocities, *,
            duration=None, fps=30.0, gripper_waypoints=None, self_collision=False, collision_thickness=None,
            self_collision_friction=0.3, self_collision_iterations=1, self_collision_triangles="auto"):
@@ -87,6 +96,7 @@ def _setup(scene, dt, integrator, strain_limit, strain_limit_iterations, device,
         if dt > 1.0 / fps:
             raise ConfigurationError(f"dt = {dt:g} s is longer than a frame (1 / fps = {1.0 / fps:g} s): grippers "
                                      f"move frame by frame; use dt <= {1.0 / fps:g} or a lower fps")
+    _compile_notice(device, bool(self_collision))
     contact = None
     if check_bool("self_collision", self_collision):
         contact = SelfCollision(
