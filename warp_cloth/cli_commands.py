@@ -185,9 +185,7 @@ def search_command(args) -> None:
               f"(replayed alone: {best.metrics[metric]:.5g}); wrote {out}")
     else:  # the refined paths' run is what --out gets
         row = result.best
-        run_options = {k: v for k, v in result.options.items() if k != "device"}
-        best = refined["task"].run(dt=row["dt"], fps=30.0, usd=str(out), duration=row["duration"],
-                                   device=result.options.get("device"), progress=not args.no_progress, **run_options)
+        best = result.replay(usd=str(out), progress=not args.no_progress, task=refined["task"])
         kept = sum(step["accepted"] for step in refined["steps"])
         print(f"best {row['candidate']}: {metric} {refined['batched_score']:.5g} batched -> "
               f"{best.metrics[metric]:.5g} refined (gain {refined['gain']:.5g}; {kept} of {len(refined['steps'])} "

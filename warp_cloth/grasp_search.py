@@ -59,9 +59,10 @@ class SearchResult:
         return self.table[0]
 
     def replay(self, row: dict | None = None, *, usd=None, device=None, fps: float = 30.0,
-               progress: bool = False) -> RunResult:
+               progress: bool = False, task=None) -> RunResult:
         """Simulate one candidate (default the best) alone, as it ran in the batch, optionally to USD
-        (``progress``: a bar over its frames).
+        (``progress``: a bar over its frames). ``task``: run this task instead of the row's candidate
+        rebuilt, with the row's step and duration (the refinement's ``refinement["task"]``).
 
         Returns the run's RunResult with the task's metrics added; on the CPU its score equals the
         batch's to the bit.
@@ -69,9 +70,9 @@ class SearchResult:
         row = row or self.best
         options = dict(self.options)
         default_device = options.pop("device", None)
-        return self.task(**row["candidate"]).run(dt=row["dt"], fps=fps, usd=usd, duration=row["duration"],
-                                                 device=device if device is not None else default_device,
-                                                 progress=progress, **options)
+        task = self.task(**row["candidate"]) if task is None else task
+        return task.run(dt=row["dt"], fps=fps, usd=usd, duration=row["duration"],
+                        device=device if device is not None else default_device, progress=progress, **options)
 
     def format_table(self, top: int | None = None) -> str:
         """The ranking as text: rank, score, the candidate, or the failure's reason."""
@@ -125,8 +126,9 @@ def search(task: Callable, candidates, *, metric, maximize: bool | None = None, 
     if method == "gradient":  # before any candidate runs: a bad value would waste the whole search
         from .grasp_refine import check_refinement
 
-        check_refinement(metric, 5 if gradient_steps is None else gradient_steps,
-                         0.01 if gradient_step_size is None else gradient_step_size)
+        gradient_steps, gradient_step_size = check_refinement(
+            metric, 5 if gradient_steps is None else gradient_steps,
+            0.01 if gradient_step_size is None else gradient_step_size)
     else:
         keywords = (("gradient_steps", gradient_steps), ("gradient_step_size", gradient_step_size))
         given = [name for name, value in keywords if value is not None]
@@ -171,8 +173,7 @@ def search(task: Callable, candidates, *, metric, maximize: bool | None = None, 
     if method == "gradient":
         from .grasp_refine import refine_best
 
-        result.refinement = refine_best(result, steps=5 if gradient_steps is None else gradient_steps,
-                                        step_size=0.01 if gradient_step_size is None else gradient_step_size, fps=fps)
+        result.refinement = refine_best(result, steps=gradient_steps, step_size=gradient_step_size, fps=fps)
     return result
 
 
