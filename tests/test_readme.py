@@ -149,10 +149,10 @@ def line_mismatch(shown: str, printed: str) -> str | None:
     numbers must be equal (runs of spaces count as one: column widths follow the numbers); a number followed
     by `` s`` is a duration and may take any value."""
     shown_numbers, printed_numbers = NUMBER.findall(shown), NUMBER.findall(printed)
-    words = [" ".join(w.split()) for w in NUMBER.split(shown)], [" ".join(w.split()) for w in NUMBER.split(printed)]
-    if words[0] != words[1]:
+    shown_words, printed_words = NUMBER.split(shown), NUMBER.split(printed)
+    if [" ".join(w.split()) for w in shown_words] != [" ".join(w.split()) for w in printed_words]:
         return "the words differ"
-    durations = [bool(SECONDS.match(after)) for after in NUMBER.split(shown)[1:]]
+    durations = [bool(SECONDS.match(after)) for after in shown_words[1:]]
     for a, b, duration in zip(shown_numbers, printed_numbers, durations, strict=True):  # equal words: equal counts
         if not duration and abs(float(a) - float(b)) > SHOWN_RTOL * max(abs(float(a)), abs(float(b))):
             return f"{a} is shown, {b} was printed"
