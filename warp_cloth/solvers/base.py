@@ -106,7 +106,10 @@ class Solver:
             states.reverse()
 
     def step_plan(self, state_in: State, state_out: State, control: Control, dt: float) -> list:
-        """The recorded stages of one step (recorded on first use for these states, control and dt)."""
+        """The recorded stages of one step (recorded on first use for these states, control and dt).
+
+        This is the plan of separate launches. An EulerSolver whose ``fused`` is set (small cloths on the CPU)
+        runs the same passes in one ``kernels.fused_step`` launch instead, to the bit the same."""
         dt = float(dt)
         key = (_Identity(state_in), _Identity(state_out), _Identity(control), dt)
         plan = self._plans.get(key)
@@ -123,7 +126,8 @@ class Solver:
         return plan
 
     def launch_names(self, state_in: State, state_out: State, control: Control, dt: float) -> list:
-        """The names of the kernels and host calls one step runs, in order (for checking a schedule)."""
+        """The names of the kernels and host calls of ``step_plan``, in order (for checking a schedule; a fused
+        solver runs them as one launch)."""
         names = []
         for launch_ in self.step_plan(state_in, state_out, control, dt):
             owner = getattr(launch_, "__self__", None)
