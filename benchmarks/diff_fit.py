@@ -22,11 +22,14 @@ Gauss-Newton matrix of the depth images in log-parameters from central differenc
 scale to compare with. Then both methods start from the true material with every fitted field off by
 ``--off`` (alternately times and divided by it). The gradient method
 (``fit_material(method="gradient")``) fits k and d of the three spring types and the density at
-once, in stages of growing length (``--horizons``, then the whole sequence; ``--iterations`` runs
-each); the grid search (the default method) fits what it can: one scale per group in turn
+once, in stages of growing length (``--horizons``, then the whole sequence; ``--iterations`` L-BFGS
+runs each), then ``--polish`` Levenberg-Marquardt iterations over the whole sequence (Gauss-Newton
+steps on the depth residuals, which cross the narrow valley where L-BFGS stalls with the dampings
+off). The grid search (the default method) fits what it can: one scale per group in turn
 ("structural", "shear", "bending", "density"), each against the last image, the damping left at its
 start. Printed side by side: the error per parameter, simulated seconds (forward runs x worlds x
-duration; the gradient method's backward passes come on top of its forward ones) and wall time.
+duration; the gradient method's L-BFGS runs each add a backward pass, its polish is forward only) and
+wall time, then the gradient fit's final loss against the true material's.
 ``--dt`` stays below the truth's stable step (1.7 ms): at 2 ms a candidate 5 % stiffer, lighter or
 more damped went unstable at the edge particles and ran into the strain limiter, a cliff in the
 loss.
@@ -151,6 +154,8 @@ def main(argv=None) -> None:
     parser.add_argument("--iterations", type=int, default=40, help="gradient runs per stage")
     parser.add_argument("--horizons", type=float, nargs="*", default=[0.1, 0.2, 0.4],
                         help="the gradient fit's stages [s] before the whole duration (none: one stage)")
+    parser.add_argument("--polish", type=int, default=4,
+                        help="Levenberg-Marquardt iterations over the whole sequence after the stages (0: none)")
     parser.add_argument("--learning-rate", type=float, default=0.05)
     parser.add_argument("--starts", type=float, nargs="+", default=[1.0])
     parser.add_argument("--device", default="cpu")
@@ -185,10 +190,13 @@ def main(argv=None) -> None:
     gradient = fit_material(make_scene, start, images, camera=camera, method="gradient", fields=FIELDS,
                             times=times, duration=args.duration, dt=args.dt, iterations=args.iterations,
                             learning_rate=args.learning_rate, starts=args.starts, device=args.device,
-                            horizons=args.horizons or None, strain_limit=args.fit_strain_limit)
+                            horizons=args.horizons or None, strain_limit=args.fit_strain_limit,
+                            polish=args.polish)
     gradient_wall = time.perf_counter() - begin
     stages = [h for h in args.horizons if h < args.duration] + [args.duration]
-    gradient_seconds = (args.iterations + 1) * len(args.starts) * sum(stages)
+    polished = gradient.trials[-(args.polish + 1):] if args.polish else []
+    lbfgs_trials = gradient.trials[:len(gradient.trials) - len(polished)]
+    lbfgs_seconds = (args.iterations + 1) * len(args.starts) * sum(stages)
 
     # The grid search (one observation) sees the last image.
     begin = time.perf_counter()
@@ -204,19 +212,23 @@ def main(argv=None) -> None:
     ge, ce, se = errors_of(gradient.material), errors_of(material), errors_of(start)
     for name in FIELDS:
         print(f"{name:>14} {getattr(TRUTH, name):9.4g} {se[name]:+8.1f}% {ge[name]:+9.2f}% {ce[name]:+9.2f}%")
-    print(f"{'simulated s':>14} {'':9} {'':9} {gradient_seconds:10.1f} {grid_seconds:10.1f}   (+ as many backward)")
+    print(f"{'simulated s':>14} {'':9} {'':9} {gradient.simulated_s:10.1f} {grid_seconds:10.1f}   (gradient: "
+          f"{lbfgs_seconds:.1f} L-BFGS + as many backward, {gradient.simulated_s - lbfgs_seconds:.1f} polish)")
     print(f"{'wall s':>14} {'':9} {'':9} {gradient_wall:10.1f} {grid_wall:10.1f}")
     runs = args.iterations + 1
     for stage, horizon in enumerate(stages):  # a stage's losses are over its own horizon
-        best_so_far = np.minimum.accumulate([loss for _, loss in gradient.trials[stage * runs:(stage + 1) * runs]])
+        best_so_far = np.minimum.accumulate([loss for _, loss in lbfgs_trials[stage * runs:(stage + 1) * runs]])
         print(f"gradient, stage to {horizon:g} s: best loss after runs " + ", ".join(
             f"{k}: {best_so_far[k]:.2e}" for k in sorted({0, 5, 10, 25, 50, 100, 200, runs - 1}) if k < runs))
+    if polished:
+        print(f"Levenberg-Marquardt polish over {args.duration:g} s: loss after iterations " + ", ".join(
+            f"{k}: {loss:.2e}" for k, (_, loss) in enumerate(polished)))
     truth_loss = fit_material(make_scene, TRUTH, images, camera=camera, method="gradient", fields=("density",),
                               times=times, duration=args.duration, dt=args.dt, iterations=1, learning_rate=1e-9,
                               device=args.device).trials[0][1]
     print(f"the true material's depth loss: {truth_loss:.3g} m^2 (the surrogate's floor)")
     print(f"gradient: {args.iterations} iterations x {len(args.starts)} start(s) x stages to "
-          f"{', '.join(f'{h:g}' for h in stages)} s, final depth loss "
+          f"{', '.join(f'{h:g}' for h in stages)} s, {args.polish} polish iterations, final depth loss "
           f"{gradient.score:.3g} m^2 (RMS {np.sqrt(gradient.score) * 1e3:.2f} mm)")
 
 

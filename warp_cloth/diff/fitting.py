@@ -1,8 +1,11 @@
-"""Fit positive scalar parameters (material fields, ground friction) to a loss by Adam or L-BFGS on their logarithms.
+"""Fit positive scalar parameters (material fields, ground friction) to a loss by Adam, L-BFGS or
+Levenberg-Marquardt on their logarithms.
 
-Several starts run as worlds of one batch: one forward and one backward pass per iteration serve
-them all, and the best is returned. Each iteration is one ``value_and_grad`` run on a Problem
-built once (parameters are reassigned in place, gradients zeroed).
+Adam and L-BFGS: several starts run as worlds of one batch, one forward and one backward pass per
+iteration serve them all, and the best is returned. Each iteration is one ``value_and_grad`` run on
+a Problem built once (parameters are reassigned in place, gradients zeroed). Levenberg-Marquardt
+(gauss_newton.py): forward runs only, the Jacobian's 2p central-difference points as worlds of one
+batch; several starts run one after another.
 """
 
 from __future__ import annotations
@@ -13,6 +16,7 @@ import numpy as np
 
 from .._validate import check_choice, check_int, check_number
 from ..errors import ConfigurationError
+from .gauss_newton import TRUST_TRIALS, levenberg_marquardt, residual_runner
 from .lbfgs import minimise
 from .loss_plan import LossPlan
 from .problem import MATERIAL_FIELDS
@@ -20,7 +24,7 @@ from .run import _DEFAULT_ITERATIONS, _run_and_differentiate, _setup, _steps
 
 __all__ = ["FITTABLE", "OPTIMIZERS", "FitResult", "fit"]
 
-OPTIMIZERS = ("adam", "lbfgs")
+OPTIMIZERS = ("adam", "lbfgs", "lm")
 
 FITTABLE = (*MATERIAL_FIELDS, "ground_friction")
 """The parameters ``fit`` can fit: positive scalars, fitted as logarithms."""
@@ -30,7 +34,10 @@ FITTABLE = (*MATERIAL_FIELDS, "ground_friction")
 class FitResult:
     """What ``fit`` found: ``values`` (name -> value) of the best start, its ``loss``, every start's path.
 
-    history: per iteration, (loss per start (S,), values per start {name: (S,)}), before that iteration's step.
+    history: per iteration, (loss per start (S,), values per start {name: (S,)}), before that iteration's step
+    (Levenberg-Marquardt: the start's, then each iteration's accepted point).
+    world_runs: forward runs of one world made (Adam, L-BFGS: each with a backward pass; Levenberg-Marquardt:
+    forward only, the Jacobians' and trial steps' worlds), the cost in simulated runs of ``duration``.
     """
 
     values: dict
@@ -38,6 +45,7 @@ class FitResult:
     start: int
     iterations: int
     history: list = field(default_factory=list)
+    world_runs: int = 0
 
 
 def _starts(start) -> tuple:
@@ -74,7 +82,10 @@ def fit(scene, loss, start, *, duration: float, dt: float, iterations: int = 100
         on_iteration: called as ``on_iteration(iteration, losses (S,))`` after each run (a progress bar).
         optimizer: "adam" (above) or "lbfgs" (warp_cloth/diff/lbfgs.py: per start, Armijo backtracking;
             ``iterations`` counts runs, the first step changes a log-parameter by at most ``learning_rate``;
-            the values returned are the best each start reached).
+            the values returned are the best each start reached) or "lm" (warp_cloth/diff/gauss_newton.py:
+            Levenberg-Marquardt on the loss's residuals, forward runs only; ``iterations`` counts Jacobians,
+            each 2p + 3 world-runs for p parameters; ``learning_rate`` is not used; each start in turn;
+            the loss must be a sum of squares: not ChamferLoss).
     """
     names, log_values = _starts(start)
     optimizer = check_choice("optimizer", optimizer, OPTIMIZERS)
@@ -82,12 +93,20 @@ def fit(scene, loss, start, *, duration: float, dt: float, iterations: int = 100
     rate = check_number("learning_rate", learning_rate, low=0.0, low_open=True)
     steps = _steps(duration, dt)
     count = len(log_values)
-    velocities = None if initial_velocities is None else np.tile(np.reshape(initial_velocities, (-1, 3)), (count, 1))
-    _, problem = _setup([scene] * count, dt, "symplectic_euler", strain_limit, strain_limit_iterations, device,
-                        velocities, duration=duration)
-    if initial_positions is not None:
-        positions = np.asarray(initial_positions, dtype=np.float32).reshape(-1, 3)
-        problem.parameters["initial_positions"].assign(np.tile(positions, (count, 1)))
+
+    def make_problem(worlds: int):
+        velocities = None if initial_velocities is None else np.tile(np.reshape(initial_velocities, (-1, 3)),
+                                                                     (worlds, 1))
+        _, made = _setup([scene] * worlds, dt, "symplectic_euler", strain_limit, strain_limit_iterations, device,
+                         velocities, duration=duration)
+        if initial_positions is not None:
+            positions = np.asarray(initial_positions, dtype=np.float32).reshape(-1, 3)
+            made.parameters["initial_positions"].assign(np.tile(positions, (worlds, 1)))
+        return made
+
+    if optimizer == "lm":
+        return _fit_lm(make_problem, loss, names, log_values, steps, iterations, on_iteration)
+    problem = make_problem(count)
     plan = LossPlan(loss, problem, steps)
     history = []
 
@@ -107,7 +126,8 @@ def fit(scene, loss, start, *, duration: float, dt: float, iterations: int = 100
         best_logs, best_losses = minimise(evaluate, log_values, iterations, rate)
         best = int(np.argmin(best_losses))
         return FitResult(values={name: float(np.exp(best_logs[best, j])) for j, name in enumerate(names)},
-                         loss=float(best_losses[best]), start=best, iterations=iterations, history=history)
+                         loss=float(best_losses[best]), start=best, iterations=iterations, history=history,
+                         world_runs=len(history) * count)
     moment, second = np.zeros_like(log_values), np.zeros_like(log_values)
     beta1, beta2, eps = 0.9, 0.999, 1e-12
     losses = None
@@ -124,4 +144,48 @@ def fit(scene, loss, start, *, duration: float, dt: float, iterations: int = 100
     best = int(np.argmin(losses))
     final = history[-1][1]
     return FitResult(values={name: float(final[name][best]) for name in names}, loss=float(losses[best]),
-                     start=best, iterations=iterations, history=history)
+                     start=best, iterations=iterations, history=history, world_runs=len(history) * count)
+
+
+def _fit_lm(make_problem, loss, names: list, log_values: np.ndarray, steps: int, iterations: int,
+            on_iteration) -> FitResult:
+    """Levenberg-Marquardt from each start in turn (gauss_newton.py), on a Problem of 2p worlds (the Jacobian's
+    points) and one of len(TRUST_TRIALS) (the trial steps, and a single point)."""
+    problems = {}
+    runs = [0]
+
+    def residuals(points):
+        W = len(TRUST_TRIALS) if len(points) <= len(TRUST_TRIALS) else 2 * len(names)
+        if W not in problems:
+            problems[W] = make_problem(W)
+            problems[W] = (problems[W], residual_runner(problems[W], loss, steps))
+        problem, run = problems[W]
+        out = []
+        for a in range(0, len(points), W):  # a batch of W worlds; a short one padded with its last point
+            chunk = points[a:a + W]
+            values = np.exp(np.concatenate([chunk, np.repeat(chunk[-1:], W - len(chunk), axis=0)]))
+            for j, name in enumerate(names):
+                problem.set_value(name, values[:, j])
+            out.append(run()[:len(chunk)])
+            runs[0] += W
+        return np.concatenate(out)
+
+    paths = []  # per start: [(loss, logs)] per iteration
+    for s, start in enumerate(log_values):
+        path, last = [], s == len(log_values) - 1
+
+        def record(k, value, logs, path=path, last=last):
+            path.append((value, logs))
+            if last and on_iteration is not None:  # (the last start's progress; the earlier ones are done)
+                on_iteration(k, np.array([p[min(k, len(p) - 1)][0] for p in [*paths, path]]))
+
+        levenberg_marquardt(residuals, start, iterations, on_iteration=record)
+        paths.append(path)
+    history = [(np.array([p[k][0] for p in paths]),
+                {name: np.array([np.exp(p[k][1][j]) for p in paths]) for j, name in enumerate(names)})
+               for k in range(iterations + 1)]
+    finals = [p[-1] for p in paths]
+    best = int(np.argmin([f[0] for f in finals]))
+    return FitResult(values={name: float(np.exp(finals[best][1][j])) for j, name in enumerate(names)},
+                     loss=float(finals[best][0]), start=best, iterations=iterations, history=history,
+                     world_runs=runs[0])

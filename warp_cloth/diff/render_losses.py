@@ -135,14 +135,26 @@ class RenderTerms:
         return RenderTerms(self.step, self.kind, self.observed, self.camera, self.triangles, self.weight * factor,
                            self.edge_softness, self.depth_temperature)
 
-    def launch(self, x: wp.array, loss: wp.array, world: int, device) -> None:
-        """Add this term into ``loss[world]`` (positions ``x`` of every world), recorded on an active tape."""
+    def _prepare(self, device) -> tuple:
         if self._prepared is None or self._prepared[0].device != device:
             renderer = _SoftRenderer(self.camera, self.triangles, self.edge_softness, self.depth_temperature, device)
             self._prepared = (renderer, wp.array(self.observed.reshape(-1), dtype=float, device=device),
                               wp.array(np.asarray(self.weight, dtype=np.float32).reshape(-1), dtype=float,
                                        device=device))
-        renderer, observed, weight = self._prepared
+        return self._prepared
+
+    def residuals(self, x: wp.array, device) -> np.ndarray:
+        """This term's residuals ``sqrt(weight[p]) (surrogate[p] - observed[p])`` (pixels,), off the tape: their
+        squares sum to what ``launch`` adds (``gauss_newton.py``'s Gauss-Newton steps)."""
+        renderer, _, _ = self._prepare(device)
+        _, coverage, surface = renderer.render(x)
+        image = (surface if self.kind == "depth" else coverage).numpy().astype(np.float64)
+        weight = np.asarray(self.weight, dtype=np.float64).reshape(-1)
+        return np.where(weight != 0.0, np.sqrt(weight) * (image - self.observed.reshape(-1)), 0.0)
+
+    def launch(self, x: wp.array, loss: wp.array, world: int, device) -> None:
+        """Add this term into ``loss[world]`` (positions ``x`` of every world), recorded on an active tape."""
+        renderer, observed, weight = self._prepare(device)
         _, coverage, surface = renderer.render(x)
         image = surface if self.kind == "depth" else coverage
         wp.launch(diff_render.image_loss, renderer.pixel_count, [image, observed, weight, int(world)], [loss],

@@ -122,6 +122,9 @@ class MaterialFit:
     """The gradient method's fitted fields, name -> value (the grid search: empty)."""
     history: list = dataclasses.field(default_factory=list)
     """The gradient method's path: per iteration (loss per start, {name: value per start}) (``wc.diff.fit``)."""
+    simulated_s: float = 0.0
+    """Simulated time [s] of every world's forward run (the gradient method's L-BFGS and Adam runs each add a
+    backward pass over it; its Levenberg-Marquardt runs are forward only)."""
 
 
 def fit_material(make_scene, material, observed, *, camera: Camera | None = None, parameter: str = "stiffness",
@@ -130,7 +133,7 @@ def fit_material(make_scene, material, observed, *, camera: Camera | None = None
                  method: str = "grid", fields=None, times=None, starts=None, iterations: int | None = None,
                  learning_rate: float | None = None, optimizer: str | None = None, initial_velocities=None,
                  edge_softness: float | None = None, depth_temperature: float | None = None, horizons=None,
-                 **sim_options) -> MaterialFit:
+                 polish: int | None = None, **sim_options) -> MaterialFit:
     """Fit a material parameter so a simulation matches an observation of the cloth, all candidates in one batch.
 
     Args:
@@ -155,14 +158,17 @@ def fit_material(make_scene, material, observed, *, camera: Camera | None = None
             ``parameter``), ``times`` [s] (an observation sequence (T, ...) at these times; default: one at
             the end), ``starts`` (scales of ``material``, run as worlds of one batch; default (1.0,)),
             ``iterations`` (runs after the start's, default 100: ``trials`` lists iterations + 1),
-            ``optimizer`` ("lbfgs", the default, or "adam"; ``wc.diff.fit``),
+            ``optimizer`` ("lbfgs", the default, "adam" or "lm", Levenberg-Marquardt; ``wc.diff.fit``),
             ``learning_rate`` (log-parameter: Adam's first step, default 0.05; L-BFGS's largest first
             step, default 0.3), ``initial_velocities`` (n, 3)
             [m s^-1], ``edge_softness`` [px] and ``depth_temperature`` [m] (the render surrogate's,
             ``wc.diff.DepthLoss``), ``horizons`` (increasing times [s] below ``duration``: fit in stages,
             stage i over the images at ``times`` up to horizons[i] and that long, then one over the whole
             run, each from the last one's result, ``iterations`` runs each; for long swings, whose loss
-            has local minima a short one lacks; ``trials`` then lists every stage's runs). Its
+            has local minima a short one lacks; ``trials`` then lists every stage's runs), ``polish``
+            (Levenberg-Marquardt iterations over the whole run after the last stage, default 0: Gauss-Newton
+            steps on the residuals, forward runs only, 2p + 3 world-runs each for p fields; for the narrow
+            valley where L-BFGS stalls with weak dampings off; ``trials`` lists polish + 1 more). Its
             sim_options: only strain_limit, strain_limit_iterations; no executor.
     Returns a MaterialFit: ``material``, ``scale`` (the last round's interpolated scale, or the best scale
     tried where that one scores better: the score is not quadratic near its minimum), the remaining
@@ -176,7 +182,7 @@ def fit_material(make_scene, material, observed, *, camera: Camera | None = None
                         "learning_rate": learning_rate, "optimizer": optimizer,
                         "initial_velocities": initial_velocities,
                         "edge_softness": edge_softness, "depth_temperature": depth_temperature,
-                        "horizons": horizons}
+                        "horizons": horizons, "polish": polish}
     if method == "grid":
         given = [name for name, value in gradient_options.items() if value is not None]
         if given:
@@ -244,4 +250,4 @@ def fit_material(make_scene, material, observed, *, camera: Camera | None = None
         estimate, score = float(best_scale), float(best_score)
     fitted = _scaled(material, parameter, estimate)
     return MaterialFit(material=fitted, scale=float(estimate), score=score, score_name=score_name,
-                       trials=trials, failed=failed)
+                       trials=trials, failed=failed, simulated_s=len(trials) * float(duration))

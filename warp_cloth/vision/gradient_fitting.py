@@ -11,6 +11,13 @@ starting material) run as worlds of one batch; the best one's values are returne
 has local minima that a short one lacks (a 0.8 s swing from 2x off stalled at 4.5 mm RMS, where
 its first 0.4 s leads to the basin), so each stage fits the images up to its horizon, starting
 from the stage before.
+
+``polish`` ends with Levenberg-Marquardt iterations over the whole run (``optimizer="lm"`` of
+``wc.diff.fit``, warp_cloth/diff/gauss_newton.py): L-BFGS brings the fit into the basin but then
+stalls in a narrow valley where the weak dampings trade against ~1 % stiffness errors (a depth
+fit of all seven fields stopped at 10x the truth's loss, d_structural 42 % off); Gauss-Newton
+steps on the depth residuals cross it (to the truth's loss, every field within 0.3 %, in three
+iterations).
 """
 
 from __future__ import annotations
@@ -20,13 +27,13 @@ import itertools
 
 import numpy as np
 
-from .._validate import check_number, finite_points
+from .._validate import check_int, check_number, finite_points
 from ..errors import ConfigurationError
 
 __all__ = ["GRADIENT_OPTIONS", "fit_by_gradient"]
 
 GRADIENT_OPTIONS = ("fields", "times", "starts", "iterations", "learning_rate", "optimizer", "initial_velocities",
-                    "edge_softness", "depth_temperature", "horizons")
+                    "edge_softness", "depth_temperature", "horizons", "polish")
 """Keywords of ``fit_material`` that only ``method="gradient"`` takes."""
 
 _FIELDS = ("k_structural", "k_shear", "k_bending", "d_structural", "d_shear", "d_bending", "density", "air_damping")
@@ -113,6 +120,13 @@ def fit_by_gradient(make_scene, material, observed, *, camera, group: tuple, dur
     soft = {name: options[name] for name in ("edge_softness", "depth_temperature") if options.get(name) is not None}
     times = options.get("times")
     stages = _stages(options.get("horizons"), times, duration)
+    polish = 0 if options.get("polish") is None else check_int("polish", options["polish"], low=0)
+    if optimizer == "lm" and polish:
+        raise ConfigurationError("polish adds Levenberg-Marquardt iterations after optimizer='lbfgs' or 'adam'; "
+                                 "with optimizer='lm' raise iterations instead, or drop polish")
+    runs = [(horizon, seen, optimizer, iterations) for horizon, seen in stages]
+    if polish:
+        runs.append((duration, None, "lm", polish))
     built = make_scene(material)
     scene, start_positions = built if isinstance(built, tuple) else (built, None)
     n = scene.cloth.particle_count
@@ -122,17 +136,18 @@ def fit_by_gradient(make_scene, material, observed, *, camera, group: tuple, dur
     if velocities is not None:
         velocities = finite_points("initial_velocities", velocities, n)
     start = [{name: getattr(material, name) * s for name in fields} for s in starts]
-    bar = job_bar(len(stages) * (int(iterations) + 1), "fitting", "iteration") if progress else None
+    bar = job_bar(sum(int(count) + 1 for *_, count in runs), "fitting", "iteration") if progress else None
     tick = None if bar is None else (lambda iteration, losses: bar.done(1))
-    history = []
+    history, simulated = [], 0.0
     try:
-        for horizon, seen in stages:
+        for horizon, seen, how, count in runs:
             part = observed if seen is None else observed[seen]
             loss, score_name = _loss(part, camera, times if seen is None else [times[k] for k in seen], soft)
-            result = fit(scene, loss, start, duration=horizon, dt=dt, iterations=iterations, learning_rate=rate,
+            result = fit(scene, loss, start, duration=horizon, dt=dt, iterations=count, learning_rate=rate,
                          device=device, initial_velocities=velocities, initial_positions=start_positions,
-                         optimizer=optimizer, on_iteration=tick, **sim_options)
+                         optimizer=how, on_iteration=tick, **sim_options)
             history += result.history
+            simulated += result.world_runs * horizon
             start = [dict(result.values)]  # the next stage starts from this one's best
     finally:
         if bar is not None:
@@ -141,4 +156,4 @@ def fit_by_gradient(make_scene, material, observed, *, camera, group: tuple, dur
     trials = [(i, float(np.min(losses))) for i, (losses, _) in enumerate(history)]
     return MaterialFit(material=fitted, scale=float(result.values[fields[0]] / getattr(material, fields[0])),
                        score=result.loss, score_name=score_name, trials=trials, method="gradient",
-                       values=dict(result.values), history=history)
+                       values=dict(result.values), history=history, simulated_s=simulated)
