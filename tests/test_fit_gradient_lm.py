@@ -127,6 +127,11 @@ def test_polish_and_the_lm_optimizer_are_refused_by_name():
                          ({**gradient, "optimizer": "gauss"}, "optimizer")):
         with pytest.raises(wc.ConfigurationError, match=word):
             fit_material(CURLED, diff_fit.TRUTH, images, **{**common, **kwargs})
+    points = np.zeros((20, 3))  # an observation of points: compared by Chamfer distance, no residuals
+    for kwargs in ({"polish": 2}, {"optimizer": "lm"}):
+        with pytest.raises(wc.ConfigurationError, match=next(iter(kwargs))):
+            fit_material(CURLED, diff_fit.TRUTH, points, method="gradient", duration=0.01, dt=DT, device="cpu",
+                         **kwargs)
     with pytest.raises(wc.ConfigurationError, match="ChamferLoss"):
         wc.diff.fit(CURLED(diff_fit.TRUTH)[0], wc.diff.ChamferLoss(np.zeros((3, 3))), {"density": 0.2},
                     duration=0.01, dt=DT, optimizer="lm", device="cpu")

@@ -16,7 +16,7 @@ from the stage before.
 ``wc.diff.fit``, warp_cloth/diff/gauss_newton.py): L-BFGS brings the fit into the basin but then
 stalls in a narrow valley where the weak dampings trade against ~1 % stiffness errors (a depth
 fit of all seven fields stopped at 10x the truth's loss, d_structural 42 % off); Gauss-Newton
-steps on the depth residuals cross it (to the truth's loss, every field within 0.3 %, in three
+steps on the depth residuals cross it (to the truth's loss, every field within 0.5 %, in three
 iterations).
 """
 
@@ -124,6 +124,10 @@ def fit_by_gradient(make_scene, material, observed, *, camera, group: tuple, dur
     if optimizer == "lm" and polish:
         raise ConfigurationError("polish adds Levenberg-Marquardt iterations after optimizer='lbfgs' or 'adam'; "
                                  "with optimizer='lm' raise iterations instead, or drop polish")
+    if (polish or optimizer == "lm") and _loss(observed, camera, times, soft)[1] == "chamfer_m2":
+        raise ConfigurationError(f"{'polish' if polish else 'optimizer'}: Levenberg-Marquardt fits squared "
+                                 f"residuals, which points compared by Chamfer distance have not; observe a depth "
+                                 f"image or silhouette, or drop {'polish' if polish else 'optimizer'}")
     runs = [(horizon, seen, optimizer, iterations) for horizon, seen in stages]
     if polish:
         runs.append((duration, None, "lm", polish))
