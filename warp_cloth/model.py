@@ -25,6 +25,13 @@ __all__ = ["LIMITED_SPRING_TYPES", "Control", "Model", "State"]
 
 # Springs that strain limiting keeps from over-stretching (bending springs bend, so they stay free).
 LIMITED_SPRING_TYPES = ("structural", "shear", "stitch")
+# Built on first use, by the named builder (a differentiable run without strain limiting reads neither).
+_LAZY = {**dict.fromkeys(("adjacency_offsets", "adjacency_neighbor", "adjacency_rest_length", "adjacency_stiffness",
+                          "adjacency_damping", "adjacency", "forward_offsets", "forward_neighbor",
+                          "forward_rest_length", "forward_stiffness", "forward_damping", "forward"),
+                         "_build_adjacency"),
+         **dict.fromkeys(("limit_color_starts", "limit_count", "limit_indices", "limit_rest_length"),
+                         "_build_strain_limit_sets")}
 
 
 class Model:
@@ -46,10 +53,19 @@ class Model:
         limit_indices / limit_rest_length: structural and shear springs sorted by colour, shape
             [limit_count]; ``limit_color_starts`` (host list) holds each colour's first row and
             the end.
+        The adjacency, forward and limit fields are built on first use (the same arrays).
     """
 
     def __init__(self):
         raise TypeError("build a Model with Model.from_scene(scene, device)")
+
+    def __getattr__(self, name):
+        builder = _LAZY.get(name)
+        inputs = self.__dict__.get("_lazy_inputs")
+        if builder is None or inputs is None:
+            raise AttributeError(f"'Model' object has no attribute {name!r}")
+        getattr(self, builder)(*inputs[builder])
+        return self.__dict__[name]
 
     @classmethod
     def from_scene(cls, scene: Scene, device) -> Model:
@@ -143,8 +159,8 @@ class Model:
         self.spring_stiffness = wp.array(stiffness, dtype=float, device=device)
         self.spring_damping = wp.array(damping, dtype=float, device=device)
 
-        self._build_adjacency(pairs, rest, stiffness, damping)
-        self._build_strain_limit_sets(world_pairs, rest, kinds)
+        self._lazy_inputs = {"_build_adjacency": (pairs, rest, stiffness, damping),
+                             "_build_strain_limit_sets": (world_pairs, rest, kinds)}
         self._build_lattice(scenes)
         build_colliders(self, [(w, c) for w, sc in enumerate(scenes) for c in sc.colliders])
         return self
