@@ -21,6 +21,7 @@ cannot be read nothing is refused.
 
 from __future__ import annotations
 
+import functools
 import os
 
 from .errors import ConfigurationError
@@ -49,14 +50,21 @@ def device_bytes(particles: int, springs: int, worlds: int = 1) -> int:
     return worlds * (DEVICE_BYTES_PER_PARTICLE * particles + DEVICE_BYTES_PER_SPRING * springs)
 
 
-def available_host_bytes() -> int | None:
-    """Free (available) physical memory of this host [B], or None when it cannot be read."""
+@functools.cache
+def _psutil():
+    """The psutil module, or None where it is not installed (looked up once: a failed import costs ~0.5 ms a time)."""
     try:
         import psutil
-
-        return int(psutil.virtual_memory().available)
     except ImportError:
-        pass
+        return None
+    return psutil
+
+
+def available_host_bytes() -> int | None:
+    """Free (available) physical memory of this host [B], or None when it cannot be read."""
+    psutil = _psutil()
+    if psutil is not None:
+        return int(psutil.virtual_memory().available)
     try:
         return int(os.sysconf("SC_AVPHYS_PAGES")) * int(os.sysconf("SC_PAGE_SIZE"))
     except (ValueError, OSError, AttributeError):

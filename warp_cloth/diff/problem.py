@@ -150,20 +150,26 @@ class Problem:
                                            dtype=int, device=self.device)
 
     def _strain_limit_maps(self, strain_limit, iterations):
-        """Colour c's spring at particle p is ``colour_spring[c * N + p]`` (-1: none), an index into limit_indices."""
         model = self.model
         self.max_stretch = None if strain_limit is None else 1.0 + float(strain_limit)
         starts = model.limit_color_starts if self.max_stretch is not None and model.limit_count else [0]
         self.colour_count = len(starts) - 1
         self.iterations = int(iterations) if self.colour_count else 0
+        self.sweeps = self.colour_count * self.iterations
+
+    @functools.cached_property
+    def colour_spring(self):
+        """Colour c's spring at particle p is ``colour_spring[c * N + p]`` (-1: none), an index into limit_indices
+        (the taped path's; made on first use)."""
+        model = self.model
+        starts = model.limit_color_starts if self.colour_count else [0]
         pairs = model.limit_indices.numpy() if self.colour_count else np.zeros((0, 2), dtype=np.int32)
         maps = np.full((max(self.colour_count, 1), self.count), -1, dtype=np.int32)
         for c, (begin, end) in enumerate(itertools.pairwise(starts)):
             rows = np.arange(begin, end, dtype=np.int32)
             maps[c, pairs[begin:end, 0]] = rows
             maps[c, pairs[begin:end, 1]] = rows
-        self.colour_spring = wp.array(maps.reshape(-1), dtype=int, device=self.device)
-        self.sweeps = self.colour_count * self.iterations
+        return wp.array(maps.reshape(-1), dtype=int, device=self.device)
 
     @functools.cached_property
     def sweep_rows(self):
