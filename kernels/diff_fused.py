@@ -82,21 +82,24 @@ def step_rows(
     while p < count:
         rows[base, p] = wp.vec3(0.0)
         p += 1
+    xs = source[x_row]
+    vs = source[v_row]
+    force = rows[base]
     s = int(0)
-    while s < spring_indices.shape[0]:
+    spring_count = spring_indices.shape[0]
+    while s < spring_count:
         ij = spring_indices[s]
         i = ij[0]
         j = ij[1]
-        l = source[x_row, j] - source[x_row, i]
+        l = xs[j] - xs[i]
         length = wp.length(l)
         if length >= SPRING_MIN_LENGTH:
             c = spring_coefficient[s]
             direction = l * (1.0 / length)
-            magnitude = stiffness[c] * (length - spring_rest_length[s]) + damping[c] * wp.dot(
-                source[v_row, j] - source[v_row, i], direction)
+            magnitude = stiffness[c] * (length - spring_rest_length[s]) + damping[c] * wp.dot(vs[j] - vs[i], direction)
             f = direction * magnitude
-            wp.atomic_add(rows, base, i, f)
-            wp.atomic_sub(rows, base, j, f)
+            force[i] = force[i] + f
+            force[j] = force[j] - f
         s += 1
     p = int(0)
     while p < count:

@@ -123,6 +123,8 @@ def step_adjoint(
     log: SweepLog,
     log_row: int,
     adjoint: wp.array2d(dtype=wp.vec3),
+    spring_geometry: wp.array(dtype=wp.vec4),
+    spring_extension: wp.array(dtype=float),
     stiffness_grad: wp.array(dtype=float),
     damping_grad: wp.array(dtype=float),
     inv_mass_grad: wp.array(dtype=float),
@@ -203,35 +205,66 @@ def step_adjoint(
         adjoint[1, p] = a_v
         adjoint[2, p] = a_force
         p += 1
+    # the springs' directions, inverse lengths and extensions first (independent iterations, no scatter: they
+    # overlap), then the adjoint; each coefficient's gradient summed in a local while consecutive springs share it
+    spring_count = spring_indices.shape[0]
     s = int(0)
-    while s < spring_indices.shape[0]:
+    while s < spring_count:
         ij = spring_indices[s]
-        i = ij[0]
-        j = ij[1]
-        l = source[x_row, j] - source[x_row, i]
+        l = source[x_row, ij[1]] - source[x_row, ij[0]]
         length = wp.length(l)
+        inverse = float(0.0)  # 0: too short, no force (the forward's test)
         if length >= SPRING_MIN_LENGTH:
-            c = spring_coefficient[s]
             inverse = 1.0 / length
-            direction = l * inverse
+        direction = l * inverse
+        spring_geometry[s] = wp.vec4(direction[0], direction[1], direction[2], inverse)
+        spring_extension[s] = length - spring_rest_length[s]
+        s += 1
+    current = int(-1)
+    k = float(0.0)
+    d = float(0.0)
+    a_k = float(0.0)
+    a_d = float(0.0)
+    s = int(0)
+    while s < spring_count:
+        geometry = spring_geometry[s]
+        inverse = geometry[3]
+        if inverse != 0.0:
+            ij = spring_indices[s]
+            i = ij[0]
+            j = ij[1]
+            c = spring_coefficient[s]
+            if c != current:
+                if current >= 0:
+                    stiffness_grad[current] = stiffness_grad[current] + a_k
+                    damping_grad[current] = damping_grad[current] + a_d
+                current = c
+                k = stiffness[c]
+                d = damping[c]
+                a_k = float(0.0)
+                a_d = float(0.0)
+            direction = wp.vec3(geometry[0], geometry[1], geometry[2])
             relative = source[v_row, j] - source[v_row, i]
-            extension = length - spring_rest_length[s]
+            extension = spring_extension[s]
             speed = wp.dot(relative, direction)
-            magnitude = stiffness[c] * extension + damping[c] * speed
+            magnitude = k * extension + d * speed
             # f = direction magnitude, added on i, subtracted on j
             a_f = adjoint[2, i] - adjoint[2, j]
             a_magnitude = wp.dot(a_f, direction)
-            wp.atomic_add(stiffness_grad, c, a_magnitude * extension)
-            wp.atomic_add(damping_grad, c, a_magnitude * speed)
-            a_relative = direction * (damping[c] * a_magnitude)
-            a_direction = a_f * magnitude + relative * (damping[c] * a_magnitude)
-            a_length = a_magnitude * stiffness[c]
+            a_k += a_magnitude * extension
+            a_d += a_magnitude * speed
+            a_relative = direction * (d * a_magnitude)
+            a_direction = a_f * magnitude + relative * (d * a_magnitude)
+            a_length = a_magnitude * k
             a_l = (a_direction - direction * wp.dot(a_direction, direction)) * inverse + direction * a_length
             adjoint[0, j] = adjoint[0, j] + a_l
             adjoint[0, i] = adjoint[0, i] - a_l
             adjoint[1, j] = adjoint[1, j] + a_relative
             adjoint[1, i] = adjoint[1, i] - a_relative
         s += 1
+    if current >= 0:
+        stiffness_grad[current] = stiffness_grad[current] + a_k
+        damping_grad[current] = damping_grad[current] + a_d
 
 
 @wp.kernel
@@ -272,10 +305,13 @@ def reverse_serial(
     loss_slot: wp.array(dtype=int),
     loss_adjoint: wp.array2d(dtype=wp.vec3),
     end_adjoint: wp.array2d(dtype=wp.vec3),
-    # Scratch: a step's rows and log run again (when not kept); the adjoint rows (5, N)
+    # Scratch: a step's rows and log run again (when not kept); the adjoint rows (5, N); per spring (M) its
+    # direction and inverse length (0: too short), its extension [m]
     step_scratch: wp.array2d(dtype=wp.vec3),
     log_scratch: SweepLog,
     adjoint: wp.array2d(dtype=wp.vec3),
+    spring_geometry: wp.array(dtype=wp.vec4),
+    spring_extension: wp.array(dtype=float),
     # Out: the segment's first State's adjoint (x, v) (written), then gradients (added)
     start_adjoint: wp.array2d(dtype=wp.vec3),
     stiffness_grad: wp.array(dtype=float),
@@ -314,7 +350,8 @@ def reverse_serial(
                          spring_coefficient, limit_indices, limit_rest_length, colour_starts, colour_count, wind,
                          stiffness, damping, inv_mass, drag, floor, friction, dt, inv_dt, max_stretch, iterations,
                          rows, (m - 1) * width + rx, (m - 1) * width + rv, rows, m * width, log, m, adjoint,
-                         stiffness_grad, damping_grad, inv_mass_grad, drag_grad, floor_grad, friction_grad, wind_grad)
+                         spring_geometry, spring_extension, stiffness_grad, damping_grad, inv_mass_grad, drag_grad,
+                         floor_grad, friction_grad, wind_grad)
         else:
             step_rows(world_particles, free, gravity, ground_enabled, spring_indices, spring_rest_length,
                       spring_coefficient, limit_indices, limit_rest_length, colour_starts, colour_count, wind,
@@ -324,7 +361,8 @@ def reverse_serial(
                          spring_coefficient, limit_indices, limit_rest_length, colour_starts, colour_count, wind,
                          stiffness, damping, inv_mass, drag, floor, friction, dt, inv_dt, max_stretch, iterations,
                          states, 2 * (m - 1), 2 * (m - 1) + 1, step_scratch, 0, log_scratch, 0, adjoint,
-                         stiffness_grad, damping_grad, inv_mass_grad, drag_grad, floor_grad, friction_grad, wind_grad)
+                         spring_geometry, spring_extension, stiffness_grad, damping_grad, inv_mass_grad, drag_grad,
+                         floor_grad, friction_grad, wind_grad)
         m -= 1
     p = int(0)
     while p < count:

@@ -18,6 +18,8 @@ with and without checkpointing or kept rows.
 
 from __future__ import annotations
 
+import functools
+
 import numpy as np
 import warp as wp
 
@@ -49,7 +51,12 @@ def _log_width(problem) -> int:
 def keep_bytes_per_step(problem) -> int:
     """Bytes one step's kept rows and sweep log hold [B] (vec3 12 B; a logged move 16 B, room for every visit:
     only the moves made are written, and pages never written are not touched)."""
-    return _width(problem) * problem.count * 12 + _log_width(problem) * 16 + 4
+    return _width(problem) * problem.count * 12 + _log_bytes(problem)
+
+
+def _log_bytes(problem) -> int:
+    """One step's sweep log [B] (none without strain limiting)."""
+    return _log_width(problem) * 16 + 4 if problem.sweeps else 0
 
 
 def memory(problem, steps: int, every: int | None, loss_steps: int) -> dict:
@@ -58,12 +65,29 @@ def memory(problem, steps: int, every: int | None, loss_steps: int) -> dict:
     taped = steps if every is None else min(every, steps)
     keep = taped * keep_bytes_per_step(problem) <= (KEEP_BYTES if every is None else SEGMENT_KEEP_BYTES)
     state = 2 * problem.count * 12
-    scratch = (2 * _width(problem) * problem.count + 9 * problem.count) * 12 + _log_width(problem) * 16 + 4
+    # the adjoint's rows (5, and 2 + 2 for a segment's end and start), a step run again (when not kept), a log
+    scratch = ((0 if keep else 2 * _width(problem)) + 9) * problem.count * 12 + _log_bytes(problem)
     losses = max(loss_steps, 1) * problem.count * 24
     per_step = keep_bytes_per_step(problem) if keep else state
     checkpoints = 0 if every is None else (steps // every + 1) * state
     return {"bytes_per_step": per_step, "keeps_rows": keep,
             "peak_bytes": (taped + 1) * per_step + checkpoints + scratch + losses}
+
+
+def _stand_ins(device) -> tuple:
+    """Arrays the kernels are given but do not read or write in that run (limit springs, colour starts and
+    1-row vec3 rows, a 1-wide sweep log): shared by every run on ``device``."""
+    return _stand_ins_on(device.alias)
+
+
+@functools.cache
+def _stand_ins_on(device: str) -> tuple:
+    log = diff_fused.SweepLog()
+    log.moves = wp.zeros((1, 1), dtype=wp.vec3, device=device)
+    log.springs = wp.zeros((1, 1), dtype=int, device=device)
+    log.counts = wp.zeros(1, dtype=int, device=device)
+    return (wp.zeros(1, dtype=wp.vec2i, device=device), wp.zeros(1, dtype=float, device=device),
+            wp.zeros(2, dtype=int, device=device), wp.zeros((1, 1), dtype=wp.vec3, device=device), log)
 
 
 class FusedRun:
@@ -75,12 +99,12 @@ class FusedRun:
         self.device, self.count = device, problem.count
         self.width = _width(problem)
         zeros = self._zeros
+        stand_ins = _stand_ins(device)
         if problem.sweeps:
             limit = [model.limit_indices, model.limit_rest_length,
                      wp.array(model.limit_color_starts, dtype=int, device=device), problem.colour_count]
         else:  # stand-ins the kernels do not read without strain limiting
-            limit = [wp.zeros(1, dtype=wp.vec2i, device=device), wp.zeros(1, dtype=float, device=device),
-                     wp.zeros(2, dtype=int, device=device), 1]
+            limit = [*stand_ins[:3], 1]
         self.model_args = [problem.world_particles, problem.free, model.gravity, model.ground_enabled,
                            model.spring_indices, model.spring_rest_length, problem.spring_coefficient, *limit]
         p = problem.parameters
@@ -96,15 +120,19 @@ class FusedRun:
         self.loss_positions = wp.zeros((max(len(self.loss_steps), 1), self.count), dtype=wp.vec3, device=device,
                                        requires_grad=True)
         log_width = _log_width(problem)
-        self.step_scratch = zeros(2 * self.width)
+        self.unused, self._no_log = stand_ins[3], stand_ins[4]  # never written: a log without strain limiting
+        self.log_width = log_width
+        self.step_scratch = self.unused  # a step run again (rows not kept): made on first use (_scratch)
         self.log_scratch = self._log(1, log_width)
         self.adjoint = zeros(5)
-        self.unused = zeros(1)
-        self.log_width = log_width
+        self.spring_geometry = wp.empty(problem.spring_count, dtype=wp.vec4, device=device)
+        self.spring_extension = wp.empty(problem.spring_count, dtype=float, device=device)
         self._launches = {}  # kernel -> (recorded launch, its arguments): packed once, then changed ones set
         self._segment_buffers = None  # ((keep, steps), (rows, log, states)): reused by every segment of that length
 
     def _log(self, steps: int, width: int):
+        if not self.problem.sweeps:
+            return self._no_log
         log = diff_fused.SweepLog()
         log.moves = wp.empty((steps, width), dtype=wp.vec3, device=self.device)
         log.springs = wp.empty((steps, width), dtype=int, device=self.device)
@@ -129,9 +157,15 @@ class FusedRun:
     def _zeros(self, rows: int):
         return wp.zeros((rows, self.count), dtype=wp.vec3, device=self.device)
 
+    def _scratch(self) -> None:
+        if self.step_scratch is self.unused:
+            self.step_scratch = self._zeros(2 * self.width)
+
     def _forward(self, first: int, steps: int, x, v, keep: bool, state_every: int, segment: bool = False):
         """run_serial from State (x, v) at step ``first``: (rows, log, states) it wrote (unused ones 1-row);
         ``segment``: a segment run again under checkpointing, into the buffers every segment reuses."""
+        if not keep:
+            self._scratch()
         rows, log, states = self.unused, self.log_scratch, self.unused
         if segment:
             key = (keep, steps)
@@ -157,6 +191,8 @@ class FusedRun:
         return wp.empty((2 * (count + 1), self.count), dtype=wp.vec3, device=self.device)
 
     def _reverse(self, first: int, steps: int, kept, keep: bool, end_adjoint, start_adjoint) -> None:
+        if not keep:
+            self._scratch()
         rows, log, states = kept
         p = self.problem.parameters
         gradients = [p["stiffness"].grad, p["damping"].grad, self.problem.inv_mass.grad, self.problem.drag.grad,
@@ -164,7 +200,7 @@ class FusedRun:
         self._launch(diff_reverse.reverse_serial,
                      [*self.model_args, rows, log, states, *self.control_args, *self.parameters, *self.constants,
                       first, steps, int(keep), self.loss_slot, self.loss_positions.grad, end_adjoint,
-                      self.step_scratch, self.log_scratch, self.adjoint],
+                      self.step_scratch, self.log_scratch, self.adjoint, self.spring_geometry, self.spring_extension],
                      [start_adjoint, *gradients])
 
     def __call__(self, x0, v0, every: int | None) -> np.ndarray:
