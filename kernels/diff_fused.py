@@ -101,9 +101,13 @@ def step_rows(
             force[i] = force[i] + f
             force[j] = force[j] - f
         s += 1
+    w = int(0)  # p's world, counted (no integer division per particle)
+    world_end = world_particles
     p = int(0)
     while p < count:
-        w = p / world_particles
+        if p == world_end:
+            w += 1
+            world_end += world_particles
         x0 = source[x_row, p]
         v0 = source[v_row, p]
         if free[p] == 0:
@@ -153,14 +157,18 @@ def step_rows(
                 s += 1
             k += 1
         log.counts[log_row] = moves
+        w = int(0)  # p's world, counted (no integer division per particle)
+        world_end = world_particles
         p = int(0)
         while p < count:
+            if p == world_end:
+                w += 1
+                world_end += world_particles
             x1 = rows[limited, p]
             v1 = rows[base + 1, p]
             if free[p] != 0:
                 v1 = v1 + (x1 - rows[base + 2, p]) * inv_dt
                 if ground_enabled != 0:
-                    w = p / world_particles
                     x1, v1 = ground_contact(x1, v1, floor[w], friction[w])
             rows[base + 4, p] = x1
             rows[base + 5, p] = v1

@@ -137,14 +137,18 @@ def step_adjoint(
     step's end State's adjoint to its start's; parameter gradients added."""
     count = rows.shape[1]
     if iterations > 0:
+        w = int(0)  # p's world, counted (no integer division per particle)
+        world_end = world_particles
         p = int(0)
         while p < count:
+            if p == world_end:
+                w += 1
+                world_end += world_particles
             a_x = adjoint[0, p]
             a_v = adjoint[1, p]
             a_predicted = wp.vec3(0.0)
             if free[p] != 0:
                 if ground_enabled != 0:
-                    w = p / world_particles
                     x1 = rows[base + 3, p]
                     v1 = rows[base + 1, p] + (x1 - rows[base + 2, p]) * inv_dt
                     a_x, a_v, a_floor, a_friction = ground_contact_adjoint(x1, v1, floor[w], friction[w], a_x, a_v)
@@ -176,13 +180,17 @@ def step_adjoint(
             adjoint[1, p] = adjoint[4, p]
             p += 1
     # the Euler update and the ground: adjoint rows 0, 1 (after it) -> (before it), 2 the forces'
+    w = int(0)  # p's world, counted (no integer division per particle)
+    world_end = world_particles
     p = int(0)
     while p < count:
+        if p == world_end:
+            w += 1
+            world_end += world_particles
         a_x = adjoint[0, p]
         a_v = adjoint[1, p]
         a_force = wp.vec3(0.0)
         if free[p] != 0:
-            w = p / world_particles
             x0 = source[x_row, p]
             v0 = source[v_row, p]
             total = rows[base, p] + drag[p] * (wind[w] - v0)
