@@ -265,6 +265,8 @@ def run_serial(
         scratch_end = ((m + 1) % 2) * width
         slot = loss_slot[first_step + m]
         p = int(0)
+        if keep != 0 and slot < 0:
+            p = count  # nothing to copy out of this step
         while p < count:
             x = wp.vec3(0.0)
             v = wp.vec3(0.0)
