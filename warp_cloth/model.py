@@ -25,7 +25,7 @@ __all__ = ["LIMITED_SPRING_TYPES", "Control", "Model", "State"]
 
 # Springs that strain limiting keeps from over-stretching (bending springs bend, so they stay free).
 LIMITED_SPRING_TYPES = ("structural", "shear", "stitch")
-# Built on first use, by the named builder (a differentiable run without strain limiting reads neither).
+# Built on first use on the CPU, by the named builder (a differentiable run without strain limiting reads neither).
 _LAZY = {**dict.fromkeys(("adjacency_offsets", "adjacency_neighbor", "adjacency_rest_length", "adjacency_stiffness",
                           "adjacency_damping", "adjacency", "forward_offsets", "forward_neighbor",
                           "forward_rest_length", "forward_stiffness", "forward_damping", "forward"),
@@ -53,7 +53,7 @@ class Model:
         limit_indices / limit_rest_length: structural and shear springs sorted by colour, shape
             [limit_count]; ``limit_color_starts`` (host list) holds each colour's first row and
             the end.
-        The adjacency, forward and limit fields are built on first use (the same arrays).
+        On the CPU the adjacency, forward and limit fields are built on first use (the same arrays).
     """
 
     def __init__(self):
@@ -161,6 +161,9 @@ class Model:
 
         self._lazy_inputs = {"_build_adjacency": (pairs, rest, stiffness, damping),
                              "_build_strain_limit_sets": (world_pairs, rest, kinds)}
+        if not device.is_cpu:  # a first use could fall inside a CUDA graph capture, where no copy may run
+            self._build_adjacency(pairs, rest, stiffness, damping)
+            self._build_strain_limit_sets(world_pairs, rest, kinds)
         self._build_lattice(scenes)
         build_colliders(self, [(w, c) for w, sc in enumerate(scenes) for c in sc.colliders])
         return self
