@@ -25,13 +25,6 @@ __all__ = ["LIMITED_SPRING_TYPES", "Control", "Model", "State"]
 
 # Springs that strain limiting keeps from over-stretching (bending springs bend, so they stay free).
 LIMITED_SPRING_TYPES = ("structural", "shear", "stitch")
-# Built on first use on the CPU, by the named builder (a differentiable run without strain limiting reads neither).
-_LAZY = {**dict.fromkeys(("adjacency_offsets", "adjacency_neighbor", "adjacency_rest_length", "adjacency_stiffness",
-                          "adjacency_damping", "adjacency", "forward_offsets", "forward_neighbor",
-                          "forward_rest_length", "forward_stiffness", "forward_damping", "forward"),
-                         "_build_adjacency"),
-         **dict.fromkeys(("limit_color_starts", "limit_count", "limit_indices", "limit_rest_length"),
-                         "_build_strain_limit_sets")}
 
 
 class Model:
@@ -53,19 +46,10 @@ class Model:
         limit_indices / limit_rest_length: structural and shear springs sorted by colour, shape
             [limit_count]; ``limit_color_starts`` (host list) holds each colour's first row and
             the end.
-        On the CPU the adjacency, forward and limit fields are built on first use (the same arrays).
     """
 
     def __init__(self):
         raise TypeError("build a Model with Model.from_scene(scene, device)")
-
-    def __getattr__(self, name):
-        builder = _LAZY.get(name)
-        inputs = self.__dict__.get("_lazy_inputs")
-        if builder is None or inputs is None:
-            raise AttributeError(f"'Model' object has no attribute {name!r}")
-        getattr(self, builder)(*inputs[builder])
-        return self.__dict__[name]
 
     @classmethod
     def from_scene(cls, scene: Scene, device) -> Model:
@@ -73,12 +57,14 @@ class Model:
         return cls.from_scenes([scene], device)
 
     @classmethod
-    def from_scenes(cls, scenes: list, device) -> Model:
+    def from_scenes(cls, scenes: list, device, *, spring_layouts: bool = True, strain_limit_sets: bool = True) -> Model:
         """W scenes of one topology as W independent worlds, one after another in every array.
 
         World w's particles are ``w * n .. (w + 1) * n - 1`` (n particles per world), its springs
         likewise. Worlds may differ in positions, material, pins, grippers and colliders; they share
-        gravity, ground and thickness. Nothing couples two worlds.
+        gravity, ground and thickness. Nothing couples two worlds. ``spring_layouts`` False leaves out
+        the adjacency and forward fields, ``strain_limit_sets`` False the limit fields (a differentiable
+        run reads neither, the latter only with strain limiting: building them is most of a small Model's cost).
         """
         scenes = list(scenes)
         if not scenes or not all(isinstance(sc, Scene) for sc in scenes):
@@ -159,10 +145,9 @@ class Model:
         self.spring_stiffness = wp.array(stiffness, dtype=float, device=device)
         self.spring_damping = wp.array(damping, dtype=float, device=device)
 
-        self._lazy_inputs = {"_build_adjacency": (pairs, rest, stiffness, damping),
-                             "_build_strain_limit_sets": (world_pairs, rest, kinds)}
-        if not device.is_cpu:  # a first use could fall inside a CUDA graph capture, where no copy may run
+        if spring_layouts:
             self._build_adjacency(pairs, rest, stiffness, damping)
+        if strain_limit_sets:
             self._build_strain_limit_sets(world_pairs, rest, kinds)
         self._build_lattice(scenes)
         build_colliders(self, [(w, c) for w, sc in enumerate(scenes) for c in sc.colliders])

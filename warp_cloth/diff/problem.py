@@ -103,7 +103,8 @@ class Problem:
     def __init__(self, scenes: list, *, dt: float, strain_limit: float | None, iterations: int, device,
                  initial_velocities=None, duration: float | None = None, fps: float = 30.0, gripper_waypoints=None,
                  self_collision=None):
-        model = Model.from_scenes(scenes, device)
+        # without the Simulator's spring layouts, and the limiter's colouring only where it limits
+        model = Model.from_scenes(scenes, device, spring_layouts=False, strain_limit_sets=strain_limit is not None)
         self.model = model
         self.scenes = scenes
         self.device = model.device
