@@ -6,7 +6,10 @@ differentiates ``correct_velocities``, the strain limiter's sweeps (the logged m
 last, each Provot's move of one spring from the vector between its ends, adjoints updated in
 place: no two springs of a colour share a particle; a visit that moved nothing passes its adjoint
 through, so only the moves made are revisited), the Euler update with the ground, and the spring
-forces. Without the kept rows (``keep`` 0) each step is run forward again into a scratch first.
+forces (in two passes: each spring's direction, inverse length and extension first, into
+``spring_geometry`` and ``spring_extension``, then the adjoint, each coefficient's gradient summed
+in a local while consecutive springs share it). Without the kept rows (``keep`` 0) each step is
+run forward again into a scratch first.
 
 The derivative is the branch taken, as ``diff_step``'s tape (Warp differentiates the executed
 code): a spring the limiter shortened differentiates Provot's move for the current active set,

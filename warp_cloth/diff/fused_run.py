@@ -65,8 +65,10 @@ def memory(problem, steps: int, every: int | None, loss_steps: int) -> dict:
     taped = steps if every is None else min(every, steps)
     keep = taped * keep_bytes_per_step(problem) <= (KEEP_BYTES if every is None else SEGMENT_KEEP_BYTES)
     state = 2 * problem.count * 12
-    # the adjoint's rows (5, and 2 + 2 for a segment's end and start), a step run again (when not kept), a log
-    scratch = ((0 if keep else 2 * _width(problem)) + 9) * problem.count * 12 + _log_bytes(problem)
+    # the adjoint's rows (5, and 2 + 2 for a segment's end and start), a step run again (when not kept), a log,
+    # each spring's direction, inverse length and extension in the reverse (20 B)
+    scratch = ((0 if keep else 2 * _width(problem)) + 9) * problem.count * 12 + _log_bytes(problem) \
+        + problem.spring_count * 20
     losses = max(loss_steps, 1) * problem.count * 24
     per_step = keep_bytes_per_step(problem) if keep else state
     checkpoints = 0 if every is None else (steps // every + 1) * state
