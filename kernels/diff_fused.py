@@ -82,25 +82,32 @@ def step_rows(
     while p < count:
         rows[base, p] = wp.vec3(0.0)
         p += 1
+    xs = source[x_row]
+    vs = source[v_row]
+    force = rows[base]
     s = int(0)
-    while s < spring_indices.shape[0]:
+    spring_count = spring_indices.shape[0]
+    while s < spring_count:
         ij = spring_indices[s]
         i = ij[0]
         j = ij[1]
-        l = source[x_row, j] - source[x_row, i]
+        l = xs[j] - xs[i]
         length = wp.length(l)
         if length >= SPRING_MIN_LENGTH:
             c = spring_coefficient[s]
             direction = l * (1.0 / length)
-            magnitude = stiffness[c] * (length - spring_rest_length[s]) + damping[c] * wp.dot(
-                source[v_row, j] - source[v_row, i], direction)
+            magnitude = stiffness[c] * (length - spring_rest_length[s]) + damping[c] * wp.dot(vs[j] - vs[i], direction)
             f = direction * magnitude
-            wp.atomic_add(rows, base, i, f)
-            wp.atomic_sub(rows, base, j, f)
+            force[i] = force[i] + f
+            force[j] = force[j] - f
         s += 1
+    w = int(0)  # p's world, counted (no integer division per particle)
+    world_end = world_particles
     p = int(0)
     while p < count:
-        w = p / world_particles
+        if p == world_end:
+            w += 1
+            world_end += world_particles
         x0 = source[x_row, p]
         v0 = source[v_row, p]
         if free[p] == 0:
@@ -150,14 +157,18 @@ def step_rows(
                 s += 1
             k += 1
         log.counts[log_row] = moves
+        w = int(0)  # p's world, counted (no integer division per particle)
+        world_end = world_particles
         p = int(0)
         while p < count:
+            if p == world_end:
+                w += 1
+                world_end += world_particles
             x1 = rows[limited, p]
             v1 = rows[base + 1, p]
             if free[p] != 0:
                 v1 = v1 + (x1 - rows[base + 2, p]) * inv_dt
                 if ground_enabled != 0:
-                    w = p / world_particles
                     x1, v1 = ground_contact(x1, v1, floor[w], friction[w])
             rows[base + 4, p] = x1
             rows[base + 5, p] = v1
@@ -254,6 +265,8 @@ def run_serial(
         scratch_end = ((m + 1) % 2) * width
         slot = loss_slot[first_step + m]
         p = int(0)
+        if keep != 0 and slot < 0:
+            p = count  # nothing to copy out of this step
         while p < count:
             x = wp.vec3(0.0)
             v = wp.vec3(0.0)

@@ -57,12 +57,14 @@ class Model:
         return cls.from_scenes([scene], device)
 
     @classmethod
-    def from_scenes(cls, scenes: list, device) -> Model:
+    def from_scenes(cls, scenes: list, device, *, spring_layouts: bool = True, strain_limit_sets: bool = True) -> Model:
         """W scenes of one topology as W independent worlds, one after another in every array.
 
         World w's particles are ``w * n .. (w + 1) * n - 1`` (n particles per world), its springs
         likewise. Worlds may differ in positions, material, pins, grippers and colliders; they share
-        gravity, ground and thickness. Nothing couples two worlds.
+        gravity, ground and thickness. Nothing couples two worlds. ``spring_layouts`` False leaves out
+        the adjacency and forward fields, ``strain_limit_sets`` False the limit fields (a differentiable
+        run reads neither, the latter only with strain limiting: building them is most of a small Model's cost).
         """
         scenes = list(scenes)
         if not scenes or not all(isinstance(sc, Scene) for sc in scenes):
@@ -143,8 +145,10 @@ class Model:
         self.spring_stiffness = wp.array(stiffness, dtype=float, device=device)
         self.spring_damping = wp.array(damping, dtype=float, device=device)
 
-        self._build_adjacency(pairs, rest, stiffness, damping)
-        self._build_strain_limit_sets(world_pairs, rest, kinds)
+        if spring_layouts:
+            self._build_adjacency(pairs, rest, stiffness, damping)
+        if strain_limit_sets:
+            self._build_strain_limit_sets(world_pairs, rest, kinds)
         self._build_lattice(scenes)
         build_colliders(self, [(w, c) for w, sc in enumerate(scenes) for c in sc.colliders])
         return self
