@@ -27,6 +27,7 @@ import numpy as np
 
 from .._validate import check_int
 from ..tasks import coverage
+from .actions import _highest_under
 from .regrasp import KeyPointRegrasp, LiftAndLay, LowestPoint, _action, _Scripted
 
 __all__ = ["POLICIES", "STEPS", "ArcFold", "CornerPulls", "HalfFold", "KeyPointRegrasp", "LayDown", "Lift",
@@ -55,10 +56,21 @@ class CornerPulls(_Stateless):
     box. Once the covered area (what the top camera's silhouette shows; here ``wc.tasks.coverage`` of
     the positions) reaches ``DONE`` x flat, it picks nothing (a pick where there is no cloth is idle).
     Reads the key points and the particle positions (the exposure test, the coverage).
+
+    Pants (``OWN_PLACE[garment]``): a pick takes the highest particle within reach of its point, seldom the
+    key point itself on a two-layer garment lying at one height (13 of 434 pulls in 30 seeded episodes; the
+    rest a neighbour, 19 % of them more than two spacings off, another part of the pants lying there), and
+    the old rule put that particle where the key point belongs and kept pulling the exposed key points
+    already in place (84 of the 434) while a twisted waist corner under the other layer was never pulled.
+    So for pants each key point's pick is predicted (the action's own rule), the particle it takes goes to
+    its own place in the flat garment, and the two whose taken particles lie farthest from their places
+    are pulled, covered or not (a covered corner's pick lifts what lies over it to where that belongs).
+    Towels and shirts keep the exposed-first rule.
     """
 
     action = "pick_place"
     DONE = 0.95
+    OWN_PLACE: ClassVar[dict] = {"towel": False, "shirt": False, "pants": True}
 
     def __call__(self) -> np.ndarray:
         env = self.env
@@ -70,6 +82,9 @@ class CornerPulls(_Stateless):
             episode = env.episodes[w]
             if coverage(cloth, x) / episode["faces_area"] >= self.DONE:
                 actions[w] = nowhere
+                continue
+            if self.OWN_PLACE[env.task.garment]:
+                actions[w] = self._own_places(cloth, x, corners[w])
                 continue
             lattice = cloth.lattice
             if lattice is not None:
@@ -87,6 +102,29 @@ class CornerPulls(_Stateless):
             worst = order[: env.task.pickers]
             for k, corner in enumerate(worst):
                 actions[w, k] = [*corners[w, corner, :2], *targets[corner]]
+        return actions
+
+    def _own_places(self, cloth, x, corners) -> np.ndarray:
+        """One world's picks (P, 4): at the key points whose picks take the particles farthest from their own
+        places (the flat garment centred on the origin), each carried to its place. x (n, 3), corners (K, 3) [m]."""
+        env = self.env
+        flat = cloth.positions.astype(np.float64)[:, :2]
+        places = flat - flat.mean(axis=0)
+        reach = env.pickers.reach
+        taken = np.zeros((1, len(x)), dtype=bool)
+        picks = [int(_highest_under(x[None], corner[None, :2], reach, taken)[0]) for corner in corners]
+        error = [np.linalg.norm(x[p, :2] - places[p]) if p >= 0 else -np.inf for p in picks]
+        actions = np.tile(env.workspace[0][:2], (env.task.pickers, 2))  # idle: nothing under a box corner
+        k = 0
+        for corner in sorted(range(len(corners)), key=lambda c: -error[c]):
+            if k == env.task.pickers:
+                break
+            particle = int(_highest_under(x[None], corners[None, corner, :2], reach, taken)[0])
+            if particle < 0:
+                continue
+            taken[0, particle] = True  # the next picker cannot take it (the action's rule)
+            actions[k] = [*corners[corner, :2], *places[particle]]
+            k += 1
         return actions
 
 
