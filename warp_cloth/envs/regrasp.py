@@ -278,9 +278,21 @@ class _Hands:
 
 
 class LiftAndLay(_Scripted):
-    """Spread's baseline: lift the held points, draw them apart, sweep down and back to lay the garment out."""
+    """Spread's baseline: lift the held points, draw them apart, sweep down and back to lay the garment out.
 
-    LIFT_STEPS, SWEEP_STEPS, SPREAD = 4, 6, 0.95
+    Steps per garment (``SCHEDULE[garment]``: lift, hold, sweep, release). Pants held by their legs hang
+    from one point of each leg, so the body below the crotch turns freely about the vertical and sways:
+    the waist's angle to the grasp line (seed 0, 10 worlds, held at the top) averages 29 degrees when the
+    lift stops, 49 over the next 3 steps and 26 six to nine steps later. Swept down at once, the body lands
+    edge-on or half turned: in 36 of the 47 failures of 100 seeded episodes the waist was laid more than 30
+    degrees off the legs (its corners a median 0.07 m apart across the laid garment, 0.30 m flat). So pants
+    are held at the top for 3 steps (0.5 s) and swept in 4 with one release step, the same 12 steps (on
+    seeds 0-4: 30/50 before, 43/50; holding 8 steps in a 20-step episode gave 46/50). A towel or shirt hangs
+    flat from two points of one panel and keeps its schedule.
+    """
+
+    SPREAD = 0.95
+    SCHEDULE: ClassVar[dict] = {"towel": (4, 0, 6, 2), "shirt": (4, 0, 6, 2), "pants": (4, 3, 4, 1)}
 
     def script(self, w):
         env, task = self.env, self.env.task
@@ -297,11 +309,14 @@ class LiftAndLay(_Scripted):
         start = env.pickers.position[w].copy()
         high = np.array([[-0.5 * span, 0.5 * length, 1.1 * length + floor], [0.5 * span, 0.5 * length,
                                                                                 1.1 * length + floor]])
-        for k in range(self.LIFT_STEPS):
-            yield _action(start + (high - start) * (k + 1) / self.LIFT_STEPS, picks)
+        lift, hold, sweep, release = self.SCHEDULE[task.garment]
+        for k in range(lift):
+            yield _action(start + (high - start) * (k + 1) / lift, picks)
+        for _ in range(hold):  # let a hanging garment that turns and swings come to hang still
+            yield _action(high, picks)
         low = high.copy()
         low[:, 1], low[:, 2] = -0.5 * length, floor
-        for k in range(self.SWEEP_STEPS):
-            yield _action(high + (low - high) * (k + 1) / self.SWEEP_STEPS, picks)
-        yield _action(low, np.zeros(2))
-        yield _action(low, np.zeros(2))
+        for k in range(sweep):
+            yield _action(high + (low - high) * (k + 1) / sweep, picks)
+        for _ in range(release):
+            yield _action(low, np.zeros(2))
