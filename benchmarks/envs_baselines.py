@@ -66,7 +66,7 @@ def measure(task: str, garment: str, episodes: int, envs: int, seed: int, device
         row = {"task": task, "garment": garment, "policy": scripted.POLICIES[task].__name__, "episodes": done,
                "asked": episodes, "successes": successes, "success_rate": successes / done, "wilson95": [low, high],
                "normalized_performance": sum(performance) / done, "wall_s": time.perf_counter() - start,
-               "batch_envs": envs, "steps": scripted.STEPS[task], "complete": False}
+               "batch_envs": envs, "steps": scripted.steps_of(task, garment), "complete": False}
         if on_batch is not None and done < episodes:
             on_batch(row)
     row["complete"] = True

@@ -25,7 +25,7 @@ ended at coverage 0.58."""
 
 
 class SweptAtOnce(regrasp.LiftAndLay):
-    """Broken on purpose: pants are swept down as soon as they are lifted (round 5's schedule)."""
+    """Broken on purpose: pants are swept down as soon as they are lifted (round 5's schedule), then lie still."""
 
     SCHEDULE = {**regrasp.LiftAndLay.SCHEDULE, "pants": regrasp.LiftAndLay.SCHEDULE["towel"]}  # noqa: RUF012
 
@@ -50,9 +50,10 @@ def waist_angle(env, world=0) -> float:
 @pytest.mark.parametrize(("policy", "lays_flat"), [(regrasp.LiftAndLay, True), (SweptAtOnce, False)])
 def test_spread_lays_pants_flat_once_they_hang_still(policy, lays_flat):
     assert scripted.POLICIES["Spread"] is regrasp.LiftAndLay
-    env = wc.envs.make("Spread", 1, device="cpu", max_episode_steps=scripted.STEPS["Spread"], **COARSE_PANTS)
+    steps = scripted.steps_of("Spread", "pants")
+    env = wc.envs.make("Spread", 1, device="cpu", max_episode_steps=steps, **COARSE_PANTS)
     env.reset(seed=SPREAD_SEED)
-    infos = run(env, policy(env), scripted.STEPS["Spread"])
+    infos = run(env, policy(env), steps)
     fraction = covered_fraction(env.cloths[0], env.sim.positions(0))
     assert fraction == pytest.approx(infos["coverage"][0], abs=0.03)
     assert (fraction >= 0.8) == lays_flat and bool(infos["success"][0]) == lays_flat

@@ -53,7 +53,7 @@ def record(name: str, *, steps: int | None = None, seed: int = 0, device=None, p
 
     ``policy``: None for the task's scripted policy (``scripted.POLICIES``), or a callable
     ``policy(env) -> actions`` (shape ``env.action_space.shape``; then ``action=`` picks the action mode,
-    default "picker"). ``steps``: at most this many actions (default ``scripted.STEPS[name]``); the
+    default "picker"). ``steps``: at most this many actions (default ``scripted.steps_of(name, garment)``); the
     episode stops early when it terminates. ``seed``: the reset's seed (the same episode as world 0 of
     ``evaluate(name, seed=seed)``). Other keywords go to ``wc.envs.make``. Returns a ``Recording`` whose
     ``frames`` hold the towel's (n, 3) positions [m] after the reset and after each step, each picker as a
@@ -62,11 +62,11 @@ def record(name: str, *, steps: int | None = None, seed: int = 0, device=None, p
     from ..colliders import Sphere
     from ..vision.shading import SceneFrames
     from . import make
-    from .scripted import POLICIES, STEPS
+    from .scripted import POLICIES, steps_of
 
     if name not in POLICIES:
         raise ConfigurationError(f"name must be one of {list(POLICIES)}, got {name!r}")
-    steps = check_int("steps", STEPS[name] if steps is None else steps, low=1)
+    steps = check_int("steps", steps_of(name, task_options.get("garment", "towel")) if steps is None else steps, low=1)
     if policy is None:
         action = POLICIES[name].action
         if task_options.pop("action", action) != action:

@@ -286,13 +286,16 @@ class LiftAndLay(_Scripted):
     lift stops, 49 over the next 3 steps and 26 six to nine steps later. Swept down at once, the body lands
     edge-on or half turned: in 36 of the 47 failures of 100 seeded episodes the waist was laid more than 30
     degrees off the legs (its corners a median 0.07 m apart across the laid garment, 0.30 m flat). So pants
-    are held at the top for 3 steps (0.5 s) and swept in 4 with one release step, the same 12 steps (on
-    seeds 0-4: 30/50 before, 43/50; holding 8 steps in a 20-step episode gave 46/50). A towel or shirt hangs
-    flat from two points of one panel and keeps its schedule.
+    are held at the top for 8 steps (1.3 s) before the sweep, in 20 steps (``scripted.GARMENT_STEPS``).
+    Schedules measured (10-world batches, seeds 0-4 / 5-9, of 50 each): swept at once (12 steps) 30 / 23;
+    held 3, swept in 4, released in 1 (12 steps) 43 / 30; held 8 (20 steps) 46 / 47; held 6, swept in 5,
+    released in 1 (16 steps) 7 of seeds 5-9: what counts is how the body swings when the sweep starts,
+    not only how long it hung. A towel or shirt hangs flat from two points of one panel and keeps its
+    12 steps.
     """
 
     SPREAD = 0.95
-    SCHEDULE: ClassVar[dict] = {"towel": (4, 0, 6, 2), "shirt": (4, 0, 6, 2), "pants": (4, 3, 4, 1)}
+    SCHEDULE: ClassVar[dict] = {"towel": (4, 0, 6, 2), "shirt": (4, 0, 6, 2), "pants": (4, 8, 6, 2)}
 
     def script(self, w):
         env, task = self.env, self.env.task

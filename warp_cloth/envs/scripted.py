@@ -30,8 +30,8 @@ from ..tasks import coverage
 from .actions import _highest_under
 from .regrasp import KeyPointRegrasp, LiftAndLay, LowestPoint, _action, _Scripted
 
-__all__ = ["POLICIES", "STEPS", "ArcFold", "CornerPulls", "HalfFold", "KeyPointRegrasp", "LayDown", "Lift",
-           "LiftAndLay", "LowestPoint", "evaluate"]
+__all__ = ["GARMENT_STEPS", "POLICIES", "STEPS", "ArcFold", "CornerPulls", "HalfFold", "KeyPointRegrasp", "LayDown",
+           "Lift", "LiftAndLay", "LowestPoint", "evaluate", "steps_of"]
 
 
 def _corners(env) -> np.ndarray:
@@ -243,13 +243,20 @@ POLICIES = {"ClothFlatten": CornerPulls, "ClothFold": ArcFold, "ClothDrop": LayD
             "Unfold": KeyPointRegrasp, "Spread": LiftAndLay}
 """The scripted policy of each task."""
 STEPS = {"ClothFlatten": 10, "ClothFold": 17, "ClothDrop": 9, "Hang": 6, "Unfold": 100, "Spread": 12}
-"""How many actions ``evaluate`` gives each task's policy by default."""
+"""How many actions ``evaluate`` gives each task's policy by default (``steps_of``: a garment's own)."""
+GARMENT_STEPS = {("Spread", "pants"): 20}
+"""(task, garment) pairs whose policy takes longer: LiftAndLay holds pants at the top for 8 steps."""
+
+
+def steps_of(name: str, garment: str = "towel") -> int:
+    """How many actions task ``name``'s scripted policy takes on ``garment`` (``STEPS`` unless ``GARMENT_STEPS``)."""
+    return GARMENT_STEPS.get((name, garment), STEPS[name])
 
 
 def evaluate(name: str, episodes: int = 8, *, num_envs: int = 4, steps: int | None = None, seed: int = 0,
              device=None, **task_options) -> dict:
     """Run ``name``'s scripted policy for ``episodes`` seeded episodes (batches of ``num_envs`` worlds, batch b
-    reset with seed ``seed + b``), ``steps`` actions each (default: the policy's own length).
+    reset with seed ``seed + b``), ``steps`` actions each (default: the policy's own length, ``steps_of``).
 
     Returns ``{"episodes", "successes", "success_rate", "normalized_performance"}`` (the mean of the last
     step's), judged at each episode's last step.
@@ -259,7 +266,7 @@ def evaluate(name: str, episodes: int = 8, *, num_envs: int = 4, steps: int | No
     episodes = check_int("episodes", episodes, low=1)
     num_envs = check_int("num_envs", num_envs, low=1)
     policy_class = POLICIES[name]
-    steps = steps or STEPS[name]
+    steps = steps or steps_of(name, task_options.get("garment", "towel"))
     steps = check_int("steps", steps, low=1)
     env = make(name, num_envs, device=device, action=policy_class.action, max_episode_steps=steps, **task_options)
     policy = policy_class(env)
