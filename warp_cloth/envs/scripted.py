@@ -58,10 +58,11 @@ class CornerPulls(_Stateless):
     Reads the key points and the particle positions (the exposure test, the coverage).
 
     Pants (``OWN_PLACE[garment]``): a pick takes the highest particle within reach of its point, seldom the
-    key point itself on a two-layer garment lying at one height (13 of 434 pulls in 30 seeded episodes; the
-    rest a neighbour, 19 % of them more than two spacings off, another part of the pants lying there), and
-    the old rule put that particle where the key point belongs and kept pulling the exposed key points
-    already in place (84 of the 434) while a twisted waist corner under the other layer was never pulled.
+    key point itself on a two-layer garment lying at one height (it or its back-layer twin in 13 of 434
+    pulls in 30 seeded episodes; 19 % of all took a particle more than two spacings off, another part of
+    the pants lying there), and the old rule put that particle where the key point belongs and kept
+    pulling the exposed key points already within two spacings of their places (84 of the 434) while a
+    twisted waist corner under the other layer was never pulled.
     So for pants each key point's pick is predicted (the action's own rule), the particle it takes goes to
     its own place in the flat garment, and the two whose taken particles lie farthest from their places
     are pulled, covered or not (a covered corner's pick lifts what lies over it to where that belongs).
