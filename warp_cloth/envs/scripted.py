@@ -27,10 +27,11 @@ import numpy as np
 
 from .._validate import check_int
 from ..tasks import coverage
+from .actions import _highest_under
 from .regrasp import KeyPointRegrasp, LiftAndLay, LowestPoint, _action, _Scripted
 
-__all__ = ["POLICIES", "STEPS", "ArcFold", "CornerPulls", "HalfFold", "KeyPointRegrasp", "LayDown", "Lift",
-           "LiftAndLay", "LowestPoint", "evaluate"]
+__all__ = ["GARMENT_STEPS", "POLICIES", "STEPS", "ArcFold", "CornerPulls", "HalfFold", "KeyPointRegrasp", "LayDown",
+           "Lift", "LiftAndLay", "LowestPoint", "evaluate", "steps_of"]
 
 
 def _corners(env) -> np.ndarray:
@@ -55,10 +56,22 @@ class CornerPulls(_Stateless):
     box. Once the covered area (what the top camera's silhouette shows; here ``wc.tasks.coverage`` of
     the positions) reaches ``DONE`` x flat, it picks nothing (a pick where there is no cloth is idle).
     Reads the key points and the particle positions (the exposure test, the coverage).
+
+    Pants (``OWN_PLACE[garment]``): a pick takes the highest particle within reach of its point, seldom the
+    key point itself on a two-layer garment lying at one height (it or its back-layer twin in 13 of 434
+    pulls in 30 seeded episodes; 19 % of all took a particle more than two spacings off, another part of
+    the pants lying there), and the old rule put that particle where the key point belongs and kept
+    pulling the exposed key points already within two spacings of their places (84 of the 434) while a
+    twisted waist corner under the other layer was never pulled.
+    So for pants each key point's pick is predicted (the action's own rule), the particle it takes goes to
+    its own place in the flat garment, and the two whose taken particles lie farthest from their places
+    are pulled, covered or not (a covered corner's pick lifts what lies over it to where that belongs).
+    Towels and shirts keep the exposed-first rule.
     """
 
     action = "pick_place"
     DONE = 0.95
+    OWN_PLACE: ClassVar[dict] = {"towel": False, "shirt": False, "pants": True}
 
     def __call__(self) -> np.ndarray:
         env = self.env
@@ -70,6 +83,9 @@ class CornerPulls(_Stateless):
             episode = env.episodes[w]
             if coverage(cloth, x) / episode["faces_area"] >= self.DONE:
                 actions[w] = nowhere
+                continue
+            if self.OWN_PLACE[env.task.garment]:
+                actions[w] = self._own_places(cloth, x, corners[w])
                 continue
             lattice = cloth.lattice
             if lattice is not None:
@@ -87,6 +103,29 @@ class CornerPulls(_Stateless):
             worst = order[: env.task.pickers]
             for k, corner in enumerate(worst):
                 actions[w, k] = [*corners[w, corner, :2], *targets[corner]]
+        return actions
+
+    def _own_places(self, cloth, x, corners) -> np.ndarray:
+        """One world's picks (P, 4): at the key points whose picks take the particles farthest from their own
+        places (the flat garment centred on the origin), each carried to its place. x (n, 3), corners (K, 3) [m]."""
+        env = self.env
+        flat = cloth.positions.astype(np.float64)[:, :2]
+        places = flat - flat.mean(axis=0)
+        reach = env.pickers.reach
+        taken = np.zeros((1, len(x)), dtype=bool)
+        picks = [int(_highest_under(x[None], corner[None, :2], reach, taken)[0]) for corner in corners]
+        error = [np.linalg.norm(x[p, :2] - places[p]) if p >= 0 else -np.inf for p in picks]
+        actions = np.tile(env.workspace[0][:2], (env.task.pickers, 2))  # idle: nothing under a box corner
+        k = 0
+        for corner in sorted(range(len(corners)), key=lambda c: -error[c]):
+            if k == env.task.pickers:
+                break
+            particle = int(_highest_under(x[None], corners[None, corner, :2], reach, taken)[0])
+            if particle < 0:
+                continue
+            taken[0, particle] = True  # the next picker cannot take it (the action's rule)
+            actions[k] = [*corners[corner, :2], *places[particle]]
+            k += 1
         return actions
 
 
@@ -205,13 +244,20 @@ POLICIES = {"ClothFlatten": CornerPulls, "ClothFold": ArcFold, "ClothDrop": LayD
             "Unfold": KeyPointRegrasp, "Spread": LiftAndLay}
 """The scripted policy of each task."""
 STEPS = {"ClothFlatten": 10, "ClothFold": 17, "ClothDrop": 9, "Hang": 6, "Unfold": 100, "Spread": 12}
-"""How many actions ``evaluate`` gives each task's policy by default."""
+"""How many actions ``evaluate`` gives each task's policy by default (``steps_of``: a garment's own)."""
+GARMENT_STEPS = {("Spread", "pants"): 20}
+"""(task, garment) pairs whose policy takes longer: LiftAndLay holds pants at the top for 8 steps."""
+
+
+def steps_of(name: str, garment: str = "towel") -> int:
+    """How many actions task ``name``'s scripted policy takes on ``garment`` (``STEPS`` unless ``GARMENT_STEPS``)."""
+    return GARMENT_STEPS.get((name, garment), STEPS[name])
 
 
 def evaluate(name: str, episodes: int = 8, *, num_envs: int = 4, steps: int | None = None, seed: int = 0,
              device=None, **task_options) -> dict:
     """Run ``name``'s scripted policy for ``episodes`` seeded episodes (batches of ``num_envs`` worlds, batch b
-    reset with seed ``seed + b``), ``steps`` actions each (default: the policy's own length).
+    reset with seed ``seed + b``), ``steps`` actions each (default: the policy's own length, ``steps_of``).
 
     Returns ``{"episodes", "successes", "success_rate", "normalized_performance"}`` (the mean of the last
     step's), judged at each episode's last step.
@@ -221,7 +267,7 @@ def evaluate(name: str, episodes: int = 8, *, num_envs: int = 4, steps: int | No
     episodes = check_int("episodes", episodes, low=1)
     num_envs = check_int("num_envs", num_envs, low=1)
     policy_class = POLICIES[name]
-    steps = steps or STEPS[name]
+    steps = steps or steps_of(name, task_options.get("garment", "towel"))
     steps = check_int("steps", steps, low=1)
     env = make(name, num_envs, device=device, action=policy_class.action, max_episode_steps=steps, **task_options)
     policy = policy_class(env)
