@@ -43,6 +43,7 @@ class NeighbourLists:
     faces, face_count: the same for candidate triangles (indices into SelfContact.triangles).
     pair_distance, face_distance: each listed candidate's distance [m] at the build.
     x_build: positions [m] at the build, shape [particle_count] (the hash table's own copy, unsorted).
+    displacement: x - x_build [m] as of this substep's check, shape [particle_count] (zero at a build).
     moved: [1], the farthest any particle has been from its build position since the build [m]: a
         candidate whose build distance is over thickness + 2 moved cannot touch yet and is skipped.
     reach: [1], the triangles' reach [m] at the build (triangle_reach).
@@ -61,6 +62,7 @@ class NeighbourLists:
     pair_distance: wp.array(dtype=float)
     face_distance: wp.array(dtype=float)
     x_build: wp.array(dtype=wp.vec3)
+    displacement: wp.array(dtype=wp.vec3)
     moved: wp.array(dtype=float)
     reach: wp.array(dtype=float)
     rebuild: wp.array(dtype=int)
@@ -69,9 +71,12 @@ class NeighbourLists:
 
 @wp.func
 def check_particle(x: wp.array(dtype=wp.vec3), lists: NeighbourLists, i: int):
-    """Raise the rebuild flag if particle i is farther than ``trigger`` from its build position; raise
-    ``moved`` to that distance (an atomic only where it is above the value read: most threads see a larger one)."""
-    moved_sq = wp.length_sq(x[i] - lists.x_build[i])
+    """Record particle i's displacement since the build; raise the rebuild flag if it is farther than
+    ``trigger`` from its build position; raise ``moved`` to that distance (an atomic only where it is
+    above the value read: most threads see a larger one)."""
+    displacement = x[i] - lists.x_build[i]
+    lists.displacement[i] = displacement
+    moved_sq = wp.length_sq(displacement)
     if moved_sq > lists.trigger * lists.trigger:
         lists.rebuild[0] = 1  # every writer writes 1: no atomic needed
     if moved_sq > lists.moved[0] * lists.moved[0]:
@@ -151,6 +156,25 @@ def list_candidates(args: ListPass, i: int, j: int):
 candidates_near = neighbour_loop(list_candidates)
 
 
+@wp.func
+def sort_by_index(ids: wp.array(dtype=int), distance: wp.array(dtype=float), start: int, count: int):
+    """Sort ids[start:start + count] ascending (no two equal), carrying their distances (insertion sort:
+    a list holds a few dozen). Listed contacts are then summed in an order that no build's timing, cell
+    width or margin changes: a run's result depends only on which contacts there are."""
+    for k in range(start + 1, start + count):
+        key = ids[k]
+        key_distance = distance[k]
+        m = k
+        while m > start:
+            if ids[m - 1] < key:
+                break
+            ids[m] = ids[m - 1]
+            distance[m] = distance[m - 1]
+            m -= 1
+        ids[m] = key
+        distance[m] = key_distance
+
+
 @wp.kernel
 def build_neighbour_lists(
     # Model:
@@ -172,6 +196,7 @@ def build_neighbour_lists(
         lists.builds[0] = lists.builds[0] + 1
         lists.moved[0] = 0.0  # every particle is at its build position
     lists.x_build[i] = x[i]
+    lists.displacement[i] = wp.vec3(0.0)
     lists.pair_count[i] = 0
     lists.face_count[i] = 0
     args = ListPass()
@@ -180,6 +205,9 @@ def build_neighbour_lists(
     args.radius = contact.thickness + lists.margin + reach[0]
     args.lists = lists
     candidates_near(table, x[i], args.radius, i, args)
+    if lists.pair_count[i] <= lists.pair_capacity and lists.face_count[i] <= lists.face_capacity:
+        sort_by_index(lists.pairs, lists.pair_distance, i * lists.pair_capacity, lists.pair_count[i])
+        sort_by_index(lists.faces, lists.face_distance, i * lists.face_capacity, lists.face_count[i])
 
 
 @wp.func
@@ -234,22 +262,26 @@ def listed_contact(
                     sum_dv += b
                     touching += c
         base = i * lists.face_capacity
-        moved_i = xi - lists.x_build[i]
+        moved_i = lists.displacement[i]  # xi - x_build[i]
         for k in range(faces):
             gap = lists.face_distance[base + k] - contact.thickness * (1.0 + MOVED_SLACK)
             if gap < 2.0 * lists.moved[0] * (1.0 + MOVED_SLACK):  # not i's own nor excluded: the build saw to that
                 tri = contact.triangles[lists.faces[base + k]]
-                xa = x[tri[0]]
-                xb = x[tri[1]]
-                xc = x[tri[2]]
                 # The distance to the triangle has changed by at most the largest displacement of a corner
-                # relative to i's: cloth moving together (a creeping fold) keeps its far candidates out.
-                relative = wp.max(wp.length_sq(xa - lists.x_build[tri[0]] - moved_i),
-                                  wp.max(wp.length_sq(xb - lists.x_build[tri[1]] - moved_i),
-                                         wp.length_sq(xc - lists.x_build[tri[2]] - moved_i)))
-                if (gap <= 0.0 or gap * gap < relative * (1.0 + MOVED_SLACK)) and not outside_grown_box(
-                        xi, xa, xb, xc, contact.thickness):
-                    triangle_response(contact, inv_mass, x, v, dt, i, tri, xi, xa, xb, xc, dx, dv, count)
+                # relative to i's: cloth moving together (a creeping fold) keeps its far candidates out. The
+                # check wrote the displacements, so a rejected face costs three reads, not six.
+                near = gap <= 0.0
+                if not near:
+                    relative = wp.max(wp.length_sq(lists.displacement[tri[0]] - moved_i),
+                                      wp.max(wp.length_sq(lists.displacement[tri[1]] - moved_i),
+                                             wp.length_sq(lists.displacement[tri[2]] - moved_i)))
+                    near = gap * gap < relative * (1.0 + MOVED_SLACK)
+                if near:
+                    xa = x[tri[0]]
+                    xb = x[tri[1]]
+                    xc = x[tri[2]]
+                    if not outside_grown_box(xi, xa, xb, xc, contact.thickness):
+                        triangle_response(contact, inv_mass, x, v, dt, i, tri, xi, xa, xb, xc, dx, dv, count)
     if touching > 0.0:
         wp.atomic_add(dx, i, sum_dx)
         wp.atomic_add(dv, i, sum_dv)

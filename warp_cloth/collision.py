@@ -50,6 +50,9 @@ HOST_GATED_REBUILD = True
 NEIGHBOUR_TRIGGER = 0.45
 MARGIN_THICKNESSES = 1.0
 MARGIN_EDGES = 0.5
+# With neighbour lists the table serves only the lists' builds (and an overflowed particle's search):
+# its cells are this many build radii wide.
+LIST_CELL_RADII = 3.0
 
 
 class ContactPasses:
@@ -191,11 +194,12 @@ class ContactPasses:
         lists.face_distance = wp.zeros(max(n * lists.face_capacity, 1), dtype=float, device=device)
         lists.moved = wp.zeros(1, dtype=float, device=device)
         lists.x_build = wp.full(n, wp.vec3(1.0e18), dtype=wp.vec3, device=device)  # far: the first pass builds
+        lists.displacement = wp.zeros(n, dtype=wp.vec3, device=device)
         lists.reach = wp.zeros(1, dtype=float, device=device)
         lists.rebuild = wp.ones(1, dtype=int, device=device)
         lists.builds = wp.zeros(1, dtype=int, device=device)
         self.lists = lists
-        self.grid.cell_width = CELL_RADII * (within + 1.1 * reach)
+        self.grid.cell_width = LIST_CELL_RADII * (within + 1.1 * reach)
 
     def neighbour_counts(self) -> dict:
         """The lists as of their last build (numpy, per particle): "pairs", "faces" (true counts),
