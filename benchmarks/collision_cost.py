@@ -214,6 +214,12 @@ def sweep_scene(dim: int, spacing: float, thickness: float, shape: str) -> tuple
     return wc.Scene(cloth, ground=True), np.asarray(x)
 
 
+def fused_counts(sim) -> tuple | None:
+    """(launches, stops) of sim's fused CPU steps so far, or None where its steps are not fused."""
+    fused = getattr(sim.solver, "fused", None)
+    return None if fused is None else (fused.launches, fused.stops)
+
+
 def sweep(dim: int, device, substeps: int, repeats: int, shapes=("hanging", "folded"), names=None,
           clock=time.perf_counter) -> list:
     import statistics
@@ -238,6 +244,7 @@ def sweep(dim: int, device, substeps: int, repeats: int, shapes=("hanging", "fol
                 sims[name] = sim
             times = {name: [] for name in sims}
             builds = {name: sim.contacts.neighbour_counts() for name, sim in sims.items()}
+            launches = {name: fused_counts(sim) for name, sim in sims.items()}
             for _ in range(repeats):  # each repeat times every configuration once, in turn
                 for name, sim in sims.items():
                     wp.synchronize_device(sim.device)
@@ -250,10 +257,19 @@ def sweep(dim: int, device, substeps: int, repeats: int, shapes=("hanging", "fol
                 before, after = builds[name], sim.contacts.neighbour_counts()
                 timed = repeats * substeps
                 rebuilds = "" if after is None else round((after["builds"] - before["builds"]) / timed, 3)
+                fused_before, fused_after = launches[name], fused_counts(sim)
+                quartiles = statistics.quantiles(ratios, n=4) if len(ratios) > 1 else [ratios[0]] * 3
                 row = {"shape": shape, "ratio": label, "spacing_m": spacing, "thickness_m": thickness, "dim": dim,
                        "configuration": name, "us_per_substep": round(statistics.median(times[name]) * 1e6, 2),
                        "ratio_to_bare": round(statistics.median(ratios), 3), "ratio_min": round(min(ratios), 3),
-                       "ratio_max": round(max(ratios), 3), "repeats": repeats,
+                       "ratio_max": round(max(ratios), 3), "ratio_q1": round(quartiles[0], 3),
+                       "ratio_q3": round(quartiles[2], 3), "repeats": repeats, "substeps": substeps,
+                       # the fused CPU step: launches and early stops (for a list rebuild) per substep
+                       "fused": fused_after is not None,
+                       "fused_launches_per_substep": "" if fused_after is None else
+                       round((fused_after[0] - fused_before[0]) / timed, 3),
+                       "fused_stops_per_substep": "" if fused_after is None else
+                       round((fused_after[1] - fused_before[1]) / timed, 3),
                        "cell_m": round(sim.contacts.cell_size, 5) if sim.contacts.self_collision else "",
                        "list_builds_per_substep": rebuilds,
                        "overflowed_particles": "" if after is None else int(after["overflowed"].sum())}
@@ -261,8 +277,10 @@ def sweep(dim: int, device, substeps: int, repeats: int, shapes=("hanging", "fol
                 key = f"collision_sweep.{dim}.{shape}.{label.replace('/', '_')}.{name}"
                 emit(key, "ratio_to_bare", row["ratio_to_bare"])
                 print(f"  {dim}² {shape:>7} {label:>8} {name:>14}: {row['us_per_substep']:9.1f} us/substep, "
-                      f"{row['ratio_to_bare']:.2f}x bare ({row['ratio_min']:.2f}..{row['ratio_max']:.2f})"
-                      + (f", list builds/substep {rebuilds}" if rebuilds != "" else ""),
+                      f"{row['ratio_to_bare']:.2f}x bare ({row['ratio_min']:.2f}..{row['ratio_max']:.2f}, quartiles "
+                      f"{row['ratio_q1']:.2f}..{row['ratio_q3']:.2f})"
+                      + (f", list builds/substep {rebuilds}" if rebuilds != "" else "")
+                      + (f", fused stops/substep {row['fused_stops_per_substep']}" if row["fused"] else ", not fused"),
                       file=sys.stderr, flush=True)
     return rows
 
@@ -277,6 +295,8 @@ def main():
     parser.add_argument("--sweep", action="store_true",
                         help="time hanging and folded cloth over the thickness/spacing ratios (see above)")
     parser.add_argument("--substeps", type=int, default=10, help="substeps per timed frame")
+    parser.add_argument("--configurations", nargs="+", default=None, choices=list(SWEEP_CONFIGURATIONS),
+                        help="--sweep: time only these (and the bare step); default all")
     parser.add_argument("--repeats", type=int, default=7)
     parser.add_argument("--clock", choices=["wall", "thread"], default="wall",
                         help="--sweep's clock: wall, or thread (this thread's CPU time: on the CPU, where Warp runs "
@@ -300,7 +320,7 @@ def main():
     device_tag = "cuda" if "cuda" in args.device else "cpu"
     if args.sweep:
         for dim in args.sizes or [30]:
-            rows += sweep(dim, args.device, args.substeps, args.repeats,
+            rows += sweep(dim, args.device, args.substeps, args.repeats, names=args.configurations,
                           clock=time.thread_time if args.clock == "thread" else time.perf_counter)
             write_results(args.out, f"collision_sweep_{device_tag}", rows, machine)
         print(f"{'N':>5} {'shape':>8} {'h/s':>9} {'configuration':>15} {'us/substep':>11} {'x bare':>7} {'spread':>12}")

@@ -7,8 +7,8 @@ since the build, no distance between a particle and a particle or a point of a t
 by more than 2 trigger. A contact now (closer than h) was closer than h + 2 trigger at the build, and
 the build lists everything closer than h + margin with margin >= 2 trigger. Each candidate keeps its
 distance at the build, and a substep tests only those within h + 2 moved (``moved``: how far the
-farthest particle has gone since the build), so a wide margin (rare builds) costs one compare per
-candidate that cannot touch yet. The lists hold only
+farthest particle has gone since the build; tighter: the particle's own displacement plus moved), so
+a wide margin (rare builds) costs one compare per candidate that cannot touch yet. The lists hold only
 what rest exclusion lets collide; what Control may change (inverse masses) is read every substep.
 
 Each particle's lists have a fixed capacity. A particle whose candidates did not fit keeps its true
@@ -128,28 +128,30 @@ def list_candidates(args: ListPass, i: int, j: int):
         face = contact.corner_triangles[c]
         tri = contact.triangles[face]
         if tri[0] != i and tri[1] != i and tri[2] != i:
+            # Is j the first corner within the radius? Corners are read only as far as that needs.
             xa = args.x[tri[0]]
-            xb = args.x[tri[1]]
-            xc = args.x[tri[2]]
-            first = tri[2]
-            if wp.length_sq(xa - xi) < radius_sq:
-                first = tri[0]
-            elif wp.length_sq(xb - xi) < radius_sq:
-                first = tri[1]
-            if first == j and not outside_grown_box(xi, xa, xb, xc, within):
+            a_within = wp.length_sq(xa - xi) < radius_sq
+            first = tri[0] == j and a_within
+            if tri[0] != j and not a_within:
+                b_within = wp.length_sq(args.x[tri[1]] - xi) < radius_sq
+                first = (tri[1] == j and b_within) or (tri[2] == j and not b_within)
+            if first and not outside_grown_box(xi, xa, args.x[tri[1]], args.x[tri[2]], within):
+                xb = args.x[tri[1]]
+                xc = args.x[tri[2]]
                 rest_i = contact.rest[i]
                 near = wp.min(wp.length_sq(rest_i - contact.rest[tri[0]]),
                               wp.min(wp.length_sq(rest_i - contact.rest[tri[1]]),
                                      wp.length_sq(rest_i - contact.rest[tri[2]])))
-                weights = closest_on_triangle(xi, xa, xb, xc)
-                closest = weights[0] * xa + weights[1] * xb + weights[2] * xc
-                face_sq = wp.length_sq(xi - closest)
-                if near >= contact.exclusion * contact.exclusion and face_sq < within * within:
-                    k = lists.face_count[i]
-                    if k < lists.face_capacity:
-                        lists.faces[i * lists.face_capacity + k] = face
-                        lists.face_distance[i * lists.face_capacity + k] = wp.sqrt(face_sq)
-                    lists.face_count[i] = k + 1
+                if near >= contact.exclusion * contact.exclusion:  # before the closest point: cheaper
+                    weights = closest_on_triangle(xi, xa, xb, xc)
+                    closest = weights[0] * xa + weights[1] * xb + weights[2] * xc
+                    face_sq = wp.length_sq(xi - closest)
+                    if face_sq < within * within:
+                        k = lists.face_count[i]
+                        if k < lists.face_capacity:
+                            lists.faces[i * lists.face_capacity + k] = face
+                            lists.face_distance[i * lists.face_capacity + k] = wp.sqrt(face_sq)
+                        lists.face_count[i] = k + 1
     return wp.vec3(0.0), wp.vec3(0.0), 0.0
 
 
@@ -250,8 +252,12 @@ def listed_contact(
         args.count = count
         sum_dx, sum_dv, touching = contacts_near(table, lists.x_build[i], args.radius, i, args)
     else:
-        # Distances change by at most 2 moved since the build; the slack covers float rounding.
-        reachable = contact.thickness * (1.0 + MOVED_SLACK) + 2.0 * lists.moved[0] * (1.0 + MOVED_SLACK)
+        # A distance from i to a particle or a point of a triangle has changed since the build by at most
+        # i's own displacement plus the farthest any particle has moved (moved): a slow particle's bound is
+        # near half of 2 moved, however fast the cloth's fastest part. The slack covers float rounding.
+        moved_i = lists.displacement[i]  # xi - x_build[i]
+        bound = (wp.length(moved_i) + lists.moved[0]) * (1.0 + MOVED_SLACK)
+        reachable = contact.thickness * (1.0 + MOVED_SLACK) + bound
         xi = x[i]
         if inv_mass[i] != 0.0:
             base = i * lists.pair_capacity
@@ -262,10 +268,9 @@ def listed_contact(
                     sum_dv += b
                     touching += c
         base = i * lists.face_capacity
-        moved_i = lists.displacement[i]  # xi - x_build[i]
         for k in range(faces):
             gap = lists.face_distance[base + k] - contact.thickness * (1.0 + MOVED_SLACK)
-            if gap < 2.0 * lists.moved[0] * (1.0 + MOVED_SLACK):  # not i's own nor excluded: the build saw to that
+            if gap < bound:  # not i's own nor excluded: the build saw to that
                 tri = contact.triangles[lists.faces[base + k]]
                 # The distance to the triangle has changed by at most the largest displacement of a corner
                 # relative to i's: cloth moving together (a creeping fold) keeps its far candidates out. The
