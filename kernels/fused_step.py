@@ -16,9 +16,9 @@ result is the same to the bit:
 
 and repeats them ``requested[0]`` times, reading state a and writing b, then back. A rebuild of the
 neighbour lists (hash table, lists) stays on the host: when the check raises the rebuild flag, the
-launch stops there, after that step's passes 1 and 2, and says so in ``progress``; the host runs the
-step's contact passes as recorded (check again, rebuild, listed contact, apply) and launches again
-for the rest.
+launch stops there, after that step's passes 1 and 2 and the check, and says so in ``progress``; the
+host rebuilds the lists as recorded (reach, hash, lists) and launches again, resuming that step at its
+listed contact (the recorded plan's own order: its second check would find what the first found).
 """
 
 from typing import Any
@@ -152,20 +152,26 @@ def fused_step(
     x_out: wp.array(dtype=wp.vec3),
     v_out: wp.array(dtype=wp.vec3),
     pose_out: wp.array(dtype=wp.transform),
+    resume: int,
 ):
-    """One step from (x_in, v_in) into (x_out, v_out): 1 if it stopped before self-contact (to rebuild), else 0."""
-    euler_pass(springs, particles, x_in, v_in, control, dt, use_old_velocity, force_accumulator, x_out, v_out)
-    if limit_count > 0:
-        limit_strain_pass(limit_indices, limit_rest_length, particles, control.inv_mass, max_stretch, limit_count,
-                          limit_iterations, inv_dt, x_predicted, x_out, v_out)
+    """One step from (x_in, v_in) into (x_out, v_out): 1 if it stopped before self-contact (to rebuild), else 0.
+
+    resume 1: the step that stopped, after the host rebuilt the lists: (x_out, v_out) hold its passes 1 and 2
+    and the check has run, so it goes on from the listed contact.
+    """
+    if resume == 0:
+        euler_pass(springs, particles, x_in, v_in, control, dt, use_old_velocity, force_accumulator, x_out, v_out)
+        if limit_count > 0:
+            limit_strain_pass(limit_indices, limit_rest_length, particles, control.inv_mass, max_stretch,
+                              limit_count, limit_iterations, inv_dt, x_predicted, x_out, v_out)
     if self_contact.enabled != 0:
         lists = self_contact.lists
         count = x_out.shape[0]
         i = int(0)
-        while i < count:
+        while i < count and resume == 0:
             check_particle(x_out, lists, i)
             i += 1
-        if lists.rebuild[0] != 0:
+        if lists.rebuild[0] != 0 and resume == 0:
             return 1
         i = int(0)
         while i < count:
@@ -206,7 +212,7 @@ def fused_euler_steps(
     max_stretch: float,
     limit_count: int,  # 0: no strain limiting
     limit_iterations: int,
-    requested: wp.array(dtype=int),  # [1]: steps to run
+    requested: wp.array(dtype=int),  # [2]: steps to run; 1 if the first resumes a stopped step (see fused_step)
     # Scratch: the serial passes' (force_accumulator zero on entry and exit), self-contact's
     force_accumulator: wp.array(dtype=wp.vec3),
     x_predicted: wp.array(dtype=wp.vec3),
@@ -223,18 +229,20 @@ def fused_euler_steps(
 ):
     """``requested[0]`` steps in one thread (launch dim 1), stopping early where the lists must be rebuilt."""
     steps = requested[0]
+    resume = requested[1]
     done = int(0)
     stopped = int(0)
     while done < steps:
         stopped = fused_step(springs, particles, limit_indices, limit_rest_length, self_contact, obstacles, control, dt,
                              inv_dt, use_old_velocity, max_stretch, limit_count, limit_iterations, force_accumulator,
-                             x_predicted, x_a, v_a, pose_a, x_b, v_b, pose_b)
+                             x_predicted, x_a, v_a, pose_a, x_b, v_b, pose_b, resume)
+        resume = 0
         done += 1
         if stopped != 0 or done == steps:
             break
         stopped = fused_step(springs, particles, limit_indices, limit_rest_length, self_contact, obstacles, control, dt,
                              inv_dt, use_old_velocity, max_stretch, limit_count, limit_iterations, force_accumulator,
-                             x_predicted, x_b, v_b, pose_b, x_a, v_a, pose_a)
+                             x_predicted, x_b, v_b, pose_b, x_a, v_a, pose_a, 0)
         done += 1
         if stopped != 0:
             break
@@ -254,9 +262,10 @@ def launch_fused_steps(springs, particles: ParticleModel, limit_indices: wp.arra
     """Launch ``fused_euler_steps`` (dim 1); with ``record``, return the recorded launch (a zero-argument callable).
 
     springs: ``LatticeSprings`` or the forward rows (``PackedCsrSprings`` or ``CsrSprings``). dt [s]:
-    the step; 1/dt is computed here as the unfused strain limiter computes it. requested: int [1],
-    read at each launch; progress: int [2], written. state_a, state_b: the two States (``x``, ``v``:
-    [particle_count] vec3, m and m/s; ``collider_pose``: [collider_count] transforms or None).
+    the step; 1/dt is computed here as the unfused strain limiter computes it. requested: int [2]
+    (steps, and 1 if the first resumes the step that stopped), read at each launch; progress: int [2],
+    written. state_a, state_b: the two States (``x``, ``v``: [particle_count] vec3, m and m/s;
+    ``collider_pose``: [collider_count] transforms or None).
     """
     inputs = [springs, particles, limit_indices, limit_rest_length, control, obstacles, dt, 1.0 / dt,
               use_old_velocity, max_stretch, limit_count, limit_iterations, requested, force_accumulator,

@@ -48,8 +48,12 @@ USE_NEIGHBOUR_LISTS = True
 # instead of launching them to find it down. False: the CUDA way (each launch reads the flag), for tests.
 HOST_GATED_REBUILD = True
 NEIGHBOUR_TRIGGER = 0.45
-MARGIN_THICKNESSES = 1.0
-MARGIN_EDGES = 0.5
+# Measured (collision_cost.py --sweep, interleaved in one run, 20 windows of 10 substeps): 1.0 and 0.5
+# listed the lattice's own ring at h = s/2 (within = the spacing), which a folded cloth then tested every
+# substep (folded 2.05x at 1/2); 0.5 and 0.25 rebuilt a hanging cloth twice as often (1.91x); 0.75 and
+# 0.35 had the lowest worst case (1.90x folded at 1/2, hanging 1.53-1.76x).
+MARGIN_THICKNESSES = 0.75
+MARGIN_EDGES = 0.35
 # With neighbour lists the table serves only the lists' builds (and an overflowed particle's search):
 # its cells are this many build radii wide.
 LIST_CELL_RADII = 3.0
@@ -248,6 +252,19 @@ class ContactPasses:
         (a device flag, so no readback), measure the reach, rebuild the hash and the lists; test; apply."""
         model, contact, lists, device = self.model, self.contact, self.lists, self.model.device
         n = model.particle_count
+        plan = [record(neighbours.neighbour_check, n, [state.x], [lists], device)]
+        plan += self.record_rebuild(state, record)
+        sums = [self.dx, self.dv, self.count]
+        plan.append(record(neighbours.self_contact_listed, n,
+                           [contact, state.x, state.v, control.inv_mass, self.grid.table, dt], [lists, *sums], device))
+        plan.append(record(self_contact.apply_self_contact, n, sums, [state.x, state.v], device))
+        return plan
+
+    def record_rebuild(self, state: State, record) -> list:
+        """The neighbour lists' rebuild over ``state``'s positions (the reach, the hash, the lists), as
+        zero-argument callables that run only while the rebuild flag is up: on the CPU one host call
+        that reads the flag, elsewhere launches that each read it (no readback, graph-safe)."""
+        model, contact, lists, device = self.model, self.contact, self.lists, self.model.device
         gate = lists.rebuild
         rebuild = []
         if self.use_triangles:
@@ -256,18 +273,11 @@ class ContactPasses:
             rebuild.append(record(triangle_contact.triangle_reach, threads,
                                   [contact.triangles, state.x, threads, gate], [self.reach], device))
         rebuild += self.grid.build_stages(state.x, record, gate=gate)
-        rebuild.append(record(neighbours.build_neighbour_lists, n, [contact, state.x, self.grid.table, self.reach],
-                              [lists], device))
-        plan = [record(neighbours.neighbour_check, n, [state.x], [lists], device)]
+        rebuild.append(record(neighbours.build_neighbour_lists, model.particle_count,
+                              [contact, state.x, self.grid.table, self.reach], [lists], device))
         if device.is_cpu and HOST_GATED_REBUILD:
-            plan.append(_named("neighbour_rebuild", _run_if(gate.numpy(), rebuild)))
-        else:
-            plan += rebuild  # every launch reads the flag itself: no readback, graph-safe
-        sums = [self.dx, self.dv, self.count]
-        plan.append(record(neighbours.self_contact_listed, n,
-                           [contact, state.x, state.v, control.inv_mass, self.grid.table, dt], [lists, *sums], device))
-        plan.append(record(self_contact.apply_self_contact, n, sums, [state.x, state.v], device))
-        return plan
+            return [_named("neighbour_rebuild", _run_if(gate.numpy(), rebuild))]
+        return rebuild
 
     def _record_self_contact(self, state: State, control: Control, dt: float, record) -> list:
         """One self-contact pass over ``state``: measure the reach, rebuild the hash, find, apply."""

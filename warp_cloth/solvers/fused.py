@@ -63,7 +63,7 @@ class FusedSteps:
         model = solver.model
         self.solver = solver
         device = model.device
-        self._requested = wp.zeros(1, dtype=int, device=device)
+        self._requested = wp.zeros(2, dtype=int, device=device)  # steps; 1 if the first resumes a stopped one
         self._progress = wp.zeros(2, dtype=int, device=device)
         self._requested_host = self._requested.numpy()  # views of CPU memory: no copy per launch
         self._progress_host = self._progress.numpy()
@@ -88,6 +88,7 @@ class FusedSteps:
             self._contact.count = contacts.count
         self._launches: dict = {}
         self._contact_plans: dict = {}
+        self._rebuild = None
         self.launches = 0
         """How many fused launches have run (a diagnostic: steps per launch is what fusing saves)."""
         self.stops = 0
@@ -129,22 +130,38 @@ class FusedSteps:
             self._contact_plans[key] = plan
         return plan
 
+    def _rebuild_stages(self, states: list) -> list:
+        """The recorded list rebuild (reach, hash, lists) over either State's positions: {id(x): stages}."""
+        if self._rebuild is None or any(id(state.x) not in self._rebuild for state in states):
+            self._rebuild = {id(state.x): self.solver.contacts.record_rebuild(state, _record) for state in states}
+        return self._rebuild
+
     def advance(self, states: list, control: Control, dt: float, substeps: int) -> None:
-        """``substeps`` steps of ``dt`` [s] from ``states[0]``, swapping ``states`` (a list of two) after each."""
+        """``substeps`` steps of ``dt`` [s] from ``states[0]``, swapping ``states`` (a list of two) after each.
+
+        Where a step stops for a list rebuild, the host rebuilds and the next launch resumes that step at
+        its listed contact (from the step's input and output States, in that order) and goes on.
+        """
         dt = float(dt)
         remaining = int(substeps)
-        while remaining > 0:
-            self._requested_host[0] = remaining
-            self._launch(states[0], states[1], control, dt)()
+        resume = 0
+        while remaining > 0 or resume:
+            self._requested_host[0] = remaining + resume
+            self._requested_host[1] = resume
+            pair = [states[1], states[0]] if resume else states
+            self._launch(pair[0], pair[1], control, dt)()
             self.launches += 1
             done = int(self._progress_host[0])
             if done % 2:
-                states.reverse()
-            remaining -= done
-            if self._progress_host[1]:  # the last step stopped before its contact passes: they run as recorded
+                pair.reverse()
+            states[:] = pair
+            remaining -= done - resume
+            resume = 0
+            if self._progress_host[1]:  # the last step stopped before its contact passes: rebuild, then resume it
                 self.stops += 1
-                for stage in self._contact_plan(states[1], states[0], control, dt):
+                for stage in self._rebuild_stages(states)[id(states[0].x)]:
                     stage()
+                resume = 1
 
     def step(self, state_in: State, state_out: State, control: Control, dt: float) -> None:
         """One step of ``dt`` [s] from ``state_in`` into ``state_out``."""
