@@ -48,12 +48,14 @@ USE_NEIGHBOUR_LISTS = True
 # instead of launching them to find it down. False: the CUDA way (each launch reads the flag), for tests.
 HOST_GATED_REBUILD = True
 NEIGHBOUR_TRIGGER = 0.45
-# Measured (collision_cost.py --sweep, interleaved in one run, 20 windows of 10 substeps): 1.0 and 0.5
-# listed the lattice's own ring at h = s/2 (within = the spacing), which a folded cloth then tested every
-# substep (folded 2.05x at 1/2); 0.5 and 0.25 rebuilt a hanging cloth twice as often (1.91x); 0.75 and
-# 0.35 had the lowest worst case (1.90x folded at 1/2, hanging 1.53-1.76x).
+# At most MARGIN_RING x (shortest edge - thickness), where the edge is the longer: the lattice's own ring of
+# neighbours then stays out of the lists. Measured (collision_cost.py --sweep, 30 x 30): 1.0 and 0.5 listed
+# that ring at h = s/2 (thickness + margin = the spacing), which a folded cloth then tested every substep
+# (2.4x the bare step); 0.75 and 0.35 everywhere rebuilt a hanging cloth a third more often (2.1x in its
+# first 0.2 s); 0.45 alone kept the ring of a folded, slightly compressed cloth (2.2x at 1/2).
 MARGIN_THICKNESSES = 0.75
-MARGIN_EDGES = 0.35
+MARGIN_EDGES = 0.45
+MARGIN_RING = 0.75
 # With neighbour lists the table serves only the lists' builds (and an overflowed particle's search):
 # its cells are this many build radii wide.
 LIST_CELL_RADII = 3.0
@@ -174,6 +176,8 @@ class ContactPasses:
         world_tris = triangles(model.world_faces) if model.world_faces is not None else tris[:0]
         shortest = shortest_edge(rest, world_tris) if len(world_tris) else 0.0
         margin = max(MARGIN_THICKNESSES * h, MARGIN_EDGES * shortest)
+        if shortest > h:  # keep the lattice's own ring out of the lists
+            margin = min(margin, MARGIN_RING * (shortest - h))
         reach = corner_reach(model.rest_positions, tris) if self.use_triangles else 0.0
         # Capacity: the candidates of three layers at the rest density (area per particle); more
         # only where the cloth piles up, and those particles search again instead (never miss).
