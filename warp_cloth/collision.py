@@ -21,11 +21,11 @@ __all__ = ["ContactPasses", "hashed_pairs", "list_capacities", "longest_edge", "
 # Pairs closer than this many thicknesses in the rest shape never collide, so the lattice does not fight itself.
 REST_EXCLUSION_THICKNESSES = 2.0
 # "auto" triangle search: the hash on the CPU (and on CUDA up to this many particles), the BVH beyond.
-# CPU, 30 x 30, ratio to the bare step, hash (neighbour lists) / hash (full search every substep) / BVH
-# (collision_cost.py --sweep --clock thread, 5 repeats, 2-core CPU loaded by other jobs, Warp 1.20.1,
-# benchmarks/results/collision_sweep_cpu.csv): hanging 1.66/2.35/2.53 (h = s/2), 1.41/1.75/2.42 (s/10),
-# 1.42/1.67/2.43 (s/40), 1.32/1.75/3.42 (2 mm on 80 mm); folded 1.75/5.83/5.23, 1.68/3.57/4.30,
-# 1.63/3.46/4.40, 1.72/3.47/4.59: the hash with lists wins everywhere.
+# CPU, 30 x 30, ratio to the (fused) bare step, hash (neighbour lists) / hash (full search every substep) /
+# BVH (collision_cost.py --sweep --repeats 15 --substeps 20 --clock thread, 2-core CPU loaded by other jobs,
+# Warp 1.20.1, benchmarks/results/collision_sweep_cpu.csv): hanging 1.39/2.96/3.28 (h = s/2),
+# 1.35/2.17/3.33 (s/10), 1.29/1.96/3.08 (s/40), 1.32/2.13/3.44 (2 mm on 80 mm); folded 1.91/7.87/8.20,
+# 1.70/4.74/5.61, 1.71/4.71/5.99, 1.71/4.83/6.12: the hash with lists wins everywhere.
 # CUDA: measured on an H200 with the earlier wp.HashGrid search (grid 1.28/1.81/1.79x the bare step
 # at 64^2/128^2/256^2 against the BVH's 1.69/1.96/2.02x; at 512^2 the grid's 2.86x lost to 2.51x);
 # re-measure with `collision_cost.py --device cuda --sweep --sizes 256` (the lists not yet measured there).
