@@ -7,8 +7,8 @@ since the build, no distance between a particle and a particle or a point of a t
 by more than 2 trigger. A contact now (closer than h) was closer than h + 2 trigger at the build, and
 the build lists everything closer than h + margin with margin >= 2 trigger. Each candidate keeps its
 distance at the build, and a substep tests only those within h + 2 moved (``moved``: how far the
-farthest particle has gone since the build), so a wide margin (rare builds) costs one compare per
-candidate that cannot touch yet. The lists hold only
+farthest particle has gone since the build; tighter: the particle's own displacement plus moved), so
+a wide margin (rare builds) costs one compare per candidate that cannot touch yet. The lists hold only
 what rest exclusion lets collide; what Control may change (inverse masses) is read every substep.
 
 Each particle's lists have a fixed capacity. A particle whose candidates did not fit keeps its true
@@ -43,6 +43,7 @@ class NeighbourLists:
     faces, face_count: the same for candidate triangles (indices into SelfContact.triangles).
     pair_distance, face_distance: each listed candidate's distance [m] at the build.
     x_build: positions [m] at the build, shape [particle_count] (the hash table's own copy, unsorted).
+    displacement: x - x_build [m] as of this substep's check, shape [particle_count] (zero at a build).
     moved: [1], the farthest any particle has been from its build position since the build [m]: a
         candidate whose build distance is over thickness + 2 moved cannot touch yet and is skipped.
     reach: [1], the triangles' reach [m] at the build (triangle_reach).
@@ -61,6 +62,7 @@ class NeighbourLists:
     pair_distance: wp.array(dtype=float)
     face_distance: wp.array(dtype=float)
     x_build: wp.array(dtype=wp.vec3)
+    displacement: wp.array(dtype=wp.vec3)
     moved: wp.array(dtype=float)
     reach: wp.array(dtype=float)
     rebuild: wp.array(dtype=int)
@@ -69,9 +71,12 @@ class NeighbourLists:
 
 @wp.func
 def check_particle(x: wp.array(dtype=wp.vec3), lists: NeighbourLists, i: int):
-    """Raise the rebuild flag if particle i is farther than ``trigger`` from its build position; raise
-    ``moved`` to that distance (an atomic only where it is above the value read: most threads see a larger one)."""
-    moved_sq = wp.length_sq(x[i] - lists.x_build[i])
+    """Record particle i's displacement since the build; raise the rebuild flag if it is farther than
+    ``trigger`` from its build position; raise ``moved`` to that distance (an atomic only where it is
+    above the value read: most threads see a larger one)."""
+    displacement = x[i] - lists.x_build[i]
+    lists.displacement[i] = displacement
+    moved_sq = wp.length_sq(displacement)
     if moved_sq > lists.trigger * lists.trigger:
         lists.rebuild[0] = 1  # every writer writes 1: no atomic needed
     if moved_sq > lists.moved[0] * lists.moved[0]:
@@ -123,32 +128,53 @@ def list_candidates(args: ListPass, i: int, j: int):
         face = contact.corner_triangles[c]
         tri = contact.triangles[face]
         if tri[0] != i and tri[1] != i and tri[2] != i:
+            # Is j the first corner within the radius? Corners are read only as far as that needs.
             xa = args.x[tri[0]]
-            xb = args.x[tri[1]]
-            xc = args.x[tri[2]]
-            first = tri[2]
-            if wp.length_sq(xa - xi) < radius_sq:
-                first = tri[0]
-            elif wp.length_sq(xb - xi) < radius_sq:
-                first = tri[1]
-            if first == j and not outside_grown_box(xi, xa, xb, xc, within):
+            a_within = wp.length_sq(xa - xi) < radius_sq
+            first = tri[0] == j and a_within
+            if tri[0] != j and not a_within:
+                b_within = wp.length_sq(args.x[tri[1]] - xi) < radius_sq
+                first = (tri[1] == j and b_within) or (tri[2] == j and not b_within)
+            if first and not outside_grown_box(xi, xa, args.x[tri[1]], args.x[tri[2]], within):
+                xb = args.x[tri[1]]
+                xc = args.x[tri[2]]
                 rest_i = contact.rest[i]
                 near = wp.min(wp.length_sq(rest_i - contact.rest[tri[0]]),
                               wp.min(wp.length_sq(rest_i - contact.rest[tri[1]]),
                                      wp.length_sq(rest_i - contact.rest[tri[2]])))
-                weights = closest_on_triangle(xi, xa, xb, xc)
-                closest = weights[0] * xa + weights[1] * xb + weights[2] * xc
-                face_sq = wp.length_sq(xi - closest)
-                if near >= contact.exclusion * contact.exclusion and face_sq < within * within:
-                    k = lists.face_count[i]
-                    if k < lists.face_capacity:
-                        lists.faces[i * lists.face_capacity + k] = face
-                        lists.face_distance[i * lists.face_capacity + k] = wp.sqrt(face_sq)
-                    lists.face_count[i] = k + 1
+                if near >= contact.exclusion * contact.exclusion:  # before the closest point: cheaper
+                    weights = closest_on_triangle(xi, xa, xb, xc)
+                    closest = weights[0] * xa + weights[1] * xb + weights[2] * xc
+                    face_sq = wp.length_sq(xi - closest)
+                    if face_sq < within * within:
+                        k = lists.face_count[i]
+                        if k < lists.face_capacity:
+                            lists.faces[i * lists.face_capacity + k] = face
+                            lists.face_distance[i * lists.face_capacity + k] = wp.sqrt(face_sq)
+                        lists.face_count[i] = k + 1
     return wp.vec3(0.0), wp.vec3(0.0), 0.0
 
 
 candidates_near = neighbour_loop(list_candidates)
+
+
+@wp.func
+def sort_by_index(ids: wp.array(dtype=int), distance: wp.array(dtype=float), start: int, count: int):
+    """Sort ids[start:start + count] ascending (no two equal), carrying their distances (insertion sort:
+    a list holds a few dozen). Listed contacts are then summed in an order that no build's timing, cell
+    width or margin changes: a run's result depends only on which contacts there are."""
+    for k in range(start + 1, start + count):
+        key = ids[k]
+        key_distance = distance[k]
+        m = k
+        while m > start:
+            if ids[m - 1] < key:
+                break
+            ids[m] = ids[m - 1]
+            distance[m] = distance[m - 1]
+            m -= 1
+        ids[m] = key
+        distance[m] = key_distance
 
 
 @wp.kernel
@@ -172,6 +198,7 @@ def build_neighbour_lists(
         lists.builds[0] = lists.builds[0] + 1
         lists.moved[0] = 0.0  # every particle is at its build position
     lists.x_build[i] = x[i]
+    lists.displacement[i] = wp.vec3(0.0)
     lists.pair_count[i] = 0
     lists.face_count[i] = 0
     args = ListPass()
@@ -180,6 +207,9 @@ def build_neighbour_lists(
     args.radius = contact.thickness + lists.margin + reach[0]
     args.lists = lists
     candidates_near(table, x[i], args.radius, i, args)
+    if lists.pair_count[i] <= lists.pair_capacity and lists.face_count[i] <= lists.face_capacity:
+        sort_by_index(lists.pairs, lists.pair_distance, i * lists.pair_capacity, lists.pair_count[i])
+        sort_by_index(lists.faces, lists.face_distance, i * lists.face_capacity, lists.face_count[i])
 
 
 @wp.func
@@ -222,8 +252,12 @@ def listed_contact(
         args.count = count
         sum_dx, sum_dv, touching = contacts_near(table, lists.x_build[i], args.radius, i, args)
     else:
-        # Distances change by at most 2 moved since the build; the slack covers float rounding.
-        reachable = contact.thickness * (1.0 + MOVED_SLACK) + 2.0 * lists.moved[0] * (1.0 + MOVED_SLACK)
+        # A distance from i to a particle or a point of a triangle has changed since the build by at most
+        # i's own displacement plus the farthest any particle has moved (moved): a slow particle's bound is
+        # near half of 2 moved, however fast the cloth's fastest part. The slack covers float rounding.
+        moved_i = lists.displacement[i]  # xi - x_build[i]
+        bound = (wp.length(moved_i) + lists.moved[0]) * (1.0 + MOVED_SLACK)
+        reachable = contact.thickness * (1.0 + MOVED_SLACK) + bound
         xi = x[i]
         if inv_mass[i] != 0.0:
             base = i * lists.pair_capacity
@@ -234,22 +268,25 @@ def listed_contact(
                     sum_dv += b
                     touching += c
         base = i * lists.face_capacity
-        moved_i = xi - lists.x_build[i]
         for k in range(faces):
             gap = lists.face_distance[base + k] - contact.thickness * (1.0 + MOVED_SLACK)
-            if gap < 2.0 * lists.moved[0] * (1.0 + MOVED_SLACK):  # not i's own nor excluded: the build saw to that
+            if gap < bound:  # not i's own nor excluded: the build saw to that
                 tri = contact.triangles[lists.faces[base + k]]
-                xa = x[tri[0]]
-                xb = x[tri[1]]
-                xc = x[tri[2]]
                 # The distance to the triangle has changed by at most the largest displacement of a corner
-                # relative to i's: cloth moving together (a creeping fold) keeps its far candidates out.
-                relative = wp.max(wp.length_sq(xa - lists.x_build[tri[0]] - moved_i),
-                                  wp.max(wp.length_sq(xb - lists.x_build[tri[1]] - moved_i),
-                                         wp.length_sq(xc - lists.x_build[tri[2]] - moved_i)))
-                if (gap <= 0.0 or gap * gap < relative * (1.0 + MOVED_SLACK)) and not outside_grown_box(
-                        xi, xa, xb, xc, contact.thickness):
-                    triangle_response(contact, inv_mass, x, v, dt, i, tri, xi, xa, xb, xc, dx, dv, count)
+                # relative to i's: cloth moving together (a creeping fold) keeps its far candidates out. The
+                # check wrote the displacements, so a rejected face costs three reads, not six.
+                near = gap <= 0.0
+                if not near:
+                    relative = wp.max(wp.length_sq(lists.displacement[tri[0]] - moved_i),
+                                      wp.max(wp.length_sq(lists.displacement[tri[1]] - moved_i),
+                                             wp.length_sq(lists.displacement[tri[2]] - moved_i)))
+                    near = gap * gap < relative * (1.0 + MOVED_SLACK)
+                if near:
+                    xa = x[tri[0]]
+                    xb = x[tri[1]]
+                    xc = x[tri[2]]
+                    if not outside_grown_box(xi, xa, xb, xc, contact.thickness):
+                        triangle_response(contact, inv_mass, x, v, dt, i, tri, xi, xa, xb, xc, dx, dv, count)
     if touching > 0.0:
         wp.atomic_add(dx, i, sum_dx)
         wp.atomic_add(dv, i, sum_dv)

@@ -21,11 +21,11 @@ __all__ = ["ContactPasses", "hashed_pairs", "list_capacities", "longest_edge", "
 # Pairs closer than this many thicknesses in the rest shape never collide, so the lattice does not fight itself.
 REST_EXCLUSION_THICKNESSES = 2.0
 # "auto" triangle search: the hash on the CPU (and on CUDA up to this many particles), the BVH beyond.
-# CPU, 30 x 30, ratio to the bare step, hash (neighbour lists) / hash (full search every substep) / BVH
-# (collision_cost.py --sweep --clock thread, 5 repeats, 2-core CPU loaded by other jobs, Warp 1.20.1,
-# benchmarks/results/collision_sweep_cpu.csv): hanging 1.66/2.35/2.53 (h = s/2), 1.41/1.75/2.42 (s/10),
-# 1.42/1.67/2.43 (s/40), 1.32/1.75/3.42 (2 mm on 80 mm); folded 1.75/5.83/5.23, 1.68/3.57/4.30,
-# 1.63/3.46/4.40, 1.72/3.47/4.59: the hash with lists wins everywhere.
+# CPU, 30 x 30, ratio to the (fused) bare step, hash (neighbour lists) / hash (full search every substep) /
+# BVH (collision_cost.py --sweep --repeats 15 --substeps 20 --clock thread, 2-core CPU loaded by other jobs,
+# Warp 1.20.1, benchmarks/results/collision_sweep_cpu.csv): hanging 1.39/2.96/3.28 (h = s/2),
+# 1.35/2.17/3.33 (s/10), 1.29/1.96/3.08 (s/40), 1.32/2.13/3.44 (2 mm on 80 mm); folded 1.91/7.87/8.20,
+# 1.70/4.74/5.61, 1.71/4.71/5.99, 1.71/4.83/6.12: the hash with lists wins everywhere.
 # CUDA: measured on an H200 with the earlier wp.HashGrid search (grid 1.28/1.81/1.79x the bare step
 # at 64^2/128^2/256^2 against the BVH's 1.69/1.96/2.02x; at 512^2 the grid's 2.86x lost to 2.51x);
 # re-measure with `collision_cost.py --device cuda --sweep --sizes 256` (the lists not yet measured there).
@@ -48,8 +48,17 @@ USE_NEIGHBOUR_LISTS = True
 # instead of launching them to find it down. False: the CUDA way (each launch reads the flag), for tests.
 HOST_GATED_REBUILD = True
 NEIGHBOUR_TRIGGER = 0.45
-MARGIN_THICKNESSES = 1.0
-MARGIN_EDGES = 0.5
+# At most MARGIN_RING x (shortest edge - thickness), where the edge is the longer: the lattice's own ring of
+# neighbours then stays out of the lists. Measured (collision_cost.py --sweep, 30 x 30): 1.0 and 0.5 listed
+# that ring at h = s/2 (thickness + margin = the spacing), which a folded cloth then tested every substep
+# (2.4x the bare step); 0.75 and 0.35 everywhere rebuilt a hanging cloth a third more often (2.1x in its
+# first 0.2 s); 0.45 alone kept the ring of a folded, slightly compressed cloth (2.2x at 1/2).
+MARGIN_THICKNESSES = 0.75
+MARGIN_EDGES = 0.45
+MARGIN_RING = 0.75
+# With neighbour lists the table serves only the lists' builds (and an overflowed particle's search):
+# its cells are this many build radii wide.
+LIST_CELL_RADII = 3.0
 
 
 class ContactPasses:
@@ -167,6 +176,8 @@ class ContactPasses:
         world_tris = triangles(model.world_faces) if model.world_faces is not None else tris[:0]
         shortest = shortest_edge(rest, world_tris) if len(world_tris) else 0.0
         margin = max(MARGIN_THICKNESSES * h, MARGIN_EDGES * shortest)
+        if shortest > h:  # keep the lattice's own ring out of the lists
+            margin = min(margin, MARGIN_RING * (shortest - h))
         reach = corner_reach(model.rest_positions, tris) if self.use_triangles else 0.0
         # Capacity: the candidates of three layers at the rest density (area per particle); more
         # only where the cloth piles up, and those particles search again instead (never miss).
@@ -191,11 +202,12 @@ class ContactPasses:
         lists.face_distance = wp.zeros(max(n * lists.face_capacity, 1), dtype=float, device=device)
         lists.moved = wp.zeros(1, dtype=float, device=device)
         lists.x_build = wp.full(n, wp.vec3(1.0e18), dtype=wp.vec3, device=device)  # far: the first pass builds
+        lists.displacement = wp.zeros(n, dtype=wp.vec3, device=device)
         lists.reach = wp.zeros(1, dtype=float, device=device)
         lists.rebuild = wp.ones(1, dtype=int, device=device)
         lists.builds = wp.zeros(1, dtype=int, device=device)
         self.lists = lists
-        self.grid.cell_width = CELL_RADII * (within + 1.1 * reach)
+        self.grid.cell_width = LIST_CELL_RADII * (within + 1.1 * reach)
 
     def neighbour_counts(self) -> dict:
         """The lists as of their last build (numpy, per particle): "pairs", "faces" (true counts),
@@ -244,6 +256,19 @@ class ContactPasses:
         (a device flag, so no readback), measure the reach, rebuild the hash and the lists; test; apply."""
         model, contact, lists, device = self.model, self.contact, self.lists, self.model.device
         n = model.particle_count
+        plan = [record(neighbours.neighbour_check, n, [state.x], [lists], device)]
+        plan += self.record_rebuild(state, record)
+        sums = [self.dx, self.dv, self.count]
+        plan.append(record(neighbours.self_contact_listed, n,
+                           [contact, state.x, state.v, control.inv_mass, self.grid.table, dt], [lists, *sums], device))
+        plan.append(record(self_contact.apply_self_contact, n, sums, [state.x, state.v], device))
+        return plan
+
+    def record_rebuild(self, state: State, record) -> list:
+        """The neighbour lists' rebuild over ``state``'s positions (the reach, the hash, the lists), as
+        zero-argument callables that run only while the rebuild flag is up: on the CPU one host call
+        that reads the flag, elsewhere launches that each read it (no readback, graph-safe)."""
+        model, contact, lists, device = self.model, self.contact, self.lists, self.model.device
         gate = lists.rebuild
         rebuild = []
         if self.use_triangles:
@@ -252,18 +277,11 @@ class ContactPasses:
             rebuild.append(record(triangle_contact.triangle_reach, threads,
                                   [contact.triangles, state.x, threads, gate], [self.reach], device))
         rebuild += self.grid.build_stages(state.x, record, gate=gate)
-        rebuild.append(record(neighbours.build_neighbour_lists, n, [contact, state.x, self.grid.table, self.reach],
-                              [lists], device))
-        plan = [record(neighbours.neighbour_check, n, [state.x], [lists], device)]
+        rebuild.append(record(neighbours.build_neighbour_lists, model.particle_count,
+                              [contact, state.x, self.grid.table, self.reach], [lists], device))
         if device.is_cpu and HOST_GATED_REBUILD:
-            plan.append(_named("neighbour_rebuild", _run_if(gate.numpy(), rebuild)))
-        else:
-            plan += rebuild  # every launch reads the flag itself: no readback, graph-safe
-        sums = [self.dx, self.dv, self.count]
-        plan.append(record(neighbours.self_contact_listed, n,
-                           [contact, state.x, state.v, control.inv_mass, self.grid.table, dt], [lists, *sums], device))
-        plan.append(record(self_contact.apply_self_contact, n, sums, [state.x, state.v], device))
-        return plan
+            return [_named("neighbour_rebuild", _run_if(gate.numpy(), rebuild))]
+        return rebuild
 
     def _record_self_contact(self, state: State, control: Control, dt: float, record) -> list:
         """One self-contact pass over ``state``: measure the reach, rebuild the hash, find, apply."""
