@@ -31,3 +31,23 @@ def test_resumed_launches_give_the_plans_results_to_the_bit(calls):
     assert builds == plan.contacts.neighbour_counts()["builds"]
     assert runner.stops == builds >= 4  # every build, the first included, is a stop and a resume
     assert runner.launches == len(calls) + runner.stops
+
+
+def test_a_launch_loop_that_stops_making_progress_raises_instead_of_spinning():
+    sim = _squeezed(True, [1])
+    runner = sim.solver.fused
+    launch = runner._launch
+
+    def stuck(state_in, state_out, control, dt):
+        run = launch(state_in, state_out, control, dt)
+
+        def stopped_again():
+            run()
+            runner._progress_host[0] = runner._requested_host[1]  # only the resumed step, if any
+            runner._progress_host[1] = 1  # and a stop every launch: no step ever finishes
+
+        return stopped_again
+
+    runner._launch = stuck
+    with pytest.raises(RuntimeError, match="made no progress"):
+        sim.step(5)

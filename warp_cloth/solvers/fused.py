@@ -145,7 +145,14 @@ class FusedSteps:
         dt = float(dt)
         remaining = int(substeps)
         resume = 0
+        # Each launch begins at least one step and a resumed step cannot stop again, so 2 launches a step
+        # are the most a run needs; more would mean the launch loop no longer makes progress.
+        launches_left = 2 * remaining + 1
         while remaining > 0 or resume:
+            if launches_left == 0:
+                raise RuntimeError(f"fused CPU steps made no progress: {remaining} of {substeps} steps left after "
+                                   f"{2 * int(substeps) + 1} launches (a bug: please report it; fused=False avoids it)")
+            launches_left -= 1
             self._requested_host[0] = remaining + resume
             self._requested_host[1] = resume
             pair = [states[1], states[0]] if resume else states
