@@ -149,7 +149,8 @@ def newton_peer(scene, steps, dt, device, repeats, worlds) -> dict:
         out["batched"] = _timed(batch.gradient, device, repeats)
         return out
     except Exception as error:  # the peer is optional: report why it did not run
-        return {"error": f"{type(error).__name__}: {error}"}
+        hint = "; pip install '.[peers]' for Newton" if isinstance(error, ImportError) else ""
+        return {"error": f"{type(error).__name__}: {error}{hint}"}
 
 
 def measure(case: str, device: str, repeats: int, duration: float | None, size: int, worlds: int) -> dict:

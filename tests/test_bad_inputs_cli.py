@@ -152,6 +152,8 @@ CASES = [
     (["lookup", "{tmp}", "{tmp}/x.png", "-k", "abc"], "-k must be an integer >= 1, got 'abc'"),
     (["lookup", "{tmp}"], "the following arguments are required: image"),
     (["envs", "--demo", "ClothFlaten", "--device", "cpu"], "no such environment; did you mean 'ClothFlatten'?"),
+    (["envs", "--demo", "ClothDrop", "--garment", "pants"], "--garment pants: ClothDrop takes towel"),
+    (["envs", "--garment", "pants"], "--garment needs --demo NAME"),
     # the database is checked before the image is read: its error is the likelier one to help
     (["lookup", "{tmp}", "{tmp}/tiny.toml"], "no database in"),
     (["scenes", "--show", "nope"], "--show nope: no such built-in scene; scenes: drape"),

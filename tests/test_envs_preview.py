@@ -78,7 +78,7 @@ def test_the_cli_writes_the_preview(tmp_path, capsys):
     assert cli.main(["envs", "--demo", "Unfold", "--preview", str(sheet), "--preview-size", "64x48",
                      "--device", "cpu"]) == 0
     out = capsys.readouterr().out
-    assert "Unfold with KeyPointRegrasp" in out and f"to {sheet}" in out
+    assert "Unfold (towel) with KeyPointRegrasp" in out and f"to {sheet}" in out
     with Image.open(sheet) as image:  # 6 frames in 3 columns, each with a 20-pixel caption
         assert image.size == (3 * 64, 2 * (48 + 20))
 

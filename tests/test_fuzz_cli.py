@@ -118,6 +118,7 @@ OWN = {
     ("envs", "--demo"): NAME,
     ("envs", "--evaluate"): st.sampled_from(["0", "-1", "1.5", "x", ""]),
     ("envs", "--envs"): st.sampled_from(["0", "-1", "1.5", "x", ""]),
+    ("envs", "--garment"): st.sampled_from(["jeans", "", "Towel", "sock"]),
     ("envs", "--seed"): st.sampled_from(["1.5", "x", ""]),
     ("envs", "--device"): st.sampled_from(["gpu", "cuda:99", "tpu", ""]),
     ("envs", "--preview"): st.sampled_from(["{tmp}/missing/p.gif", "{tmp}", "{tmp}/p.txt"]),

@@ -27,6 +27,8 @@ def register(commands) -> argparse.ArgumentParser:
     add(parser, "--demo", metavar="NAME", default=None, help="run NAME's scripted policy once")
     add(parser, "--evaluate", metavar="EPISODES", type=int, default=None,
         help="with --demo: the success rate over this many seeded episodes")
+    add(parser, "--garment", default=None, metavar="NAME", shown="the task's first",
+        help="with --demo: towel, shirt or pants (the garments `warp-cloth envs` lists for the task)")
     add(parser, "--envs", metavar="N", type=int, default=4, help="worlds per batch")
     add(parser, "--seed", type=int, default=0, shown="0", help="the first batch's seed")
     add(parser, "--device", default=None, shown="Warp's", help='Warp device ("cpu", "cuda:0")')
@@ -69,6 +71,8 @@ def handle(args) -> int:
             raise ConfigurationError("--evaluate needs --demo NAME: the task whose scripted policy to measure")
         if args.preview is not None:
             raise ConfigurationError("--preview needs --demo NAME: the task whose scripted episode to draw")
+        if args.garment is not None:
+            raise ConfigurationError("--garment needs --demo NAME: the task to run on that garment")
         print(_listing())
         return 0
     from .scripted import POLICIES, evaluate
@@ -79,21 +83,27 @@ def handle(args) -> int:
 
         raise ConfigurationError(f"--demo {args.demo}: no such environment{did_you_mean(args.demo, list(TASKS))} "
                                  f"(environments: {', '.join(TASKS)})")
+    garments = TASKS[args.demo].garments
+    if args.garment is not None and args.garment not in garments:
+        raise ConfigurationError(f"--garment {args.garment}: {args.demo} takes {', '.join(garments)}")
+    garment = {"garment": args.garment or garments[0]}
     episodes = 1 if args.evaluate is None else args.evaluate
     if episodes < 1 or args.envs < 1:
         raise ConfigurationError("--evaluate and --envs must be at least 1")
     if args.preview is not None:
         if args.evaluate is not None and args.evaluate != 1:
             raise ConfigurationError(f"--preview draws one episode, not --evaluate {args.evaluate}: drop one of them")
-        return _demo_preview(args)
-    result = evaluate(args.demo, episodes, num_envs=min(args.envs, episodes), seed=args.seed, device=args.device)
-    print(f"{args.demo} with {POLICIES[args.demo].__name__}: {result['successes']}/{result['episodes']} episodes "
-          f"succeeded ({100 * result['success_rate']:.0f} %), mean normalized performance "
+        return _demo_preview(args, garment)
+    result = evaluate(args.demo, episodes, num_envs=min(args.envs, episodes), seed=args.seed, device=args.device,
+                      **garment)
+    print(f"{args.demo} ({garment['garment']}) with {POLICIES[args.demo].__name__}: "
+          f"{result['successes']}/{result['episodes']} episodes succeeded ({100 * result['success_rate']:.0f} %), "
+          f"mean normalized performance "
           f"{result['normalized_performance']:.3f} (seeds from {args.seed})")
     return 0
 
 
-def _demo_preview(args) -> int:
+def _demo_preview(args, garment: dict) -> int:
     """``--demo NAME --preview PATH``: one seeded episode in one world, drawn; the path is checked first."""
     import time
 
@@ -103,8 +113,8 @@ def _demo_preview(args) -> int:
 
     check(args)  # a bad path, size or missing video extra fails before the episode runs
     width, height = _size(args.preview_size)
-    recording = record(args.demo, seed=args.seed, device=args.device)
-    print(f"{args.demo} with {POLICIES[args.demo].__name__}: the episode "
+    recording = record(args.demo, seed=args.seed, device=args.device, **garment)
+    print(f"{args.demo} ({garment['garment']}) with {POLICIES[args.demo].__name__}: the episode "
           f"{'succeeded' if recording.success else 'failed'} after {recording.steps} steps, normalized "
           f"performance {recording.normalized_performance:.3f} (seed {args.seed})")
     start = time.perf_counter()

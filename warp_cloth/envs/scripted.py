@@ -26,6 +26,7 @@ from typing import ClassVar
 import numpy as np
 
 from .._validate import check_int
+from ..errors import ConfigurationError
 from ..tasks import coverage
 from .actions import _highest_under
 from .regrasp import KeyPointRegrasp, LiftAndLay, LowestPoint, _action, _Scripted
@@ -250,7 +251,11 @@ GARMENT_STEPS = {("Spread", "pants"): 20}
 
 
 def steps_of(name: str, garment: str = "towel") -> int:
-    """How many actions task ``name``'s scripted policy takes on ``garment`` (``STEPS`` unless ``GARMENT_STEPS``)."""
+    """How many actions task ``name``'s scripted policy takes on ``garment`` (``STEPS`` unless ``GARMENT_STEPS``).
+
+    ``name``: a task's name (a key of ``STEPS``, e.g. "Spread"), not an environment; ``garment``: its garment."""
+    if not isinstance(name, str) or name not in STEPS:
+        raise ConfigurationError(f"name must be a task's name, one of {list(STEPS)}, got {name!r}")
     return GARMENT_STEPS.get((name, garment), STEPS[name])
 
 
