@@ -170,6 +170,25 @@ def test_solver_step_alone_matches_the_plan():
     np.testing.assert_array_equal(*runs)
 
 
+def test_solver_step_alone_matches_the_plan_through_list_rebuilds():
+    runs, sims = [], []
+    for fused in (True, False):
+        scene, top = _hung()
+        sim = wc.Simulator(scene, dt=DT, device="cpu", fused_steps=fused, self_collision=True,
+                           collision_thickness=0.01)
+        _squeeze(sim, top)
+        states = list(sim._states)
+        for _ in range(150):  # one step a call: a step that stops for a rebuild is finished by the same call
+            sim.solver.step(states[0], states[1], sim.control, DT)
+            states.reverse()
+        runs.append((states[0].x.numpy().copy(), states[0].v.numpy().copy()))
+        sims.append(sim)
+    assert sims[0].solver.fused.stops >= 2
+    assert sims[0].contacts.neighbour_counts()["builds"] == sims[1].contacts.neighbour_counts()["builds"]
+    np.testing.assert_array_equal(runs[0][0], runs[1][0])
+    np.testing.assert_array_equal(runs[0][1], runs[1][1])
+
+
 def test_auto_fuses_small_cpu_cloths_it_can_run(monkeypatch):
     scene, _ = _hung()
     assert wc.Simulator(scene, device="cpu").solver.fused is not None

@@ -4,8 +4,8 @@ On the CPU a small cloth's step is launch-bound (about 5 us a launch on one thre
 50-particle step is 2 to 6 launches). ``FusedSteps`` runs an Euler solver's steps through
 ``fused_euler_steps``: a whole ``Simulator.step(n)`` in one launch, the same passes in the same
 order as the recorded plan, so positions and velocities are the plan's to the bit. The launch
-stops early only where the self-contact lists must be rebuilt; that step's contact passes then run
-as recorded (rebuild included) and a launch goes on with the rest.
+stops early only where the self-contact lists must be rebuilt; the host then runs the recorded
+rebuild and the next launch resumes that step at its listed contact and goes on with the rest.
 
 It applies to symplectic and explicit Euler with the serial spring pass on the CPU, strain limiting
 on or off, self-contact through neighbour lists in one iteration, colliders (still or moving);
@@ -87,7 +87,6 @@ class FusedSteps:
             self._contact.dv = contacts.dv
             self._contact.count = contacts.count
         self._launches: dict = {}
-        self._contact_plans: dict = {}
         self._rebuild = None
         self.launches = 0
         """How many fused launches have run (a diagnostic: steps per launch is what fusing saves)."""
@@ -117,18 +116,6 @@ class FusedSteps:
                 solver._force_accumulator, self._x_predicted, self._contact, state_a, state_b, self._progress,
                 record=True))
         return launch
-
-    def _contact_plan(self, state_in: State, state_out: State, control: Control, dt: float) -> list:
-        """The step's recorded contact passes (check, rebuild if flagged, listed contact, apply)."""
-        key = (_Identity(state_in), _Identity(state_out), _Identity(control), dt)
-        plan = self._contact_plans.get(key)
-        if plan is None:
-            if len(self._contact_plans) >= MAX_LAUNCHES:
-                self._contact_plans.clear()
-            plan = [stage for stage in self.solver.contacts.record(state_in, state_out, control, dt, _record)
-                    if stage is not None]
-            self._contact_plans[key] = plan
-        return plan
 
     def _rebuild_stages(self, states: list) -> list:
         """The recorded list rebuild (reach, hash, lists) over either State's positions: {id(x): stages}."""
@@ -171,15 +158,9 @@ class FusedSteps:
                 resume = 1
 
     def step(self, state_in: State, state_out: State, control: Control, dt: float) -> None:
-        """One step of ``dt`` [s] from ``state_in`` into ``state_out``."""
-        dt = float(dt)
-        self._requested_host[0] = 1
-        self._launch(state_in, state_out, control, dt)()
-        self.launches += 1
-        if self._progress_host[1]:
-            self.stops += 1
-            for stage in self._contact_plan(state_in, state_out, control, dt):
-                stage()
+        """One step of ``dt`` [s] from ``state_in`` into ``state_out`` (``advance`` of one step: a stop for a
+        list rebuild is resumed the same way)."""
+        self.advance([state_in, state_out], control, dt, 1)
 
 
 def check_fused(solver, fused: bool | None) -> bool:
