@@ -23,6 +23,7 @@ import warp as wp
 
 from ..errors import ConfigurationError
 from .losses import ChamferTerms, SquaredTerms
+from .run import forward_steps
 
 __all__ = ["JACOBIAN_STEP", "TRUST_TRIALS", "levenberg_marquardt", "residual_runner"]
 
@@ -122,17 +123,12 @@ def residual_runner(problem, loss, steps: int):
         x = wp.zeros(problem.count, dtype=wp.vec3, device=device)
         v = wp.zeros(problem.count, dtype=wp.vec3, device=device)
         problem.derive(x, v)
-        buffers = [problem.step_arrays(requires_grad=False) for _ in range(2)]
         rows = [[] for _ in range(W)]
         if 0 in by_step:
             residuals_at(0, x, rows)
-        for t in range(1, steps + 1):
-            out = buffers[t % 2]
-            out.clear()
-            problem.step(x, v, out, control=problem.before_step(t - 1, x))
-            x, v = out.x, out.v
+        for t, x_t, _ in forward_steps(problem, x, v, steps):
             if t in by_step:
-                residuals_at(t, x, rows)
+                residuals_at(t, x_t, rows)
         return np.stack([np.concatenate(row) for row in rows]).astype(np.float64)
 
     return run

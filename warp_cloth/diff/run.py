@@ -229,20 +229,26 @@ def _run_and_differentiate(problem: Problem, plan: LossPlan, steps: int, every: 
     return value
 
 
-def _forward_keeping(problem: Problem, plan: LossPlan, steps: int, every: int, x0, v0):
-    """A run without a tape keeping the State at steps 0, k, 2k ...; returns (loss per world, {step: (x, v)})."""
-    device, count = problem.device, problem.count
-    loss = wp.zeros(problem.world_count, dtype=float, device=device)
+def forward_steps(problem: Problem, x, v, steps: int):
+    """A run without a tape from (x, v): yields (t, x, v) after each step t = 1 .. steps. The yielded arrays
+    are one of two buffers the run reuses: read or copy them before the next step."""
     buffers = [problem.step_arrays(requires_grad=False) for _ in range(2)]
-    checkpoints = {}
-    x, v = x0, v0
-    if 0 in plan.steps:
-        plan.apply(0, x, loss)
     for t in range(1, steps + 1):
         out = buffers[t % 2]
         out.clear()
         problem.step(x, v, out, control=problem.before_step(t - 1, x))
         x, v = out.x, out.v
+        yield t, x, v
+
+
+def _forward_keeping(problem: Problem, plan: LossPlan, steps: int, every: int, x0, v0):
+    """A run without a tape keeping the State at steps 0, k, 2k ...; returns (loss per world, {step: (x, v)})."""
+    device, count = problem.device, problem.count
+    loss = wp.zeros(problem.world_count, dtype=float, device=device)
+    checkpoints = {}
+    if 0 in plan.steps:
+        plan.apply(0, x0, loss)
+    for t, x, v in forward_steps(problem, x0, v0, steps):
         if t in plan.steps:
             plan.apply(t, x, loss)
         if t % every == 0 and t < steps:
