@@ -32,7 +32,7 @@ MAX_SOFTGYM_BLOCK = 1.0e6  # particle radius / cell side beyond which a world is
 @wp.func
 def softgym_span(low: wp.vec2d, high: wp.vec2d) -> wp.vec2d:
     """The side [m] of a SoftGym cell on each axis: (high - low) / GRID."""
-    return wp.vec2d((high[0] - low[0]) / wp.float64(100.0), (high[1] - low[1]) / wp.float64(100.0))
+    return wp.vec2d((high[0] - low[0]) / wp.float64(GRID), (high[1] - low[1]) / wp.float64(GRID))
 
 
 @wp.func
@@ -94,6 +94,24 @@ def grid_shape(low: wp.vec2d, high: wp.vec2d, cell: wp.float64, capacity: int) -
     return shape
 
 
+@wp.func
+def world_box(low: wp.array2d(dtype=float), high: wp.array2d(dtype=float), world: int):
+    """World w's horizontal box (low corner, high corner) [m] as float64, from ``world_bounds``' sums."""
+    return (wp.vec2d(wp.float64(low[world, 0]), wp.float64(low[world, 1])),
+            wp.vec2d(wp.float64(high[world, 0]), wp.float64(high[world, 1])))
+
+
+@wp.func
+def count_and_clear(cells: wp.array2d(dtype=wp.uint8), world: int, start: int, stop: int) -> int:
+    """How many of world w's cells start .. stop - 1 are marked; each is cleared as it is counted."""
+    total = int(0)
+    for c in range(start, stop):
+        if cells[world, c] != wp.uint8(0):
+            total += 1
+            cells[world, c] = wp.uint8(0)
+    return total
+
+
 @wp.kernel
 def world_bounds(
     # In:
@@ -139,8 +157,7 @@ def mark_cells(
     world, k = wp.tid()
     if bad[world] != 0:
         return
-    lo = wp.vec2d(wp.float64(low[world, 0]), wp.float64(low[world, 1]))
-    hi = wp.vec2d(wp.float64(high[world, 0]), wp.float64(high[world, 1]))
+    lo, hi = world_box(low, high, world)
     if k < particles:
         span = softgym_span(lo, hi)
         r = radius[world]
@@ -201,24 +218,16 @@ def count_cells(
     cleared as it is counted: chunks first of the point grid (capacity), then of the SoftGym grid."""
     world, k = wp.tid()
     face_chunks = (capacity + CHUNK - 1) // CHUNK
-    total = int(0)
     if k < face_chunks:
-        lo = wp.vec2d(wp.float64(low[world, 0]), wp.float64(low[world, 1]))
-        hi = wp.vec2d(wp.float64(high[world, 0]), wp.float64(high[world, 1]))
+        lo, hi = world_box(low, high, world)
         shape = grid_shape(lo, hi, cell[world], capacity)
         start = k * CHUNK
-        for c in range(start, wp.min(start + CHUNK, shape[0] * shape[1])):
-            if face_cells[world, c] != wp.uint8(0):
-                total += 1
-                face_cells[world, c] = wp.uint8(0)
+        total = count_and_clear(face_cells, world, start, wp.min(start + CHUNK, shape[0] * shape[1]))
         if total > 0:
             wp.atomic_add(counts, world, 1, total)
     else:
-        start = (k - face_chunks) * CHUNK
-        for c in range(start, wp.min(start + CHUNK, softgym_cells.shape[1])):  # (W, 1) when unused
-            if softgym_cells[world, c] != wp.uint8(0):
-                total += 1
-                softgym_cells[world, c] = wp.uint8(0)
+        start = (k - face_chunks) * CHUNK  # softgym_cells is (W, 1) when unused
+        total = count_and_clear(softgym_cells, world, start, wp.min(start + CHUNK, softgym_cells.shape[1]))
         if total > 0:
             wp.atomic_add(counts, world, 0, total)
 
@@ -242,8 +251,7 @@ def finish_scores(
     """areas[w] = (SoftGym covered area, faces' coverage) [m^2], valid[w] = whether each was rasterised
     (0: score that world on the host); then the box, flag and counts are reset for the next call."""
     world = wp.tid()
-    lo = wp.vec2d(wp.float64(low[world, 0]), wp.float64(low[world, 1]))
-    hi = wp.vec2d(wp.float64(high[world, 0]), wp.float64(high[world, 1]))
+    lo, hi = world_box(low, high, world)
     span = softgym_span(lo, hi)
     h = cell[world]
     ok = bad[world] == 0
