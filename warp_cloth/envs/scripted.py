@@ -246,8 +246,9 @@ POLICIES = {"ClothFlatten": CornerPulls, "ClothFold": ArcFold, "ClothDrop": LayD
 """The scripted policy of each task."""
 STEPS = {"ClothFlatten": 10, "ClothFold": 17, "ClothDrop": 9, "Hang": 6, "Unfold": 100, "Spread": 12}
 """How many actions ``evaluate`` gives each task's policy by default (``steps_of``: a garment's own)."""
-GARMENT_STEPS = {("Spread", "pants"): 20}
-"""(task, garment) pairs whose policy takes longer: LiftAndLay holds pants at the top for 8 steps."""
+GARMENT_STEPS = {("Spread", garment): sum(schedule) for garment, schedule in LiftAndLay.SCHEDULE.items()}
+"""(task, garment) pairs whose policy's length depends on the garment: LiftAndLay's schedule (it holds pants at the
+top for 8 steps, 20 in all; 12 for a towel or shirt)."""
 
 
 def steps_of(name: str, garment: str = "towel") -> int:
