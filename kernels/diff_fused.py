@@ -17,7 +17,9 @@ A step's rows (``ROWS_LIMITED`` with strain limiting, ``ROWS_FREE`` without), at
 0 spring forces [N], 1 v and 2 x after the Euler update, then with strain limiting 3 x after the
 sweeps, 4 x and 5 v at the step's end; without it the step ends at rows 2 (x) and 1 (v).
 A step's log row holds at most ``iterations * M`` moves (M limit springs); only the moves made
-are written (memory pages never written are never touched).
+are written (memory pages never written are never touched). A step's geometry row holds each
+spring's inverse length (0: shorter than ``SPRING_MIN_LENGTH``, no force) and extension [m], as the
+spring forces computed them: the reverse reads them instead of a square root and a division again.
 """
 
 import warp as wp
@@ -74,9 +76,12 @@ def step_rows(
     base: int,
     log: SweepLog,
     log_row: int,
+    geometry: wp.array2d(dtype=wp.vec2),
+    geometry_row: int,
 ):
     """One step from ``source[x_row]``, ``source[v_row]`` into ``rows[base ...]`` (the module's layout), sweeps
-    logged in ``log[log_row]``; ``iterations`` 0: no strain limiting."""
+    logged in ``log[log_row]``, each spring's (inverse length, extension) in ``geometry[geometry_row]``;
+    ``iterations`` 0: no strain limiting."""
     count = rows.shape[1]
     p = int(0)
     while p < count:
@@ -93,13 +98,18 @@ def step_rows(
         j = ij[1]
         l = xs[j] - xs[i]
         length = wp.length(l)
+        inverse = float(0.0)  # 0: too short, no force
+        extension = float(0.0)
         if length >= SPRING_MIN_LENGTH:
             c = spring_coefficient[s]
-            direction = l * (1.0 / length)
-            magnitude = stiffness[c] * (length - spring_rest_length[s]) + damping[c] * wp.dot(vs[j] - vs[i], direction)
+            inverse = 1.0 / length
+            direction = l * inverse
+            extension = length - spring_rest_length[s]
+            magnitude = stiffness[c] * extension + damping[c] * wp.dot(vs[j] - vs[i], direction)
             f = direction * magnitude
             force[i] = force[i] + f
             force[j] = force[j] - f
+        geometry[geometry_row, s] = wp.vec2(inverse, extension)
         s += 1
     w = int(0)  # p's world, counted (no integer division per particle)
     world_end = world_particles
@@ -211,13 +221,16 @@ def run_serial(
     keep: int,
     state_every: int,
     loss_slot: wp.array(dtype=int),
-    # Scratch: one step's rows and log (when not keeping)
+    # Scratch: one step's rows, log and spring geometry (when not keeping)
     step_scratch: wp.array2d(dtype=wp.vec3),
     log_scratch: SweepLog,
-    # State out: keep: (steps + 1) steps' rows (slot 0: the first State in its x, v rows) and logs;
-    # states: (x, v) of every state_every-th step from the start as rows 2 m, 2 m + 1 (when not keeping)
+    geometry_scratch: wp.array2d(dtype=wp.vec2),
+    # State out: keep: (steps + 1) steps' rows (slot 0: the first State in its x, v rows), logs and spring
+    # geometry (row m: step m's); states: (x, v) of every state_every-th step from the start as rows 2 m, 2 m + 1
+    # (when not keeping)
     rows: wp.array2d(dtype=wp.vec3),
     log: SweepLog,
+    geometry: wp.array2d(dtype=wp.vec2),
     states: wp.array2d(dtype=wp.vec3),
     # Out: the positions of each step t with loss_slot[t] >= 0, as that row
     loss_positions: wp.array2d(dtype=wp.vec3),
@@ -246,21 +259,22 @@ def run_serial(
             step_rows(world_particles, free, gravity, ground_enabled, spring_indices, spring_rest_length,
                       spring_coefficient, limit_indices, limit_rest_length, colour_starts, colour_count, wind,
                       pin_velocity, stiffness, damping, inv_mass, drag, floor, friction, dt, inv_dt, max_stretch,
-                      iterations, rows, (m - 1) * width + rx, (m - 1) * width + rv, rows, m * width, log, m)
+                      iterations, rows, (m - 1) * width + rx, (m - 1) * width + rv, rows, m * width, log, m,
+                      geometry, m)
         else:
             # the previous State: the start's copy for the first step, else the scratch's other step
             if m == 1:
                 step_rows(world_particles, free, gravity, ground_enabled, spring_indices, spring_rest_length,
                           spring_coefficient, limit_indices, limit_rest_length, colour_starts, colour_count, wind,
                           pin_velocity, stiffness, damping, inv_mass, drag, floor, friction, dt, inv_dt,
-                          max_stretch, iterations, states, 0, 1, step_scratch, 0, log_scratch, 0)
+                          max_stretch, iterations, states, 0, 1, step_scratch, 0, log_scratch, 0, geometry_scratch, 0)
             else:
                 previous = (m % 2) * width
                 step_rows(world_particles, free, gravity, ground_enabled, spring_indices, spring_rest_length,
                           spring_coefficient, limit_indices, limit_rest_length, colour_starts, colour_count, wind,
                           pin_velocity, stiffness, damping, inv_mass, drag, floor, friction, dt, inv_dt,
                           max_stretch, iterations, step_scratch, previous + rx, previous + rv, step_scratch,
-                          ((m + 1) % 2) * width, log_scratch, 0)
+                          ((m + 1) % 2) * width, log_scratch, 0, geometry_scratch, 0)
         end = m * width
         scratch_end = ((m + 1) % 2) * width
         slot = loss_slot[first_step + m]

@@ -6,10 +6,10 @@ differentiates ``correct_velocities``, the strain limiter's sweeps (the logged m
 last, each Provot's move of one spring from the vector between its ends, adjoints updated in
 place: no two springs of a colour share a particle; a visit that moved nothing passes its adjoint
 through, so only the moves made are revisited), the Euler update with the ground, and the spring
-forces (in two passes: each spring's direction, inverse length and extension first, into
-``spring_geometry`` and ``spring_extension``, then the adjoint, each coefficient's gradient summed
-in a local while consecutive springs share it). Without the kept rows (``keep`` 0) each step is
-run forward again into a scratch first.
+forces (from each spring's inverse length and extension as the forward computed them, kept in its
+``geometry`` rows: no square root or division again; each coefficient's gradient summed in a
+local while consecutive springs share it). Without the kept rows (``keep`` 0) each step is run
+forward again into a scratch first.
 
 The derivative is the branch taken, as ``diff_step``'s tape (Warp differentiates the executed
 code): a spring the limiter shortened differentiates Provot's move for the current active set,
@@ -26,7 +26,6 @@ Gradients are added into the ``Out`` arrays (each a parameter's or derived array
 import warp as wp
 
 from .diff_fused import ROWS_FREE, ROWS_LIMITED, SweepLog, step_rows
-from .diff_step import SPRING_MIN_LENGTH
 
 __all__ = ["add_start_adjoint", "ground_contact_adjoint", "provot_move_adjoint", "reverse_serial", "step_adjoint"]
 
@@ -125,9 +124,9 @@ def step_adjoint(
     base: int,
     log: SweepLog,
     log_row: int,
+    geometry: wp.array2d(dtype=wp.vec2),
+    geometry_row: int,
     adjoint: wp.array2d(dtype=wp.vec3),
-    spring_geometry: wp.array(dtype=wp.vec4),
-    spring_extension: wp.array(dtype=float),
     stiffness_grad: wp.array(dtype=float),
     damping_grad: wp.array(dtype=float),
     inv_mass_grad: wp.array(dtype=float),
@@ -216,21 +215,9 @@ def step_adjoint(
         adjoint[1, p] = a_v
         adjoint[2, p] = a_force
         p += 1
-    # the springs' directions, inverse lengths and extensions first (independent iterations, no scatter: they
-    # overlap), then the adjoint; each coefficient's gradient summed in a local while consecutive springs share it
+    # the springs' adjoint from the forward's inverse lengths and extensions (geometry[geometry_row]); each
+    # coefficient's gradient summed in a local while consecutive springs share it
     spring_count = spring_indices.shape[0]
-    s = int(0)
-    while s < spring_count:
-        ij = spring_indices[s]
-        l = source[x_row, ij[1]] - source[x_row, ij[0]]
-        length = wp.length(l)
-        inverse = float(0.0)  # 0: too short, no force (the forward's test)
-        if length >= SPRING_MIN_LENGTH:
-            inverse = 1.0 / length
-        direction = l * inverse
-        spring_geometry[s] = wp.vec4(direction[0], direction[1], direction[2], inverse)
-        spring_extension[s] = length - spring_rest_length[s]
-        s += 1
     current = int(-1)
     k = float(0.0)
     d = float(0.0)
@@ -238,8 +225,8 @@ def step_adjoint(
     a_d = float(0.0)
     s = int(0)
     while s < spring_count:
-        geometry = spring_geometry[s]
-        inverse = geometry[3]
+        kept = geometry[geometry_row, s]
+        inverse = kept[0]
         if inverse != 0.0:
             ij = spring_indices[s]
             i = ij[0]
@@ -254,9 +241,9 @@ def step_adjoint(
                 d = damping[c]
                 a_k = float(0.0)
                 a_d = float(0.0)
-            direction = wp.vec3(geometry[0], geometry[1], geometry[2])
+            direction = (source[x_row, j] - source[x_row, i]) * inverse
             relative = source[v_row, j] - source[v_row, i]
-            extension = spring_extension[s]
+            extension = kept[1]
             speed = wp.dot(relative, direction)
             magnitude = k * extension + d * speed
             # f = direction magnitude, added on i, subtracted on j
@@ -295,6 +282,7 @@ def reverse_serial(
     # State in: diff_fused.run_serial's outputs for this segment (rows and log when kept, else states)
     rows: wp.array2d(dtype=wp.vec3),
     log: SweepLog,
+    geometry: wp.array2d(dtype=wp.vec2),
     states: wp.array2d(dtype=wp.vec3),
     # Control:
     wind: wp.array(dtype=wp.vec3),
@@ -316,13 +304,11 @@ def reverse_serial(
     loss_slot: wp.array(dtype=int),
     loss_adjoint: wp.array2d(dtype=wp.vec3),
     end_adjoint: wp.array2d(dtype=wp.vec3),
-    # Scratch: a step's rows and log run again (when not kept); the adjoint rows (5, N); per spring (M) its
-    # direction and inverse length (0: too short), its extension [m]
+    # Scratch: a step's rows, log and spring geometry run again (when not kept); the adjoint rows (5, N)
     step_scratch: wp.array2d(dtype=wp.vec3),
     log_scratch: SweepLog,
+    geometry_scratch: wp.array2d(dtype=wp.vec2),
     adjoint: wp.array2d(dtype=wp.vec3),
-    spring_geometry: wp.array(dtype=wp.vec4),
-    spring_extension: wp.array(dtype=float),
     # Out: the segment's first State's adjoint (x, v) (written), then gradients (added)
     start_adjoint: wp.array2d(dtype=wp.vec3),
     stiffness_grad: wp.array(dtype=float),
@@ -360,19 +346,20 @@ def reverse_serial(
             step_adjoint(world_particles, free, gravity, ground_enabled, spring_indices, spring_rest_length,
                          spring_coefficient, limit_indices, limit_rest_length, colour_starts, colour_count, wind,
                          stiffness, damping, inv_mass, drag, floor, friction, dt, inv_dt, max_stretch, iterations,
-                         rows, (m - 1) * width + rx, (m - 1) * width + rv, rows, m * width, log, m, adjoint,
-                         spring_geometry, spring_extension, stiffness_grad, damping_grad, inv_mass_grad, drag_grad,
+                         rows, (m - 1) * width + rx, (m - 1) * width + rv, rows, m * width, log, m, geometry, m,
+                         adjoint, stiffness_grad, damping_grad, inv_mass_grad, drag_grad,
                          floor_grad, friction_grad, wind_grad)
         else:
             step_rows(world_particles, free, gravity, ground_enabled, spring_indices, spring_rest_length,
                       spring_coefficient, limit_indices, limit_rest_length, colour_starts, colour_count, wind,
                       pin_velocity, stiffness, damping, inv_mass, drag, floor, friction, dt, inv_dt, max_stretch,
-                      iterations, states, 2 * (m - 1), 2 * (m - 1) + 1, step_scratch, 0, log_scratch, 0)
+                      iterations, states, 2 * (m - 1), 2 * (m - 1) + 1, step_scratch, 0, log_scratch, 0,
+                      geometry_scratch, 0)
             step_adjoint(world_particles, free, gravity, ground_enabled, spring_indices, spring_rest_length,
                          spring_coefficient, limit_indices, limit_rest_length, colour_starts, colour_count, wind,
                          stiffness, damping, inv_mass, drag, floor, friction, dt, inv_dt, max_stretch, iterations,
-                         states, 2 * (m - 1), 2 * (m - 1) + 1, step_scratch, 0, log_scratch, 0, adjoint,
-                         spring_geometry, spring_extension, stiffness_grad, damping_grad, inv_mass_grad, drag_grad,
+                         states, 2 * (m - 1), 2 * (m - 1) + 1, step_scratch, 0, log_scratch, 0, geometry_scratch, 0,
+                         adjoint, stiffness_grad, damping_grad, inv_mass_grad, drag_grad,
                          floor_grad, friction_grad, wind_grad)
         m -= 1
     p = int(0)

@@ -88,8 +88,9 @@ def test_the_memory_estimate_is_what_the_fused_run_allocates(monkeypatch):
 
     def counting(self, first, steps, x, v, keep, state_every):
         out = original(self, first, steps, x, v, keep, state_every)
-        rows, log, states = out
-        held.append(sum(a.capacity for a in (rows, states, log.moves, log.springs, log.counts) if a.shape[0] > 1))
+        rows, log, geometry, states = out
+        held.append(sum(a.capacity for a in (rows, states, log.moves, log.springs, log.counts, geometry)
+                        if a.shape[0] > 1))
         return out
 
     monkeypatch.setattr(fused_run.FusedRun, "_forward", counting)
@@ -97,9 +98,10 @@ def test_the_memory_estimate_is_what_the_fused_run_allocates(monkeypatch):
     estimate = wc.diff.memory_estimate(scene, duration=STEPS * DT, dt=DT, strain_limit=TAU)["cpu_fused"]
     assert estimate["keeps_rows"]
     assert held == [(STEPS + 1) * estimate["bytes_per_step"]]
-    # 24 particles: 6 rows of vec3 per step, room for a logged move (a vec3 and the spring) per visit (8 sweeps)
+    # 24 particles: 6 rows of vec3 per step, room for a logged move (a vec3 and the spring) per visit (8 sweeps),
+    # each spring's inverse length and extension (2 floats)
     model = wc.Model.from_scene(scene, "cpu")
-    assert estimate["bytes_per_step"] == 6 * 24 * 12 + 8 * model.limit_count * 16 + 4
+    assert estimate["bytes_per_step"] == 6 * 24 * 12 + 8 * model.limit_count * 16 + 4 + model.spring_count * 8
     checkpointed = wc.diff.memory_estimate(scene, duration=STEPS * DT, dt=DT, strain_limit=TAU,
                                            checkpoint_every=10)["cpu_fused"]
     assert checkpointed["keeps_rows"] and checkpointed["bytes_per_step"] == estimate["bytes_per_step"]

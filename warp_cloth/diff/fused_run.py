@@ -51,7 +51,7 @@ def _log_width(problem) -> int:
 def keep_bytes_per_step(problem) -> int:
     """Bytes one step's kept rows and sweep log hold [B] (vec3 12 B; a logged move 16 B, room for every visit:
     only the moves made are written, and pages never written are not touched)."""
-    return _width(problem) * problem.count * 12 + _log_bytes(problem)
+    return _width(problem) * problem.count * 12 + _log_bytes(problem) + problem.spring_count * 8
 
 
 def _log_bytes(problem) -> int:
@@ -65,10 +65,10 @@ def memory(problem, steps: int, every: int | None, loss_steps: int) -> dict:
     taped = steps if every is None else min(every, steps)
     keep = taped * keep_bytes_per_step(problem) <= (KEEP_BYTES if every is None else SEGMENT_KEEP_BYTES)
     state = 2 * problem.count * 12
-    # the adjoint's rows (5, and 2 + 2 for a segment's end and start), a step run again (when not kept), a log,
-    # each spring's direction, inverse length and extension in the reverse (20 B)
+    # the adjoint's rows (5, and 2 + 2 for a segment's end and start), a step run again (when not kept), a log and
+    # each spring's inverse length and extension (8 B)
     scratch = ((0 if keep else 2 * _width(problem)) + 9) * problem.count * 12 + _log_bytes(problem) \
-        + problem.spring_count * 20
+        + problem.spring_count * 8
     losses = max(loss_steps, 1) * problem.count * 24
     per_step = keep_bytes_per_step(problem) if keep else state
     checkpoints = 0 if every is None else (steps // every + 1) * state
@@ -89,7 +89,8 @@ def _stand_ins_on(device: str) -> tuple:
     log.springs = wp.zeros((1, 1), dtype=int, device=device)
     log.counts = wp.zeros(1, dtype=int, device=device)
     return (wp.zeros(1, dtype=wp.vec2i, device=device), wp.zeros(1, dtype=float, device=device),
-            wp.zeros(2, dtype=int, device=device), wp.zeros((1, 1), dtype=wp.vec3, device=device), log)
+            wp.zeros(2, dtype=int, device=device), wp.zeros((1, 1), dtype=wp.vec3, device=device), log,
+            wp.zeros((1, 1), dtype=wp.vec2, device=device))
 
 
 class FusedRun:
@@ -123,12 +124,12 @@ class FusedRun:
                                        requires_grad=True)
         log_width = _log_width(problem)
         self.unused, self._no_log = stand_ins[3], stand_ins[4]  # never written: a log without strain limiting
+        self._no_geometry = stand_ins[5]
         self.log_width = log_width
         self.step_scratch = self.unused  # a step run again (rows not kept): made on first use (_scratch)
         self.log_scratch = self._log(1, log_width)
+        self.geometry_scratch = self._geometry(1)
         self.adjoint = zeros(5)
-        self.spring_geometry = wp.empty(problem.spring_count, dtype=wp.vec4, device=device)
-        self.spring_extension = wp.empty(problem.spring_count, dtype=float, device=device)
         self._launches = {}  # kernel -> (recorded launch, its arguments): packed once, then changed ones set
         self._segment_buffers = None  # ((keep, steps), (rows, log, states)): reused by every segment of that length
 
@@ -140,6 +141,10 @@ class FusedRun:
         log.springs = wp.empty((steps, width), dtype=int, device=self.device)
         log.counts = wp.zeros(steps, dtype=int, device=self.device)
         return log
+
+    def _geometry(self, steps: int):
+        """Each spring's (inverse length, extension) of ``steps`` steps, a row each."""
+        return wp.empty((steps, self.problem.spring_count), dtype=wp.vec2, device=self.device)
 
     def _launch(self, kernel, inputs: list, outputs: list) -> None:
         """``wp.launch(kernel, 1, inputs, outputs)``, packing only the arguments that changed since the last call."""
@@ -164,30 +169,32 @@ class FusedRun:
             self.step_scratch = self._zeros(2 * self.width)
 
     def _forward(self, first: int, steps: int, x, v, keep: bool, state_every: int, segment: bool = False):
-        """run_serial from State (x, v) at step ``first``: (rows, log, states) it wrote (unused ones 1-row);
+        """run_serial from State (x, v) at step ``first``: (rows, log, geometry, states) it wrote (unused ones
+        1-row);
         ``segment``: a segment run again under checkpointing, into the buffers every segment reuses."""
         if not keep:
             self._scratch()
-        rows, log, states = self.unused, self.log_scratch, self.unused
+        rows, log, geometry, states = self.unused, self.log_scratch, self._no_geometry, self.unused
         if segment:
             key = (keep, steps)
             if self._segment_buffers is None or self._segment_buffers[0] != key:
                 self._segment_buffers = (key, self._kept_buffers(steps) if keep else (
-                    self.unused, self.log_scratch, self._states(steps)))
-            rows, log, states = self._segment_buffers[1]
+                    self.unused, self.log_scratch, self._no_geometry, self._states(steps)))
+            rows, log, geometry, states = self._segment_buffers[1]
         elif keep:
-            rows, log, _ = self._kept_buffers(steps)
+            rows, log, geometry, _ = self._kept_buffers(steps)
         else:
             states = self._states(steps // state_every)
         self._launch(diff_fused.run_serial,
                      [*self.model_args, x, v, *self.control_args, *self.parameters, *self.constants, first, steps,
-                      int(keep), state_every, self.loss_slot, self.step_scratch, self.log_scratch],
-                     [rows, log, states, self.loss_positions])
-        return rows, log, states
+                      int(keep), state_every, self.loss_slot, self.step_scratch, self.log_scratch,
+                      self.geometry_scratch],
+                     [rows, log, geometry, states, self.loss_positions])
+        return rows, log, geometry, states
 
     def _kept_buffers(self, steps: int):
         rows = wp.empty(((steps + 1) * self.width, self.count), dtype=wp.vec3, device=self.device)
-        return rows, self._log(steps + 1, self.log_width), self.unused
+        return rows, self._log(steps + 1, self.log_width), self._geometry(steps + 1), self.unused
 
     def _states(self, count: int):
         return wp.empty((2 * (count + 1), self.count), dtype=wp.vec3, device=self.device)
@@ -195,14 +202,14 @@ class FusedRun:
     def _reverse(self, first: int, steps: int, kept, keep: bool, end_adjoint, start_adjoint) -> None:
         if not keep:
             self._scratch()
-        rows, log, states = kept
+        rows, log, geometry, states = kept
         p = self.problem.parameters
         gradients = [p["stiffness"].grad, p["damping"].grad, self.problem.inv_mass.grad, self.problem.drag.grad,
                      self.problem.floor.grad, p["ground_friction"].grad, p["wind"].grad]
         self._launch(diff_reverse.reverse_serial,
-                     [*self.model_args, rows, log, states, *self.control_args, *self.parameters, *self.constants,
-                      first, steps, int(keep), self.loss_slot, self.loss_positions.grad, end_adjoint,
-                      self.step_scratch, self.log_scratch, self.adjoint, self.spring_geometry, self.spring_extension],
+                     [*self.model_args, rows, log, geometry, states, *self.control_args, *self.parameters,
+                      *self.constants, first, steps, int(keep), self.loss_slot, self.loss_positions.grad, end_adjoint,
+                      self.step_scratch, self.log_scratch, self.geometry_scratch, self.adjoint],
                      [start_adjoint, *gradients])
 
     def __call__(self, x0, v0, every: int | None) -> np.ndarray:
@@ -221,7 +228,7 @@ class FusedRun:
         loss.grad.fill_(1.0)
         tape.backward()
         end_adjoint, start_adjoint = self._zeros(2), self._zeros(2)
-        checkpoints = kept[2]
+        checkpoints = kept[3]
         for a in reversed(range(0, steps, segment)):
             b = min(a + segment, steps)
             if every is not None:  # run the segment again from its checkpoint, keeping its rows or States
