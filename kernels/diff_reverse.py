@@ -251,10 +251,12 @@ def step_adjoint(
             a_magnitude = wp.dot(a_f, direction)
             a_k += a_magnitude * extension
             a_d += a_magnitude * speed
-            a_relative = direction * (d * a_magnitude)
-            a_direction = a_f * magnitude + relative * (d * a_magnitude)
-            a_length = a_magnitude * k
-            a_l = (a_direction - direction * wp.dot(a_direction, direction)) * inverse + direction * a_length
+            # d f / d v_rel = d dir dir^T; d f / d l = k dir dir^T + (magnitude / L) (I - dir dir^T)
+            # + (d / L) (dir rel^T + speed I) (I - dir dir^T), transposed onto a_f and collected by vector:
+            damped = d * a_magnitude
+            a_relative = direction * damped
+            along = a_magnitude * k - inverse * (magnitude * a_magnitude + damped * speed)
+            a_l = a_f * (inverse * magnitude) + relative * (inverse * damped) + direction * along
             adjoint[0, j] = adjoint[0, j] + a_l
             adjoint[0, i] = adjoint[0, i] - a_l
             adjoint[1, j] = adjoint[1, j] + a_relative
