@@ -23,11 +23,11 @@ TAU = 0.1
 ALL = [name for name in wc.diff.PARAMETERS if name not in wc.diff.CONTACT_PARAMETERS]
 
 
-def corner_scene(k_scale=1.0):
+def corner_scene(k_scale=1.0, height=0.5):
     """A 6 x 4 Table I cloth at 80 mm hung by one corner from rest in the xz plane, falling and swinging."""
     material = wc.materials.SEED_TABLE_I
     material = dataclasses.replace(material, k_structural=material.k_structural * k_scale)
-    cloth = wc.Cloth.grid(nx=6, ny=4, spacing=0.08, material=material, origin=(0.0, 0.0, 0.5), plane="xz")
+    cloth = wc.Cloth.grid(nx=6, ny=4, spacing=0.08, material=material, origin=(0.0, 0.0, height), plane="xz")
     scene = wc.Scene(cloth, ground=True, wind=(0.5, 0.2, 0.0))
     scene.pin([0])
     return scene
@@ -111,3 +111,19 @@ def test_the_memory_estimate_is_what_the_fused_run_allocates(monkeypatch):
                                          checkpoint_every=10)["cpu_fused"]
     assert not recomputed["keeps_rows"] and recomputed["bytes_per_step"] == 2 * 24 * 12  # the end State alone
     assert recomputed["peak_bytes"] < checkpointed["peak_bytes"]
+
+
+def test_a_run_reuses_the_arrays_the_last_run_left_and_gives_the_same_bits(monkeypatch):
+    scenes = [corner_scene()]
+    monkeypatch.setattr(fused_run, "REUSE_BYTES", 0)
+    fresh = run(scenes)  # every array new
+    assert not fused_run._reusable
+    monkeypatch.setattr(fused_run, "REUSE_BYTES", 64 * 2**20)
+    run([corner_scene(0.5, height=0.6)])  # another run of the same shapes: leaves its arrays, its values in them
+    left = {id(a) for arrays in fused_run._reusable.values() for a in arrays}
+    assert left
+    again = run(scenes)
+    assert {id(a) for arrays in fused_run._reusable.values() for a in arrays} == left  # taken, used, left again
+    assert np.array_equal(fresh[0], again[0])
+    for name in ALL:
+        assert np.array_equal(fresh[1][name], again[1][name]), name

@@ -4,7 +4,9 @@
 the reverse needs (each step's rows and the strain limiter's sweep log: ``keep_bytes_per_step``);
 the losses are launched on a ``wp.Tape`` over the positions it copied out at the loss's steps;
 ``kernels/diff_reverse.py::reverse_serial`` walks the steps backward by a hand-written adjoint.
-No arrays are made per step and no launch is made per step, so the cost is the arithmetic.
+No arrays are made per step and no launch is made per step, so the cost is the arithmetic; the rows a run
+kept (up to ``REUSE_BYTES``) stay allocated for the next run of the same shapes, which writes them before it
+reads them (a fit calls ``value_and_grad`` again and again: fresh pages cost a fault each).
 
 Memory: the rows of the steps taped at once (all, or a segment of ``checkpoint_every``) are kept
 when they fit in ``KEEP_BYTES`` (``SEGMENT_KEEP_BYTES`` for a segment); otherwise each step keeps
@@ -26,12 +28,38 @@ import warp as wp
 from ..kernels import diff_fused, diff_reverse
 from .replay import set_argument
 
-__all__ = ["KEEP_BYTES", "SEGMENT_KEEP_BYTES", "FusedRun", "fuses", "keep_bytes_per_step", "memory"]
+__all__ = ["KEEP_BYTES", "REUSE_BYTES", "SEGMENT_KEEP_BYTES", "FusedRun", "fuses", "keep_bytes_per_step", "memory"]
 
 KEEP_BYTES = 512 * 2**20
 """Kept rows (all steps of the whole tape) up to this many bytes; beyond it each step is run again in the reverse."""
 SEGMENT_KEEP_BYTES = 64 * 2**20
 """Under ``checkpoint_every``, a segment's kept rows up to this many bytes; beyond it each step is run again."""
+REUSE_BYTES = 64 * 2**20
+"""A run's kept rows, logs and States up to this many bytes stay allocated for the next run that asks for the same
+shapes (a fit's iterations): fresh memory costs a page fault per 4 kB on first touch and its release on free, which on a
+small cloth is as much as the forward's arithmetic."""
+
+_reusable: dict = {}
+"""(device, shape, dtype) -> arrays the last run left for the next (``REUSE_BYTES`` in all)."""
+
+
+def _empty(shape, dtype, device):
+    """``wp.empty(shape, dtype, device)``, or an array of that shape the last run left (contents undefined)."""
+    left = _reusable.get((device.alias, shape, dtype))
+    if left:
+        return left.pop()
+    return wp.empty(shape, dtype=dtype, device=device)
+
+
+def _leave(arrays) -> None:
+    """Leave ``arrays`` (a run's, no longer read) for the next run in place of what was left before, the largest
+    first that fit in ``REUSE_BYTES`` in all."""
+    _reusable.clear()
+    room = REUSE_BYTES
+    for array in sorted(arrays, key=lambda a: -a.capacity):
+        if array.shape[0] > 1 and array.capacity <= room:
+            room -= array.capacity
+            _reusable.setdefault((array.device.alias, array.shape, array.dtype), []).append(array)
 
 
 def fuses(problem) -> bool:
@@ -101,6 +129,7 @@ class FusedRun:
         model, device = problem.model, problem.device
         self.device, self.count = device, problem.count
         self.width = _width(problem)
+        self._made = []  # the arrays from _empty: left for the next run at the end
         zeros = self._zeros
         stand_ins = _stand_ins(device)
         if problem.sweeps:
@@ -137,14 +166,20 @@ class FusedRun:
         if not self.problem.sweeps:
             return self._no_log
         log = diff_fused.SweepLog()
-        log.moves = wp.empty((steps, width), dtype=wp.vec3, device=self.device)
-        log.springs = wp.empty((steps, width), dtype=int, device=self.device)
+        log.moves = self._empty((steps, width), wp.vec3)
+        log.springs = self._empty((steps, width), wp.int32)
         log.counts = wp.zeros(steps, dtype=int, device=self.device)
         return log
 
+    def _empty(self, shape: tuple, dtype):
+        """An array of ``shape`` this run writes before it reads; kept for the next run when this one ends."""
+        array = _empty(shape, dtype, self.device)
+        self._made.append(array)
+        return array
+
     def _geometry(self, steps: int):
         """Each spring's (inverse length, extension) of ``steps`` steps, a row each."""
-        return wp.empty((steps, self.problem.spring_count), dtype=wp.vec2, device=self.device)
+        return self._empty((steps, self.problem.spring_count), wp.vec2)
 
     def _launch(self, kernel, inputs: list, outputs: list) -> None:
         """``wp.launch(kernel, 1, inputs, outputs)``, packing only the arguments that changed since the last call."""
@@ -193,11 +228,11 @@ class FusedRun:
         return rows, log, geometry, states
 
     def _kept_buffers(self, steps: int):
-        rows = wp.empty(((steps + 1) * self.width, self.count), dtype=wp.vec3, device=self.device)
+        rows = self._empty(((steps + 1) * self.width, self.count), wp.vec3)
         return rows, self._log(steps + 1, self.log_width), self._geometry(steps + 1), self.unused
 
     def _states(self, count: int):
-        return wp.empty((2 * (count + 1), self.count), dtype=wp.vec3, device=self.device)
+        return self._empty((2 * (count + 1), self.count), wp.vec3)
 
     def _reverse(self, first: int, steps: int, kept, keep: bool, end_adjoint, start_adjoint) -> None:
         if not keep:
@@ -238,4 +273,5 @@ class FusedRun:
             end_adjoint, start_adjoint = start_adjoint, end_adjoint
         wp.launch(diff_reverse.add_start_adjoint, self.count, [end_adjoint], [x0.grad, v0.grad], device=self.device,
                   record_tape=False)
+        _leave(self._made)
         return value
