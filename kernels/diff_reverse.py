@@ -224,8 +224,14 @@ def step_adjoint(
     a_k = float(0.0)
     a_d = float(0.0)
     s = int(0)
+    xs = source[x_row]
+    vs = source[v_row]
+    a_xs = adjoint[0]
+    a_vs = adjoint[1]
+    a_fs = adjoint[2]
+    kept_row = geometry[geometry_row]
     while s < spring_count:
-        kept = geometry[geometry_row, s]
+        kept = kept_row[s]
         inverse = kept[0]  # 0: a spring too short for a force, whose terms below are all 0
         pair = spring_indices[s]
         a = pair[0]
@@ -240,13 +246,13 @@ def step_adjoint(
             d = damping[c]
             a_k = float(0.0)
             a_d = float(0.0)
-        direction = (source[x_row, b] - source[x_row, a]) * inverse
-        relative = source[v_row, b] - source[v_row, a]
+        direction = (xs[b] - xs[a]) * inverse
+        relative = vs[b] - vs[a]
         extension = kept[1]
         speed = wp.dot(relative, direction)
         magnitude = k * extension + d * speed
         # f = direction magnitude, added on a, subtracted on b
-        a_f = adjoint[2, a] - adjoint[2, b]
+        a_f = a_fs[a] - a_fs[b]
         a_magnitude = wp.dot(a_f, direction)
         a_k += a_magnitude * extension
         a_d += a_magnitude * speed
@@ -256,10 +262,10 @@ def step_adjoint(
         a_relative = direction * damped
         along = a_magnitude * k - inverse * (magnitude * a_magnitude + damped * speed)
         a_l = a_f * (inverse * magnitude) + relative * (inverse * damped) + direction * along
-        adjoint[0, b] = adjoint[0, b] + a_l
-        adjoint[0, a] = adjoint[0, a] - a_l
-        adjoint[1, b] = adjoint[1, b] + a_relative
-        adjoint[1, a] = adjoint[1, a] - a_relative
+        a_xs[b] = a_xs[b] + a_l
+        a_xs[a] = a_xs[a] - a_l
+        a_vs[b] = a_vs[b] + a_relative
+        a_vs[a] = a_vs[a] - a_relative
         s += 1
     if current >= 0:
         stiffness_grad[current] = stiffness_grad[current] + a_k
