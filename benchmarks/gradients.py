@@ -3,6 +3,7 @@
     python benchmarks/gradients.py --device cpu --case paper --duration 0.3 --repeats 3
     python benchmarks/gradients.py --device cpu --case lattice --size 32 --duration 0.05 --worlds 4
     python benchmarks/gradients.py --device cuda --case paper lattice --repeats 3
+    python benchmarks/gradients.py --device cpu --case paper --duration 0.5 --paired 15
 
 Cases: ``paper`` (the seed paper's 10 x 5 cloth at 80 mm hung by a corner, 2 s at 1 ms) and ``lattice``
 (``--size``\u00b2 particles, default 256, 20 mm apart, Table I, hung by two corners, 0.1 s at 1 ms; use a small
@@ -12,9 +13,14 @@ Cases: ``paper`` (the seed paper's 10 x 5 cloth at 80 mm hung by a corner, 2 s a
 - ours: the Simulator's forward run (no tape, the peer of the gradient's cost), ``value_and_grad``
   (taped forward + backward, the whole tape) and with ``checkpoint_every = round(sqrt(steps))``, each
   as a multiple of the forward run; with and without strain limiting (Newton has none);
+- with ``--paired N``: N gradients (whole tape), each over the mean of the forward runs just before and
+  after it, median (min..max), with and without strain limiting; on the CPU in CPU time
+  (``time.process_time``: Warp's CPU kernels run in this thread, and what other processes on a shared
+  machine take is not counted), so the ratio holds while the machine's speed changes between runs;
 - the tape's bytes per step and peak, with and without checkpointing (``wc.diff.memory_estimate``): the
   GPU's taped path, and the CPU's fused run (``cpu_fused``: one forward and one hand-written reverse
-  launch; the rows and sweep log of every step kept, or under checkpointing the end States only);
+  launch; the rows, spring lengths and sweep log of every step kept, or under checkpointing the end States
+  only);
 - batched gradients: ``--worlds`` copies of the scene in one ``value_and_grad`` (one backward pass),
   worlds per second = W / time;
 - the peer: Newton's ``SolverSemiImplicit`` on the same lattice (same particles, masses, pins, springs
@@ -42,7 +48,7 @@ import warp_cloth as wc
 from warp_cloth.experiments import seed_hanging_scene
 from warp_cloth.materials import SPRING_TYPES
 
-__all__ = ["main", "measure", "newton_peer"]
+__all__ = ["main", "measure", "newton_peer", "paired_ratios"]
 
 _TYPE_FIELD = {"structural": "structural", "shear": "shear", "bending": "bending", "stitch": "structural"}
 _WRT = ["k_structural", "k_shear", "k_bending", "density", "initial_positions"]
@@ -58,6 +64,29 @@ def case_scene(name: str, size: int):
     scene = wc.Scene(cloth, ground=True)
     scene.pin([0, size - 1])
     return scene, 0.1
+
+
+def paired_ratios(forward, gradient, device, count: int) -> list:
+    """``count`` ratios gradient / mean(forward before, forward after) of back-to-back calls, after a warm-up of
+    each; CPU time on the CPU, else wall time."""
+    clock = time.process_time if wp.get_device(device).is_cpu else time.perf_counter
+
+    def timed(call) -> float:
+        wp.synchronize_device(device)
+        start = clock()
+        call()
+        wp.synchronize_device(device)
+        return clock() - start
+
+    forward()
+    gradient()
+    ratios, before = [], timed(forward)
+    for _ in range(count):
+        took = timed(gradient)
+        after = timed(forward)
+        ratios.append(took / (0.5 * (before + after)))
+        before = after
+    return ratios
 
 
 def _timed(call, device, repeats: int) -> list:
@@ -153,14 +182,15 @@ def newton_peer(scene, steps, dt, device, repeats, worlds) -> dict:
         return {"error": f"{type(error).__name__}: {error}{hint}"}
 
 
-def measure(case: str, device: str, repeats: int, duration: float | None, size: int, worlds: int) -> dict:
+def measure(case: str, device: str, repeats: int, duration: float | None, size: int, worlds: int,
+            paired: int = 0) -> dict:
     scene, default_duration = case_scene(case, size)
     duration = duration or default_duration
     dt = 1e-3
     steps = round(duration / dt)
     every = max(1, round(math.sqrt(steps)))
     loss = wc.diff.PositionLoss(scene.cloth.positions)
-    times = {}
+    times, ratios = {}, {}
     for label, tau in (("limiter", 0.1), ("no limiter", None)):
         sim = wc.Simulator(scene, dt=dt, strain_limit=tau, device=device)
         times[f"forward ({label})"] = _timed(lambda sim=sim: sim.step(steps), device, repeats)
@@ -170,12 +200,14 @@ def measure(case: str, device: str, repeats: int, duration: float | None, size: 
                                                   strain_limit=tau, checkpoint_every=checkpoint_every)
 
         times[f"value_and_grad ({label})"] = _timed(grad(None), device, repeats)
+        if paired:
+            ratios[label] = paired_ratios(lambda sim=sim: sim.step(steps), grad(None), device, paired)
         if label == "limiter":
             times[f"checkpoint_every={every} ({label})"] = _timed(grad(every), device, repeats)
             times[f"{worlds} worlds ({label})"] = _timed(grad(None, scenes=[scene] * worlds), device, repeats)
     memory = {key: wc.diff.memory_estimate(scene, duration=duration, dt=dt, checkpoint_every=k)
               for key, k in (("whole tape", None), (f"checkpoint_every={every}", every))}
-    return {"case": case, "steps": steps, "particles": scene.cloth.particle_count, "times": times,
+    return {"case": case, "steps": steps, "particles": scene.cloth.particle_count, "times": times, "paired": ratios,
             "memory": memory, "worlds": worlds, "newton": newton_peer(scene, steps, dt, device, repeats, worlds)}
 
 
@@ -194,13 +226,17 @@ def report(result: dict) -> None:
             line += f"  {worlds / statistics.median(values):.2f} worlds/s (1 world: " \
                     f"{1 / statistics.median(times['value_and_grad (limiter)']):.2f}/s)"
         print(line)
+    for label, values in result["paired"].items():
+        print(f"  paired gradient / forward ({label}): {statistics.median(values):.2f}x "
+              f"({min(values):.2f}..{max(values):.2f}, {len(values)} pairs)")
     for key, m in result["memory"].items():
         print(f"  tape, {key:24s} {m['bytes_per_step'] / 1e3:8.1f} kB/step x {m['taped_steps']} taped steps, "
               f"checkpoints {m['checkpoint_bytes'] / 1e6:.2f} MB, peak {m['peak_bytes'] / 1e6:.2f} MB "
               f"(the GPU's taped path)")
         fused = m["cpu_fused"]
         if fused is not None:
-            kept = "rows and sweep log kept" if fused["keeps_rows"] else "end State kept, step run again in reverse"
+            kept = "rows, spring lengths, sweep log kept" if fused["keeps_rows"] \
+                else "end State kept, step run again in reverse"
             print(f"  CPU fused, {key:19s} {fused['bytes_per_step'] / 1e3:8.1f} kB/step ({kept}), "
                   f"peak {fused['peak_bytes'] / 1e6:.2f} MB")
     peer = result["newton"]
@@ -227,13 +263,15 @@ def main(argv=None) -> None:
     parser.add_argument("--repeats", type=int, default=3)
     parser.add_argument("--worlds", type=int, default=8, help="worlds in the batched gradient")
     parser.add_argument("--duration", type=float, default=None, help="seconds simulated (default: the case's)")
+    parser.add_argument("--paired", type=int, default=0,
+                        help="also this many paired gradient / forward ratios (CPU time on the CPU)")
     args = parser.parse_args(argv)
     wp.config.quiet = True
     load = os.getloadavg()[0] if hasattr(os, "getloadavg") else float("nan")
     print(f"Warp {wp.config.version}, device {wp.get_device(args.device).name}, "
           f"{time.strftime('%Y-%m-%d %H:%M')}, load average {load:.1f}")
     for case in args.case:
-        report(measure(case, args.device, args.repeats, args.duration, args.size, args.worlds))
+        report(measure(case, args.device, args.repeats, args.duration, args.size, args.worlds, args.paired))
 
 
 if __name__ == "__main__":

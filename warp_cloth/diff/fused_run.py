@@ -1,12 +1,13 @@
 """The CPU's gradient of a run without grippers or contact: one forward launch, the losses, one reverse launch.
 
 ``kernels/diff_fused.py::run_serial`` runs every step of a segment in one thread and keeps what
-the reverse needs (each step's rows and the strain limiter's sweep log: ``keep_bytes_per_step``);
-the losses are launched on a ``wp.Tape`` over the positions it copied out at the loss's steps;
-``kernels/diff_reverse.py::reverse_serial`` walks the steps backward by a hand-written adjoint.
-No arrays are made per step and no launch is made per step, so the cost is the arithmetic; the rows a run
-kept (up to ``REUSE_BYTES``) stay allocated for the next run of the same shapes, which writes them before it
-reads them (a fit calls ``value_and_grad`` again and again: fresh pages cost a fault each).
+the reverse needs (each step's rows, its springs' inverse lengths and extensions, and the strain
+limiter's sweep log: ``keep_bytes_per_step``); the losses are launched on a ``wp.Tape`` over the
+positions it copied out at the loss's steps; ``kernels/diff_reverse.py::reverse_serial`` walks the
+steps backward by a hand-written adjoint. No arrays are made per step and no launch is made per
+step, so the cost is the arithmetic; the rows a run kept (up to ``REUSE_BYTES``) stay allocated for
+the next run of the same shapes, which writes them before it reads them (a fit calls
+``value_and_grad`` again and again: fresh pages cost a fault each).
 
 Memory: the rows of the steps taped at once (all, or a segment of ``checkpoint_every``) are kept
 when they fit in ``KEEP_BYTES`` (``SEGMENT_KEEP_BYTES`` for a segment); otherwise each step keeps
@@ -77,8 +78,9 @@ def _log_width(problem) -> int:
 
 
 def keep_bytes_per_step(problem) -> int:
-    """Bytes one step's kept rows and sweep log hold [B] (vec3 12 B; a logged move 16 B, room for every visit:
-    only the moves made are written, and pages never written are not touched)."""
+    """Bytes one step's kept rows, spring geometry and sweep log hold [B] (vec3 12 B; a spring's inverse length
+    and extension 8 B; a logged move 16 B, room for every visit: only the moves made are written, and pages
+    never written are not touched)."""
     return _width(problem) * problem.count * 12 + _log_bytes(problem) + problem.spring_count * 8
 
 

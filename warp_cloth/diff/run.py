@@ -279,8 +279,8 @@ def memory_estimate(scene, *, duration: float, dt: float, strain_limit: float | 
     these; the Model and loss arrays, a few arrays of the cloth's size, come on top): the taped
     path, the GPU's (and the CPU's with grippers or contact). ``cpu_fused``: the CPU's path without
     grippers or contact (``fused_run.py``; None where it does not apply): ``bytes_per_step`` (kept
-    rows and sweep log, or with ``keeps_rows`` False the end State alone), ``peak_bytes`` (with one
-    loss step; each further one holds 24 B per particle).
+    rows, each spring's inverse length and extension, and sweep log, or with ``keeps_rows`` False the
+    end State alone), ``peak_bytes`` (with one loss step; each further one holds 24 B per particle).
     """
     steps = _steps(duration, dt)
     if checkpoint_every is not None:
