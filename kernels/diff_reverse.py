@@ -257,7 +257,7 @@ def step_adjoint(
         a_k += a_magnitude * extension
         a_d += a_magnitude * speed
         # d f / d v_rel = d dir dir^T; d f / d l = k dir dir^T + (magnitude / L) (I - dir dir^T)
-        # + (d / L) (dir rel^T + speed I) (I - dir dir^T), transposed onto a_f and collected by vector:
+        # + (d / L) dir rel^T (I - dir dir^T), transposed onto a_f and collected by vector:
         damped = d * a_magnitude
         a_relative = direction * damped
         along = a_magnitude * k - inverse * (magnitude * a_magnitude + damped * speed)

@@ -45,7 +45,8 @@ _reusable: dict = {}
 
 
 def _empty(shape, dtype, device):
-    """``wp.empty(shape, dtype, device)``, or an array of that shape the last run left (contents undefined)."""
+    """``wp.empty(shape, dtype, device)``, or an array of that shape the last run left (contents undefined);
+    ``dtype`` a Warp type (``wp.int32``, not ``int``), as the arrays left are keyed by theirs."""
     left = _reusable.get((device.alias, shape, dtype))
     if left:
         return left.pop()
