@@ -16,6 +16,8 @@ import pytest
 import warp_cloth as wc
 from warp_cloth.diff import fused_run
 from warp_cloth.diff import problem as diff_problem
+from warp_cloth.diff import run as diff_run
+from warp_cloth.diff.loss_plan import LossPlan
 
 DT = 1e-3
 STEPS = 120
@@ -127,3 +129,25 @@ def test_a_run_reuses_the_arrays_the_last_run_left_and_gives_the_same_bits(monke
     assert np.array_equal(fresh[0], again[0])
     for name in ALL:
         assert np.array_equal(fresh[1][name], again[1][name]), name
+
+
+def test_a_problem_run_again_reuses_its_fused_run_and_gives_the_same_bits():
+    # as wc.diff.fit runs one Problem again and again: whole tape, checkpointed, whole tape again
+    scene = corner_scene()
+    targets = scene.cloth.positions + np.array([0.02, 0.0, -0.05])
+    loss = wc.diff.PositionLoss(np.stack([targets] * 3), times=[0.04, 0.08, 0.12])
+    _, problem = diff_run._setup([scene], DT, "symplectic_euler", TAU, diff_run._DEFAULT_ITERATIONS, "cpu", None,
+                                 duration=STEPS * DT)
+    plan = LossPlan(loss, problem, STEPS)
+    runs = []
+    for every in (None, 7, None):
+        problem.zero_gradients()
+        value = diff_run._run_and_differentiate(problem, plan, STEPS, every)
+        runs.append((value, problem.gradients(ALL, world_axis=True)))
+    fused = problem.fused_run
+    assert fused is not None and fused.plan is plan  # made once, run three times
+    fresh = run([scene])
+    for value, grads in runs:
+        assert np.array_equal(value, fresh[0])
+        for name in ALL:
+            assert np.array_equal(grads[name], fresh[1][name]), name

@@ -161,6 +161,7 @@ class FusedRun:
         self.step_scratch = self.unused  # a step run again (rows not kept): made on first use (_scratch)
         self.log_scratch = self._log(1, log_width)
         self.geometry_scratch = self._geometry(1)
+        self._made = []  # the scratch above stays this run's
         self.adjoint = zeros(5)
         self._launches = {}  # kernel -> (recorded launch, its arguments): packed once, then changed ones set
         self._segment_buffers = None  # ((keep, steps), (rows, log, states)): reused by every segment of that length
@@ -254,6 +255,7 @@ class FusedRun:
         """Run from (x0, v0), fill the parameters' and derived arrays' ``.grad`` (and x0's, v0's); each world's loss."""
         problem, steps = self.problem, self.steps
         keep = memory(problem, steps, every, len(self.loss_steps))["keeps_rows"]
+        self.loss_positions.grad.zero_()  # the losses' tape adds into it (a run before this one left its own)
         segment = steps if every is None else every
         # the whole run: its rows (or States); under checkpointing, the State of every k-th step
         kept = self._forward(0, steps, x0, v0, keep and every is None, 1 if every is None else segment)
@@ -276,5 +278,6 @@ class FusedRun:
             end_adjoint, start_adjoint = start_adjoint, end_adjoint
         wp.launch(diff_reverse.add_start_adjoint, self.count, [end_adjoint], [x0.grad, v0.grad], device=self.device,
                   record_tape=False)
-        _leave(self._made)
+        _leave(self._made)  # and hold none of them: a later call takes them (or others) again
+        self._made, self._segment_buffers = [], None
         return value

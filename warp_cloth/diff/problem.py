@@ -136,6 +136,8 @@ class Problem:
         self.fuse_steps = True
         """With the serial limiter and no grippers or contact, the whole run in one forward and one reverse launch
         (``fused_run.FusedRun``): the same positions, bitwise; False: a tape of launches per step."""
+        self.fused_run = None
+        """The last run's ``fused_run.FusedRun`` (its LossPlan and steps): a fit's next run of them reuses it."""
 
     # --- construction -------------------------------------------------------------------------
     def _zeros(self, count, dtype):

@@ -193,7 +193,10 @@ def _run_and_differentiate(problem: Problem, plan: LossPlan, steps: int, every: 
     with start:
         problem.derive(x0, v0)
     if fuses(problem):  # the CPU without grippers or contact: one forward and one reverse launch (fused_run.py)
-        value = FusedRun(problem, plan, steps)(x0, v0, every)
+        fused = problem.fused_run
+        if fused is None or fused.plan is not plan or fused.steps != steps:  # a fit's next run reuses it
+            fused = problem.fused_run = FusedRun(problem, plan, steps)
+        value = fused(x0, v0, every)
         start.backward()
         return value
     segment = steps if every is None else every
