@@ -35,10 +35,10 @@ def corner_scene(k_scale=1.0, height=0.5):
     return scene
 
 
-def run(scenes, every=None, fused=True, monkeypatch=None):
+def run(scenes, every=None, fused=True, monkeypatch=None, tau=TAU):
     targets = scenes[0].cloth.positions + np.array([0.02, 0.0, -0.05])
     loss = wc.diff.PositionLoss(np.stack([targets] * 3), times=[0.04, 0.08, 0.12])
-    arguments = {"duration": STEPS * DT, "dt": DT, "device": "cpu", "strain_limit": TAU, "checkpoint_every": every}
+    arguments = {"duration": STEPS * DT, "dt": DT, "device": "cpu", "strain_limit": tau, "checkpoint_every": every}
     if fused:
         return wc.diff.value_and_grad(scenes, loss, ALL, **arguments)
     with monkeypatch.context() as patch:
@@ -70,13 +70,14 @@ def test_the_reverse_sweep_matches_warps_adjoint_where_the_limiter_holds(monkeyp
     assert grads["k_structural"][0] != pytest.approx(grads["k_structural"][1], rel=1e-2)
 
 
-def test_kept_rows_steps_run_again_and_checkpoints_give_the_same_bits(monkeypatch):
+@pytest.mark.parametrize("tau", [TAU, None], ids=["limiter", "no limiter"])
+def test_kept_rows_steps_run_again_and_checkpoints_give_the_same_bits(monkeypatch, tau):
     scenes = [corner_scene()]
-    kept = run(scenes)
-    checkpointed = run(scenes, every=7)  # each segment's rows kept
+    kept = run(scenes, tau=tau)
+    checkpointed = run(scenes, every=7, tau=tau)  # each segment's rows kept
     monkeypatch.setattr(fused_run, "KEEP_BYTES", 0)  # without kept rows: each step run again in the reverse
     monkeypatch.setattr(fused_run, "SEGMENT_KEEP_BYTES", 0)
-    again, checkpointed_again = run(scenes), run(scenes, every=7)
+    again, checkpointed_again = run(scenes, tau=tau), run(scenes, every=7, tau=tau)
     for other in (checkpointed, again, checkpointed_again):
         assert np.array_equal(kept[0], other[0])
         for name in ALL:
