@@ -16,6 +16,8 @@ import pytest
 import warp_cloth as wc
 from warp_cloth.diff import fused_run
 from warp_cloth.diff import problem as diff_problem
+from warp_cloth.diff import run as diff_run
+from warp_cloth.diff.loss_plan import LossPlan
 
 DT = 1e-3
 STEPS = 120
@@ -23,20 +25,20 @@ TAU = 0.1
 ALL = [name for name in wc.diff.PARAMETERS if name not in wc.diff.CONTACT_PARAMETERS]
 
 
-def corner_scene(k_scale=1.0):
+def corner_scene(k_scale=1.0, height=0.5):
     """A 6 x 4 Table I cloth at 80 mm hung by one corner from rest in the xz plane, falling and swinging."""
     material = wc.materials.SEED_TABLE_I
     material = dataclasses.replace(material, k_structural=material.k_structural * k_scale)
-    cloth = wc.Cloth.grid(nx=6, ny=4, spacing=0.08, material=material, origin=(0.0, 0.0, 0.5), plane="xz")
+    cloth = wc.Cloth.grid(nx=6, ny=4, spacing=0.08, material=material, origin=(0.0, 0.0, height), plane="xz")
     scene = wc.Scene(cloth, ground=True, wind=(0.5, 0.2, 0.0))
     scene.pin([0])
     return scene
 
 
-def run(scenes, every=None, fused=True, monkeypatch=None):
+def run(scenes, every=None, fused=True, monkeypatch=None, tau=TAU):
     targets = scenes[0].cloth.positions + np.array([0.02, 0.0, -0.05])
     loss = wc.diff.PositionLoss(np.stack([targets] * 3), times=[0.04, 0.08, 0.12])
-    arguments = {"duration": STEPS * DT, "dt": DT, "device": "cpu", "strain_limit": TAU, "checkpoint_every": every}
+    arguments = {"duration": STEPS * DT, "dt": DT, "device": "cpu", "strain_limit": tau, "checkpoint_every": every}
     if fused:
         return wc.diff.value_and_grad(scenes, loss, ALL, **arguments)
     with monkeypatch.context() as patch:
@@ -68,13 +70,14 @@ def test_the_reverse_sweep_matches_warps_adjoint_where_the_limiter_holds(monkeyp
     assert grads["k_structural"][0] != pytest.approx(grads["k_structural"][1], rel=1e-2)
 
 
-def test_kept_rows_steps_run_again_and_checkpoints_give_the_same_bits(monkeypatch):
+@pytest.mark.parametrize("tau", [TAU, None], ids=["limiter", "no limiter"])
+def test_kept_rows_steps_run_again_and_checkpoints_give_the_same_bits(monkeypatch, tau):
     scenes = [corner_scene()]
-    kept = run(scenes)
-    checkpointed = run(scenes, every=7)  # each segment's rows kept
+    kept = run(scenes, tau=tau)
+    checkpointed = run(scenes, every=7, tau=tau)  # each segment's rows kept
     monkeypatch.setattr(fused_run, "KEEP_BYTES", 0)  # without kept rows: each step run again in the reverse
     monkeypatch.setattr(fused_run, "SEGMENT_KEEP_BYTES", 0)
-    again, checkpointed_again = run(scenes), run(scenes, every=7)
+    again, checkpointed_again = run(scenes, tau=tau), run(scenes, every=7, tau=tau)
     for other in (checkpointed, again, checkpointed_again):
         assert np.array_equal(kept[0], other[0])
         for name in ALL:
@@ -88,8 +91,9 @@ def test_the_memory_estimate_is_what_the_fused_run_allocates(monkeypatch):
 
     def counting(self, first, steps, x, v, keep, state_every):
         out = original(self, first, steps, x, v, keep, state_every)
-        rows, log, states = out
-        held.append(sum(a.capacity for a in (rows, states, log.moves, log.springs, log.counts) if a.shape[0] > 1))
+        rows, log, geometry, states = out
+        held.append(sum(a.capacity for a in (rows, states, log.moves, log.springs, log.counts, geometry)
+                        if a.shape[0] > 1))
         return out
 
     monkeypatch.setattr(fused_run.FusedRun, "_forward", counting)
@@ -97,9 +101,10 @@ def test_the_memory_estimate_is_what_the_fused_run_allocates(monkeypatch):
     estimate = wc.diff.memory_estimate(scene, duration=STEPS * DT, dt=DT, strain_limit=TAU)["cpu_fused"]
     assert estimate["keeps_rows"]
     assert held == [(STEPS + 1) * estimate["bytes_per_step"]]
-    # 24 particles: 6 rows of vec3 per step, room for a logged move (a vec3 and the spring) per visit (8 sweeps)
+    # 24 particles: 6 rows of vec3 per step, room for a logged move (a vec3 and the spring) per visit (8 sweeps),
+    # each spring's inverse length and extension (2 floats)
     model = wc.Model.from_scene(scene, "cpu")
-    assert estimate["bytes_per_step"] == 6 * 24 * 12 + 8 * model.limit_count * 16 + 4
+    assert estimate["bytes_per_step"] == 6 * 24 * 12 + 8 * model.limit_count * 16 + 4 + model.spring_count * 8
     checkpointed = wc.diff.memory_estimate(scene, duration=STEPS * DT, dt=DT, strain_limit=TAU,
                                            checkpoint_every=10)["cpu_fused"]
     assert checkpointed["keeps_rows"] and checkpointed["bytes_per_step"] == estimate["bytes_per_step"]
@@ -109,3 +114,41 @@ def test_the_memory_estimate_is_what_the_fused_run_allocates(monkeypatch):
                                          checkpoint_every=10)["cpu_fused"]
     assert not recomputed["keeps_rows"] and recomputed["bytes_per_step"] == 2 * 24 * 12  # the end State alone
     assert recomputed["peak_bytes"] < checkpointed["peak_bytes"]
+
+
+def test_a_run_reuses_the_arrays_the_last_run_left_and_gives_the_same_bits(monkeypatch):
+    scenes = [corner_scene()]
+    monkeypatch.setattr(fused_run, "REUSE_BYTES", 0)
+    fresh = run(scenes)  # every array new
+    assert not fused_run._reusable
+    monkeypatch.setattr(fused_run, "REUSE_BYTES", 64 * 2**20)
+    run([corner_scene(0.5, height=0.6)])  # another run of the same shapes: leaves its arrays, its values in them
+    left = {id(a) for arrays in fused_run._reusable.values() for a in arrays}
+    assert left
+    again = run(scenes)
+    assert {id(a) for arrays in fused_run._reusable.values() for a in arrays} == left  # taken, used, left again
+    assert np.array_equal(fresh[0], again[0])
+    for name in ALL:
+        assert np.array_equal(fresh[1][name], again[1][name]), name
+
+
+def test_a_problem_run_again_reuses_its_fused_run_and_gives_the_same_bits():
+    # as wc.diff.fit runs one Problem again and again: whole tape, checkpointed, whole tape again
+    scene = corner_scene()
+    targets = scene.cloth.positions + np.array([0.02, 0.0, -0.05])
+    loss = wc.diff.PositionLoss(np.stack([targets] * 3), times=[0.04, 0.08, 0.12])
+    _, problem = diff_run._setup([scene], DT, "symplectic_euler", TAU, diff_run._DEFAULT_ITERATIONS, "cpu", None,
+                                 duration=STEPS * DT)
+    plan = LossPlan(loss, problem, STEPS)
+    runs = []
+    for every in (None, 7, None):
+        problem.zero_gradients()
+        value = diff_run._run_and_differentiate(problem, plan, STEPS, every)
+        runs.append((value, problem.gradients(ALL, world_axis=True)))
+    fused = problem.fused_run
+    assert fused is not None and fused.plan is plan  # made once, run three times
+    fresh = run([scene])
+    for value, grads in runs:
+        assert np.array_equal(value, fresh[0])
+        for name in ALL:
+            assert np.array_equal(grads[name], fresh[1][name]), name

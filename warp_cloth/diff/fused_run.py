@@ -1,10 +1,13 @@
 """The CPU's gradient of a run without grippers or contact: one forward launch, the losses, one reverse launch.
 
 ``kernels/diff_fused.py::run_serial`` runs every step of a segment in one thread and keeps what
-the reverse needs (each step's rows and the strain limiter's sweep log: ``keep_bytes_per_step``);
-the losses are launched on a ``wp.Tape`` over the positions it copied out at the loss's steps;
-``kernels/diff_reverse.py::reverse_serial`` walks the steps backward by a hand-written adjoint.
-No arrays are made per step and no launch is made per step, so the cost is the arithmetic.
+the reverse needs (each step's rows, its springs' inverse lengths and extensions, and the strain
+limiter's sweep log: ``keep_bytes_per_step``); the losses are launched on a ``wp.Tape`` over the
+positions it copied out at the loss's steps; ``kernels/diff_reverse.py::reverse_serial`` walks the
+steps backward by a hand-written adjoint. No arrays are made per step and no launch is made per
+step, so the cost is the arithmetic; the rows a run kept (up to ``REUSE_BYTES``) stay allocated for
+the next run of the same shapes, which writes them before it reads them (a fit calls
+``value_and_grad`` again and again: fresh pages cost a fault each).
 
 Memory: the rows of the steps taped at once (all, or a segment of ``checkpoint_every``) are kept
 when they fit in ``KEEP_BYTES`` (``SEGMENT_KEEP_BYTES`` for a segment); otherwise each step keeps
@@ -26,12 +29,39 @@ import warp as wp
 from ..kernels import diff_fused, diff_reverse
 from .replay import set_argument
 
-__all__ = ["KEEP_BYTES", "SEGMENT_KEEP_BYTES", "FusedRun", "fuses", "keep_bytes_per_step", "memory"]
+__all__ = ["KEEP_BYTES", "REUSE_BYTES", "SEGMENT_KEEP_BYTES", "FusedRun", "fuses", "keep_bytes_per_step", "memory"]
 
 KEEP_BYTES = 512 * 2**20
 """Kept rows (all steps of the whole tape) up to this many bytes; beyond it each step is run again in the reverse."""
 SEGMENT_KEEP_BYTES = 64 * 2**20
 """Under ``checkpoint_every``, a segment's kept rows up to this many bytes; beyond it each step is run again."""
+REUSE_BYTES = 64 * 2**20
+"""A run's kept rows, logs and States up to this many bytes stay allocated for the next run that asks for the same
+shapes (a fit's iterations): fresh memory costs a page fault per 4 kB on first touch and its release on free, which on a
+small cloth is as much as the forward's arithmetic."""
+
+_reusable: dict = {}
+"""(device, shape, dtype) -> arrays the last run left for the next (``REUSE_BYTES`` in all)."""
+
+
+def _empty(shape, dtype, device):
+    """``wp.empty(shape, dtype, device)``, or an array of that shape the last run left (contents undefined);
+    ``dtype`` a Warp type (``wp.int32``, not ``int``), as the arrays left are keyed by theirs."""
+    left = _reusable.get((device.alias, shape, dtype))
+    if left:
+        return left.pop()
+    return wp.empty(shape, dtype=dtype, device=device)
+
+
+def _leave(arrays) -> None:
+    """Leave ``arrays`` (a run's, no longer read) for the next run in place of what was left before, the largest
+    first that fit in ``REUSE_BYTES`` in all."""
+    _reusable.clear()
+    room = REUSE_BYTES
+    for array in sorted(arrays, key=lambda a: -a.capacity):
+        if array.shape[0] > 1 and array.capacity <= room:
+            room -= array.capacity
+            _reusable.setdefault((array.device.alias, array.shape, array.dtype), []).append(array)
 
 
 def fuses(problem) -> bool:
@@ -49,9 +79,10 @@ def _log_width(problem) -> int:
 
 
 def keep_bytes_per_step(problem) -> int:
-    """Bytes one step's kept rows and sweep log hold [B] (vec3 12 B; a logged move 16 B, room for every visit:
-    only the moves made are written, and pages never written are not touched)."""
-    return _width(problem) * problem.count * 12 + _log_bytes(problem)
+    """Bytes one step's kept rows, spring geometry and sweep log hold [B] (vec3 12 B; a spring's inverse length
+    and extension 8 B; a logged move 16 B, room for every visit: only the moves made are written, and pages
+    never written are not touched)."""
+    return _width(problem) * problem.count * 12 + _log_bytes(problem) + problem.spring_count * 8
 
 
 def _log_bytes(problem) -> int:
@@ -65,10 +96,10 @@ def memory(problem, steps: int, every: int | None, loss_steps: int) -> dict:
     taped = steps if every is None else min(every, steps)
     keep = taped * keep_bytes_per_step(problem) <= (KEEP_BYTES if every is None else SEGMENT_KEEP_BYTES)
     state = 2 * problem.count * 12
-    # the adjoint's rows (5, and 2 + 2 for a segment's end and start), a step run again (when not kept), a log,
-    # each spring's direction, inverse length and extension in the reverse (20 B)
+    # the adjoint's rows (5, and 2 + 2 for a segment's end and start), a step run again (when not kept), a log and
+    # each spring's inverse length and extension (8 B)
     scratch = ((0 if keep else 2 * _width(problem)) + 9) * problem.count * 12 + _log_bytes(problem) \
-        + problem.spring_count * 20
+        + problem.spring_count * 8
     losses = max(loss_steps, 1) * problem.count * 24
     per_step = keep_bytes_per_step(problem) if keep else state
     checkpoints = 0 if every is None else (steps // every + 1) * state
@@ -89,7 +120,8 @@ def _stand_ins_on(device: str) -> tuple:
     log.springs = wp.zeros((1, 1), dtype=int, device=device)
     log.counts = wp.zeros(1, dtype=int, device=device)
     return (wp.zeros(1, dtype=wp.vec2i, device=device), wp.zeros(1, dtype=float, device=device),
-            wp.zeros(2, dtype=int, device=device), wp.zeros((1, 1), dtype=wp.vec3, device=device), log)
+            wp.zeros(2, dtype=int, device=device), wp.zeros((1, 1), dtype=wp.vec3, device=device), log,
+            wp.zeros((1, 1), dtype=wp.vec2, device=device))
 
 
 class FusedRun:
@@ -100,6 +132,7 @@ class FusedRun:
         model, device = problem.model, problem.device
         self.device, self.count = device, problem.count
         self.width = _width(problem)
+        self._made = []  # the arrays from _empty: left for the next run at the end
         zeros = self._zeros
         stand_ins = _stand_ins(device)
         if problem.sweeps:
@@ -123,12 +156,13 @@ class FusedRun:
                                        requires_grad=True)
         log_width = _log_width(problem)
         self.unused, self._no_log = stand_ins[3], stand_ins[4]  # never written: a log without strain limiting
+        self._no_geometry = stand_ins[5]
         self.log_width = log_width
         self.step_scratch = self.unused  # a step run again (rows not kept): made on first use (_scratch)
         self.log_scratch = self._log(1, log_width)
+        self.geometry_scratch = self._geometry(1)
+        self._made = []  # the scratch above stays this run's
         self.adjoint = zeros(5)
-        self.spring_geometry = wp.empty(problem.spring_count, dtype=wp.vec4, device=device)
-        self.spring_extension = wp.empty(problem.spring_count, dtype=float, device=device)
         self._launches = {}  # kernel -> (recorded launch, its arguments): packed once, then changed ones set
         self._segment_buffers = None  # ((keep, steps), (rows, log, states)): reused by every segment of that length
 
@@ -136,10 +170,20 @@ class FusedRun:
         if not self.problem.sweeps:
             return self._no_log
         log = diff_fused.SweepLog()
-        log.moves = wp.empty((steps, width), dtype=wp.vec3, device=self.device)
-        log.springs = wp.empty((steps, width), dtype=int, device=self.device)
+        log.moves = self._empty((steps, width), wp.vec3)
+        log.springs = self._empty((steps, width), wp.int32)
         log.counts = wp.zeros(steps, dtype=int, device=self.device)
         return log
+
+    def _empty(self, shape: tuple, dtype):
+        """An array of ``shape`` this run writes before it reads; kept for the next run when this one ends."""
+        array = _empty(shape, dtype, self.device)
+        self._made.append(array)
+        return array
+
+    def _geometry(self, steps: int):
+        """Each spring's (inverse length, extension) of ``steps`` steps, a row each."""
+        return self._empty((steps, self.problem.spring_count), wp.vec2)
 
     def _launch(self, kernel, inputs: list, outputs: list) -> None:
         """``wp.launch(kernel, 1, inputs, outputs)``, packing only the arguments that changed since the last call."""
@@ -164,51 +208,54 @@ class FusedRun:
             self.step_scratch = self._zeros(2 * self.width)
 
     def _forward(self, first: int, steps: int, x, v, keep: bool, state_every: int, segment: bool = False):
-        """run_serial from State (x, v) at step ``first``: (rows, log, states) it wrote (unused ones 1-row);
+        """run_serial from State (x, v) at step ``first``: (rows, log, geometry, states) it wrote (unused ones
+        1-row);
         ``segment``: a segment run again under checkpointing, into the buffers every segment reuses."""
         if not keep:
             self._scratch()
-        rows, log, states = self.unused, self.log_scratch, self.unused
+        rows, log, geometry, states = self.unused, self.log_scratch, self._no_geometry, self.unused
         if segment:
             key = (keep, steps)
             if self._segment_buffers is None or self._segment_buffers[0] != key:
                 self._segment_buffers = (key, self._kept_buffers(steps) if keep else (
-                    self.unused, self.log_scratch, self._states(steps)))
-            rows, log, states = self._segment_buffers[1]
+                    self.unused, self.log_scratch, self._no_geometry, self._states(steps)))
+            rows, log, geometry, states = self._segment_buffers[1]
         elif keep:
-            rows, log, _ = self._kept_buffers(steps)
+            rows, log, geometry, _ = self._kept_buffers(steps)
         else:
             states = self._states(steps // state_every)
         self._launch(diff_fused.run_serial,
                      [*self.model_args, x, v, *self.control_args, *self.parameters, *self.constants, first, steps,
-                      int(keep), state_every, self.loss_slot, self.step_scratch, self.log_scratch],
-                     [rows, log, states, self.loss_positions])
-        return rows, log, states
+                      int(keep), state_every, self.loss_slot, self.step_scratch, self.log_scratch,
+                      self.geometry_scratch],
+                     [rows, log, geometry, states, self.loss_positions])
+        return rows, log, geometry, states
 
     def _kept_buffers(self, steps: int):
-        rows = wp.empty(((steps + 1) * self.width, self.count), dtype=wp.vec3, device=self.device)
-        return rows, self._log(steps + 1, self.log_width), self.unused
+        rows = self._empty(((steps + 1) * self.width, self.count), wp.vec3)
+        return rows, self._log(steps + 1, self.log_width), self._geometry(steps + 1), self.unused
 
     def _states(self, count: int):
-        return wp.empty((2 * (count + 1), self.count), dtype=wp.vec3, device=self.device)
+        return self._empty((2 * (count + 1), self.count), wp.vec3)
 
     def _reverse(self, first: int, steps: int, kept, keep: bool, end_adjoint, start_adjoint) -> None:
         if not keep:
             self._scratch()
-        rows, log, states = kept
+        rows, log, geometry, states = kept
         p = self.problem.parameters
         gradients = [p["stiffness"].grad, p["damping"].grad, self.problem.inv_mass.grad, self.problem.drag.grad,
                      self.problem.floor.grad, p["ground_friction"].grad, p["wind"].grad]
         self._launch(diff_reverse.reverse_serial,
-                     [*self.model_args, rows, log, states, *self.control_args, *self.parameters, *self.constants,
-                      first, steps, int(keep), self.loss_slot, self.loss_positions.grad, end_adjoint,
-                      self.step_scratch, self.log_scratch, self.adjoint, self.spring_geometry, self.spring_extension],
+                     [*self.model_args, rows, log, geometry, states, *self.control_args, *self.parameters,
+                      *self.constants, first, steps, int(keep), self.loss_slot, self.loss_positions.grad, end_adjoint,
+                      self.step_scratch, self.log_scratch, self.geometry_scratch, self.adjoint],
                      [start_adjoint, *gradients])
 
     def __call__(self, x0, v0, every: int | None) -> np.ndarray:
         """Run from (x0, v0), fill the parameters' and derived arrays' ``.grad`` (and x0's, v0's); each world's loss."""
         problem, steps = self.problem, self.steps
         keep = memory(problem, steps, every, len(self.loss_steps))["keeps_rows"]
+        self.loss_positions.grad.zero_()  # the losses' tape adds into it (a run before this one left its own)
         segment = steps if every is None else every
         # the whole run: its rows (or States); under checkpointing, the State of every k-th step
         kept = self._forward(0, steps, x0, v0, keep and every is None, 1 if every is None else segment)
@@ -221,7 +268,7 @@ class FusedRun:
         loss.grad.fill_(1.0)
         tape.backward()
         end_adjoint, start_adjoint = self._zeros(2), self._zeros(2)
-        checkpoints = kept[2]
+        checkpoints = kept[3]
         for a in reversed(range(0, steps, segment)):
             b = min(a + segment, steps)
             if every is not None:  # run the segment again from its checkpoint, keeping its rows or States
@@ -231,4 +278,6 @@ class FusedRun:
             end_adjoint, start_adjoint = start_adjoint, end_adjoint
         wp.launch(diff_reverse.add_start_adjoint, self.count, [end_adjoint], [x0.grad, v0.grad], device=self.device,
                   record_tape=False)
+        _leave(self._made)  # and hold none of them: a later call takes them (or others) again
+        self._made, self._segment_buffers = [], None
         return value

@@ -193,7 +193,10 @@ def _run_and_differentiate(problem: Problem, plan: LossPlan, steps: int, every: 
     with start:
         problem.derive(x0, v0)
     if fuses(problem):  # the CPU without grippers or contact: one forward and one reverse launch (fused_run.py)
-        value = FusedRun(problem, plan, steps)(x0, v0, every)
+        fused = problem.fused_run
+        if fused is None or fused.plan is not plan or fused.steps != steps:  # a fit's next run reuses it
+            fused = problem.fused_run = FusedRun(problem, plan, steps)
+        value = fused(x0, v0, every)
         start.backward()
         return value
     segment = steps if every is None else every
@@ -279,8 +282,8 @@ def memory_estimate(scene, *, duration: float, dt: float, strain_limit: float | 
     these; the Model and loss arrays, a few arrays of the cloth's size, come on top): the taped
     path, the GPU's (and the CPU's with grippers or contact). ``cpu_fused``: the CPU's path without
     grippers or contact (``fused_run.py``; None where it does not apply): ``bytes_per_step`` (kept
-    rows and sweep log, or with ``keeps_rows`` False the end State alone), ``peak_bytes`` (with one
-    loss step; each further one holds 24 B per particle).
+    rows, each spring's inverse length and extension, and sweep log, or with ``keeps_rows`` False the
+    end State alone), ``peak_bytes`` (with one loss step; each further one holds 24 B per particle).
     """
     steps = _steps(duration, dt)
     if checkpoint_every is not None:
