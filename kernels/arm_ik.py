@@ -18,6 +18,8 @@ import warp as wp
 from .kinematics import Chain, Settings, damped_step, mat6xn, pose_and_jacobian, vec6, vecn
 from .launch import launch
 
+wp.set_module_options({"enable_backward": False})
+
 __all__ = ["track_tool_paths", "track_tool_paths_launch"]
 
 

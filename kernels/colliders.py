@@ -16,6 +16,8 @@ import warp as wp
 
 from .particles import ControlInputs, ParticleModel
 
+wp.set_module_options({"enable_backward": False})
+
 COLLIDER_SPHERE = wp.constant(0)
 COLLIDER_BOX = wp.constant(1)
 COLLIDER_CAPSULE = wp.constant(2)

@@ -12,6 +12,8 @@ launches it on the CPU device whatever device the Model is on.
 
 import warp as wp
 
+wp.set_module_options({"enable_backward": False})
+
 __all__ = ["BITS_PER_WORD", "first_fit_colours"]
 
 BITS_PER_WORD = wp.constant(31)  # colour bits per int32 word of a particle's used colours (never the sign bit)

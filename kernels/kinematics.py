@@ -13,6 +13,8 @@ import warp as wp
 
 from .launch import launch
 
+wp.set_module_options({"enable_backward": False})
+
 MAX_DOF = 12  # joints per chain the kernel's fixed-size matrices hold
 
 mat6xn = wp.types.matrix(shape=(6, MAX_DOF), dtype=wp.float64)

@@ -27,6 +27,8 @@ from .hashing import SpatialHash, neighbour_loop
 from .self_contact import SelfContact, particle_pair
 from .triangle_contact import NearbyPass, closest_on_triangle, contacts_near, outside_grown_box, triangle_response
 
+wp.set_module_options({"enable_backward": False})
+
 # Relative slack on the skip test of a listed candidate (float rounding of the stored distances).
 MOVED_SLACK = wp.constant(1.0e-3)
 

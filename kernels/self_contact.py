@@ -11,6 +11,8 @@ import warp as wp
 from .colliders import tangential_part
 from .hashing import SpatialHash, neighbour_loop
 
+wp.set_module_options({"enable_backward": False})
+
 
 @wp.struct
 class SelfContact:

@@ -9,6 +9,8 @@ from .colliders import tangential_part
 from .hashing import SpatialHash, neighbour_loop
 from .self_contact import SelfContact, friction_change, particle_pair
 
+wp.set_module_options({"enable_backward": False})
+
 
 @wp.func
 def closest_on_triangle(p: wp.vec3, a: wp.vec3, b: wp.vec3, c: wp.vec3):
