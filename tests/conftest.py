@@ -1,5 +1,7 @@
 """Shared test helpers: the cuda marker, the `device` fixture, one-spring scenes and the seed hanging scene."""
 
+import os
+
 import numpy as np
 import pytest
 import warp as wp
@@ -24,6 +26,12 @@ DEVICE_PARAMS = _device_params()
 def device(request) -> str:
     """The device a device-agnostic test runs on: write the test once, it runs on every device present."""
     return request.param
+
+
+def pytest_xdist_auto_num_workers(config):
+    """``-n auto`` (pyproject's default): one worker a core, at most four. Each worker compiles the kernels it
+    needs when the cache is cold, and Warp's CPU kernels run on one thread, so more cores than that buy little."""
+    return max(1, min(4, os.cpu_count() or 1))
 
 
 def pytest_configure(config):

@@ -1,7 +1,9 @@
 """Every kernel module compiles for a GPU (sm_90, through NVRTC), even on a machine without one.
 
 The modules are found, not listed: a new file under kernels/ with a kernel in it is compiled here without
-anyone remembering to add it.
+anyone remembering to add it. The artifacts go to Warp's kernel cache, keyed by each module's hash like its CPU
+builds: a module is compiled again only when its code (or a module it uses) changed, so a second run of the
+suite skips the NVRTC time (1 to 4 minutes on a 2-core machine) of the modules nobody touched.
 """
 
 import importlib
@@ -30,6 +32,6 @@ def test_the_kernel_modules_are_found():
 
 
 @pytest.mark.parametrize("module", KERNEL_MODULES, ids=lambda m: m.__name__.rsplit(".", 1)[-1])
-def test_kernel_module_compiles_for_cuda(module, tmp_path):
-    paths = wp.compile_aot_module(module, arch=90, module_dir=str(tmp_path))
+def test_kernel_module_compiles_for_cuda(module):
+    paths = wp.compile_aot_module(module, arch=90)
     assert paths and all(path.stat().st_size > 0 for path in paths)
