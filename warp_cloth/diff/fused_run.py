@@ -47,10 +47,10 @@ _reusable: dict = {}
 def _empty(shape, dtype, device):
     """``wp.empty(shape, dtype, device)``, or an array of that shape the last run left (contents undefined);
     ``dtype`` a Warp type (``wp.int32``, not ``int``), as the arrays left are keyed by theirs."""
-    left = _reusable.get((device.alias, shape, dtype))
-    if left:
-        return left.pop()
-    return wp.empty(shape, dtype=dtype, device=device)
+    try:  # one list.pop, not a test and a pop: two threads' runs never take the same array
+        return _reusable.get((device.alias, shape, dtype), []).pop()
+    except IndexError:
+        return wp.empty(shape, dtype=dtype, device=device)
 
 
 def _leave(arrays) -> None:
