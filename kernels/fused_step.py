@@ -8,9 +8,9 @@ result is the same to the bit:
 1. ``integrate.euler_serial_*_pass``: springs, drag, gravity, update, ground (``integrate_euler_serial*``);
 2. ``strain_limit.limit_strain_pass``: every sweep and the velocity correction (``limit_strain_serial``);
 3. self-contact through the neighbour lists: ``neighbours.check_particle`` for every particle
-   (``neighbour_check``), then ``neighbours.listed_contact`` (``self_contact_listed``) and
-   ``self_contact.apply_contact`` (``apply_self_contact``) for every particle in index order, as the
-   CPU runs those launches' threads;
+   (``neighbour_check``) and ``neighbours.close_check`` (``neighbour_spread``), then
+   ``neighbours.listed_contact`` (``self_contact_listed``) and ``self_contact.apply_contact``
+   (``apply_self_contact``) for every particle in index order, as the CPU runs those launches' threads;
 4. colliders: ``colliders.advance_pose`` for each collider if any moves (``advance_collider_poses``),
    then ``colliders.collide_particle`` for every particle (``collide_with_colliders``);
 
@@ -30,7 +30,7 @@ from .forces import CsrSprings, LatticeSprings, PackedCsrSprings
 from .hashing import SpatialHash
 from .integrate import euler_serial_lattice_pass, euler_serial_rows_pass
 from .launch import launch
-from .neighbours import NeighbourLists, check_particle, listed_contact
+from .neighbours import NeighbourLists, check_particle, close_check, listed_contact
 from .particles import ControlInputs, ParticleModel
 from .self_contact import SelfContact, apply_contact
 from .strain_limit import limit_strain_pass
@@ -171,6 +171,8 @@ def fused_step(
         while i < count and resume == 0:
             check_particle(x_out, lists, i)
             i += 1
+        if resume == 0:
+            close_check(lists)
         if lists.rebuild[0] != 0 and resume == 0:
             return 1
         i = int(0)

@@ -1,24 +1,36 @@
 """Self-contact through neighbour lists (a Verlet skin): the candidates near each particle are found
 once, through the spatial hash, within the thickness plus a margin, and every substep after tests only
-those, until some particle has moved farther than ``trigger`` from where it was at the build.
+those, until the particles' displacements since the build could differ by more than the margin.
 
-Why a candidate list is complete: if no particle (or triangle corner) has moved more than ``trigger``
-since the build, no distance between a particle and a particle or a point of a triangle has changed
-by more than 2 trigger. A contact now (closer than h) was closer than h + 2 trigger at the build, and
-the build lists everything closer than h + margin with margin >= 2 trigger. Each candidate keeps its
-distance at the build, and a substep tests only those within h + 2 moved (``moved``: how far the
-farthest particle has gone since the build; tighter: the particle's own displacement plus moved), so
-a wide margin (rare builds) costs one compare per candidate that cannot touch yet. The lists hold only
-what rest exclusion lets collide; what Control may change (inverse masses) is read every substep.
+Why a candidate list is complete: let d_k be particle k's displacement since the build. A point of a
+triangle moves by the barycentric mean of its corners' displacements, so no distance between a particle
+i and a particle or a point of a triangle has changed by more than |d_i - d| for some d in the convex
+hull of the d_k, and that is at most ``spread``, the smaller of two bounds on every |d_i - d_j|:
+2 max |d_k| (the triangle inequality through 0) and the diagonal of the box [low, high] that holds
+every d_k (two points of a box are no farther apart than its diagonal). A contact now (closer than h)
+was closer than h + spread at the build, and the build lists everything closer than h + margin: the
+lists are complete while spread <= margin, so the check rebuilds once spread > 2 trigger (trigger <=
+margin / 2). The box is what a cloth moving as a whole (falling, carried) gains: its particles'
+displacements are alike, its box small, however far it has gone. Each candidate keeps its distance at
+the build, and a substep tests only those within h plus particle i's own bound: the smaller of
+|d_i| + max |d_k| and the distance from d_i to the farthest corner of the box, so a wide margin (rare
+builds) costs one compare per candidate that cannot touch yet. The lists hold only what rest exclusion
+lets collide; what Control may change (inverse masses) is read every substep.
 
-Each particle's lists have a fixed capacity. A particle whose candidates did not fit keeps its true
-count, and each substep searches again for it, through the table of the build and from its position
-at the build, widened by the same margin: the same candidates, tested directly (a slower substep,
-never a missed contact).
+Triangles are listed from one corner each, their owner (``owned_offsets``, ``owned``: the corner nearest
+its farthest corner in the rest shape, so a lattice's right angle). If a point q of a triangle lies within
+h + margin of particle i, its owner o lies within h + margin + R of i, R the owner reach (``owner_reach``,
+measured at the build): |x_i - x_o| <= |x_i - q| + |q - x_o|, and the point of a triangle farthest from a
+corner is a corner. So the build's one hash query, of radius h + margin + R, meets each candidate triangle
+once, through its owner, with no test of which corner saw it first (R is at least the corner reach, so the
+overflow search of ``triangle_contact.contacts_near`` with the same radius is complete too).
 
-The rebuild flag ``rebuild[0]`` is set by ``neighbour_check`` and read on the device by every build
-launch (hash, reach, lists), so a recorded plan or a captured CUDA graph rebuilds only when needed,
-without a readback; ``self_contact_listed`` clears it.
+Each particle's lists have a fixed capacity. A particle whose candidates did not fit keeps its true count,
+and each substep searches again for it, through the table of the build and from its position at the
+build, widened by the same margin: the same candidates, tested directly (slower, never a missed contact).
+
+The rebuild flag ``rebuild[0]``, raised by ``neighbour_spread`` and cleared by ``self_contact_listed``, is read
+on the device by every build launch (reach, hash, lists): a captured CUDA graph rebuilds without a readback.
 """
 
 import warp as wp
@@ -29,6 +41,8 @@ from .triangle_contact import NearbyPass, closest_on_triangle, contacts_near, ou
 
 # Relative slack on the skip test of a listed candidate (float rounding of the stored distances).
 MOVED_SLACK = wp.constant(1.0e-3)
+# An empty box of displacements [m]: any displacement widens it.
+EMPTY_BOX = wp.constant(1.0e30)
 
 
 @wp.struct
@@ -36,7 +50,7 @@ class NeighbourLists:
     """Each particle's contact candidates since the last build.
 
     margin: candidates are everything closer than thickness + margin at the build [m].
-    trigger: rebuild once any particle is farther than this from its build position [m] (<= margin / 2).
+    trigger: rebuild once the displacements since the build spread over 2 trigger [m] (trigger <= margin / 2).
     pair_capacity, face_capacity: list slots per particle.
     pairs: particle i's candidate particles in pairs[i * pair_capacity + k], k < pair_count[i].
     pair_count: [particle_count]; above pair_capacity: the list overflowed (search again each substep).
@@ -44,9 +58,15 @@ class NeighbourLists:
     pair_distance, face_distance: each listed candidate's distance [m] at the build.
     x_build: positions [m] at the build, shape [particle_count] (the hash table's own copy, unsorted).
     displacement: x - x_build [m] as of this substep's check, shape [particle_count] (zero at a build).
-    moved: [1], the farthest any particle has been from its build position since the build [m]: a
-        candidate whose build distance is over thickness + 2 moved cannot touch yet and is skipped.
-    reach: [1], the triangles' reach [m] at the build (triangle_reach).
+    moved: [1], the farthest any particle has been from its build position since the build [m].
+    box: [2], the lowest and highest displacement [m] (per axis) as of this substep's check (zero at a build).
+    box_next: [2], the same, gathered by the check in progress (``neighbour_spread`` moves it to box and
+        empties it: +inf, -inf).
+    spread: [1], as of this substep's check, min(2 moved, |box[1] - box[0]|) [m]: no two particles'
+        displacements differ by more (the rebuild fires once it is over 2 trigger).
+    owned_offsets, owned: the triangles each particle owns (CSR: particle k's are
+        owned[owned_offsets[k]:owned_offsets[k + 1]]); owner: each triangle's owner, shape [triangle_count].
+    reach: [1], the triangles' owner reach [m] at the build (owner_reach).
     rebuild: [1], nonzero: rebuild at the next pass.
     builds: [1], how many builds have run (a diagnostic: builds per substep is what the skin saves).
     """
@@ -64,6 +84,12 @@ class NeighbourLists:
     x_build: wp.array(dtype=wp.vec3)
     displacement: wp.array(dtype=wp.vec3)
     moved: wp.array(dtype=float)
+    box: wp.array(dtype=wp.vec3)
+    box_next: wp.array(dtype=wp.vec3)
+    spread: wp.array(dtype=float)
+    owned_offsets: wp.array(dtype=int)
+    owned: wp.array(dtype=int)
+    owner: wp.array(dtype=int)
     reach: wp.array(dtype=float)
     rebuild: wp.array(dtype=int)
     builds: wp.array(dtype=int)
@@ -71,16 +97,37 @@ class NeighbourLists:
 
 @wp.func
 def check_particle(x: wp.array(dtype=wp.vec3), lists: NeighbourLists, i: int):
-    """Record particle i's displacement since the build; raise the rebuild flag if it is farther than
-    ``trigger`` from its build position; raise ``moved`` to that distance (an atomic only where it is
-    above the value read: most threads see a larger one)."""
+    """Record particle i's displacement since the build; raise ``moved`` to its length and widen
+    ``box_next`` to hold it (atomics only where it lies outside the values read: most threads see the
+    box and the farthest already past theirs)."""
     displacement = x[i] - lists.x_build[i]
     lists.displacement[i] = displacement
     moved_sq = wp.length_sq(displacement)
-    if moved_sq > lists.trigger * lists.trigger:
-        lists.rebuild[0] = 1  # every writer writes 1: no atomic needed
     if moved_sq > lists.moved[0] * lists.moved[0]:
         wp.atomic_max(lists.moved, 0, wp.sqrt(moved_sq))
+    low = lists.box_next[0]
+    if displacement[0] < low[0] or displacement[1] < low[1] or displacement[2] < low[2]:
+        wp.atomic_min(lists.box_next, 0, displacement)
+    high = lists.box_next[1]
+    if displacement[0] > high[0] or displacement[1] > high[1] or displacement[2] > high[2]:
+        wp.atomic_max(lists.box_next, 1, displacement)
+
+
+@wp.func
+def close_check(lists: NeighbourLists):
+    """After every particle's check: the box the check gathered becomes ``box``, ``box_next`` is emptied
+    for the next, ``spread`` bounds every |d_i - d_j|, and the rebuild flag goes up if spread > 2 trigger
+    (it is never lowered here: the lists' pass clears it)."""
+    low = lists.box_next[0]
+    high = lists.box_next[1]
+    lists.box[0] = low
+    lists.box[1] = high
+    lists.box_next[0] = wp.vec3(EMPTY_BOX)
+    lists.box_next[1] = wp.vec3(-EMPTY_BOX)
+    spread = wp.min(2.0 * lists.moved[0], wp.length(high - low))
+    lists.spread[0] = spread
+    if spread > 2.0 * lists.trigger:
+        lists.rebuild[0] = 1
 
 
 @wp.kernel
@@ -90,8 +137,44 @@ def neighbour_check(
     # Scratch:
     lists: NeighbourLists,
 ):
-    """``check_particle`` for particle i (one thread each)."""
+    """``check_particle`` for particle i (one thread each); then launch ``neighbour_spread``."""
     check_particle(x, lists, wp.tid())
+
+
+@wp.kernel
+def neighbour_spread(
+    # Scratch:
+    lists: NeighbourLists,
+):
+    """``close_check`` (launch one thread, after ``neighbour_check``)."""
+    close_check(lists)
+
+
+@wp.kernel
+def owner_reach(
+    # Model:
+    triangles: wp.array(dtype=wp.vec3i),
+    owner: wp.array(dtype=int),
+    # State in:
+    x: wp.array(dtype=wp.vec3),
+    # In:
+    threads: int,
+    gate: wp.array(dtype=int),  # [1]: only if gate[0] != 0 (the rebuild flag)
+    # Out:
+    reach: wp.array(dtype=float),  # zero it first (triangle_contact.zero_reach)
+):
+    """reach[0] = max over triangles of the distance [m] from its owner to its farthest corner, a hair over
+    for rounding (``threads`` threads, each one atomic max, as ``triangle_contact.triangle_reach``)."""
+    tid = wp.tid()
+    if gate[0] == 0:
+        return
+    largest = float(0.0)
+    for t in range(tid, triangles.shape[0], threads):
+        tri = triangles[t]
+        xo = x[owner[t]]
+        largest = wp.max(largest, wp.max(wp.length_sq(x[tri[0]] - xo),
+                                         wp.max(wp.length_sq(x[tri[1]] - xo), wp.length_sq(x[tri[2]] - xo))))
+    wp.atomic_max(reach, 0, wp.sqrt(largest) * 1.0001)
 
 
 @wp.struct
@@ -100,22 +183,24 @@ class ListPass:
 
     contact: SelfContact
     x: wp.array(dtype=wp.vec3)
-    radius: float  # thickness + margin + reach: every candidate triangle has a corner this close
+    radius: float  # thickness + margin + owner reach: every candidate triangle has its owner this close
     lists: NeighbourLists
 
 
 @wp.func
 def list_candidates(args: ListPass, i: int, j: int):
-    """Append j (if closer than h + margin) and j's triangles closer than h + margin whose first corner
-    within the radius is j (each triangle once) to i's lists; the true counts go on past the capacity."""
+    """Append j (if closer than h + margin) and the triangles j owns closer than h + margin to i's lists
+    (each triangle has one owner: it is seen once); the true counts go on past the capacity."""
     if j == i:
         return wp.vec3(0.0), wp.vec3(0.0), 0.0
     contact = args.contact
     lists = args.lists
     within = contact.thickness + lists.margin
+    exclusion_sq = contact.exclusion * contact.exclusion
     xi = args.x[i]
-    if wp.length_sq(contact.rest[i] - contact.rest[j]) < contact.exclusion * contact.exclusion:
-        return wp.vec3(0.0), wp.vec3(0.0), 0.0  # nor any triangle at j (see triangles_through)
+    rest_i = contact.rest[i]
+    if wp.length_sq(rest_i - contact.rest[j]) < exclusion_sq:
+        return wp.vec3(0.0), wp.vec3(0.0), 0.0  # nor any triangle at j: one corner is excluded, so is it
     pair_sq = wp.length_sq(args.x[j] - xi)
     if pair_sq < within * within:
         k = lists.pair_count[i]
@@ -123,26 +208,18 @@ def list_candidates(args: ListPass, i: int, j: int):
             lists.pairs[i * lists.pair_capacity + k] = j
             lists.pair_distance[i * lists.pair_capacity + k] = wp.sqrt(pair_sq)
         lists.pair_count[i] = k + 1
-    radius_sq = args.radius * args.radius
-    for c in range(contact.corner_offsets[j], contact.corner_offsets[j + 1]):
-        face = contact.corner_triangles[c]
+    for c in range(lists.owned_offsets[j], lists.owned_offsets[j + 1]):
+        face = lists.owned[c]
         tri = contact.triangles[face]
         if tri[0] != i and tri[1] != i and tri[2] != i:
-            # Is j the first corner within the radius? Corners are read only as far as that needs.
             xa = args.x[tri[0]]
-            a_within = wp.length_sq(xa - xi) < radius_sq
-            first = tri[0] == j and a_within
-            if tri[0] != j and not a_within:
-                b_within = wp.length_sq(args.x[tri[1]] - xi) < radius_sq
-                first = (tri[1] == j and b_within) or (tri[2] == j and not b_within)
-            if first and not outside_grown_box(xi, xa, args.x[tri[1]], args.x[tri[2]], within):
-                xb = args.x[tri[1]]
-                xc = args.x[tri[2]]
-                rest_i = contact.rest[i]
+            xb = args.x[tri[1]]
+            xc = args.x[tri[2]]
+            if not outside_grown_box(xi, xa, xb, xc, within):
                 near = wp.min(wp.length_sq(rest_i - contact.rest[tri[0]]),
                               wp.min(wp.length_sq(rest_i - contact.rest[tri[1]]),
                                      wp.length_sq(rest_i - contact.rest[tri[2]])))
-                if near >= contact.exclusion * contact.exclusion:  # before the closest point: cheaper
+                if near >= exclusion_sq:  # before the closest point: cheaper
                     weights = closest_on_triangle(xi, xa, xb, xc)
                     closest = weights[0] * xa + weights[1] * xb + weights[2] * xc
                     face_sq = wp.length_sq(xi - closest)
@@ -185,7 +262,7 @@ def build_neighbour_lists(
     x: wp.array(dtype=wp.vec3),  # the positions the table was just built over
     # In:
     table: SpatialHash,
-    reach: wp.array(dtype=float),  # [1], triangle_reach's at these positions (0 without triangles)
+    reach: wp.array(dtype=float),  # [1], owner_reach's at these positions (0 without triangles)
     # Scratch:
     lists: NeighbourLists,
 ):
@@ -197,6 +274,9 @@ def build_neighbour_lists(
         lists.reach[0] = reach[0]
         lists.builds[0] = lists.builds[0] + 1
         lists.moved[0] = 0.0  # every particle is at its build position
+        lists.box[0] = wp.vec3(0.0)
+        lists.box[1] = wp.vec3(0.0)
+        lists.spread[0] = 0.0
     lists.x_build[i] = x[i]
     lists.displacement[i] = wp.vec3(0.0)
     lists.pair_count[i] = 0
@@ -253,10 +333,13 @@ def listed_contact(
         sum_dx, sum_dv, touching = contacts_near(table, lists.x_build[i], args.radius, i, args)
     else:
         # A distance from i to a particle or a point of a triangle has changed since the build by at most
-        # i's own displacement plus the farthest any particle has moved (moved): a slow particle's bound is
-        # near half of 2 moved, however fast the cloth's fastest part. The slack covers float rounding.
+        # |d_i - d| for a d in the box of displacements (see the module docstring): at most the smaller of
+        # i's own displacement plus the farthest any particle has moved, and the distance from d_i to the
+        # box's farthest corner. A slow particle's bound is near half the spread, a cloth moving as a whole
+        # keeps its bounds near zero. The slack covers float rounding.
         moved_i = lists.displacement[i]  # xi - x_build[i]
-        bound = (wp.length(moved_i) + lists.moved[0]) * (1.0 + MOVED_SLACK)
+        corner = wp.max(moved_i - lists.box[0], lists.box[1] - moved_i)
+        bound = wp.min(wp.length(moved_i) + lists.moved[0], wp.length(corner)) * (1.0 + MOVED_SLACK)
         reachable = contact.thickness * (1.0 + MOVED_SLACK) + bound
         xi = x[i]
         if inv_mass[i] != 0.0:

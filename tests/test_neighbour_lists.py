@@ -1,7 +1,7 @@
 """Self-contact through neighbour lists: between builds the listed candidates find every contact an
-O(n^2) search finds (randomized moves below and past the trigger, lists that overflow), and the
-rebuild fires exactly when a particle has moved past the trigger, on the host-gated CPU path and on
-the device-gated path that CUDA graphs take."""
+O(n^2) search finds (randomized moves below and past the trigger, lists that overflow, a sheet carried
+fast as a whole while a fold closes), and the rebuild fires exactly when the particles' displacements
+spread past twice the trigger, on the host-gated CPU path and on the device-gated path that CUDA graphs take."""
 
 import dataclasses
 
@@ -156,30 +156,40 @@ def test_an_overflowing_particle_searches_again_and_misses_nothing(monkeypatch):
 
 
 @pytest.mark.parametrize("host_gated", [True, False])
-def test_the_rebuild_fires_when_a_particle_passes_the_trigger(host_gated, monkeypatch):
+def test_the_rebuild_fires_when_the_displacements_spread_past_twice_the_trigger(host_gated, monkeypatch):
+    # The lists stay complete while no two displacements since the build differ by more than the margin;
+    # the check bounds that by min(2 x the farthest, the diagonal of the displacements' box) and rebuilds
+    # past 2 x trigger. A lone particle moved by s: both bounds are >= s, the box's is s. The sheet moved
+    # as a whole: the box is a point, however far it went (a farthest-particle trigger would rebuild).
     sim, _, folded = folded_sheet(monkeypatch=monkeypatch, host_gated=host_gated)
     lists = sim.contacts.lists
     assert 0.0 < lists.trigger <= 0.5 * lists.margin  # completeness needs trigger <= margin / 2
     contact_counts(sim, folded)
     assert sim.contacts.neighbour_counts()["builds"] == 1
     np.testing.assert_array_equal(lists.x_build.numpy(), folded.astype(np.float32))
-    farthest = 0.0  # since the last build
-    for step, (size, rebuilds) in enumerate([(0.99, False), (0.5, False), (1.01, True), (0.7, False)]):
-        moved = lists.x_build.numpy().astype(np.float64)
+    whole = np.array([3.0, -4.0, 2.0]) / np.sqrt(29.0)  # a unit direction
+    builds = 1
+    for step, (everyone, alone, rebuilds) in enumerate([(0.0, 1.98, False), (0.0, 1.0, False), (0.0, 2.02, True),
+                                                       (5.0, 0.0, False), (5.0, 1.9, False), (5.0, 2.1, True),
+                                                       (-20.0, 0.0, False)]):
+        moved = lists.x_build.numpy().astype(np.float64) + everyone * lists.trigger * whole
         particle = 13 + 7 * step
-        moved[particle, 2] += size * lists.trigger
+        moved[particle, 2] += alone * lists.trigger
         built = lists.x_build.numpy().copy()
         contact_counts(sim, moved)
-        assert sim.contacts.neighbour_counts()["builds"] == 1 + (step >= 2), step
+        builds += rebuilds
+        assert sim.contacts.neighbour_counts()["builds"] == builds, step
         assert lists.rebuild.numpy()[0] == 0  # cleared by the pass
         if rebuilds:
             np.testing.assert_array_equal(lists.x_build.numpy(), moved.astype(np.float32))
-            assert lists.moved.numpy()[0] == 0.0
-            farthest = 0.0
+            assert lists.moved.numpy()[0] == 0.0 and lists.spread.numpy()[0] == 0.0
+            np.testing.assert_array_equal(lists.box.numpy(), 0.0)
         else:
             np.testing.assert_array_equal(lists.x_build.numpy(), built)
-            farthest = max(farthest, size)
-            assert lists.moved.numpy()[0] == pytest.approx(farthest * lists.trigger, rel=1e-3)
+            displacement = moved.astype(np.float32) - built
+            assert lists.spread.numpy()[0] == pytest.approx(alone * lists.trigger, rel=1e-3, abs=1e-6), step
+            np.testing.assert_allclose(lists.box.numpy(), [displacement.min(axis=0), displacement.max(axis=0)],
+                                       atol=1e-7)
 
 
 def test_host_and_device_gated_rebuilds_list_the_same(monkeypatch):
@@ -191,3 +201,55 @@ def test_host_and_device_gated_rebuilds_list_the_same(monkeypatch):
         results.append((counts, lists.pair_count.numpy(), lists.face_count.numpy(), lists.faces.numpy()))
     for first, second in zip(*results, strict=True):
         np.testing.assert_array_equal(first, second)
+
+
+def test_a_sheet_carried_fast_as_a_whole_while_its_fold_closes_misses_no_contact():
+    # The whole sheet is carried 0.8 trigger a pass (a farthest-particle trigger would rebuild every other
+    # pass) while its top layer closes on the bottom one from above the lists' reach, 0.3 trigger a pass:
+    # only the closing spreads the displacements, so the lists are rebuilt a few times, and every pass's
+    # contacts are an O(n^2) search's (a trigger that let the fold close unseen would miss them).
+    thickness = 0.002
+    sim, rest, folded = folded_sheet(thickness, 0.02)
+    lists = sim.contacts.lists
+    trigger, margin = lists.trigger, lists.margin
+    top = folded[:, 2] > 0.0
+    start = folded.copy()
+    start[top, 2] = thickness + margin + 2.0 * thickness  # no pair of layers listed at the first build
+    carry = np.array([1.0, 0.5, 0.2]) / np.linalg.norm([1.0, 0.5, 0.2])
+    touching = 0.0
+    for step in range(17):
+        moved = start + step * 0.8 * trigger * carry
+        closing = np.maximum(start[top, 2] - step * 0.3 * trigger, 0.6 * thickness) - start[top, 2]
+        moved[top, 2] += closing
+        touching = assert_counts_match(sim, rest, moved).sum()
+    assert touching > 50  # the layers touch at the end
+    builds = sim.contacts.neighbour_counts()["builds"]
+    assert 2 <= builds <= 4, builds  # the first, and one or more as the fold closed: not one per two passes
+
+
+@pytest.mark.parametrize("fused", [True, False])
+def test_a_falling_carried_fold_runs_as_with_a_full_search_every_substep(fused, monkeypatch):
+    # The same physics through a full hash search every substep (no lists): an independent reference, summed
+    # in another order, so equal to float rounding. The sheet falls and flies sideways at 3 m/s (common
+    # motion), its top layer closing on the bottom at 0.5 m/s; nothing pinned.
+    runs = []
+    for lists in (True, False, None):  # None: no self-collision
+        monkeypatch.setattr(collision, "USE_NEIGHBOUR_LISTS", bool(lists))
+        sim, _, folded = folded_sheet(0.002, 0.02)
+        sim = wc.Simulator(wc.Scene(sim.scenes[0].cloth), dt=1e-3, device="cpu", self_collision=lists is not None,
+                           self_collision_triangles=True, self_collision_triangle_search="grid",
+                           fused_steps=fused if lists else False)
+        top = folded[:, 2] > 0.0
+        start = folded.copy()
+        start[top, 2] = 0.012
+        velocity = np.tile([3.0, 1.0, 0.0], (len(start), 1))
+        velocity[top, 2] = -0.5
+        sim.set_positions(start)
+        sim.set_velocities(velocity)
+        sim.step(30)
+        runs.append((sim.positions(), sim.velocities(), sim.contacts.neighbour_counts()))
+    (x_lists, v_lists, counts), (x_full, v_full, _), (x_free, _, _) = runs
+    assert 2 <= counts["builds"] <= 6, counts["builds"]  # 9 cm carried: a 4 mm farthest-particle trigger: 20 builds
+    assert np.abs(x_free - x_full).max() > 2e-3  # the layers met: self-contact shaped the run
+    np.testing.assert_allclose(x_lists, x_full, rtol=0, atol=1e-6)
+    np.testing.assert_allclose(v_lists, v_full, rtol=0, atol=1e-4)

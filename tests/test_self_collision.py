@@ -132,7 +132,8 @@ def test_only_the_passes_a_scene_needs_are_launched():
     with_ball = names(wc.Scene(cloth, colliders=[colliders.Sphere((0, 0, -1), 0.1)]))
     assert with_ball == [*bare, "collide_with_colliders"]
     particles_only = names(wc.Scene(cloth), self_collision=True, self_collision_triangles=False)
-    listed = [*bare, "neighbour_check", "neighbour_rebuild", "self_contact_listed", "apply_self_contact"]
+    listed = [*bare, "neighbour_check", "neighbour_spread", "neighbour_rebuild", "self_contact_listed",
+              "apply_self_contact"]
     assert particles_only == listed
     assert names(wc.Scene(cloth), self_collision=True, self_collision_triangles=True) == listed
 
@@ -296,6 +297,32 @@ def test_triangle_reach_bounds_every_point_of_a_triangle_with_few_threads(acute)
     assert collision.corner_reach(points, tris) == pytest.approx(reached / 1.0001, rel=1e-5)
     if acute:
         assert reached == pytest.approx(sampled, rel=0.02)
+
+
+def test_owner_reach_bounds_every_point_of_a_triangle_from_its_owner():
+    # The lists' build finds a triangle through its owner, within the owner reach: every point of the
+    # triangle must lie that close to its owner. On a lattice the owner is the right angle (reach: the spacing).
+    from warp_cloth.kernels import neighbours
+
+    rng = np.random.default_rng(6)
+    points = rng.normal(size=(40, 3))
+    tris = rng.integers(0, 40, size=(57, 3)).astype(np.int32)
+    owner, owner_reach = collision.triangle_owners(points, tris)
+    assert all(o in tri for o, tri in zip(owner, tris, strict=True))
+    reach = wp.zeros(1, dtype=float, device="cpu")
+    wp.launch(neighbours.owner_reach, 7, [wp.array(tris, dtype=wp.vec3i, device="cpu"),
+                                          wp.array(owner, dtype=int, device="cpu"),
+                                          wp.array(points, dtype=wp.vec3, device="cpu"), 7,
+                                          wp.ones(1, dtype=int, device="cpu")], [reach], device="cpu")
+    u, v = np.meshgrid(np.linspace(0, 1, 31), np.linspace(0, 1, 31))
+    keep = u + v <= 1.0
+    weights = np.stack([1.0 - u[keep] - v[keep], u[keep], v[keep]], axis=1)
+    samples = np.einsum("sk,tkd->tsd", weights, points[tris])
+    from_owner = np.linalg.norm(samples - points[owner][:, None, :], axis=2).max()
+    assert from_owner <= reach.numpy()[0] <= from_owner * 1.0002  # met at a corner
+    assert owner_reach == pytest.approx(from_owner, rel=1e-6)
+    lattice = wc.Cloth.grid(nx=4, ny=3, spacing=0.02, plane="xy")
+    assert collision.triangle_owners(lattice.positions, triangles(lattice.faces))[1] == pytest.approx(0.02, rel=1e-5)
 
 
 def test_the_triangle_search_is_chosen_by_device_and_size_and_checked():

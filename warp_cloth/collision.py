@@ -15,6 +15,7 @@ from .kernels import colliders, hashing, neighbours, self_contact, triangle_cont
 from .meshes import triangles
 from .model import Control, Model, State
 from .spatial_hash import SpatialHashTable, _named, hashed_pairs
+from .triangle_geometry import corner_reach, csr, longest_edge, shortest_edge, triangle_owners
 
 __all__ = ["ContactPasses", "hashed_pairs", "list_capacities", "longest_edge", "shortest_edge", "triangle_bvh"]
 
@@ -38,16 +39,17 @@ TRIANGLE_BVH_LEAF_SIZE = 1
 # visited cell a query pays a hash and a slot lookup, per candidate one contiguous read: on the
 # CPU (collision_cost.py --sweep, 30 x 30) 3 beat 2 by 2-10 % and 1 by 30-60 %; 4 was as good as 3.
 CELL_RADII = 3.0
-# Neighbour lists (kernels/neighbours.py): the hash search runs only when some particle has moved
-# NEIGHBOUR_TRIGGER x the margin since the last one (a hair under the 1/2 that completeness needs, for
-# rounding); between, each substep tests only the listed candidates. The margin [m] is the larger of
-# MARGIN_THICKNESSES x the thickness and MARGIN_EDGES x the shortest rest edge: wider lists, rarer builds.
+# Neighbour lists (kernels/neighbours.py): the hash search runs only when two particles' displacements
+# since the last one could differ by more than 2 NEIGHBOUR_TRIGGER x the margin (2% under the 1 that
+# completeness needs, for rounding); between, each substep tests only the listed candidates. The margin [m]
+# is the larger of MARGIN_THICKNESSES x the thickness and MARGIN_EDGES x the shortest rest edge: wider lists,
+# rarer builds.
 # False: the full search every substep (the triangle search "grid" before the lists; for comparison).
 USE_NEIGHBOUR_LISTS = True
 # On the CPU the flag is host memory: read it and skip the build's launches (~35 us a substep at 30 x 30)
 # instead of launching them to find it down. False: the CUDA way (each launch reads the flag), for tests.
 HOST_GATED_REBUILD = True
-NEIGHBOUR_TRIGGER = 0.45
+NEIGHBOUR_TRIGGER = 0.49
 # At most MARGIN_RING x (shortest edge - thickness), where the edge is the longer: the lattice's own ring of
 # neighbours then stays out of the lists. Measured (collision_cost.py --sweep, 30 x 30): 1.0 and 0.5 listed
 # that ring at h = s/2 (thickness + margin = the spacing), which a folded cloth then tested every substep
@@ -178,7 +180,7 @@ class ContactPasses:
         margin = max(MARGIN_THICKNESSES * h, MARGIN_EDGES * shortest)
         if shortest > h:  # keep the lattice's own ring out of the lists
             margin = min(margin, MARGIN_RING * (shortest - h))
-        reach = corner_reach(model.rest_positions, tris) if self.use_triangles else 0.0
+        owner, reach = triangle_owners(model.rest_positions, tris)
         # Capacity: the candidates of three layers at the rest density (area per particle); more
         # only where the cloth piles up, and those particles search again instead (never miss).
         if len(world_tris):
@@ -201,6 +203,12 @@ class ContactPasses:
         lists.pair_distance = wp.zeros(n * pair_capacity, dtype=float, device=device)
         lists.face_distance = wp.zeros(max(n * lists.face_capacity, 1), dtype=float, device=device)
         lists.moved = wp.zeros(1, dtype=float, device=device)
+        lists.box = wp.zeros(2, dtype=wp.vec3, device=device)
+        empty = float(neighbours.EMPTY_BOX)
+        lists.box_next = wp.array([[empty] * 3, [-empty] * 3], dtype=wp.vec3, device=device)
+        lists.spread = wp.zeros(1, dtype=float, device=device)
+        lists.owned_offsets, lists.owned = csr(owner, n, device)
+        lists.owner = wp.array(owner if len(owner) else np.zeros(1, np.int32), dtype=int, device=device)
         lists.x_build = wp.full(n, wp.vec3(1.0e18), dtype=wp.vec3, device=device)  # far: the first pass builds
         lists.displacement = wp.zeros(n, dtype=wp.vec3, device=device)
         lists.reach = wp.zeros(1, dtype=float, device=device)
@@ -230,12 +238,8 @@ class ContactPasses:
         """Each particle's triangles (CSR), and hash cells sized for the wider triangle search."""
         model = self.model
         device = model.device
-        corners = tris.reshape(-1)
-        order = np.argsort(corners, kind="stable")
-        offsets = np.zeros(model.particle_count + 1, dtype=np.int32)
-        np.cumsum(np.bincount(corners, minlength=model.particle_count), out=offsets[1:])
-        self.contact.corner_offsets = wp.array(offsets, dtype=int, device=device)
-        self.contact.corner_triangles = wp.array((order // 3).astype(np.int32), dtype=int, device=device)
+        self.contact.corner_offsets, self.contact.corner_triangles = csr(tris.reshape(-1), model.particle_count,
+                                                                          device, per=3)
         # Queries reach thickness + reach; the cells follow that radius at rest (10 % stretch allowed
         # for), not the thickness: at 2 mm on an 8 cm lattice a thickness-sized cell made a query
         # walk thousands of cells. The reach itself is measured every substep.
@@ -252,11 +256,13 @@ class ContactPasses:
         return plan
 
     def _record_listed_contact(self, state: State, control: Control, dt: float, record) -> list:
-        """One self-contact pass through the neighbour lists: check how far particles moved; if too far
-        (a device flag, so no readback), measure the reach, rebuild the hash and the lists; test; apply."""
+        """One self-contact pass through the neighbour lists: check how far apart the particles' displacements
+        spread; if too far (a device flag, so no readback), measure the reach, rebuild the hash and the lists;
+        test; apply."""
         model, contact, lists, device = self.model, self.contact, self.lists, self.model.device
         n = model.particle_count
-        plan = [record(neighbours.neighbour_check, n, [state.x], [lists], device)]
+        plan = [record(neighbours.neighbour_check, n, [state.x], [lists], device),
+                record(neighbours.neighbour_spread, 1, [], [lists], device)]
         plan += self.record_rebuild(state, record)
         sums = [self.dx, self.dv, self.count]
         plan.append(record(neighbours.self_contact_listed, n,
@@ -265,7 +271,7 @@ class ContactPasses:
         return plan
 
     def record_rebuild(self, state: State, record) -> list:
-        """The neighbour lists' rebuild over ``state``'s positions (the reach, the hash, the lists), as
+        """The neighbour lists' rebuild over ``state``'s positions (the owner reach, the hash, the lists), as
         zero-argument callables that run only while the rebuild flag is up: on the CPU one host call
         that reads the flag, elsewhere launches that each read it (no readback, graph-safe)."""
         model, contact, lists, device = self.model, self.contact, self.lists, self.model.device
@@ -274,8 +280,8 @@ class ContactPasses:
         if self.use_triangles:
             threads = min(len(contact.triangles), triangle_contact.REACH_THREADS if device.is_cuda else 1)
             rebuild.append(record(triangle_contact.zero_reach, 1, [gate], [self.reach], device))
-            rebuild.append(record(triangle_contact.triangle_reach, threads,
-                                  [contact.triangles, state.x, threads, gate], [self.reach], device))
+            rebuild.append(record(neighbours.owner_reach, threads,
+                                  [contact.triangles, lists.owner, state.x, threads, gate], [self.reach], device))
         rebuild += self.grid.build_stages(state.x, record, gate=gate)
         rebuild.append(record(neighbours.build_neighbour_lists, model.particle_count,
                               [contact, state.x, self.grid.table, self.reach], [lists], device))
@@ -344,33 +350,6 @@ def _run_if(flag: np.ndarray, stages: list):
                 stage()
 
     return run
-
-
-def longest_edge(points: np.ndarray, faces: np.ndarray) -> float:
-    """The longest edge [m] of the polygons ``faces`` (k, corners) over ``points`` (n, 3)."""
-    corners = points[faces]
-    return float(np.linalg.norm(corners - np.roll(corners, 1, axis=1), axis=2).max())
-
-
-def shortest_edge(points: np.ndarray, tris: np.ndarray) -> float:
-    """The shortest edge [m] of the triangles ``tris`` (k, 3) over ``points`` (n, 3)."""
-    corners = points[tris]
-    return float(np.linalg.norm(corners - np.roll(corners, 1, axis=1), axis=2).min())
-
-
-def corner_reach(points: np.ndarray, tris: np.ndarray) -> float:
-    """The largest distance [m] from a point of a triangle (k, 3) to its nearest corner, as
-    ``kernels.triangle_contact.corner_reach_sq``: circumradius if acute, half the longest edge if not."""
-    if len(tris) == 0:
-        return 0.0
-    a, b, c = (points[tris[:, k]].astype(np.float64) for k in range(3))
-    ab, bc, ca = (np.sum(e * e, axis=1) for e in (b - a, c - b, a - c))
-    longest = np.maximum(ab, np.maximum(bc, ca))
-    acute = ab + bc + ca - longest > longest
-    area16 = 2.0 * (ab * bc + bc * ca + ca * ab) - (ab * ab + bc * bc + ca * ca)
-    with np.errstate(divide="ignore", invalid="ignore"):
-        circum = np.minimum(ab * bc * ca / area16, longest / 3.0)
-    return float(np.sqrt(np.where(acute, circum, 0.25 * longest).max()))
 
 
 def triangle_bvh(model: Model, tris: np.ndarray, constructor=None, leaf_size: int = 1) -> tuple:
