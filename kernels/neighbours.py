@@ -43,6 +43,9 @@ from .triangle_contact import NearbyPass, closest_on_triangle, contacts_near, ou
 MOVED_SLACK = wp.constant(1.0e-3)
 # An empty box of displacements [m]: any displacement widens it.
 EMPTY_BOX = wp.constant(1.0e30)
+# Partial boxes the check gathers (particle i in i % BOX_SLOTS): on CUDA a substep's first threads, which
+# all find them empty, then do not queue on one address.
+BOX_SLOTS = wp.constant(64)
 
 
 @wp.struct
@@ -60,8 +63,8 @@ class NeighbourLists:
     displacement: x - x_build [m] as of this substep's check, shape [particle_count] (zero at a build).
     moved: [1], the farthest any particle has been from its build position since the build [m].
     box: [2], the lowest and highest displacement [m] (per axis) as of this substep's check (zero at a build).
-    box_next: [2], the same, gathered by the check in progress (``neighbour_spread`` moves it to box and
-        empties it: +inf, -inf).
+    box_next: [2 BOX_SLOTS], the same in partial boxes (low, high of each), gathered by the check in
+        progress (``neighbour_spread`` joins them into box and empties them: +inf, -inf).
     spread: [1], as of this substep's check, min(2 moved, |box[1] - box[0]|) [m]: no two particles'
         displacements differ by more (the rebuild fires once it is over 2 trigger).
     owned_offsets, owned: the triangles each particle owns (CSR: particle k's are
@@ -97,33 +100,35 @@ class NeighbourLists:
 
 @wp.func
 def check_particle(x: wp.array(dtype=wp.vec3), lists: NeighbourLists, i: int):
-    """Record particle i's displacement since the build; raise ``moved`` to its length and widen
-    ``box_next`` to hold it (atomics only where it lies outside the values read: most threads see the
-    box and the farthest already past theirs)."""
+    """Record particle i's displacement since the build; raise ``moved`` to its length and widen its partial
+    box to hold it (atomics only where it lies outside the values read)."""
     displacement = x[i] - lists.x_build[i]
     lists.displacement[i] = displacement
     moved_sq = wp.length_sq(displacement)
     if moved_sq > lists.moved[0] * lists.moved[0]:
         wp.atomic_max(lists.moved, 0, wp.sqrt(moved_sq))
-    low = lists.box_next[0]
+    slot = 2 * (i % BOX_SLOTS)
+    low = lists.box_next[slot]
     if displacement[0] < low[0] or displacement[1] < low[1] or displacement[2] < low[2]:
-        wp.atomic_min(lists.box_next, 0, displacement)
-    high = lists.box_next[1]
+        wp.atomic_min(lists.box_next, slot, displacement)
+    high = lists.box_next[slot + 1]
     if displacement[0] > high[0] or displacement[1] > high[1] or displacement[2] > high[2]:
-        wp.atomic_max(lists.box_next, 1, displacement)
+        wp.atomic_max(lists.box_next, slot + 1, displacement)
 
 
 @wp.func
 def close_check(lists: NeighbourLists):
-    """After every particle's check: the box the check gathered becomes ``box``, ``box_next`` is emptied
-    for the next, ``spread`` bounds every |d_i - d_j|, and the rebuild flag goes up if spread > 2 trigger
-    (it is never lowered here: the lists' pass clears it)."""
-    low = lists.box_next[0]
-    high = lists.box_next[1]
+    """After every particle's check: the partial boxes joined into ``box`` (and emptied), ``spread``, and the
+    rebuild flag raised if spread > 2 trigger (never lowered here: the lists' pass clears it)."""
+    low = wp.vec3(EMPTY_BOX)
+    high = wp.vec3(-EMPTY_BOX)
+    for slot in range(BOX_SLOTS):
+        low = wp.min(low, lists.box_next[2 * slot])
+        high = wp.max(high, lists.box_next[2 * slot + 1])
+        lists.box_next[2 * slot] = wp.vec3(EMPTY_BOX)
+        lists.box_next[2 * slot + 1] = wp.vec3(-EMPTY_BOX)
     lists.box[0] = low
     lists.box[1] = high
-    lists.box_next[0] = wp.vec3(EMPTY_BOX)
-    lists.box_next[1] = wp.vec3(-EMPTY_BOX)
     spread = wp.min(2.0 * lists.moved[0], wp.length(high - low))
     lists.spread[0] = spread
     if spread > 2.0 * lists.trigger:
@@ -137,7 +142,7 @@ def neighbour_check(
     # Scratch:
     lists: NeighbourLists,
 ):
-    """``check_particle`` for particle i (one thread each); then launch ``neighbour_spread``."""
+    """``check_particle`` for particle i (one thread each); ``neighbour_spread`` follows."""
     check_particle(x, lists, wp.tid())
 
 
@@ -319,24 +324,13 @@ def listed_contact(
     touching = float(0.0)
     if pairs > lists.pair_capacity or faces > lists.face_capacity:
         # Overflowed: search again from the build, widened by the margin, testing this substep's positions.
-        args = NearbyPass()
-        args.contact = contact
-        args.inv_mass = inv_mass
-        args.x = x
-        args.x_search = lists.x_build
-        args.v = v
-        args.dt = dt
-        args.radius = contact.thickness + lists.margin + lists.reach[0]
-        args.dx = dx
-        args.dv = dv
-        args.count = count
+        args = NearbyPass(contact=contact, inv_mass=inv_mass, x=x, x_search=lists.x_build, v=v, dt=dt,
+                          radius=contact.thickness + lists.margin + lists.reach[0], dx=dx, dv=dv, count=count)
         sum_dx, sum_dv, touching = contacts_near(table, lists.x_build[i], args.radius, i, args)
     else:
-        # A distance from i to a particle or a point of a triangle has changed since the build by at most
-        # |d_i - d| for a d in the box of displacements (see the module docstring): at most the smaller of
-        # i's own displacement plus the farthest any particle has moved, and the distance from d_i to the
-        # box's farthest corner. A slow particle's bound is near half the spread, a cloth moving as a whole
-        # keeps its bounds near zero. The slack covers float rounding.
+        # A distance from i to a particle or a point of a triangle has changed by at most |d_i - d|, d in the
+        # box (module docstring): at most |d_i| + moved, and at most the distance from d_i to the box's
+        # farthest corner (near zero for a cloth moving as a whole). The slack covers float rounding.
         moved_i = lists.displacement[i]  # xi - x_build[i]
         corner = wp.max(moved_i - lists.box[0], lists.box[1] - moved_i)
         bound = wp.min(wp.length(moved_i) + lists.moved[0], wp.length(corner)) * (1.0 + MOVED_SLACK)

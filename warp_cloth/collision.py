@@ -205,7 +205,8 @@ class ContactPasses:
         lists.moved = wp.zeros(1, dtype=float, device=device)
         lists.box = wp.zeros(2, dtype=wp.vec3, device=device)
         empty = float(neighbours.EMPTY_BOX)
-        lists.box_next = wp.array([[empty] * 3, [-empty] * 3], dtype=wp.vec3, device=device)
+        lists.box_next = wp.array([[empty] * 3, [-empty] * 3] * int(neighbours.BOX_SLOTS), dtype=wp.vec3,
+                                  device=device)
         lists.spread = wp.zeros(1, dtype=float, device=device)
         lists.owned_offsets, lists.owned = csr(owner, n, device)
         lists.owner = wp.array(owner if len(owner) else np.zeros(1, np.int32), dtype=int, device=device)
