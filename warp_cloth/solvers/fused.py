@@ -120,7 +120,9 @@ class FusedSteps:
     def _rebuild_stages(self, states: list) -> list:
         """The recorded list rebuild (reach, hash, lists) over either State's positions: {id(x): stages}."""
         if self._rebuild is None or any(id(state.x) not in self._rebuild for state in states):
-            self._rebuild = {id(state.x): self.solver.contacts.record_rebuild(state, _record) for state in states}
+            # Each launch as a direct call: ~30 us of argument packing saved per rebuild (4 launches at 30 x 30).
+            record = self.solver.contacts.record_rebuild
+            self._rebuild = {id(state.x): record(state, _direct_record) for state in states}
         return self._rebuild
 
     def advance(self, states: list, control: Control, dt: float, substeps: int) -> None:
@@ -161,6 +163,12 @@ class FusedSteps:
         """One step of ``dt`` [s] from ``state_in`` into ``state_out`` (``advance`` of one step: a stop for a
         list rebuild is resumed the same way)."""
         self.advance([state_in, state_out], control, dt, 1)
+
+
+def _direct_record(kernel, dim, inputs, outputs, device):
+    """``_record`` whose replay is a ``direct_cpu_call`` (the rebuild's launches, run from the host loop)."""
+    replay = _record(kernel, dim, inputs, outputs, device)
+    return None if replay is None else direct_cpu_call(replay)
 
 
 def check_fused(solver, fused: bool | None) -> bool:
