@@ -5,7 +5,7 @@ those, until the particles' displacements since the build could differ by more t
 Why a candidate list is complete: let d_k be particle k's displacement since the build. A point of a
 triangle moves by the barycentric mean of its corners' displacements, so no distance between a particle
 i and a particle or a point of a triangle has changed by more than |d_i - d| for some d in the convex
-hull of the d_k, and that is at most ``spread``, the smaller of two bounds on every |d_i - d_j|:
+hull of the d_k, and that is at most the spread (``moved[1]``), the smaller of two bounds on every |d_i - d_j|:
 2 max |d_k| (the triangle inequality through 0) and the diagonal of the box [low, high] that holds
 every d_k (two points of a box are no farther apart than its diagonal). A contact now (closer than h)
 was closer than h + spread at the build, and the build lists everything closer than h + margin: the
@@ -17,7 +17,7 @@ the build, and a substep tests only those within h plus particle i's own bound: 
 builds) costs one compare per candidate that cannot touch yet. The lists hold only what rest exclusion
 lets collide; what Control may change (inverse masses) is read every substep.
 
-Triangles are listed from one corner each, their owner (``owned_offsets``, ``owned``: the corner nearest
+Triangles are listed from one corner each, their owner (``OwnedTriangles``: the corner nearest
 its farthest corner in the rest shape, so a lattice's right angle). If a point q of a triangle lies within
 h + margin of particle i, its owner o lies within h + margin + R of i, R the owner reach (``owner_reach``,
 measured at the build): |x_i - x_o| <= |x_i - q| + |q - x_o|, and the point of a triangle farthest from a
@@ -61,14 +61,12 @@ class NeighbourLists:
     pair_distance, face_distance: each listed candidate's distance [m] at the build.
     x_build: positions [m] at the build, shape [particle_count] (the hash table's own copy, unsorted).
     displacement: x - x_build [m] as of this substep's check, shape [particle_count] (zero at a build).
-    moved: [1], the farthest any particle has been from its build position since the build [m].
-    box: [2], the lowest and highest displacement [m] (per axis) as of this substep's check (zero at a build).
-    box_next: [2 BOX_SLOTS], the same in partial boxes (low, high of each), gathered by the check in
-        progress (``neighbour_spread`` joins them into box and empties them: +inf, -inf).
-    spread: [1], as of this substep's check, min(2 moved, |box[1] - box[0]|) [m]: no two particles'
-        displacements differ by more (the rebuild fires once it is over 2 trigger).
-    owned_offsets, owned: the triangles each particle owns (CSR: particle k's are
-        owned[owned_offsets[k]:owned_offsets[k + 1]]); owner: each triangle's owner, shape [triangle_count].
+    moved: [2]: [0] the farthest any particle has been from its build position since the build [m];
+        [1] the spread as of this substep's check, min(2 moved[0], |box[1] - box[0]|) [m]: no two
+        particles' displacements differ by more (the rebuild fires once it is over 2 trigger).
+    box: [2 + 2 BOX_SLOTS]: [0], [1] the lowest and highest displacement [m] (per axis) as of this substep's
+        check (zero at a build); then the partial boxes (low, high) the check in progress gathers
+        (``neighbour_spread`` joins them into box[0:2] and empties them: +inf, -inf).
     reach: [1], the triangles' owner reach [m] at the build (owner_reach).
     rebuild: [1], nonzero: rebuild at the next pass.
     builds: [1], how many builds have run (a diagnostic: builds per substep is what the skin saves).
@@ -88,11 +86,6 @@ class NeighbourLists:
     displacement: wp.array(dtype=wp.vec3)
     moved: wp.array(dtype=float)
     box: wp.array(dtype=wp.vec3)
-    box_next: wp.array(dtype=wp.vec3)
-    spread: wp.array(dtype=float)
-    owned_offsets: wp.array(dtype=int)
-    owned: wp.array(dtype=int)
-    owner: wp.array(dtype=int)
     reach: wp.array(dtype=float)
     rebuild: wp.array(dtype=int)
     builds: wp.array(dtype=int)
@@ -107,30 +100,30 @@ def check_particle(x: wp.array(dtype=wp.vec3), lists: NeighbourLists, i: int):
     moved_sq = wp.length_sq(displacement)
     if moved_sq > lists.moved[0] * lists.moved[0]:
         wp.atomic_max(lists.moved, 0, wp.sqrt(moved_sq))
-    slot = 2 * (i % BOX_SLOTS)
-    low = lists.box_next[slot]
+    slot = 2 + 2 * (i % BOX_SLOTS)
+    low = lists.box[slot]
     if displacement[0] < low[0] or displacement[1] < low[1] or displacement[2] < low[2]:
-        wp.atomic_min(lists.box_next, slot, displacement)
-    high = lists.box_next[slot + 1]
+        wp.atomic_min(lists.box, slot, displacement)
+    high = lists.box[slot + 1]
     if displacement[0] > high[0] or displacement[1] > high[1] or displacement[2] > high[2]:
-        wp.atomic_max(lists.box_next, slot + 1, displacement)
+        wp.atomic_max(lists.box, slot + 1, displacement)
 
 
 @wp.func
 def close_check(lists: NeighbourLists):
-    """After every particle's check: the partial boxes joined into ``box`` (and emptied), ``spread``, and the
+    """After every particle's check: the partial boxes joined into ``box`` (and emptied), the spread, and the
     rebuild flag raised if spread > 2 trigger (never lowered here: the lists' pass clears it)."""
     low = wp.vec3(EMPTY_BOX)
     high = wp.vec3(-EMPTY_BOX)
-    for slot in range(BOX_SLOTS):
-        low = wp.min(low, lists.box_next[2 * slot])
-        high = wp.max(high, lists.box_next[2 * slot + 1])
-        lists.box_next[2 * slot] = wp.vec3(EMPTY_BOX)
-        lists.box_next[2 * slot + 1] = wp.vec3(-EMPTY_BOX)
+    for slot in range(2, 2 + 2 * BOX_SLOTS, 2):
+        low = wp.min(low, lists.box[slot])
+        high = wp.max(high, lists.box[slot + 1])
+        lists.box[slot] = wp.vec3(EMPTY_BOX)
+        lists.box[slot + 1] = wp.vec3(-EMPTY_BOX)
     lists.box[0] = low
     lists.box[1] = high
     spread = wp.min(2.0 * lists.moved[0], wp.length(high - low))
-    lists.spread[0] = spread
+    lists.moved[1] = spread
     if spread > 2.0 * lists.trigger:
         lists.rebuild[0] = 1
 
@@ -183,12 +176,22 @@ def owner_reach(
 
 
 @wp.struct
+class OwnedTriangles:
+    """The triangles each particle owns (CSR: particle k's are triangles[offsets[k]:offsets[k + 1]]),
+    each triangle once; only the lists' build reads them."""
+
+    offsets: wp.array(dtype=int)
+    triangles: wp.array(dtype=int)
+
+
+@wp.struct
 class ListPass:
     """What one list build reads and writes, for ``neighbour_loop``'s visit."""
 
     contact: SelfContact
     x: wp.array(dtype=wp.vec3)
     radius: float  # thickness + margin + owner reach: every candidate triangle has its owner this close
+    owned: OwnedTriangles
     lists: NeighbourLists
 
 
@@ -213,8 +216,8 @@ def list_candidates(args: ListPass, i: int, j: int):
             lists.pairs[i * lists.pair_capacity + k] = j
             lists.pair_distance[i * lists.pair_capacity + k] = wp.sqrt(pair_sq)
         lists.pair_count[i] = k + 1
-    for c in range(lists.owned_offsets[j], lists.owned_offsets[j + 1]):
-        face = lists.owned[c]
+    for c in range(args.owned.offsets[j], args.owned.offsets[j + 1]):
+        face = args.owned.triangles[c]
         tri = contact.triangles[face]
         if tri[0] != i and tri[1] != i and tri[2] != i:
             xa = args.x[tri[0]]
@@ -263,6 +266,7 @@ def sort_by_index(ids: wp.array(dtype=int), distance: wp.array(dtype=float), sta
 def build_neighbour_lists(
     # Model:
     contact: SelfContact,
+    owned: OwnedTriangles,
     # State in:
     x: wp.array(dtype=wp.vec3),  # the positions the table was just built over
     # In:
@@ -279,9 +283,9 @@ def build_neighbour_lists(
         lists.reach[0] = reach[0]
         lists.builds[0] = lists.builds[0] + 1
         lists.moved[0] = 0.0  # every particle is at its build position
+        lists.moved[1] = 0.0
         lists.box[0] = wp.vec3(0.0)
         lists.box[1] = wp.vec3(0.0)
-        lists.spread[0] = 0.0
     lists.x_build[i] = x[i]
     lists.displacement[i] = wp.vec3(0.0)
     lists.pair_count[i] = 0
@@ -290,6 +294,7 @@ def build_neighbour_lists(
     args.contact = contact
     args.x = x
     args.radius = contact.thickness + lists.margin + reach[0]
+    args.owned = owned
     args.lists = lists
     candidates_near(table, x[i], args.radius, i, args)
     if lists.pair_count[i] <= lists.pair_capacity and lists.face_count[i] <= lists.face_capacity:

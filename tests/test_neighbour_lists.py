@@ -182,13 +182,13 @@ def test_the_rebuild_fires_when_the_displacements_spread_past_twice_the_trigger(
         assert lists.rebuild.numpy()[0] == 0  # cleared by the pass
         if rebuilds:
             np.testing.assert_array_equal(lists.x_build.numpy(), moved.astype(np.float32))
-            assert lists.moved.numpy()[0] == 0.0 and lists.spread.numpy()[0] == 0.0
-            np.testing.assert_array_equal(lists.box.numpy(), 0.0)
+            np.testing.assert_array_equal(lists.moved.numpy(), 0.0)  # the farthest and the spread
+            np.testing.assert_array_equal(lists.box.numpy()[:2], 0.0)
         else:
             np.testing.assert_array_equal(lists.x_build.numpy(), built)
             displacement = moved.astype(np.float32) - built
-            assert lists.spread.numpy()[0] == pytest.approx(alone * lists.trigger, rel=1e-3, abs=1e-6), step
-            np.testing.assert_allclose(lists.box.numpy(), [displacement.min(axis=0), displacement.max(axis=0)],
+            assert lists.moved.numpy()[1] == pytest.approx(alone * lists.trigger, rel=1e-3, abs=1e-6), step
+            np.testing.assert_allclose(lists.box.numpy()[:2], [displacement.min(axis=0), displacement.max(axis=0)],
                                        atol=1e-7)
 
 

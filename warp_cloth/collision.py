@@ -202,14 +202,14 @@ class ContactPasses:
         lists.face_count = wp.zeros(n, dtype=int, device=device)
         lists.pair_distance = wp.zeros(n * pair_capacity, dtype=float, device=device)
         lists.face_distance = wp.zeros(max(n * lists.face_capacity, 1), dtype=float, device=device)
-        lists.moved = wp.zeros(1, dtype=float, device=device)
-        lists.box = wp.zeros(2, dtype=wp.vec3, device=device)
+        lists.moved = wp.zeros(2, dtype=float, device=device)
         empty = float(neighbours.EMPTY_BOX)
-        lists.box_next = wp.array([[empty] * 3, [-empty] * 3] * int(neighbours.BOX_SLOTS), dtype=wp.vec3,
-                                  device=device)
-        lists.spread = wp.zeros(1, dtype=float, device=device)
-        lists.owned_offsets, lists.owned = csr(owner, n, device)
-        lists.owner = wp.array(owner if len(owner) else np.zeros(1, np.int32), dtype=int, device=device)
+        partial = [[empty] * 3, [-empty] * 3] * int(neighbours.BOX_SLOTS)  # empty boxes
+        lists.box = wp.array([[0.0] * 3] * 2 + partial, dtype=wp.vec3, device=device)
+        # Outside the lists' struct, which every substep's passes take: only the build reads these.
+        self.owned = neighbours.OwnedTriangles()
+        self.owned.offsets, self.owned.triangles = csr(owner, n, device)
+        self.owner = wp.array(owner if len(owner) else np.zeros(1, np.int32), dtype=int, device=device)
         lists.x_build = wp.full(n, wp.vec3(1.0e18), dtype=wp.vec3, device=device)  # far: the first pass builds
         lists.displacement = wp.zeros(n, dtype=wp.vec3, device=device)
         lists.reach = wp.zeros(1, dtype=float, device=device)
@@ -282,10 +282,10 @@ class ContactPasses:
             threads = min(len(contact.triangles), triangle_contact.REACH_THREADS if device.is_cuda else 1)
             rebuild.append(record(triangle_contact.zero_reach, 1, [gate], [self.reach], device))
             rebuild.append(record(neighbours.owner_reach, threads,
-                                  [contact.triangles, lists.owner, state.x, threads, gate], [self.reach], device))
+                                  [contact.triangles, self.owner, state.x, threads, gate], [self.reach], device))
         rebuild += self.grid.build_stages(state.x, record, gate=gate)
         rebuild.append(record(neighbours.build_neighbour_lists, model.particle_count,
-                              [contact, state.x, self.grid.table, self.reach], [lists], device))
+                              [contact, self.owned, state.x, self.grid.table, self.reach], [lists], device))
         if device.is_cpu and HOST_GATED_REBUILD:
             return [_named("neighbour_rebuild", _run_if(gate.numpy(), rebuild))]
         return rebuild
