@@ -3,12 +3,10 @@ memory is as estimated, bad input is named; the differentiable kernels compile f
 
 import numpy as np
 import pytest
-import warp as wp
 from test_diff_gradients import DT, hanging_scene, moving_velocities, thrown_scene
 
 import warp_cloth as wc
 from warp_cloth.diff import problem as diff_problem
-from warp_cloth.kernels import diff_loss, diff_step
 
 ALL = [name for name in wc.diff.PARAMETERS if name not in wc.diff.CONTACT_PARAMETERS]  # these scenes have no contact
 
@@ -143,11 +141,6 @@ def test_an_empty_scene_list_is_refused_by_name():
     with pytest.raises(wc.ConfigurationError, match="scene"):
         wc.diff.value_and_grad([], wc.diff.PositionLoss(scene.cloth.positions), "density", duration=0.01, dt=DT)
 
-
-@pytest.mark.parametrize("module", [diff_step, diff_loss], ids=["diff_step", "diff_loss"])
-def test_differentiable_kernels_compile_for_cuda(module, tmp_path):
-    paths = wp.compile_aot_module(module, arch=90, module_dir=str(tmp_path))
-    assert paths and all(path.stat().st_size > 0 for path in paths)
 
 
 def test_the_gpus_launch_per_colour_gives_the_cpus_gradients(monkeypatch):

@@ -168,11 +168,11 @@ def test_lattice_tiles_on_cuda_matches_the_lattice_kernel(device):
 
 
 @pytest.mark.parametrize("build", ["fast_math_springs", "limiter_halo_13"])
-def test_other_tile_builds_compile_for_cuda(build, tmp_path):
+def test_other_tile_builds_compile_for_cuda(build):
     # A 512 x 512 lattice gets 13 colours (a halo of 13); fast math is the Simulator's fast_math option.
     from warp_cloth.kernels import tile_strain_limit
 
     kernel = tile_springs.tile_kernel(16, 32, fast_math=True) if build == "fast_math_springs" \
         else tile_strain_limit.sweep_kernel(32, 32, 13)
-    paths = wp.compile_aot_module(kernel.module, arch=90, module_dir=str(tmp_path))
+    paths = wp.compile_aot_module(kernel.module, arch=90)  # into the kernel cache: rebuilt when changed
     assert paths and all(path.stat().st_size > 0 for path in paths)

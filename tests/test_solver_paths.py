@@ -136,12 +136,12 @@ def test_cuda_runs_a_robot_task_like_the_cpu():
 
 @pytest.mark.parametrize("springs", ["LatticeSprings", "CsrSprings"])
 @pytest.mark.parametrize(("fast_math", "grid_stride"), [(False, True), (True, True), (False, False), (True, False)])
-def test_every_euler_build_compiles_for_cuda(springs, fast_math, grid_stride, tmp_path):
+def test_every_euler_build_compiles_for_cuda(springs, fast_math, grid_stride):
     # No GPU here: NVRTC still compiles each build (fast math, no grid-stride loop) for sm_90.
     from warp_cloth.kernels import forces, integrate, launch
 
     kernel = launch.variant(integrate.integrate_euler_parallel, {"springs": getattr(forces, springs)},
                             fast_math=fast_math, grid_stride=grid_stride)
     assert isinstance(kernel, wp.Kernel)
-    paths = wp.compile_aot_module(kernel.module, arch=90, module_dir=str(tmp_path))
+    paths = wp.compile_aot_module(kernel.module, arch=90)  # into the kernel cache: rebuilt when changed
     assert paths and all(path.stat().st_size > 0 for path in paths)
