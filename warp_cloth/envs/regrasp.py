@@ -25,13 +25,18 @@ is laid along the floor (as ClothDrop's LayDown), then let go.
 from __future__ import annotations
 
 import contextlib
+import math
 from typing import ClassVar
 
 import numpy as np
 
+from .actions import PICKER_FRAMES
 from .garments import spacing_of
+from .vector import FRAME_TIME
 
-__all__ = ["KeyPointRegrasp", "LiftAndLay", "LowestPoint"]
+GRAVITY = 9.81  # [m s^-2] the environments' scenes keep the Scene's default gravity
+
+__all__ = ["HeldCount", "KeyPointRegrasp", "LiftAndLay", "LowestPoint"]
 
 
 class _Scripted:
@@ -295,7 +300,64 @@ class LiftAndLay(_Scripted):
     """
 
     SPREAD = 0.95
-    SCHEDULE: ClassVar[dict] = {"towel": (4, 0, 6, 2), "shirt": (4, 0, 6, 2), "pants": (4, 8, 6, 2)}
+    SCHEDULE: ClassVar[dict] = {"towel": (4, 0, 6, 2), "shirt": (4, 0, 6, 2), "pants": (4, 16, 6, 2)}
+    SETTLED, FACING = 0.3, 30.0
+    PAIRS = ((0, 2), (1, 3))  # the key points' mirror pairs (warp_cloth.envs.garments): left, right
+
+    def __init__(self, env):
+        super().__init__(env)
+        self.previous = self.seen = None
+        self.angle = self.previous_angle = np.full(env.num_envs, 180.0)
+        self.holds = np.full(env.num_envs, -1)
+        self.lengths = np.zeros(env.num_envs, dtype=np.int64)
+
+    def __call__(self) -> np.ndarray:
+        env = self.env
+        x = env.sim.positions().astype(np.float64).reshape(env.num_envs, -1, 3)
+        self.seen = x[:, env.observer.keypoint_indices] - env.pickers.position.mean(axis=1, keepdims=True)
+        self.angle = np.array([self.facing(w) for w in range(env.num_envs)])
+        for w in np.flatnonzero(env.elapsed == 0):
+            self.holds[w], self.lengths[w] = -1, 0
+        actions = super().__call__()
+        self.previous, self.previous_angle = self.seen, self.angle
+        return actions
+
+    def _pairs(self, w) -> tuple:
+        """(held pair, free pair) of key point indices, or (None, None) if the grasps are not a mirror pair."""
+        held = {int(h) for h in self.env.episodes[w]["hold"]}
+        indices = [int(i) for i in self.env.observer.keypoint_indices]
+        for pair, other in (self.PAIRS, self.PAIRS[::-1]):
+            if len(indices) > max(pair + other) and {indices[pair[0]], indices[pair[1]]} == held:
+                return pair, other
+        return None, None
+
+    def facing(self, w) -> float:
+        """The angle [degrees] seen from above between world ``w``'s free mirror pair (left to right: a towel's top
+        corners, a shirt's shoulders, the waist corners of pants) and its held pair: 0 when the hanging garment
+        faces the sweep, 180 when it has turned about the vertical half round; 0 when the grasps are no pair."""
+        held, free = self._pairs(w)
+        if held is None:
+            return 0.0
+        a = self.seen[w, held[1], :2] - self.seen[w, held[0], :2]
+        b = self.seen[w, free[1], :2] - self.seen[w, free[0], :2]
+        cosine = a @ b / max(np.linalg.norm(a) * np.linalg.norm(b), 1e-12)
+        return float(np.degrees(np.arccos(np.clip(cosine, -1.0, 1.0))))
+
+    def swing(self, w) -> float:
+        """How far [m] world ``w``'s key points moved over the last step, relative to the grasps' middle."""
+        return float(np.linalg.norm(self.seen[w] - self.previous[w], axis=1).max())
+
+    @staticmethod
+    def period_steps(length) -> int:
+        """Steps (actions of PICKER_FRAMES frames) in one swing of a garment ``length`` [m] long hanging from its
+        grasps: a pendulum of half its length, 2 pi sqrt(length / 2 g)."""
+        return math.ceil(2.0 * math.pi * math.sqrt(0.5 * length / GRAVITY) / (PICKER_FRAMES * FRAME_TIME))
+
+    def settled(self, w, length) -> bool:
+        """Whether world ``w``'s hanging garment faces the sweep (``FACING``, this step and the last) and swings less
+        than ``SETTLED`` x its ``length`` [m] a step."""
+        return bool(self.swing(w) <= self.SETTLED * length and self.angle[w] <= self.FACING
+                    and self.previous_angle[w] <= self.FACING)
 
     def script(self, w):
         env, task = self.env, self.env.task
@@ -315,11 +377,32 @@ class LiftAndLay(_Scripted):
         lift, hold, sweep, release = self.SCHEDULE[task.garment]
         for k in range(lift):
             yield _action(start + (high - start) * (k + 1) / lift, picks)
-        for _ in range(hold):  # let a hanging garment that turns and swings come to hang still
+        least = self.period_steps(length) if hold else 0
+        for k in range(hold):  # a swing period, then until it faces the sweep and swings little (at most ``hold``)
+            if k >= least and self.settled(w, length):
+                break
             yield _action(high, picks)
+        self.holds[w] = env.elapsed[w] - lift
+        self.lengths[w] = env.elapsed[w] + sweep + release
         low = high.copy()
         low[:, 1], low[:, 2] = -0.5 * length, floor
         for k in range(sweep):
             yield _action(high + (low - high) * (k + 1) / sweep, picks)
         for _ in range(release):
             yield _action(low, np.zeros(2))
+
+
+class HeldCount(LiftAndLay):
+    """LiftAndLay as round 6 had it, to compare with: pants held at the top a fixed 8 steps (20 in all), a towel or
+    shirt swept at once; no settling test."""
+
+    SCHEDULE: ClassVar[dict] = {"towel": (4, 0, 6, 2), "shirt": (4, 0, 6, 2), "pants": (4, 8, 6, 2)}
+
+    @staticmethod
+    def period_steps(length) -> int:
+        """Steps (actions of PICKER_FRAMES frames) in one swing of a garment ``length`` [m] long hanging from its
+        grasps: a pendulum of half its length, 2 pi sqrt(length / 2 g)."""
+        return math.ceil(2.0 * math.pi * math.sqrt(0.5 * length / GRAVITY) / (PICKER_FRAMES * FRAME_TIME))
+
+    def settled(self, w, length) -> bool:
+        return False

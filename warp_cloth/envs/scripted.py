@@ -261,34 +261,49 @@ def steps_of(name: str, garment: str = "towel") -> int:
 
 
 def evaluate(name: str, episodes: int = 8, *, num_envs: int = 4, steps: int | None = None, seed: int = 0,
-             device=None, **task_options) -> dict:
-    """Run ``name``'s scripted policy for ``episodes`` seeded episodes (batches of ``num_envs`` worlds, batch b
-    reset with seed ``seed + b``), ``steps`` actions each (default: the policy's own length, ``steps_of``).
+             device=None, policy=None, **task_options) -> dict:
+    """Run ``name``'s scripted policy (or ``policy``, a class of this module's kind) for ``episodes`` seeded episodes
+    (batches of ``num_envs`` worlds, batch b reset with seed ``seed + b``), ``steps`` actions at most each (default:
+    the policy's own longest, ``steps_of``).
 
-    Returns ``{"episodes", "successes", "success_rate", "normalized_performance"}`` (the mean of the last
-    step's), judged at each episode's last step.
+    A policy that says how long each world's episode is (``lengths``, LiftAndLay's: its hold ends when the garment
+    hangs still) is judged at each world's own last action, and a batch stops once every world is done; others are
+    judged at the last step. Returns ``{"episodes", "successes", "success_rate", "normalized_performance", "steps"}``
+    (the mean of the judged steps' normalized performance; ``steps``, every episode's length).
     """
     from . import make
 
     episodes = check_int("episodes", episodes, low=1)
     num_envs = check_int("num_envs", num_envs, low=1)
-    policy_class = POLICIES[name]
+    policy_class = POLICIES[name] if policy is None else policy
+    if not callable(policy_class) or not hasattr(policy_class, "action"):
+        raise ConfigurationError(f"policy must be a scripted policy class (with an action mode), got {policy!r}")
     steps = steps or steps_of(name, task_options.get("garment", "towel"))
     steps = check_int("steps", steps, low=1)
     env = make(name, num_envs, device=device, action=policy_class.action, max_episode_steps=steps, **task_options)
-    policy = policy_class(env)
-    successes, performance, done = 0, [], 0
+    agent = policy_class(env)
+    successes, performance, lengths, done = 0, [], [], 0
     batch = 0
     while done < episodes:
         env.reset(seed=seed + batch)
-        infos = {}
-        for _ in range(steps):
-            _, _, _, _, infos = env.step(policy())
+        judged = {"success": [], "normalized_performance": []}
+        for step in range(steps):
+            _, _, _, _, infos = env.step(agent())
+            for key, values in judged.items():
+                values.append(infos[key].copy())
+            own = getattr(agent, "lengths", None)
+            if own is not None and (own > 0).all() and step + 1 >= own.max():
+                break
+        own = getattr(agent, "lengths", None)
+        last = len(judged["success"])
+        ends = np.full(num_envs, last) if own is None else np.where(own > 0, np.minimum(own, last), last)
         take = min(num_envs, episodes - done)
-        successes += int(np.count_nonzero(infos["success"][:take]))
-        performance.extend(infos["normalized_performance"][:take].tolist())
+        worlds = np.arange(take)
+        successes += int(np.count_nonzero(np.array(judged["success"])[ends[:take] - 1, worlds]))
+        performance.extend(np.array(judged["normalized_performance"])[ends[:take] - 1, worlds].tolist())
+        lengths.extend(ends[:take].tolist())
         done += take
         batch += 1
     env.close()
     return {"episodes": episodes, "successes": successes, "success_rate": successes / episodes,
-            "normalized_performance": float(np.mean(performance))}
+            "normalized_performance": float(np.mean(performance)), "steps": lengths}
