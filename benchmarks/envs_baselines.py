@@ -18,7 +18,7 @@ processes: ``--seed 5 --episodes 50`` runs batches 5-9 of ``--seed 0 --episodes 
 ``--conditions`` runs each row also with the garment's material and size at the ends of the ranges the
 environments randomise (``CONDITIONS``: "light", silk at 0.8 x the size and 0.5 x the stiffness; "heavy",
 denim at 1.2 x and 2 x); ``--policies default HeldCount`` runs Spread also with round 6's fixed hold
-(regrasp.HeldCount) on the same episodes. Each row reports its episodes' lengths (``steps_mean``,
+(scripted.HeldCount) on the same episodes. Each row reports its episodes' lengths (``steps_mean``,
 ``steps_max``): a Spread episode ends when LiftAndLay lets go, which its hold decides.
 
     python benchmarks/envs_baselines.py --tasks Spread --garments pants --conditions default light heavy \
@@ -37,7 +37,7 @@ import time
 import warp as wp
 
 from warp_cloth._atomic import write_text
-from warp_cloth.envs import regrasp, scripted
+from warp_cloth.envs import scripted
 from warp_cloth.envs.tasks import TASKS
 
 GARMENTS = {"ClothFlatten": ("towel", "shirt", "pants"), "ClothFold": ("towel", "shirt", "pants"),
@@ -49,7 +49,7 @@ CONDITIONS = {"default": {},
               "heavy": {"material": "denim", "size_range": (1.2, 1.2), "stiffness_range": (2.0, 2.0)}}
 """Task options per condition: the default cotton garment, and the ends of the size and stiffness ranges the tests
 randomise over (size 0.8-1.2, stiffness 0.5-2) with the lightest and the heaviest material preset."""
-POLICIES = {"HeldCount": regrasp.HeldCount}
+POLICIES = {"HeldCount": scripted.HeldCount}
 """Policies other than a task's own (``--policies``): Spread's fixed hold of round 6."""
 
 

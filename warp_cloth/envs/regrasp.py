@@ -19,7 +19,8 @@ swing onto the new grasp; then the spread.
 
 ``LiftAndLay`` (Spread, picker actions): the held points are lifted to 1.1 x the garment's length
 and drawn apart to ``SPREAD`` x their flat distance, then swept down and back so the hanging garment
-is laid along the floor (as ClothDrop's LayDown), then let go.
+is laid along the floor (as ClothDrop's LayDown), then let go; pants are held at the top until the key points show
+them hanging still and facing the sweep.
 """
 
 from __future__ import annotations
@@ -36,7 +37,7 @@ from .vector import FRAME_TIME
 
 GRAVITY = 9.81  # [m s^-2] the environments' scenes keep the Scene's default gravity
 
-__all__ = ["HeldCount", "KeyPointRegrasp", "LiftAndLay", "LowestPoint"]
+__all__ = ["KeyPointRegrasp", "LiftAndLay", "LowestPoint"]
 
 
 class _Scripted:
@@ -285,18 +286,16 @@ class _Hands:
 class LiftAndLay(_Scripted):
     """Spread's baseline: lift the held points, draw them apart, sweep down and back to lay the garment out.
 
-    Steps per garment (``SCHEDULE[garment]``: lift, hold, sweep, release). Pants held by their legs hang
-    from one point of each leg, so the body below the crotch turns freely about the vertical and sways:
-    the waist's angle to the grasp line (seed 0, 10 worlds, held at the top) averages 29 degrees when the
-    lift stops, 49 over the next 3 steps and 26 six to nine steps later. Swept down at once, the body lands
-    edge-on or half turned: in 36 of the 47 failures of 100 seeded episodes the waist was laid more than 30
-    degrees off the legs (its corners a median 0.07 m apart across the laid garment, 0.30 m flat). So pants
-    are held at the top for 8 steps (1.3 s) before the sweep, in 20 steps (``scripted.GARMENT_STEPS``).
-    Schedules measured (10-world batches, seeds 0-4 / 5-9, of 50 each): swept at once (12 steps) 30 / 23;
-    held 3, swept in 4, released in 1 (12 steps) 43 / 30; held 8 (20 steps) 46 / 47; held 6, swept in 5,
-    released in 1 (16 steps) 7 of seeds 5-9: what counts is how the body swings when the sweep starts,
-    not only how long it hung. A towel or shirt hangs flat from two points of one panel and keeps its
-    12 steps.
+    ``SCHEDULE[garment]``: lift, hold (at most), sweep, release steps. Pants held by their legs hang from one point
+    of each leg, so the body below the crotch turns about the vertical and swings, set going by the lift; swept
+    down while turned it lands edge-on or half turned (round 6: 36 of 47 failures had the waist laid more than 30
+    degrees off the legs). So pants are held at the top for one swing period (``period_steps``: a pendulum of half
+    the garment's length, 8 steps for the default 0.71 m pants), then until they are seen settled (``settled``):
+    the waist corners (the free mirror pair of key points) within ``FACING`` degrees of the grasp line seen from
+    above on this step and the last, and no key point moved more than ``SETTLED`` x the length in the last step,
+    relative to the grasps; at most 16 steps. Each world decides on its own observations, in its own phase.
+    Round 6 held pants a fixed 8 steps (``scripted.HeldCount``), tuned to the default pants: 6 steps gave 7 of 50.
+    A towel or shirt hangs flat from two points of one panel and is swept at once (12 steps).
     """
 
     SPREAD = 0.95
@@ -391,18 +390,3 @@ class LiftAndLay(_Scripted):
         for _ in range(release):
             yield _action(low, np.zeros(2))
 
-
-class HeldCount(LiftAndLay):
-    """LiftAndLay as round 6 had it, to compare with: pants held at the top a fixed 8 steps (20 in all), a towel or
-    shirt swept at once; no settling test."""
-
-    SCHEDULE: ClassVar[dict] = {"towel": (4, 0, 6, 2), "shirt": (4, 0, 6, 2), "pants": (4, 8, 6, 2)}
-
-    @staticmethod
-    def period_steps(length) -> int:
-        """Steps (actions of PICKER_FRAMES frames) in one swing of a garment ``length`` [m] long hanging from its
-        grasps: a pendulum of half its length, 2 pi sqrt(length / 2 g)."""
-        return math.ceil(2.0 * math.pi * math.sqrt(0.5 * length / GRAVITY) / (PICKER_FRAMES * FRAME_TIME))
-
-    def settled(self, w, length) -> bool:
-        return False

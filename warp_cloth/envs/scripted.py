@@ -16,7 +16,8 @@ baseline may) and act through the environment's own action space:
 - Unfold, ``KeyPointRegrasp`` (picker, warp_cloth.envs.regrasp): lowest-point regrasps, then a shirt's
   shoulders or the waist corners of pants regrasped at their key points; ``LowestPoint`` alone is
   the towel's classic baseline.
-- Spread, ``LiftAndLay`` (picker, warp_cloth.envs.regrasp).
+- Spread, ``LiftAndLay`` (picker, warp_cloth.envs.regrasp): pants held at the top until seen settled;
+  ``HeldCount`` is round 6's fixed count, kept to compare with.
 """
 
 from __future__ import annotations
@@ -31,7 +32,8 @@ from ..tasks import coverage
 from .actions import _highest_under
 from .regrasp import KeyPointRegrasp, LiftAndLay, LowestPoint, _action, _Scripted
 
-__all__ = ["GARMENT_STEPS", "POLICIES", "STEPS", "ArcFold", "CornerPulls", "HalfFold", "KeyPointRegrasp", "LayDown",
+__all__ = ["GARMENT_STEPS", "POLICIES", "STEPS", "ArcFold", "CornerPulls", "HalfFold", "HeldCount", "KeyPointRegrasp",
+           "LayDown",
            "Lift", "LiftAndLay", "LowestPoint", "evaluate", "steps_of"]
 
 
@@ -241,6 +243,16 @@ class Lift(_Stateless):
         return actions
 
 
+class HeldCount(LiftAndLay):
+    """Spread's LiftAndLay as round 6 had it, to compare with: pants held at the top a fixed 8 steps (20 in all), a
+    towel or shirt swept at once; nothing observed."""
+
+    SCHEDULE: ClassVar[dict] = {"towel": (4, 0, 6, 2), "shirt": (4, 0, 6, 2), "pants": (4, 8, 6, 2)}
+
+    def settled(self, w, length) -> bool:
+        return False
+
+
 POLICIES = {"ClothFlatten": CornerPulls, "ClothFold": ArcFold, "ClothDrop": LayDown, "Hang": Lift,
             "Unfold": KeyPointRegrasp, "Spread": LiftAndLay}
 """The scripted policy of each task."""
@@ -248,7 +260,7 @@ STEPS = {"ClothFlatten": 10, "ClothFold": 17, "ClothDrop": 9, "Hang": 6, "Unfold
 """How many actions ``evaluate`` gives each task's policy by default (``steps_of``: a garment's own)."""
 GARMENT_STEPS = {("Spread", garment): sum(schedule) for garment, schedule in LiftAndLay.SCHEDULE.items()}
 """(task, garment) pairs whose policy's length depends on the garment: LiftAndLay's schedule (it holds pants at the
-top for 8 steps, 20 in all; 12 for a towel or shirt)."""
+top until they hang still, at most 16 steps: 28 in all, at most; 12 for a towel or shirt)."""
 
 
 def steps_of(name: str, garment: str = "towel") -> int:
