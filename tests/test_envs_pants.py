@@ -119,12 +119,12 @@ def test_the_adaptive_hold_sweeps_each_world_after_a_swing_period_once_its_waist
     env = HandMadeEnv()
     policy = regrasp.LiftAndLay(env)
     lift, cap, sweep, release = policy.SCHEDULE["pants"]
-    least = policy.period_steps(0.7)  # a swing period of a 0.7 m garment: 2 pi sqrt(0.35 / 9.81) = 1.19 s, 8 steps
-    assert least == 8 < cap
+    least = policy.period_steps(0.7)  # a swing period of a 0.7 m garment: 2 pi sqrt(0.7 / 9.81) = 1.68 s, 11 steps
+    assert least == 11 < cap
     limit = policy.SETTLED * 0.7  # [m] a step
     env.swing[0] = 0.6 * limit  # world 0 swings 1.2 x limit a step; world 1 hangs still, facing; world 2 turned 40
     env.turn[2] = 40.0
-    calm, restart = lift + least + 2, 2  # world 0 calms from step lift + 10; world 1 starts again at step 2
+    calm, restart = lift + least + 2, 2  # world 0 calms from step lift + 13; world 1 starts again at step 2
     heights, steps = [], 2 + lift + cap + sweep + release
     for step in range(steps):
         if step == restart:
@@ -148,9 +148,10 @@ def test_the_adaptive_hold_sweeps_each_world_after_a_swing_period_once_its_waist
 
 
 HEAVY_PANTS = {**COARSE_PANTS, "material": "denim", "size_range": (1.2, 1.2), "stiffness_range": (2.0, 2.0)}
-HEAVY_SEED = 12
-"""A 1-world coarse-pants Spread seed (``reset(seed=[12])``) at the heavy end of the randomised ranges (denim, 1.2 x
-the size, 2 x the stiffness) that round 6's fixed 8-step hold ended at coverage 0.76 (0.79 eight steps later)."""
+HEAVY_SEED = 0
+"""A 1-world coarse-pants Spread seed (``reset(seed=[0])``) at the heavy end of the randomised ranges (denim, 1.2 x
+the size, 2 x the stiffness) that round 6's fixed 8-step hold ended at coverage 0.73 (the adaptive hold: 13 steps,
+1.05)."""
 
 
 @pytest.mark.parametrize(("policy", "lays_flat"), [(regrasp.LiftAndLay, True), (scripted.HeldCount, False)])

@@ -289,8 +289,8 @@ class LiftAndLay(_Scripted):
     ``SCHEDULE[garment]``: lift, hold (at most), sweep, release steps. Pants held by their legs hang from one point
     of each leg, so the body below the crotch turns about the vertical and swings, set going by the lift; swept
     down while turned it lands edge-on or half turned (round 6: 36 of 47 failures had the waist laid more than 30
-    degrees off the legs). So pants are held at the top for one swing period (``period_steps``: a pendulum of half
-    the garment's length, 8 steps for the default 0.71 m pants), then until they are seen settled (``settled``):
+    degrees off the legs). So pants are held at the top for one swing period (``period_steps``: a pendulum as long
+    as the garment, 11 steps for the default 0.71 m pants), then until they are seen settled (``settled``):
     the waist corners (the free mirror pair of key points) within ``FACING`` degrees of the grasp line seen from
     above on this step and the last, and no key point moved more than ``SETTLED`` x the length in the last step,
     relative to the grasps; at most 16 steps. Each world decides on its own observations, in its own phase.
@@ -348,9 +348,10 @@ class LiftAndLay(_Scripted):
 
     @staticmethod
     def period_steps(length) -> int:
-        """Steps (actions of PICKER_FRAMES frames) in one swing of a garment ``length`` [m] long hanging from its
-        grasps: a pendulum of half its length, 2 pi sqrt(length / 2 g)."""
-        return math.ceil(2.0 * math.pi * math.sqrt(0.5 * length / GRAVITY) / (PICKER_FRAMES * FRAME_TIME))
+        """Steps (actions of PICKER_FRAMES frames) in one period of a pendulum as long as the garment, ``length`` [m]:
+        2 pi sqrt(length / g) (11 steps for the default 0.71 m pants; half the length, 8 steps, was tried: 89 of 100
+        light pants against 95)."""
+        return math.ceil(2.0 * math.pi * math.sqrt(length / GRAVITY) / (PICKER_FRAMES * FRAME_TIME))
 
     def settled(self, w, length) -> bool:
         """Whether world ``w``'s hanging garment faces the sweep (``FACING``, this step and the last) and swings less
