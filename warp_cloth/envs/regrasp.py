@@ -19,17 +19,23 @@ swing onto the new grasp; then the spread.
 
 ``LiftAndLay`` (Spread, picker actions): the held points are lifted to 1.1 x the garment's length
 and drawn apart to ``SPREAD`` x their flat distance, then swept down and back so the hanging garment
-is laid along the floor (as ClothDrop's LayDown), then let go.
+is laid along the floor (as ClothDrop's LayDown), then let go; pants are held at the top until the key points show
+them hanging still and facing the sweep.
 """
 
 from __future__ import annotations
 
 import contextlib
+import math
 from typing import ClassVar
 
 import numpy as np
 
+from .actions import PICKER_FRAMES
 from .garments import spacing_of
+from .vector import FRAME_TIME
+
+GRAVITY = 9.81  # [m s^-2] the environments' scenes keep the Scene's default gravity
 
 __all__ = ["KeyPointRegrasp", "LiftAndLay", "LowestPoint"]
 
@@ -280,22 +286,78 @@ class _Hands:
 class LiftAndLay(_Scripted):
     """Spread's baseline: lift the held points, draw them apart, sweep down and back to lay the garment out.
 
-    Steps per garment (``SCHEDULE[garment]``: lift, hold, sweep, release). Pants held by their legs hang
-    from one point of each leg, so the body below the crotch turns freely about the vertical and sways:
-    the waist's angle to the grasp line (seed 0, 10 worlds, held at the top) averages 29 degrees when the
-    lift stops, 49 over the next 3 steps and 26 six to nine steps later. Swept down at once, the body lands
-    edge-on or half turned: in 36 of the 47 failures of 100 seeded episodes the waist was laid more than 30
-    degrees off the legs (its corners a median 0.07 m apart across the laid garment, 0.30 m flat). So pants
-    are held at the top for 8 steps (1.3 s) before the sweep, in 20 steps (``scripted.GARMENT_STEPS``).
-    Schedules measured (10-world batches, seeds 0-4 / 5-9, of 50 each): swept at once (12 steps) 30 / 23;
-    held 3, swept in 4, released in 1 (12 steps) 43 / 30; held 8 (20 steps) 46 / 47; held 6, swept in 5,
-    released in 1 (16 steps) 7 of seeds 5-9: what counts is how the body swings when the sweep starts,
-    not only how long it hung. A towel or shirt hangs flat from two points of one panel and keeps its
-    12 steps.
+    ``SCHEDULE[garment]``: lift, hold (at most), sweep, release steps. Pants held by their legs hang from one point
+    of each leg, so the body below the crotch turns about the vertical and swings, set going by the lift; swept
+    down while turned it lands edge-on or half turned (round 6: 36 of 47 failures had the waist laid more than 30
+    degrees off the legs). So pants are held at the top for one swing period (``period_steps``: a pendulum as long
+    as the garment, 11 steps for the default 0.71 m pants), then until they are seen settled (``settled``):
+    the waist corners (the free mirror pair of key points) within ``FACING`` degrees of the grasp line seen from
+    above on this step and the last, and no key point moved more than ``SETTLED`` x the length in the last step,
+    relative to the grasps; at most 16 steps. Each world decides on its own observations, in its own phase.
+    Round 6 held pants a fixed 8 steps (``scripted.HeldCount``), tuned to the default pants: 6 steps gave 7 of 50.
+    A towel or shirt hangs flat from two points of one panel and is swept at once (12 steps).
     """
 
     SPREAD = 0.95
-    SCHEDULE: ClassVar[dict] = {"towel": (4, 0, 6, 2), "shirt": (4, 0, 6, 2), "pants": (4, 8, 6, 2)}
+    SCHEDULE: ClassVar[dict] = {"towel": (4, 0, 6, 2), "shirt": (4, 0, 6, 2), "pants": (4, 16, 6, 2)}
+    SETTLED, FACING = 0.3, 30.0
+    PAIRS = ((0, 2), (1, 3))  # the key points' mirror pairs (warp_cloth.envs.garments): left, right
+
+    def __init__(self, env):
+        super().__init__(env)
+        self.previous = self.seen = None
+        self.angle = self.previous_angle = np.full(env.num_envs, 180.0)
+        self.holds = np.full(env.num_envs, -1)
+        self.lengths = np.zeros(env.num_envs, dtype=np.int64)
+
+    def __call__(self) -> np.ndarray:
+        env = self.env
+        x = env.sim.positions().astype(np.float64).reshape(env.num_envs, -1, 3)
+        self.seen = x[:, env.observer.keypoint_indices] - env.pickers.position.mean(axis=1, keepdims=True)
+        self.angle = np.array([self.facing(w) for w in range(env.num_envs)])
+        for w in np.flatnonzero(env.elapsed == 0):
+            self.holds[w], self.lengths[w] = -1, 0
+        actions = super().__call__()
+        self.previous, self.previous_angle = self.seen, self.angle
+        return actions
+
+    def _pairs(self, w) -> tuple:
+        """(held pair, free pair) of key point indices, or (None, None) if the grasps are not a mirror pair."""
+        held = {int(h) for h in self.env.episodes[w]["hold"]}
+        indices = [int(i) for i in self.env.observer.keypoint_indices]
+        for pair, other in (self.PAIRS, self.PAIRS[::-1]):
+            if len(indices) > max(pair + other) and {indices[pair[0]], indices[pair[1]]} == held:
+                return pair, other
+        return None, None
+
+    def facing(self, w) -> float:
+        """The angle [degrees] seen from above between world ``w``'s free mirror pair (left to right: a towel's top
+        corners, a shirt's shoulders, the waist corners of pants) and its held pair: 0 when the hanging garment
+        faces the sweep, 180 when it has turned about the vertical half round; 0 when the grasps are no pair."""
+        held, free = self._pairs(w)
+        if held is None:
+            return 0.0
+        a = self.seen[w, held[1], :2] - self.seen[w, held[0], :2]
+        b = self.seen[w, free[1], :2] - self.seen[w, free[0], :2]
+        cosine = a @ b / max(np.linalg.norm(a) * np.linalg.norm(b), 1e-12)
+        return float(np.degrees(np.arccos(np.clip(cosine, -1.0, 1.0))))
+
+    def swing(self, w) -> float:
+        """How far [m] world ``w``'s key points moved over the last step, relative to the grasps' middle."""
+        return float(np.linalg.norm(self.seen[w] - self.previous[w], axis=1).max())
+
+    @staticmethod
+    def period_steps(length) -> int:
+        """Steps (actions of PICKER_FRAMES frames) in one period of a pendulum as long as the garment, ``length`` [m]:
+        2 pi sqrt(length / g) (11 steps for the default 0.71 m pants; half the length, 8 steps, was tried: 89 of 100
+        light pants against 95)."""
+        return math.ceil(2.0 * math.pi * math.sqrt(length / GRAVITY) / (PICKER_FRAMES * FRAME_TIME))
+
+    def settled(self, w, length) -> bool:
+        """Whether world ``w``'s hanging garment faces the sweep (``FACING``, this step and the last) and swings less
+        than ``SETTLED`` x its ``length`` [m] a step."""
+        return bool(self.swing(w) <= self.SETTLED * length and self.angle[w] <= self.FACING
+                    and self.previous_angle[w] <= self.FACING)
 
     def script(self, w):
         env, task = self.env, self.env.task
@@ -315,11 +377,17 @@ class LiftAndLay(_Scripted):
         lift, hold, sweep, release = self.SCHEDULE[task.garment]
         for k in range(lift):
             yield _action(start + (high - start) * (k + 1) / lift, picks)
-        for _ in range(hold):  # let a hanging garment that turns and swings come to hang still
+        least = self.period_steps(length) if hold else 0
+        for k in range(hold):  # a swing period, then until it faces the sweep and swings little (at most ``hold``)
+            if k >= least and self.settled(w, length):
+                break
             yield _action(high, picks)
+        self.holds[w] = env.elapsed[w] - lift
+        self.lengths[w] = env.elapsed[w] + sweep + release
         low = high.copy()
         low[:, 1], low[:, 2] = -0.5 * length, floor
         for k in range(sweep):
             yield _action(high + (low - high) * (k + 1) / sweep, picks)
         for _ in range(release):
             yield _action(low, np.zeros(2))
+
