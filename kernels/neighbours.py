@@ -356,21 +356,20 @@ def listed_contact(
             gap = lists.face_distance[base + k] - contact.thickness * (1.0 + MOVED_SLACK)
             if gap < bound:  # not i's own nor excluded: the build saw to that
                 tri = contact.triangles[lists.faces[base + k]]
-                # The distance to the triangle has changed by at most the largest displacement of a corner
-                # relative to i's: cloth moving together (a creeping fold) keeps its far candidates out. The
-                # check wrote the displacements, so a rejected face costs three reads, not six.
+                # Its distance has changed by at most a corner's displacement relative to i's: cloth moving together
+                # (a creeping fold) keeps far candidates out; the check wrote them: three reads, not six.
                 near = gap <= 0.0
                 if not near:
                     relative = wp.max(wp.length_sq(lists.displacement[tri[0]] - moved_i),
                                       wp.max(wp.length_sq(lists.displacement[tri[1]] - moved_i),
                                              wp.length_sq(lists.displacement[tri[2]] - moved_i)))
                     near = gap * gap < relative * (1.0 + MOVED_SLACK)
-                if near:
-                    xa = x[tri[0]]
-                    xb = x[tri[1]]
-                    xc = x[tri[2]]
-                    if not outside_grown_box(xi, xa, xb, xc, contact.thickness):
-                        triangle_response(contact, inv_mass, x, v, dt, i, tri, xi, xa, xb, xc, dx, dv, count)
+                if near:  # no box test first: it all but never rejects a face that got this far
+                    a, b, c = triangle_response(contact, inv_mass, v, dt, i, tri, xi, x[tri[0]], x[tri[1]], x[tri[2]],
+                                                dx, dv, count)
+                    sum_dx += a
+                    sum_dv += b
+                    touching += c
     if touching > 0.0:
         wp.atomic_add(dx, i, sum_dx)
         wp.atomic_add(dv, i, sum_dv)

@@ -43,17 +43,22 @@ def friction_change(v_relative: wp.vec3, n: wp.vec3, depth: float, dt: float, fr
     """Relative velocity change of one contact: approach removed, tangential slowed by Coulomb friction.
 
     The normal speed is the larger of the approach speed and the depth resolved per second, so a
-    resting contact (where the integrator's gravity step made both equal) is counted once.
+    resting contact (where the integrator's gravity step made both equal) is counted once. Whether the
+    contact sticks (the friction bound at least the tangential speed: its tangential velocity removed
+    whole) is decided on the squares, so a sticking contact takes no square root and no division.
     """
     normal_speed = wp.dot(v_relative, n)
     change = wp.vec3(0.0)
     if normal_speed < 0.0:
         change = -normal_speed * n
     tangential = v_relative - normal_speed * n
-    tangential_speed = wp.length(tangential)
-    if tangential_speed > 0.0:
-        pressure = wp.max(-normal_speed, depth / dt)
-        change = change - tangential * (wp.min(friction * pressure, tangential_speed) / tangential_speed)
+    tangential_sq = wp.length_sq(tangential)
+    if tangential_sq > 0.0:
+        limit = friction * wp.max(-normal_speed, depth / dt)
+        if limit * limit >= tangential_sq:  # sticks
+            change = change - tangential
+        else:  # slides: slowed by the bound
+            change = change - tangential * (limit / wp.sqrt(tangential_sq))
     return change
 
 

@@ -94,14 +94,17 @@ def particle_triangle(
                   wp.min(wp.length_sq(rest_p - contact.rest[b]), wp.length_sq(rest_p - contact.rest[c])))
     if near < contact.exclusion * contact.exclusion:
         return
-    triangle_response(contact, inv_mass, x, v, dt, p, tri, xp, xa, xb, xc, dx, dv, count)
+    own_dx, own_dv, touching = triangle_response(contact, inv_mass, v, dt, p, tri, xp, xa, xb, xc, dx, dv, count)
+    if touching > 0.0:
+        wp.atomic_add(dx, p, own_dx)
+        wp.atomic_add(dv, p, own_dv)
+        wp.atomic_add(count, p, touching)
 
 
 @wp.func
 def triangle_response(
     contact: SelfContact,
     inv_mass: wp.array(dtype=float),
-    x: wp.array(dtype=wp.vec3),
     v: wp.array(dtype=wp.vec3),
     dt: float,
     p: int,
@@ -115,14 +118,16 @@ def triangle_response(
     count: wp.array(dtype=float),
 ):
     """The contact of p (at xp) with triangle ``tri`` (corners at xa, xb, xc) if closer than the thickness,
-    p neither a corner nor excluded at rest (the caller has checked): the shares, added to dx, dv, count."""
+    p neither a corner nor excluded at rest (the caller has checked): the corners' shares added to dx, dv,
+    count, and p's returned, (position change, velocity change, 1), or zeros if none (the caller sums it:
+    a listed pass with p's pairs, in a register, not through three more read-modify-writes a contact)."""
     h = contact.thickness
     weights = closest_on_triangle(xp, xa, xb, xc)
     closest = weights[0] * xa + weights[1] * xb + weights[2] * xc
     offset = xp - closest
     distance = wp.length(offset)
     if distance >= h:
-        return
+        return wp.vec3(0.0), wp.vec3(0.0), 0.0
     a = tri[0]
     b = tri[1]
     c = tri[2]
@@ -135,20 +140,18 @@ def triangle_response(
     total = (w_p + weights[0] * weights[0] * inv_mass[a] + weights[1] * weights[1] * inv_mass[b]
              + weights[2] * weights[2] * inv_mass[c])
     if total == 0.0:
-        return
+        return wp.vec3(0.0), wp.vec3(0.0), 0.0
     depth = h - distance
     v_triangle = weights[0] * v[a] + weights[1] * v[b] + weights[2] * v[c]
     change = friction_change(v[p] - v_triangle, n, depth, dt, contact.friction) / total
     push = (depth / total) * n + tangential_part(change, n) * dt
-    wp.atomic_add(dx, p, w_p * push)
-    wp.atomic_add(dv, p, w_p * change)
-    wp.atomic_add(count, p, 1.0)
     for k in range(3):
         corner = tri[k]
         share = inv_mass[corner] * weights[k]
         wp.atomic_sub(dx, corner, share * push)
         wp.atomic_sub(dv, corner, share * change)
         wp.atomic_add(count, corner, 1.0)
+    return w_p * push, w_p * change, 1.0
 
 
 @wp.kernel

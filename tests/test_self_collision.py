@@ -1,5 +1,5 @@
 """Self-collision: the spatial hash's pairs and contacts against brute force, folds that keep their layers
-apart, the triangles' reach, and which passes a scene launches."""
+apart, the layers' friction against Coulomb's law, the triangles' reach, and which passes a scene launches."""
 
 import dataclasses
 
@@ -9,6 +9,7 @@ import warp as wp
 
 import warp_cloth as wc
 from warp_cloth import colliders, collision
+from warp_cloth.kernels import self_contact
 from warp_cloth.meshes import triangles
 
 
@@ -331,3 +332,33 @@ def test_the_triangle_search_is_chosen_by_device_and_size_and_checked():
     assert sim.contacts.triangle_search == "grid"  # "auto" on the CPU
     with pytest.raises(wc.ConfigurationError, match="self_collision_triangle_search"):
         wc.Simulator(wc.Scene(cloth), device="cpu", self_collision=True, self_collision_triangle_search="octree")
+
+
+@wp.kernel
+def _friction_changes(v: wp.array(dtype=wp.vec3), n: wp.array(dtype=wp.vec3), depth: wp.array(dtype=float),
+                      dt: float, friction: float, out: wp.array(dtype=wp.vec3)):
+    i = wp.tid()
+    out[i] = self_contact.friction_change(v[i], n[i], depth[i], dt, friction)
+
+
+def test_the_layers_friction_is_coulombs_whether_a_contact_sticks_or_slides():
+    # Random relative velocities and depths: the approach removed, the tangential velocity cut by at most
+    # friction x the normal speed (the larger of the approach and depth / dt), whole where that bound is larger.
+    rng = np.random.default_rng(3)
+    m, dt, friction = 400, 1e-3, 0.3
+    v = rng.normal(scale=0.02, size=(m, 3))
+    v[:40] = rng.normal(scale=1e-6, size=(40, 3))  # nearly at rest: sticks
+    n = rng.normal(size=(m, 3))
+    n /= np.linalg.norm(n, axis=1, keepdims=True)
+    depth = rng.uniform(0.0, 5e-5, size=m)
+    out = wp.zeros(m, dtype=wp.vec3, device="cpu")
+    wp.launch(_friction_changes, m, [wp.array(v, dtype=wp.vec3, device="cpu"), wp.array(n, dtype=wp.vec3, device="cpu"),
+                                     wp.array(depth, dtype=float, device="cpu"), dt, friction], [out], device="cpu")
+    normal_speed = np.sum(v * n, axis=1)
+    tangential = v - normal_speed[:, None] * n
+    speed = np.linalg.norm(tangential, axis=1)
+    bound = friction * np.maximum(-normal_speed, depth / dt)
+    expected = -np.minimum(normal_speed, 0.0)[:, None] * n - tangential * (np.minimum(bound, speed) / speed)[:, None]
+    sticks = bound >= speed
+    assert 40 <= sticks.sum() <= m - 100  # both cases met
+    np.testing.assert_allclose(out.numpy(), expected, rtol=0, atol=1e-6 * np.abs(v).max())
