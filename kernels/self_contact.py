@@ -150,8 +150,9 @@ def apply_contact(dx: wp.array(dtype=wp.vec3), dv: wp.array(dtype=wp.vec3), coun
     touching = count[i]
     if touching == 0.0:
         return
-    x[i] = x[i] + dx[i] / touching
-    v[i] = v[i] + dv[i] / touching
+    mean = 1.0 / touching  # one division, not six
+    x[i] = x[i] + dx[i] * mean
+    v[i] = v[i] + dv[i] * mean
     dx[i] = wp.vec3(0.0)
     dv[i] = wp.vec3(0.0)
     count[i] = 0.0
