@@ -19,6 +19,10 @@ from warp_cloth.kernels import coverage as kernels
 from warp_cloth.materials import PRESETS
 from warp_cloth.tasks import coverage
 
+# The test kernels below call kernels/coverage's and kernels/pickers' functions, which compile into this module
+# under its options: no FMA contraction, as those modules set, or CUDA's fused multiply-adds change numpy's bits.
+wp.set_module_options({"fuse_fp": False})
+
 
 def _folded(flat: np.ndarray) -> np.ndarray:
     """The left half laid over the right one, 1 cm up (SoftGym's fold, done by hand)."""

@@ -14,6 +14,10 @@ from warp_cloth.envs.tasks import Task
 from warp_cloth.kernels import pickers as kernels
 from warp_cloth.materials import PRESETS
 
+# The test kernels below call kernels/coverage's and kernels/pickers' functions, which compile into this module
+# under its options: no FMA contraction, as those modules set, or CUDA's fused multiply-adds change numpy's bits.
+wp.set_module_options({"fuse_fp": False})
+
 WORLDS, PICKERS = 5, 3
 
 
