@@ -36,6 +36,9 @@ CONTACT_PARAMETERS = ("gripper_waypoints", "collider_friction")
 PARAMETERS = (*MATERIAL_FIELDS, "ground_friction", "initial_positions", "initial_velocities", "wind",
               *CONTACT_PARAMETERS)
 """The names ``value_and_grad`` differentiates with respect to."""
+PARAMETER_ARRAYS = ("stiffness", "damping", "density", "air_damping", "thickness", "ground_friction", "wind",
+                    "initial_positions", "initial_velocities", "gripper_waypoints", "collider_friction")
+"""``Problem.parameters``' arrays, in their order."""
 
 
 class StepArrays:
@@ -186,26 +189,34 @@ class Problem:
         return self.sweep_rows[self.sweeps] if self.sweeps else None
 
     def _parameter_arrays(self, scenes, initial_velocities, gripper_waypoints) -> dict:
-        """name -> array with requires_grad: per world (scalars), (W, 3) per type, or per particle."""
-        def array(values, dtype=float):
-            return wp.array(values, dtype=dtype, device=self.device, requires_grad=True)
-
+        """name -> array with requires_grad: per world (scalars), (W, 3) per type, or per particle; views of one
+        float and one vec3 array (two allocations, not one and its gradient's per name), the same float32s."""
         materials = [sc.cloth.material for sc in scenes]
         velocities = np.zeros((self.count, 3), dtype=np.float32) if initial_velocities is None \
             else np.asarray(initial_velocities, dtype=np.float32)
-        return {
-            "stiffness": array(np.array([[m.stiffness(t) for t in _TYPES] for m in materials]).reshape(-1)),
-            "damping": array(np.array([[m.damping(t) for t in _TYPES] for m in materials]).reshape(-1)),
-            "density": array([m.density for m in materials]),
-            "air_damping": array([m.air_damping for m in materials]),
-            "thickness": array([m.thickness for m in materials]),
-            "ground_friction": array([sc.ground_friction for sc in scenes]),
-            "wind": array(np.array([sc.wind for sc in scenes], dtype=np.float32), wp.vec3),
-            "initial_positions": array(self.model.initial_positions, wp.vec3),
-            "initial_velocities": array(velocities, wp.vec3),
-            "gripper_waypoints": array(waypoint_parameter(self.grippers, gripper_waypoints), wp.vec3),
-            "collider_friction": array([c.friction for c in self.model.collider_list]),
+        scalars = {
+            "stiffness": np.array([[m.stiffness(t) for t in _TYPES] for m in materials]).reshape(-1),
+            "damping": np.array([[m.damping(t) for t in _TYPES] for m in materials]).reshape(-1),
+            "density": [m.density for m in materials],
+            "air_damping": [m.air_damping for m in materials],
+            "thickness": [m.thickness for m in materials],
+            "ground_friction": [sc.ground_friction for sc in scenes],
+            "collider_friction": [c.friction for c in self.model.collider_list],
         }
+        vectors = {"wind": np.array([sc.wind for sc in scenes], dtype=np.float32),
+                   "initial_positions": self.model.initial_positions, "initial_velocities": velocities,
+                   "gripper_waypoints": waypoint_parameter(self.grippers, gripper_waypoints)}
+        views = {**self._views(scalars, float, ()), **self._views(vectors, wp.vec3, (0, 3))}
+        return {name: views[name] for name in PARAMETER_ARRAYS}
+
+    def _views(self, values: dict, dtype, empty: tuple) -> dict:
+        """name -> a view of one array (with requires_grad) holding every entry of ``values`` (float32) in turn
+        (and one spare entry at the end: Warp refuses an empty slice that starts at the end)."""
+        parts = [np.asarray(v, dtype=np.float32).reshape(-1, *empty[1:]) for v in values.values()]
+        spare = np.zeros((1, *empty[1:]), dtype=np.float32)
+        whole = wp.array(np.concatenate([*parts, spare]), dtype=dtype, device=self.device, requires_grad=True)
+        starts = np.cumsum([0] + [len(part) for part in parts]).tolist()
+        return {name: whole[begin:end] for name, begin, end in zip(values, starts, starts[1:], strict=False)}
 
     # --- running ------------------------------------------------------------------------------
     def derive(self, x0: wp.array, v0: wp.array) -> None:
