@@ -22,7 +22,6 @@ from ..model import Model
 from ..scene import Scene
 from .contact import ContactStages, collider_friction_gradient
 from .drive import GripperSchedule, waypoint_parameter
-from .packed import packed, zeros_packed
 from .replay import Replayed
 
 __all__ = ["CONTACT_PARAMETERS", "MATERIAL_FIELDS", "PARAMETERS", "Problem", "StepArrays"]
@@ -117,15 +116,13 @@ class Problem:
         count = self.count = model.particle_count
         self.free = wp.array((model.inv_mass_host > 0).astype(np.int32), dtype=int, device=self.device)
         self.free_host = model.inv_mass_host > 0
-        scene = packed({"mass": np.concatenate([sc.cloth.masses for sc in scenes]),
-                        "area": np.concatenate([sc.cloth.areas for sc in scenes]),
-                        "density": [sc.cloth.material.density for sc in scenes]}, float, self.device, False)
-        self.scene_mass, self.area, self.scene_density = scene["mass"], scene["area"], scene["density"]
+        self.scene_mass = wp.array(np.concatenate([sc.cloth.masses for sc in scenes]), dtype=float, device=self.device)
+        self.area = wp.array(np.concatenate([sc.cloth.areas for sc in scenes]), dtype=float, device=self.device)
+        self.scene_density = wp.array([sc.cloth.material.density for sc in scenes], dtype=float, device=self.device)
         self._spring_arrays(scenes)
         self._strain_limit_maps(strain_limit, iterations)
         self.pin_velocity = wp.zeros(count, dtype=wp.vec3, device=self.device)
-        derived = zeros_packed({"inv_mass": count, "drag": count, "floor": self.world_count}, self.device)
-        self.inv_mass, self.drag, self.floor = derived["inv_mass"], derived["drag"], derived["floor"]
+        self.inv_mass = self._zeros(count, float)
         self.grippers = None if not any(sc.grippers for sc in scenes) else GripperSchedule(
             scenes, model, model.initial_positions, duration=duration if duration is not None else dt, dt=self.dt,
             fps=fps)
@@ -134,6 +131,8 @@ class Problem:
         self.parameters = self._parameter_arrays(scenes, initial_velocities, gripper_waypoints)
         self.contact = ContactStages(self, self_collision, duration=duration if duration is not None else dt, fps=fps)
         """Self-collision and collider passes after strain limiting (contact.ContactStages)."""
+        self.drag = self._zeros(count, float)
+        self.floor = self._zeros(self.world_count, float)
         self._replays = None  # the step's launches, recorded on its first call
         self.serial_strain_limit = self.device.is_cpu
         """Strain-limit sweeps in one thread (the CPU's way) or one launch per colour (the GPU's); same arithmetic."""
@@ -144,6 +143,9 @@ class Problem:
         """The last run's ``fused_run.FusedRun`` (its LossPlan and steps): a fit's next run of them reuses it."""
 
     # --- construction -------------------------------------------------------------------------
+    def _zeros(self, count, dtype):
+        return wp.zeros(count, dtype=dtype, device=self.device, requires_grad=True)
+
     def _spring_arrays(self, scenes):
         model = self.model
         counts = [c // self.world_count for c in model.spring_type_counts]
@@ -204,8 +206,17 @@ class Problem:
         vectors = {"wind": np.array([sc.wind for sc in scenes], dtype=np.float32),
                    "initial_positions": self.model.initial_positions, "initial_velocities": velocities,
                    "gripper_waypoints": waypoint_parameter(self.grippers, gripper_waypoints)}
-        views = {**packed(scalars, float, self.device, True), **packed(vectors, wp.vec3, self.device, True)}
+        views = {**self._views(scalars, float, ()), **self._views(vectors, wp.vec3, (0, 3))}
         return {name: views[name] for name in PARAMETER_ARRAYS}
+
+    def _views(self, values: dict, dtype, empty: tuple) -> dict:
+        """name -> a view of one array (with requires_grad) holding every entry of ``values`` (float32) in turn
+        (and one spare entry at the end: Warp refuses an empty slice that starts at the end)."""
+        parts = [np.asarray(v, dtype=np.float32).reshape(-1, *empty[1:]) for v in values.values()]
+        spare = np.zeros((1, *empty[1:]), dtype=np.float32)
+        whole = wp.array(np.concatenate([*parts, spare]), dtype=dtype, device=self.device, requires_grad=True)
+        starts = np.cumsum([0] + [len(part) for part in parts]).tolist()
+        return {name: whole[begin:end] for name, begin, end in zip(values, starts, starts[1:], strict=False)}
 
     # --- running ------------------------------------------------------------------------------
     def derive(self, x0: wp.array, v0: wp.array) -> None:
