@@ -27,6 +27,8 @@ for stage in $STAGES; do
     # usd-core has no wheel in the GPU recipe, nor Ray unless packed: skip those tests there (none is a CUDA test).
     tests) python3 -c "import pxr" 2>/dev/null && skip="" || skip="--ignore=tests/test_usd.py"
            python3 -c "import ray" 2>/dev/null || skip="$skip --ignore=tests/test_ray.py"
+           # pyproject's addopts ask for pytest-xdist's workers: without it there, one process (-o addopts=-ra)
+           python3 -c "import xdist" 2>/dev/null || skip="$skip -o addopts=-ra"
            timeout ${TESTS_TIMEOUT:-400} python3 -m pytest -q -m cuda -p no:cacheprovider $skip tests 2>&1 \
              | tail -30 > "$OUT/pytest_cuda.txt" ;;
     steps) python3 benchmarks/step_throughput.py --device cuda --sizes ${SIZES:-32 128 256 512 1024} \
