@@ -15,7 +15,7 @@ from .kernels import colliders, hashing, neighbours, self_contact, triangle_cont
 from .meshes import triangles
 from .model import Control, Model, State
 from .spatial_hash import SpatialHashTable, _named, hashed_pairs
-from .triangle_geometry import corner_reach, csr, longest_edge, shortest_edge, triangle_owners
+from .triangle_geometry import corner_reach, csr, device_ints, longest_edge, shortest_edge, triangle_owners
 
 __all__ = ["ContactPasses", "hashed_pairs", "list_capacities", "longest_edge", "shortest_edge", "triangle_bvh"]
 
@@ -209,7 +209,7 @@ class ContactPasses:
         # Outside the lists' struct, which every substep's passes take: only the build reads these.
         self.owned = neighbours.OwnedTriangles()
         self.owned.offsets, self.owned.triangles = csr(owner, n, device)
-        self.owner = wp.array(owner if len(owner) else np.zeros(1, np.int32), dtype=int, device=device)
+        self.owner = device_ints(owner, device)
         lists.x_build = wp.full(n, wp.vec3(1.0e18), dtype=wp.vec3, device=device)  # far: the first pass builds
         lists.displacement = wp.zeros(n, dtype=wp.vec3, device=device)
         lists.reach = wp.zeros(1, dtype=float, device=device)

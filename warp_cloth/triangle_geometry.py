@@ -5,7 +5,7 @@ and the CSR index that lists items by particle."""
 import numpy as np
 import warp as wp
 
-__all__ = ["corner_reach", "csr", "longest_edge", "shortest_edge", "triangle_owners"]
+__all__ = ["corner_reach", "csr", "device_ints", "longest_edge", "shortest_edge", "triangle_owners"]
 
 
 def csr(keys: np.ndarray, n: int, device, per: int = 1) -> tuple:
@@ -14,8 +14,12 @@ def csr(keys: np.ndarray, n: int, device, per: int = 1) -> tuple:
     order = (np.argsort(keys, kind="stable") // per).astype(np.int32)
     offsets = np.zeros(n + 1, dtype=np.int32)
     np.cumsum(np.bincount(keys, minlength=n), out=offsets[1:])
-    return (wp.array(offsets, dtype=int, device=device),
-            wp.array(order if len(order) else np.zeros(1, np.int32), dtype=int, device=device))
+    return wp.array(offsets, dtype=int, device=device), device_ints(order, device)
+
+
+def device_ints(values: np.ndarray, device) -> wp.array:
+    """``values`` (int32) as a device int array, one 0 if there are none (a kernel argument is never empty)."""
+    return wp.array(values if len(values) else np.zeros(1, np.int32), dtype=int, device=device)
 
 
 def triangle_owners(points: np.ndarray, tris: np.ndarray) -> tuple:
